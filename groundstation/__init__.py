@@ -1,0 +1,1 @@
+"""The application: configuration, estimator, control loop, supervisor, recorder, the ``gs`` CLI."""
