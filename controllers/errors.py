@@ -19,3 +19,7 @@ class GeometryError(ControllersError):
 
 class ApproximationError(ControllersError):
     """Algorithm 1 could not produce a verified zonotope."""
+
+
+class SolverError(ControllersError):
+    """A QP backend could not be set up or used (missing package, bad problem data)."""

@@ -86,6 +86,12 @@ class Polytope:
         if A.ndim != 2 or A.shape[0] != b.shape[0]:
             raise GeometryError(f"A {A.shape} and b {b.shape} do not match")
         center, radius = chebyshev_center(A, b)
+        for direction in np.vstack([np.eye(A.shape[1]), -np.eye(A.shape[1])]):
+            extent = linprog(-direction, A_ub=A, b_ub=b, bounds=(None, None), method="highs")
+            if extent.status == 3:
+                raise GeometryError(
+                    f"halfspaces do not bound a polytope: unbounded along {direction.tolist()}"
+                )
         if radius <= 1e-12:
             raise GeometryError(f"halfspaces have no interior (Chebyshev radius {radius:.3g})")
         try:
@@ -133,6 +139,10 @@ def chebyshev_center(A: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[np
         bounds=[(None, None)] * d + [(0.0, None)],
         method="highs",
     )
+    if result.status == 2:
+        raise GeometryError("halfspaces have no interior: their intersection is empty")
+    if result.status == 3:
+        raise GeometryError("halfspaces do not bound a polytope (the largest ball is unbounded)")
     if result.status != 0:
         raise GeometryError(f"Chebyshev centre LP failed: {result.message}")
     return result.x[:d], float(result.x[-1])
@@ -149,7 +159,8 @@ def _merge_facets(equations: NDArray[np.float64]) -> tuple[np.ndarray, np.ndarra
     keep_b: list[float] = []
     for a, beta in zip(A_all, b_all, strict=True):
         duplicate = any(
-            np.max(np.abs(a - ka)) < COPLANAR_TOL and abs(beta - kb) < COPLANAR_TOL * max(1, abs(kb))
+            np.max(np.abs(a - ka)) < COPLANAR_TOL
+            and abs(beta - kb) < COPLANAR_TOL * max(1, abs(kb))
             for ka, kb in zip(keep_A, keep_b, strict=True)
         )
         if not duplicate:

@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg backend): the paper's figures for sets, evaluations and flights."""
