@@ -36,6 +36,8 @@ All functions are vectorised: ``u`` and ``v`` are arrays of shape ``(..., 3)`` a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -125,8 +127,32 @@ def phi_psi(v: ArrayLike, yaw_rad: ArrayLike = 0.0, g: float = GRAVITY) -> NDArr
     lateral = v1 * spsi - v2 * cpsi  # eq:linearization_b numerator
     forward = v1 * cpsi + v2 * spsi  # eq:linearization_c numerator
     free_fall = thrust <= FREE_FALL_TOL
-    safe_thrust = np.where(free_fall, 1.0, thrust)
-    roll = np.where(free_fall, 0.0, np.arcsin(np.clip(lateral / safe_thrust, -1.0, 1.0)))
+    # arcsin(lateral / T) written as an arctan2: T cos(phi) = hypot(forward, w), so the
+    # roll stays well conditioned up to 90 deg, where arcsin loses half its digits.
+    roll = np.where(free_fall, 0.0, np.arctan2(lateral, np.hypot(forward, w)))
     pitch = np.where(free_fall, 0.0, np.arctan2(forward, w))
     thrust = np.where(free_fall, 0.0, thrust)
     return np.stack(np.broadcast_arrays(thrust, roll, pitch), axis=-1)
+
+
+def phi_psi_scalar(
+    v1: float, v2: float, v3: float, yaw_rad: float = 0.0, g: float = GRAVITY
+) -> tuple[float, float, float] | None:
+    """:func:`phi_psi` for one flat input in scalar arithmetic, for the control loop.
+
+    About 1 µs against tens of µs for the vectorised function on a ``(3,)`` array. Same
+    formulas and the same free-fall convention (tested equal); returns ``None`` where
+    :func:`phi_psi` raises (``v3 < -g - DOMAIN_TOL`` or a non-finite input), so that the
+    caller must handle it.
+    """
+    w = v3 + g
+    if not (math.isfinite(v1) and math.isfinite(v2) and math.isfinite(w)) or w < -DOMAIN_TOL:
+        return None
+    w = max(w, 0.0)
+    thrust = math.sqrt(v1 * v1 + v2 * v2 + w * w)
+    if thrust <= FREE_FALL_TOL:
+        return (0.0, 0.0, 0.0)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    lateral = v1 * s - v2 * c  # eq:linearization_b numerator
+    forward = v1 * c + v2 * s  # eq:linearization_c numerator
+    return (thrust, math.atan2(lateral, math.hypot(forward, w)), math.atan2(forward, w))

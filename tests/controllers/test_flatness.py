@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.errors import FlatnessDomainError
-from controllers.flatness import GRAVITY, h_psi, phi_psi
+from controllers.flatness import GRAVITY, h_psi, phi_psi, phi_psi_scalar
 
 g = GRAVITY
 finite = st.floats(-30.0, 30.0, allow_nan=False)
@@ -77,3 +77,20 @@ def test_vectorised_over_inputs_and_yaws():
     for i in range(4):
         for j in range(5):
             assert np.allclose(u[i, j], phi_psi(v[i, j], yaw[i, j]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-30, 30), min_size=2, max_size=2),
+    st.floats(-g, 30),
+    st.floats(-10, 10),
+)
+def test_scalar_phi_psi_equals_phi_psi(v12, v3, yaw):
+    v = np.array([*v12, v3])
+    np.testing.assert_allclose(phi_psi_scalar(*v, yaw, g), phi_psi(v, yaw), atol=1e-12)
+
+
+def test_scalar_phi_psi_at_free_fall_and_outside_the_domain():
+    assert phi_psi_scalar(0.0, 0.0, -g, 0.3, g) == (0.0, 0.0, 0.0)
+    assert phi_psi_scalar(0.0, 0.0, -g - 1.0, 0.3, g) is None
+    assert phi_psi_scalar(np.nan, 0.0, 0.0, 0.3, g) is None
