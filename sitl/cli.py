@@ -1,0 +1,144 @@
+"""The vehicle process's command line: ``python -m sitl`` and ``gs sitl``.
+
+Options override the ``--config`` file. Once every socket is bound the process
+prints one line to stdout and flushes it::
+
+    SITL READY mavlink=udp:127.0.0.1:14550 mocap=127.0.0.1:22223 \
+        profile=crazyflie clock=realtime:1 seed=0     (one line; clock=lockstep in lockstep)
+
+(the real ports when 0 was asked for; several MAVLink URIs are comma-separated).
+SIGINT and SIGTERM end it cleanly with exit code 0; a bad option or file prints one
+line naming it and exits with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import signal
+import sys
+from collections.abc import Sequence
+
+from sitl.config import SitlConfig, SitlConfigError, load_config
+from sitl.profiles import PROFILES
+from sitl.simulation import Simulation
+
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        start, length = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"mocap dropout {text!r}: expected START:DURATION in seconds") from None
+    if start < 0 or length <= 0:
+        raise argparse.ArgumentTypeError(f"mocap dropout {text!r}: needs START >= 0, DURATION > 0")
+    return (start, length)
+
+
+def _vector(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected N,E,D (three numbers)")
+    return values  # type: ignore[return-value]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the SITL's options to ``parser`` (shared by ``python -m sitl`` and ``gs sitl``)."""
+    a = parser.add_argument
+    a("--config", metavar="FILE", help="TOML configuration file (options below override it)")
+    a("--profile", choices=sorted(PROFILES), help="vehicle profile (default: crazyflie)")
+    a("--seed", type=int, help="seed of noise, gusts and faults (default 0)")
+    a("--lockstep", action="store_true", default=None,
+      help="advance frame by frame, waiting for the setpoint that answers each mocap frame")
+    a("--lockstep-timeout", type=float, metavar="S",
+      help="wall-clock wait for a frame's setpoint in lockstep (default 0.5 s)")
+    a("--speed", type=float, metavar="X", help="free-running speed, x real time (default 1)")
+    a("--mavlink", action="append", metavar="URI",
+      help="udp:HOST:PORT (listen, reply to the sender; default udp:127.0.0.1:14550) or "
+           "udpout:HOST:PORT (send to a listener, e.g. MAVSDK udpin://); repeatable; port 0 = "
+           "any free port")
+    a("--mocap-port", type=int, metavar="N", help="QTM RT port (default 22223; 0 = any free)")
+    a("--mocap-host", metavar="HOST", help="QTM RT bind address (default 127.0.0.1)")
+    a("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (default 100)")
+    a("--mocap-body", metavar="NAME", help="the 6DOF body's name (default cf1)")
+    a("--mocap-noise", type=float, metavar="M", help="mocap position noise std, m")
+    a("--mocap-rot-noise", type=float, metavar="RAD", help="mocap attitude noise std, rad")
+    a("--mocap-latency", type=float, metavar="S", help="mocap pose age, s")
+    a("--mocap-dropout", action="append", type=_window, metavar="START:DURATION",
+      help="no mocap frames in this window of simulation time, s (repeatable)")
+    a("--mavlink-loss", type=float, metavar="P", help="MAVLink datagram loss probability")
+    a("--mavlink-latency", type=float, metavar="S", help="added one-way MAVLink latency, s")
+    a("--wind", type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
+    a("--gust-std", type=float, metavar="M_S", help="gust standard deviation, m/s")
+    a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
+    a("--battery-capacity", type=float, metavar="MAH", help="battery capacity, mAh")
+    a("--offboard-loss-timeout", type=float, metavar="S", help="COM_OF_LOSS_T, s (default 1)")
+
+
+def config_from_args(args: argparse.Namespace) -> SitlConfig:
+    """The configuration: the ``--config`` file (or defaults) with the options applied."""
+    base = load_config(args.config) if args.config else SitlConfig()
+    top = {"profile": args.profile, "seed": args.seed, "lockstep": args.lockstep,
+           "lockstep_timeout_s": args.lockstep_timeout, "speed": args.speed,
+           "mavlink": tuple(args.mavlink) if args.mavlink else None}
+    mocap = {"port": args.mocap_port, "host": args.mocap_host, "rate_hz": args.mocap_rate,
+             "body_name": args.mocap_body, "noise_pos_m": args.mocap_noise,
+             "noise_rot_rad": args.mocap_rot_noise, "latency_s": args.mocap_latency,
+             "dropouts": tuple(args.mocap_dropout) if args.mocap_dropout else None}
+    faults = {"mavlink_loss": args.mavlink_loss, "mavlink_latency_s": args.mavlink_latency,
+              "wind_ned": args.wind, "gust_std": args.gust_std,
+              "battery_drain": args.battery_drain, "battery_capacity_mah": args.battery_capacity}
+    vehicle = {"offboard_loss_timeout_s": args.offboard_loss_timeout}
+
+    def given(d: dict) -> dict:
+        return {k: v for k, v in d.items() if v is not None}
+
+    try:
+        return dataclasses.replace(
+            base, **given(top),
+            mocap=dataclasses.replace(base.mocap, **given(mocap)),
+            faults=dataclasses.replace(base.faults, **given(faults)),
+            vehicle=dataclasses.replace(base.vehicle, **given(vehicle)),
+        )
+    except SitlConfigError:
+        raise
+    except ValueError as exc:
+        raise SitlConfigError(str(exc)) from None
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the vehicle until SIGINT/SIGTERM; raises :class:`SitlConfigError` on bad input."""
+    config = config_from_args(args)
+    try:
+        sim = Simulation(config)
+    except OSError as exc:
+        raise SitlConfigError(str(exc)) from None
+    previous = {}
+    try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: sim.stop())
+        print(sim.ready_line(), flush=True)
+        sim.run()
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        sim.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m sitl``; returns the exit code."""
+    parser = argparse.ArgumentParser(
+        prog="python -m sitl",
+        description="A simulated PX4-like quadcopter over MAVLink/UDP with an emulated "
+                    "Qualisys QTM RT mocap stream.")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run_from_args(args)
+    except SitlConfigError as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,271 @@
+"""The vehicle's MAVLink 2 link over UDP: sockets, per-datagram parsing, loss and latency.
+
+Socket roles follow PX4 SITL:
+
+- ``udp:HOST:PORT`` (the default ``udp:127.0.0.1:14550``): the vehicle *listens* on
+  ``HOST:PORT`` and sends to whoever sent it the last datagram. A ground station
+  connects with pymavlink ``udpout:HOST:PORT`` (it must send first, e.g. a heartbeat).
+  Port 0 picks a free port; :meth:`MavlinkEndpoint.bound_uris` says which.
+- ``udpout:HOST:PORT``: the vehicle sends to ``HOST:PORT`` from a free local port and
+  reads the replies there. Use it for a peer that listens, e.g. MAVSDK's
+  ``add_any_connection("udpin://127.0.0.1:14540")`` (PX4 SITL's offboard-API port).
+
+Several URIs may be given; everything the vehicle sends goes to every known peer.
+
+Parsing: each datagram is parsed by itself with the parser's buffer reset at the
+datagram boundary, so a truncated or garbage datagram (even one that starts with the
+v2 magic byte 0xFD) can never swallow the frames after it (the pymavlink pitfall in
+``mavlink-facts.md``). Bad or incomplete frames are counted in :attr:`stats`.
+
+Faults: ``loss`` drops each datagram in either direction with that probability
+(seeded, but over a wall-clock-timed peer the sequence of draws is only as
+deterministic as the peer's traffic); ``latency_s`` delays delivery in simulation
+time, in both directions.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import socket
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+MAX_DATAGRAM = 65535
+
+
+@dataclass(frozen=True)
+class MavlinkUri:
+    """A parsed ``udp:HOST:PORT`` (listen) or ``udpout:HOST:PORT`` (send to) URI."""
+
+    kind: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_uri(text: str) -> MavlinkUri:
+    """Parse a MAVLink URI; raises ``ValueError`` naming ``text`` when it is malformed."""
+    parts = text.strip().split(":")
+    if len(parts) != 3 or parts[0] not in ("udp", "udpin", "udpout") or not parts[1]:
+        raise ValueError(f"MAVLink URI {text!r}: expected udp:HOST:PORT or udpout:HOST:PORT")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise ValueError(f"MAVLink URI {text!r}: port {parts[2]!r} is not a number") from None
+    if not 0 <= port <= 65535 or (parts[0] == "udpout" and port == 0):
+        raise ValueError(f"MAVLink URI {text!r}: port {port} is out of range")
+    kind = "udp" if parts[0] in ("udp", "udpin") else "udpout"
+    return MavlinkUri(kind, parts[1], port)
+
+
+@dataclass
+class LinkStats:
+    """Counters of the link since start."""
+
+    datagrams_in: int = 0
+    frames_in: int = 0
+    bad_frames: int = 0
+    lost_in: int = 0
+    datagrams_out: int = 0
+    lost_out: int = 0
+    send_errors: int = 0
+
+
+@dataclass
+class _Socket:
+    uri: MavlinkUri
+    sock: socket.socket
+    peer: tuple[str, int] | None = None
+
+
+@dataclass(order=True)
+class _Queued:
+    due_s: float
+    order: int
+    payload: bytes = field(compare=False)
+
+
+class MavlinkEndpoint:
+    """The UDP sockets of the vehicle and its MAVLink encoder and parser.
+
+    Parameters
+    ----------
+    uris : sequence of MavlinkUri
+        Where to listen or send (see the module docstring).
+    system_id, component_id : int
+        The vehicle's MAVLink address (PX4: 1, 1).
+    loss : float
+        Probability in [0, 1) that a datagram is dropped, each direction.
+    latency_s : float
+        Added one-way latency, s of simulation time.
+    seed : int
+        Seeds the loss draws.
+    """
+
+    def __init__(
+        self,
+        uris: Sequence[MavlinkUri],
+        system_id: int = 1,
+        component_id: int = 1,
+        loss: float = 0.0,
+        latency_s: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        if not 0.0 <= loss < 1.0:
+            raise ValueError(f"MAVLink loss = {loss!r} is outside [0, 1)")
+        if not (math.isfinite(latency_s) and latency_s >= 0.0):
+            raise ValueError(f"MAVLink latency_s = {latency_s!r} must be >= 0")
+        if not uris:
+            raise ValueError("at least one MAVLink URI is needed")
+        self.loss, self.latency_s = loss, latency_s
+        self.stats = LinkStats()
+        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
+        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._out: list[_Queued] = []
+        self._order = 0
+        self._sockets: list[_Socket] = []
+        try:
+            for uri in uris:
+                self._sockets.append(self._open(uri))
+        except OSError:
+            self.close()
+            raise
+
+    @staticmethod
+    def _open(uri: MavlinkUri) -> _Socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if uri.kind == "udp":
+                sock.bind((uri.host, uri.port))
+                peer = None
+            else:
+                sock.bind((uri.host if uri.host.startswith("127.") else "0.0.0.0", 0))
+                peer = (uri.host, uri.port)
+            sock.setblocking(False)
+        except OSError as exc:
+            sock.close()
+            raise OSError(f"MAVLink {uri}: {exc.strerror or exc}") from exc
+        return _Socket(uri, sock, peer)
+
+    # -- sockets ----------------------------------------------------------------------
+
+    @property
+    def sockets(self) -> list[socket.socket]:
+        """The sockets to watch for reading."""
+        return [s.sock for s in self._sockets]
+
+    def bound_uris(self) -> list[str]:
+        """The URIs with the ports actually bound (``udp``) or targeted (``udpout``)."""
+        out = []
+        for s in self._sockets:
+            if s.uri.kind == "udp":
+                host, port = s.sock.getsockname()[:2]
+                out.append(f"udp:{host}:{port}")
+            else:
+                out.append(str(s.uri))
+        return out
+
+    def close(self) -> None:
+        """Close every socket (idempotent)."""
+        for s in self._sockets:
+            s.sock.close()
+        self._sockets = []
+
+    # -- receiving --------------------------------------------------------------------
+
+    def read(
+        self, sock: socket.socket, now_s: float
+    ) -> list[tuple[float, mavlink.MAVLink_message]]:
+        """Read every waiting datagram of ``sock``; return ``(deliver_at_s, message)`` pairs.
+
+        Lost datagrams are dropped here; ``deliver_at_s`` is ``now_s + latency_s``.
+        """
+        entry = next((s for s in self._sockets if s.sock is sock), None)
+        if entry is None:
+            return []
+        out: list[tuple[float, mavlink.MAVLink_message]] = []
+        while True:
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable from an earlier send
+                continue
+            self.stats.datagrams_in += 1
+            if entry.uri.kind == "udp":
+                entry.peer = addr
+            if self.loss > 0.0 and self._rng.random() < self.loss:
+                self.stats.lost_in += 1
+                continue
+            for msg in self.parse_datagram(data):
+                out.append((now_s + self.latency_s, msg))
+        return out
+
+    def parse_datagram(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """The good frames of one datagram; bad and truncated ones are counted."""
+        p = self._parser
+        p.buf, p.buf_index = bytearray(), 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+        good = []
+        try:
+            msgs = p.parse_buffer(data) or []
+        except mavlink.MAVError:
+            msgs = []
+            self.stats.bad_frames += 1
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.stats.bad_frames += 1
+            else:
+                good.append(msg)
+        if p.buf_len() > 0:  # a frame cut short by the datagram's end
+            self.stats.bad_frames += 1
+        self.stats.frames_in += len(good)
+        return good
+
+    # -- sending ----------------------------------------------------------------------
+
+    @property
+    def encoder(self) -> mavlink.MAVLink:
+        """The pymavlink object whose ``*_encode`` methods build outgoing messages."""
+        return self._encoder
+
+    def send(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Send ``msg`` to every known peer, after ``latency_s`` and subject to ``loss``."""
+        buf = msg.pack(self._encoder)
+        self._encoder.seq = (self._encoder.seq + 1) % 256
+        if self.loss > 0.0 and self._rng.random() < self.loss:
+            self.stats.lost_out += 1
+            return
+        if self.latency_s > 0.0:
+            self._order += 1
+            heapq.heappush(self._out, _Queued(now_s + self.latency_s, self._order, bytes(buf)))
+        else:
+            self._transmit(bytes(buf))
+
+    def next_due_s(self) -> float | None:
+        """Simulation time of the next delayed datagram, or None."""
+        return self._out[0].due_s if self._out else None
+
+    def flush_due(self, now_s: float) -> None:
+        """Transmit the delayed datagrams due at ``now_s``."""
+        while self._out and self._out[0].due_s <= now_s:
+            self._transmit(heapq.heappop(self._out).payload)
+
+    def _transmit(self, payload: bytes) -> None:
+        for s in self._sockets:
+            if s.peer is None:
+                continue
+            try:
+                s.sock.sendto(payload, s.peer)
+                self.stats.datagrams_out += 1
+            except OSError:
+                self.stats.send_errors += 1

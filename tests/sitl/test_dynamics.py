@@ -1,0 +1,115 @@
+"""The plant: frames, signs and the closed form of eq:drone_dyna on the ideal profile."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from sitl.dynamics import PROFILES, AttitudeTarget, Plant, VehicleProfile
+
+IDEAL = PROFILES["ideal"]
+
+
+def _rx(a: float) -> np.ndarray:
+    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+
+def _ry(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+
+def _rz(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def _closed_form(roll: float, pitch: float, yaw: float, thrust_norm: float) -> np.ndarray:
+    """a = T R (0, 0, -1) + (0, 0, g), R = Rz Ry Rx (body FRD to NED), written independently."""
+    R = _rz(yaw) @ _ry(pitch) @ _rx(roll)
+    return thrust_norm * 2 * 9.81 * R @ np.array([0.0, 0.0, -1.0]) + np.array([0.0, 0.0, 9.81])
+
+
+def _measured_accel(roll: float, pitch: float, yaw: float, thrust: float,
+                    t: float = 0.5) -> np.ndarray:
+    plant = Plant(IDEAL, position_ned=(0.0, 0.0, -10.0))
+    p0 = plant.state.position_ned.copy()
+    s = plant.step(AttitudeTarget.from_euler(roll, pitch, yaw, thrust), t)
+    return 2.0 * (s.position_ned - p0) / t**2  # from rest under constant acceleration
+
+
+def test_level_half_thrust_holds_altitude_exactly():
+    plant = Plant(IDEAL, position_ned=(1.0, 2.0, -1.0))
+    s = plant.step(AttitudeTarget((1.0, 0.0, 0.0, 0.0), 0.5), 5.0)
+    assert s.position_ned.tolist() == [1.0, 2.0, -1.0]
+    assert s.velocity_ned.tolist() == [0.0, 0.0, 0.0]
+    assert not s.on_ground and s.time_s == pytest.approx(5.0)
+
+
+def test_positive_roll_accelerates_east_and_positive_pitch_backwards():
+    a_roll = _measured_accel(0.2, 0.0, 0.0, 0.5)
+    assert a_roll[1] > 1.0 and abs(a_roll[0]) < 1e-9
+    a_pitch = _measured_accel(0.0, 0.2, 0.0, 0.5)
+    assert a_pitch[0] < -1.0 and abs(a_pitch[1]) < 1e-9
+
+
+@pytest.mark.parametrize("roll,pitch,yaw,thrust", [
+    (0.0, 0.0, 0.0, 0.7), (0.3, 0.0, 0.0, 0.5), (0.0, -0.25, 0.0, 0.6),
+    (0.2, 0.3, 1.0, 0.55), (-0.4, 0.1, -2.5, 0.8), (0.1, 0.1, math.pi, 0.2),
+])
+def test_acceleration_equals_the_closed_form(roll, pitch, yaw, thrust):
+    np.testing.assert_allclose(_measured_accel(roll, pitch, yaw, thrust),
+                               _closed_form(roll, pitch, yaw, thrust), atol=1e-9)
+
+
+def test_floor_holds_the_vehicle_and_it_never_falls_through():
+    plant = Plant(IDEAL)
+    s = plant.step(AttitudeTarget(thrust=0.3), 1.0)
+    assert s.on_ground and s.position_ned[2] == 0.0
+    s = plant.step(AttitudeTarget(thrust=0.6), 1.0)
+    assert not s.on_ground and s.position_ned[2] < -0.5
+    for _ in range(300):
+        s = plant.step(AttitudeTarget(thrust=0.0), 0.01)
+        assert s.position_ned[2] <= 0.0
+    assert s.on_ground and s.velocity_ned.tolist() == [0.0, 0.0, 0.0]
+
+
+def test_grid_is_independent_of_the_callers_period():
+    a, b = Plant(PROFILES["crazyflie"], seed=3), Plant(PROFILES["crazyflie"], seed=3)
+    target = AttitudeTarget.from_euler(0.1, -0.05, 0.3, 0.7)
+    sa = a.step(target, 1.0)
+    for _ in range(700):
+        sb = b.step(target, 1.0 / 700)
+    assert sa.position_ned.tolist() == sb.position_ned.tolist()
+    assert sa.q_ned_frd == sb.q_ned_frd
+
+
+def test_attitude_lag_reaches_the_command_with_its_time_constant():
+    profile = dataclasses.replace(IDEAL, attitude_time_constant_s=0.05)
+    plant = Plant(profile, position_ned=(0, 0, -5))
+    s = plant.step(AttitudeTarget.from_euler(0.2, 0.0, 0.0, 0.5), 0.05)
+    roll = 2 * math.atan2(s.q_ned_frd[1], s.q_ned_frd[0])
+    assert roll == pytest.approx(0.2 * (1 - math.exp(-1)), rel=0.01)
+
+
+def test_pose_noise_and_latency_are_seeded_and_latent():
+    profile = dataclasses.replace(IDEAL, pose_noise_pos_m=0.001, pose_latency_s=0.01)
+    samples = []
+    for _ in range(2):
+        plant = Plant(profile, seed=7, position_ned=(0, 0, -1))
+        plant.step(AttitudeTarget(thrust=0.6), 0.5)
+        samples.append(plant.measure_pose())
+    assert samples[0].position_ned.tolist() == samples[1].position_ned.tolist()
+    assert samples[0].time_s == pytest.approx(0.49)
+
+
+def test_bad_inputs_name_the_value():
+    with pytest.raises(ValueError, match="thrust"):
+        AttitudeTarget(thrust=1.5)
+    with pytest.raises(ValueError, match="quaternion"):
+        AttitudeTarget((0.0, 0.0, 0.0, 0.0), 0.5)
+    with pytest.raises(ValueError, match="drag_per_s"):
+        VehicleProfile(name="x", drag_per_s=-1.0)
+    with pytest.raises(ValueError, match="below the ground"):
+        Plant(IDEAL, position_ned=(0, 0, 1))

@@ -1,0 +1,80 @@
+"""The emulated QTM RT server, read by the real qtm-rt 3.1.0 client."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from sitl.config import MocapConfig, VehicleConfig
+from sitl.dynamics import PoseSample
+from sitl.qtm_server import world_pose
+from tests.sitl.conftest import WAIT_S, free_config
+
+qtm_rt = pytest.importorskip("qtm_rt", reason="qtm-rt not installed")
+
+
+async def _read(port: int, frames: str, count: int) -> tuple[str, list]:
+    connection = await qtm_rt.connect("127.0.0.1", port, version="1.25", timeout=WAIT_S)
+    assert connection is not None, "qtm-rt could not connect"
+    try:
+        xml = (await connection.get_parameters(parameters=["6d"])).decode()
+        packets: list = []
+        done = asyncio.get_running_loop().create_future()
+
+        def on_packet(packet):
+            packets.append((packet.timestamp, packet.framenumber, packet.get_6d()))
+            if len(packets) >= count and not done.done():
+                done.set_result(None)
+
+        await connection.stream_frames(frames=frames, components=["6d"], on_packet=on_packet)
+        await asyncio.wait_for(done, WAIT_S)
+        await connection.stream_frames_stop()
+    finally:
+        connection.disconnect()
+    return xml, packets
+
+
+def test_qtm_rt_client_reads_parameters_and_frames(start_sim):
+    config = free_config(
+        profile="ideal", mocap=MocapConfig(port=0, rate_hz=200.0, body_name="cf7"),
+        vehicle=VehicleConfig(start_position_ned=(1.0, 2.0, 0.0), start_yaw_rad=0.5), speed=4.0)
+    sim = start_sim(config)
+    xml, packets = asyncio.run(_read(sim.mocap_port, "allframes", 20))
+    names = [e.text for e in ET.fromstring(xml).findall("*/Body/Name")]
+    assert names == ["cf7"]
+    stamps = [p[0] for p in packets]
+    numbers = [p[1] for p in packets]
+    assert np.all(np.diff(numbers) == 1)
+    assert np.all(np.diff(stamps) == 5000)  # µs of simulation time at 200 Hz
+    info, bodies = packets[-1][2]
+    assert info.body_count == 1
+    position, rotation = bodies[0]
+    # z-up world: x = x_ned, y = -y_ned, z = -z_ned, millimetres
+    assert (position.x, position.y, position.z) == pytest.approx((1000.0, -2000.0, 0.0))
+    r = rotation.matrix
+    R = np.array([[r[0], r[3], r[6]], [r[1], r[4], r[7]], [r[2], r[5], r[8]]])
+    # yaw +0.5 rad in NED (towards east) is yaw -0.5 rad in the z-up world
+    expected = np.array([[math.cos(0.5), math.sin(0.5), 0], [-math.sin(0.5), math.cos(0.5), 0],
+                         [0, 0, 1]])
+    np.testing.assert_allclose(R, expected, atol=1e-6)
+
+
+def test_frequency_decimates_the_stream(start_sim):
+    sim = start_sim(free_config(mocap=MocapConfig(port=0, rate_hz=100.0), speed=4.0))
+    _, packets = asyncio.run(_read(sim.mocap_port, "frequency:25", 8))
+    assert np.all(np.diff([p[1] for p in packets]) == 4)
+    assert np.all(np.diff([p[0] for p in packets]) == 40000)
+
+
+def test_world_pose_maps_a_roll_to_the_flu_world():
+    # roll +0.3 (FRD, right wing down) is roll +0.3 about x in FLU too (x is shared)
+    q = (math.cos(0.15), math.sin(0.15), 0.0, 0.0)
+    pos, rot = world_pose(PoseSample(0.0, np.array([0.0, 0.0, -1.0]), q))
+    assert pos == pytest.approx((0.0, 0.0, 1000.0))
+    R = np.array(rot).reshape(3, 3, order="F")
+    # body y (left) in world: cos(0.3) y + sin(0.3) z
+    np.testing.assert_allclose(R[:, 1], [0.0, math.cos(0.3), math.sin(0.3)], atol=1e-12)
