@@ -4,6 +4,6 @@ A module's ``register`` adds its parser with a one-line ``help`` (what ``gs --he
 lists) and sets ``handler`` to a function ``(args) -> exit code``.
 """
 
-from groundstation.commands import constraints
+from groundstation.commands import constraints, eval, sitl
 
-COMMANDS = (constraints,)
+COMMANDS = (constraints, eval, sitl)

@@ -1,0 +1,234 @@
+r"""Flatness-based MPC, ``eq:opti_prob_FB``: a linear MPC in the flat output space.
+
+Per step, with the measured :math:`\xi_k` and yaw :math:`\psi`:
+
+.. math::
+    \min_{v_0..v_{N_p-1}} \sum_{i=1}^{N_p} \|\xi_{k+i} - \xi^{ref}_{k+i}\|_Q^2
+        + \sum_{i=0}^{N_p-1} \|v_{k+i} - v^{ref}_{k+i}\|_R^2
+    \quad\text{s.t.}\quad \xi_{k+i+1} = A\xi_{k+i} + B v_{k+i},\ v_{k+i} \in S
+
+(``eq:discrete`` with ``h_psi(u) = v``), then :math:`u_k = \varphi_\psi(v_k)`
+(``eq:linearization``) with the measured yaw.
+
+Indexing. The paper sums the state error over ``i = 0 .. Np-1``. Its ``i = 0`` term is
+the measured state, a constant, and ``xi_{k+Np}`` is then never weighted, so the last
+input only pays ``R``. We weight the predicted states ``i = 1 .. Np`` instead (the
+states the inputs ``v_0 .. v_{Np-1}`` produce); ``xi_ref_{k+i}`` is the reference at
+``t + i ts`` and ``v_ref_{k+i}`` the reference acceleration at ``t + i ts``.
+
+Frames. ``frame="world"``: ``S`` is a polytope in world-frame flat inputs (S_v, P_v,
+B_v, the inscribed set); it must be sound for every yaw. ``frame="yaw"``: ``S`` is a
+polytope in yaw-frame coordinates :math:`a = R_z(-\psi) v` (the lead's ``"yaw"`` set,
+sound for the measured yaw only). State and reference are rotated by
+:math:`R_z(-\psi)`, the QP is solved there and :math:`v_0 = R_z(\psi) a_0`. This is
+exact because ``A``, ``B`` act per axis and ``Q``, ``R`` are invariant under rotations
+about z (equal weights in x and y); the constructor checks that and refuses otherwise.
+The yaw is taken as constant over the horizon, as the paper does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.discrete import DiscreteModel
+from controllers.errors import ParameterError
+from controllers.flatness import phi_psi_scalar
+from controllers.input_guard import InputGuard
+from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
+from controllers.limits import InputLimits
+from controllers.polytope import Polytope
+from controllers.presets import MPCPreset
+from controllers.qp import DEFAULT_BACKEND, HorizonQP, QPBackend, SolveStatus, make_backend
+from controllers.reference_window import ReferenceWindow
+from controllers.references.base import Reference
+
+FRAMES = ("world", "yaw")
+"""Coordinates the input set is given in."""
+
+BackendFactory = Callable[[HorizonQP], QPBackend]
+"""Builds a backend for a problem (to inject a backend of one's own, e.g. in tests)."""
+
+
+def weight_matrix(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
+    """``value`` as an ``(n, n)`` weight: a matrix, or its diagonal ``(n,)``."""
+    array = np.asarray(value, dtype=float)
+    if array.shape == (n,):
+        return np.diag(array)
+    if array.shape == (n, n):
+        return array.copy()
+    raise ParameterError(f"{name} has shape {array.shape}, expected ({n},) or ({n}, {n})")
+
+
+def rotation_z(yaw_rad: float) -> NDArray[np.float64]:
+    r""":math:`R_z(\psi)`, ``(3, 3)``."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def check_yaw_invariant(Q: NDArray[np.float64], R: NDArray[np.float64]) -> None:
+    """Raise unless ``Q`` (6x6) and ``R`` (3x3) are invariant under rotations about z.
+
+    Invariance under one rotation by an irrational multiple of pi implies it for
+    every angle (the powers are dense in SO(2)); two such angles are checked.
+    """
+    for angle in (1.0, 2.5):
+        Rz = rotation_z(angle)
+        T = np.kron(np.eye(2), Rz)
+        for name, W, rot in (("Q", Q, T), ("R", R, Rz)):
+            scale = max(1.0, float(np.max(np.abs(W))))
+            if not np.allclose(rot.T @ W @ rot, W, atol=1e-12 * scale, rtol=0.0):
+                raise ParameterError(
+                    f"the yaw frame needs {name} invariant under rotations about z "
+                    f"(equal x and y weights, no x-y coupling); got {name} = {W.tolist()}"
+                )
+
+
+class FBMPC:
+    """Flatness-based MPC (module docstring), a :class:`~controllers.interface.Controller`.
+
+    Parameters
+    ----------
+    reference
+        The flat-output reference.
+    input_set
+        Polytope ``S`` of admissible flat inputs (world or yaw frame, see ``frame``).
+    Q, R
+        State ``(6,)``/``(6, 6)`` and flat-input ``(3,)``/``(3, 3)`` weights.
+    ts
+        Sample time (s).
+    horizon
+        ``Np``.
+    limits
+        The box ``U`` that every returned ``u`` is checked against.
+    backend
+        ``"daqp"`` (default, the faster), ``"osqp"``, or a factory ``problem -> backend``.
+    backend_settings
+        Solver settings passed to a named backend.
+    frame
+        ``"world"`` or ``"yaw"`` (module docstring).
+    name
+        Name for logs.
+    """
+
+    def __init__(
+        self,
+        reference: Reference,
+        input_set: Polytope,
+        Q: ArrayLike,
+        R: ArrayLike,
+        ts: float,
+        horizon: int,
+        *,
+        limits: InputLimits | None = None,
+        backend: str | BackendFactory = DEFAULT_BACKEND,
+        backend_settings: dict[str, Any] | None = None,
+        frame: str = "world",
+        name: str = "fbmpc",
+    ) -> None:
+        if frame not in FRAMES:
+            raise ParameterError(f"frame = {frame!r}; choose one of {', '.join(FRAMES)}")
+        if not isinstance(input_set, Polytope) or input_set.dim != 3:
+            raise ParameterError(f"input_set must be a 3-D Polytope, got {input_set!r}")
+        if not input_set.contains(np.zeros(3), tol=1e-9):
+            raise ParameterError(
+                f"input_set does not contain v = 0 (hover); margin {input_set.margin(np.zeros(3))}"
+            )
+        self.limits = limits if limits is not None else InputLimits()
+        self.model = DiscreteModel(ts)
+        Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
+        if frame == "yaw":
+            check_yaw_invariant(Qm, Rm)
+        self.problem = HorizonQP(
+            A=self.model.A, B=self.model.B, r=np.zeros(6), Q=Qm, R=Rm, horizon=horizon,
+            G=input_set.A, h=input_set.b,
+        )  # fmt: skip
+        self.input_set = input_set
+        self.frame = frame
+        self.name = name
+        self.sample_time_s = self.model.ts
+        self.horizon = self.problem.horizon
+        if isinstance(backend, str):
+            self.backend = make_backend(backend, self.problem, backend_settings)
+        else:
+            self.backend = backend(self.problem)
+        self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
+        g = self.limits.g
+        self._guard = InputGuard(
+            self.limits, self.sample_time_s, self.horizon,
+            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g), np.zeros(3),
+        )  # fmt: skip
+
+    @classmethod
+    def from_preset(
+        cls, preset: MPCPreset, reference: Reference, input_set: Polytope, **kwargs: Any
+    ) -> FBMPC:
+        """FB-MPC with a Table III preset's ``Q``, ``R``, ``ts`` and ``Np``."""
+        if preset.controller != "fbmpc":
+            raise ParameterError(f"preset {preset.name!r} is not an FB-MPC preset")
+        return cls(reference, input_set, preset.Q, preset.R, preset.ts, preset.horizon, **kwargs)
+
+    @property
+    def stats(self) -> ControllerStats:
+        """Counters since the last reset."""
+        return self._guard.stats
+
+    def reset(self) -> None:
+        """Forget the plan, the solver's hot start and the counters."""
+        self._guard.reset()
+        self.backend.reset()
+
+    def step(self, state: VehicleState, t: float) -> ControlResult:
+        """One MPC step at time ``t`` (s) from the measured ``state``."""
+        start = time.perf_counter()
+        guard = self._guard
+        guard.count("steps")
+        yaw = state.yaw_rad
+        xi_ref, v_ref = self.window.window(t)
+        xi0 = state.xi
+        if self.frame == "yaw":
+            Rz = rotation_z(yaw)  # a = Rz(-psi) v, i.e. rows a = v @ Rz(psi)
+            xi0 = (xi0.reshape(2, 3) @ Rz).reshape(6)
+            xi_ref = (xi_ref.reshape(-1, 3) @ Rz).reshape(self.horizon, 6)
+            v_ref = v_ref @ Rz
+        qp = self.backend.solve(xi0, xi_ref, v_ref)
+        status = qp.status
+        reason = ""
+        if status is SolveStatus.SOLVED:
+            plan = qp.x
+            if not math.isfinite(float(plan.sum())):  # NaN/inf propagate (1 us, not 2)
+                status, reason = SolveStatus.NON_FINITE, "solver returned a non-finite plan"
+                guard.count("non_finite")
+            else:
+                if self.frame == "yaw":
+                    plan = plan @ Rz.T  # v = Rz(psi) a
+                v1, v2, v3 = plan[0]
+                admitted = guard.admit(phi_psi_scalar(v1, v2, v3, yaw, self.limits.g))
+                if admitted is not None:
+                    u, clipped = admitted
+                    if clipped:
+                        guard.count("clipped")
+                    guard.remember(t, plan)
+                    return ControlResult(
+                        v=plan[0].copy(), u=u, status=status, iterations=qp.iterations,
+                        solve_time_s=qp.solve_time_s,
+                        step_time_s=time.perf_counter() - start,
+                        fallback=False, fallback_kind=FallbackKind.NONE, reason="",
+                        plan=plan, plan_space="v", clipped=clipped,
+                    )  # fmt: skip
+                status = SolveStatus.OUTSIDE_U
+                reason = f"phi_psi(v0 = {plan[0].tolist()}) is outside U"
+                guard.count("outside_u")
+        else:
+            reason = f"solver status {status.value} ({self.backend.name} flag {qp.raw_status})"
+        v, u, kind, fallback_plan = guard.fallback(t, yaw)
+        return ControlResult(
+            v=v, u=u, status=status, iterations=qp.iterations, solve_time_s=qp.solve_time_s,
+            step_time_s=time.perf_counter() - start, fallback=True, fallback_kind=kind,
+            reason=reason, plan=fallback_plan, plan_space="v",
+        )  # fmt: skip

@@ -1,0 +1,183 @@
+"""The one interface every controller honours: ``reset()`` and ``step(state, t)``.
+
+A controller is a pure object (no I/O, no threads): the loop hands it the estimated
+state and the time, it returns a :class:`ControlResult` whose ``u`` is always finite and
+inside ``U`` (``eq:orginal_input_constr``), whatever happened in its solver.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.errors import ParameterError
+from controllers.qp.result import SolveStatus
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleState:
+    """The estimated state the controllers act on.
+
+    Attributes
+    ----------
+    xi
+        ``(6,)`` position (m) and velocity (m/s) in the z-up world frame (x forward,
+        y left), read-only.
+    yaw_rad
+        Measured yaw ``psi`` (rad).
+    """
+
+    xi: NDArray[np.float64]
+    yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        xi = np.array(self.xi, dtype=float)
+        if xi.shape != (6,):
+            raise ParameterError(f"state xi has shape {xi.shape}, expected (6,)")
+        if not np.all(np.isfinite(xi)):
+            raise ParameterError(f"state xi = {xi.tolist()} is not finite")
+        yaw = float(self.yaw_rad)
+        if not math.isfinite(yaw):
+            raise ParameterError(f"yaw_rad = {self.yaw_rad!r} is not finite")
+        xi.setflags(write=False)
+        object.__setattr__(self, "xi", xi)
+        object.__setattr__(self, "yaw_rad", yaw)
+
+    @classmethod
+    def from_parts(
+        cls, position: ArrayLike, velocity: ArrayLike, yaw_rad: float = 0.0
+    ) -> VehicleState:
+        """A state from position ``(3,)`` (m) and velocity ``(3,)`` (m/s)."""
+        return cls(np.concatenate([np.ravel(position), np.ravel(velocity)]), yaw_rad)
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """``(3,)`` position (m)."""
+        return self.xi[:3]
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """``(3,)`` velocity (m/s)."""
+        return self.xi[3:]
+
+
+class FallbackKind(StrEnum):
+    """Which input a step returned when its own solution could not be used."""
+
+    NONE = "none"
+    SHIFTED_PLAN = "shifted_plan"
+    HOVER = "hover"
+
+
+@dataclass(frozen=True, eq=False)
+class ControlResult:
+    """What one controller step did (after qpsolvers' ``Solution``).
+
+    Attributes
+    ----------
+    v
+        ``(3,)`` flat input (m/s^2, world frame): the acceleration the step asks for
+        (for PWA-MPC, ``h_psi(u)`` at the measured yaw).
+    u
+        ``(3,)`` ``(T, roll, pitch)`` (m/s^2, rad, rad); always finite and inside ``U``.
+    status
+        Status of this step's solve; :attr:`SolveStatus.SOLVED` unless it failed.
+    iterations
+        Solver iterations of this step's solve.
+    solve_time_s
+        Wall time of the backend call (data update and solve), s.
+    step_time_s
+        Wall time of the whole step, s.
+    fallback
+        Whether ``u`` is a fallback rather than this step's solution.
+    fallback_kind
+        :class:`FallbackKind`: the previous plan shifted to ``t``, else hover.
+    reason
+        Why the fallback was used (empty when it was not).
+    plan
+        ``(Np, 3)`` the planned decision sequence for ``t, t + ts, ...`` in
+        ``plan_space``; for a fallback, the previous plan shifted to ``t`` and padded
+        with the hover input.
+    plan_space
+        ``"v"`` (flat inputs, world frame; FB-MPC) or ``"u"`` (``(T, roll, pitch)``;
+        PWA-MPC).
+    clipped
+        Whether ``u`` was moved onto ``U`` from within the tolerance of
+        :class:`controllers.input_guard.InputGuard` (solver round-off).
+    """
+
+    v: NDArray[np.float64]
+    u: NDArray[np.float64]
+    status: SolveStatus
+    iterations: int
+    solve_time_s: float
+    step_time_s: float
+    fallback: bool
+    fallback_kind: FallbackKind
+    reason: str
+    plan: NDArray[np.float64]
+    plan_space: str
+    clipped: bool = False
+
+
+@dataclass(frozen=True)
+class ControllerStats:
+    """Counters since the last ``reset()``.
+
+    Attributes
+    ----------
+    steps
+        Steps taken.
+    fallbacks
+        Steps that returned a fallback (``shifted_plan + hover``).
+    shifted_plan, hover
+        Fallbacks of each kind.
+    outside_u
+        Solutions the solver called optimal but whose ``u`` was outside ``U``.
+    non_finite
+        Solutions the solver called optimal but that were not finite.
+    clipped
+        Solutions within round-off of ``U`` moved onto it.
+    """
+
+    steps: int = 0
+    fallbacks: int = 0
+    shifted_plan: int = 0
+    hover: int = 0
+    outside_u: int = 0
+    non_finite: int = 0
+    clipped: int = 0
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A controller: ``reset()``, then ``step(state, t)`` once per sample.
+
+    Attributes
+    ----------
+    name
+        Short name for logs and tables.
+    sample_time_s
+        The sample time ``ts`` (s) it was designed for.
+    """
+
+    name: str
+    sample_time_s: float
+
+    def reset(self) -> None:
+        """Forget plans, warm starts and counters: the next step is a first step."""
+        ...
+
+    def step(self, state: VehicleState, t: float) -> ControlResult:
+        """The input for ``state`` at time ``t`` (s, on the reference's clock)."""
+        ...
+
+    @property
+    def stats(self) -> ControllerStats:
+        """Counters since the last reset."""
+        ...

@@ -1,0 +1,54 @@
+"""Reference trajectories by name (``ref1`` .. ``ref4``) or from a way-point file."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import MappingProxyType
+
+from controllers.errors import ParameterError
+from controllers.references.base import Reference
+from controllers.references.files import waypoint_reference
+from controllers.references.paper import ref1, ref2, ref3, ref4
+
+PAPER_REFERENCES: Mapping[str, Callable[[], Reference]] = MappingProxyType(
+    {"ref1": ref1, "ref2": ref2, "ref3": ref3, "ref4": ref4}
+)
+"""The paper's references by name, each a constructor (a read-only mapping)."""
+
+FILE_SUFFIXES = (".csv", ".toml")
+"""Suffixes of way-point files (:mod:`controllers.references.files`)."""
+
+
+class UnknownReferenceError(ParameterError):
+    """A reference name that is neither one of the paper's nor a way-point file."""
+
+
+def reference_names() -> tuple[str, ...]:
+    """The names :func:`get_reference` knows, in order."""
+    return tuple(PAPER_REFERENCES)
+
+
+def get_reference(name_or_path: str | Path) -> Reference:
+    """The paper's reference ``ref1``..``ref4`` (any case), or the one of a way-point file.
+
+    Raises
+    ------
+    UnknownReferenceError
+        Neither a known name nor an existing ``.csv``/``.toml`` file.
+    WaypointFileError
+        The file exists but is bad (it names the line and the problem).
+    """
+    text = str(name_or_path)
+    key = text.strip().lower()
+    if not isinstance(name_or_path, Path) and key in PAPER_REFERENCES:
+        return PAPER_REFERENCES[key]()
+    path = Path(name_or_path)
+    if path.suffix.lower() in FILE_SUFFIXES:
+        if not path.is_file():
+            raise UnknownReferenceError(f"way-point file {str(path)!r} does not exist")
+        return waypoint_reference(path)
+    raise UnknownReferenceError(
+        f"unknown reference {text!r}: use one of {', '.join(PAPER_REFERENCES)} "
+        f"or a way-point file ({' or '.join(FILE_SUFFIXES)})"
+    )

@@ -1,0 +1,72 @@
+"""Every controller honours the Controller interface (as rotorpy checks its controllers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.errors import ParameterError
+from controllers.fbmpc import FBMPC
+from controllers.interface import Controller, ControlResult, FallbackKind, VehicleState
+from controllers.limits import InputLimits
+from controllers.pwampc import PWAMPC
+from controllers.qp import SolveStatus
+from tests.controllers.controller_fixtures import B_V, SinusoidReference, yaw_frame_polytope
+
+LIMITS = InputLimits()
+Q, R_V, R_U = [35, 35, 50, 5, 5, 5], [1, 1, 1], [5, 75, 75]
+BUILDERS = {
+    "fbmpc-daqp": lambda ref: FBMPC(ref, B_V, Q, R_V, 0.1, 10, backend="daqp"),
+    "fbmpc-osqp": lambda ref: FBMPC(ref, B_V, Q, R_V, 0.1, 10, backend="osqp"),
+    "fbmpc-yaw": lambda ref: FBMPC(ref, yaw_frame_polytope(LIMITS), Q, R_V, 0.1, 10, frame="yaw"),
+    "pwampc-daqp": lambda ref: PWAMPC(ref, Q, R_U, 0.1, 10, n_points=10),
+    "pwampc-osqp": lambda ref: PWAMPC(ref, Q, R_U, 0.1, 10, n_points=10, backend="osqp"),
+}
+
+
+@pytest.fixture(params=sorted(BUILDERS))
+def controller(request) -> Controller:
+    return BUILDERS[request.param](SinusoidReference())
+
+
+def test_controller_honours_the_interface(controller) -> None:
+    assert isinstance(controller, Controller)
+    assert isinstance(controller.name, str) and controller.sample_time_s == 0.1
+    rng = np.random.default_rng(0)
+    states = [VehicleState(rng.normal(size=6), rng.uniform(-3, 3)) for _ in range(5)]
+    first = [controller.step(s, 0.1 * k) for k, s in enumerate(states)]
+    for result in first:
+        assert isinstance(result, ControlResult)
+        assert result.v.shape == (3,) and result.u.shape == (3,)
+        assert np.all(np.isfinite(result.u)) and np.all(np.isfinite(result.v))
+        assert 0.0 <= result.u[0] <= LIMITS.thrust_max
+        assert abs(result.u[1]) <= LIMITS.roll_max_rad
+        assert abs(result.u[2]) <= LIMITS.pitch_max_rad
+        assert result.status is SolveStatus.SOLVED and not result.fallback
+        assert result.fallback_kind is FallbackKind.NONE and result.reason == ""
+        assert result.plan.shape == (10, 3) and result.plan_space in ("v", "u")
+        assert result.iterations >= 0 and 0.0 < result.solve_time_s <= result.step_time_s
+    assert controller.stats.steps == 5
+    controller.reset()
+    assert controller.stats.steps == 0
+    again = [controller.step(s, 0.1 * k) for k, s in enumerate(states)]
+    for a, b in zip(first, again, strict=True):  # deterministic after reset
+        np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("xi", "yaw", "match"),
+    [(np.zeros(5), 0.0, "shape"), ([np.nan] + [0.0] * 5, 0.0, "not finite"),
+     (np.zeros(6), float("inf"), "yaw_rad")],
+)  # fmt: skip
+def test_vehicle_state_is_validated(xi, yaw, match) -> None:
+    with pytest.raises(ParameterError, match=match):
+        VehicleState(xi, yaw)
+
+
+def test_vehicle_state_is_read_only_and_split() -> None:
+    state = VehicleState.from_parts([1, 2, 3], [4, 5, 6], 0.5)
+    np.testing.assert_array_equal(state.position, [1, 2, 3])
+    np.testing.assert_array_equal(state.velocity, [4, 5, 6])
+    with pytest.raises(ValueError):
+        state.xi[0] = 0.0
