@@ -93,3 +93,24 @@ class DiscreteModel:
     def step(self, xi: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
         """The next state ``A xi + B v`` for ``xi`` ``(..., 6)`` and ``v`` ``(..., 3)``."""
         return np.asarray(xi, float) @ self.A.T + np.asarray(v, float) @ self.B.T
+
+
+def disturbance_response(ts: float, horizon: int) -> NDArray[np.float64]:
+    r"""``(Np, 2)``: the effect of a constant acceleration ``d`` on the predicted states.
+
+    With :math:`\xi_{k+1} = A \xi_k + B (v_k + d)` the states ``i = 1..Np`` are shifted
+    by ``((i t_s)^2 / 2) d`` in position and ``(i t_s) d`` in velocity (exact). Row ``i-1``
+    holds these two coefficients.
+    """
+    ts = validate_sample_time(ts)
+    t = ts * np.arange(1, int(horizon) + 1)
+    return np.stack([0.5 * t**2, t], axis=1)
+
+
+def shift_for_disturbance(
+    xi_ref: NDArray[np.float64], response: NDArray[np.float64], d: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``xi_ref`` minus the predicted effect of ``d``: the model without ``d`` then
+    tracks the shifted reference exactly when the true system with ``d`` tracks ``xi_ref``."""
+    shift = np.concatenate([response[:, :1] * d, response[:, 1:] * d], axis=1)
+    return xi_ref - shift

@@ -16,6 +16,14 @@ input only pays ``R``. We weight the predicted states ``i = 1 .. Np`` instead (t
 states the inputs ``v_0 .. v_{Np-1}`` produce); ``xi_ref_{k+i}`` is the reference at
 ``t + i ts`` and ``v_ref_{k+i}`` the reference acceleration at ``t + i ts``.
 
+Disturbance. With an estimated constant acceleration ``d`` on top of the command
+(``state.disturbance``: thrust mismatch, drag, wind), the true model is
+:math:`\xi_{k+1} = A\xi_k + B(v_k + d)`. Its effect on the predictions is known in
+closed form (:func:`~controllers.discrete.disturbance_response`), so the step solves the
+same QP with the state reference shifted by it and the input reference ``v_ref - d``:
+only the linear term changes, the constraint still holds the commanded ``v`` in ``S``.
+This makes the tracking offset-free; with ``d = 0`` it is the paper's problem.
+
 Frames. ``frame="world"``: ``S`` is a polytope in world-frame flat inputs (S_v, P_v,
 B_v, the inscribed set); it must be sound for every yaw. ``frame="yaw"``: ``S`` is a
 polytope in yaw-frame coordinates :math:`a = R_z(-\psi) v` (the lead's ``"yaw"`` set,
@@ -36,7 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controllers.discrete import DiscreteModel
+from controllers.discrete import DiscreteModel, disturbance_response, shift_for_disturbance
 from controllers.errors import ParameterError
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
@@ -158,6 +166,7 @@ class FBMPC:
         else:
             self.backend = backend(self.problem)
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
+        self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
         g = self.limits.g
         self._guard = InputGuard(
             self.limits, self.sample_time_s, self.horizon,
@@ -191,6 +200,10 @@ class FBMPC:
         yaw = state.yaw_rad
         xi_ref, v_ref = self.window.window(t)
         xi0 = state.xi
+        d = state.disturbance
+        if d.any():  # sigma'' = v + d: command v_ref - d, predict the shift of d
+            xi_ref = shift_for_disturbance(xi_ref, self._disturbance_response, d)
+            v_ref = v_ref - d
         if self.frame == "yaw":
             Rz = rotation_z(yaw)  # a = Rz(-psi) v, i.e. rows a = v @ Rz(psi)
             xi0 = (xi0.reshape(2, 3) @ Rz).reshape(6)

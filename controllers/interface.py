@@ -30,10 +30,15 @@ class VehicleState:
         y left), read-only.
     yaw_rad
         Measured yaw ``psi`` (rad).
+    disturbance
+        ``(3,)`` estimated constant acceleration (m/s^2, world frame) that acts on top of
+        the commanded one: ``sigma'' = v + d`` (thrust mismatch, drag, wind). Zero by
+        default; the MPCs compensate it (offset-free tracking).
     """
 
     xi: NDArray[np.float64]
     yaw_rad: float = 0.0
+    disturbance: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         xi = np.array(self.xi, dtype=float)
@@ -47,13 +52,23 @@ class VehicleState:
         xi.setflags(write=False)
         object.__setattr__(self, "xi", xi)
         object.__setattr__(self, "yaw_rad", yaw)
+        d = np.zeros(3) if self.disturbance is None else np.array(self.disturbance, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)):
+            raise ParameterError(f"disturbance = {self.disturbance!r} must be 3 finite values")
+        d.setflags(write=False)
+        object.__setattr__(self, "disturbance", d)
 
     @classmethod
     def from_parts(
-        cls, position: ArrayLike, velocity: ArrayLike, yaw_rad: float = 0.0
+        cls,
+        position: ArrayLike,
+        velocity: ArrayLike,
+        yaw_rad: float = 0.0,
+        disturbance: ArrayLike | None = None,
     ) -> VehicleState:
         """A state from position ``(3,)`` (m) and velocity ``(3,)`` (m/s)."""
-        return cls(np.concatenate([np.ravel(position), np.ravel(velocity)]), yaw_rad)
+        xi = np.concatenate([np.ravel(position), np.ravel(velocity)])
+        return cls(xi, yaw_rad, None if disturbance is None else np.asarray(disturbance))
 
     @property
     def position(self) -> NDArray[np.float64]:

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controllers.discrete import DiscreteModel
+from controllers.discrete import DiscreteModel, disturbance_response, shift_for_disturbance
 from controllers.errors import ParameterError
 from controllers.fbmpc import BackendFactory, weight_matrix
 from controllers.flatness import h_psi, phi_psi
@@ -132,6 +132,7 @@ class PWAMPC:
         self.yaw_rad = float(yaw_rad)
         Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
         self.window = ReferenceWindow(reference, self.sample_time_s, int(horizon))
+        self._disturbance_response = disturbance_response(self.sample_time_s, int(horizon))
         self.horizon = self.window.horizon
         g = self.limits.g
         self._u_grid = np.ascontiguousarray(phi_psi(self.window.acceleration, self.yaw_rad, g))
@@ -190,8 +191,12 @@ class PWAMPC:
         guard = self._guard
         guard.count("steps")
         xi_ref, a_ref = self.window.window(t)
+        d = state.disturbance
         k = self.window.index(t)
-        if k is not None:
+        if d.any():  # the models get + B d: predict its shift, aim u_ref at a_ref - d
+            xi_ref = shift_for_disturbance(xi_ref, self._disturbance_response, d)
+            u_ref = phi_psi(a_ref - d, self.yaw_rad, self.limits.g)
+        elif k is not None:
             u_ref = self._u_grid[k : k + self.horizon]
         else:
             u_ref = phi_psi(a_ref, self.yaw_rad, self.limits.g)

@@ -37,12 +37,15 @@ def in_U(u, tol: float = 1e-9) -> bool:
     )
 
 
-def fly(controller, xi0, steps: int, yaw: float = 0.0):
-    """Closed loop on the exact double integrator: v applied through h_psi(phi_psi(v))."""
+def fly(controller, xi0, steps: int, yaw: float = 0.0, d=(0.0, 0.0, 0.0), known=False):
+    """Closed loop on the exact double integrator: v applied through h_psi(phi_psi(v)),
+    plus a constant acceleration ``d`` that the controller is told of when ``known``."""
     xi, errors, results = np.array(xi0, float), [], []
+    d = np.array(d, float)
     for k in range(steps):
-        result = controller.step(VehicleState(xi, yaw), k * controller.sample_time_s)
-        xi = controller.model.step(xi, h_psi(result.u, yaw))
+        state = VehicleState(xi, yaw, d if known else None)
+        result = controller.step(state, k * controller.sample_time_s)
+        xi = controller.model.step(xi, h_psi(result.u, yaw) + d)
         errors.append(xi[:3] - controller.window.xi[k + 1, :3])
         results.append(result)
     return np.array(errors), results
@@ -58,6 +61,20 @@ def test_tracks_a_smooth_reference_below_1_mm(backend) -> None:
     assert controller.stats.fallbacks == 0 and controller.stats.steps == 150
     # the start is 0.5 m off: the input set must have been active
     assert any(np.min(B_V.b - B_V.A @ r.v) < 1e-6 for r in results[:10])
+
+
+@pytest.mark.parametrize("frame", ["world", "yaw"])
+def test_a_known_disturbance_is_compensated_offset_free(frame) -> None:
+    # The crazyflie profile's 3.3 % thrust shortfall is about -0.32 m/s^2 in z.
+    d = (0.05, -0.05, -0.32)
+    sets = {"world": B_V, "yaw": YAW_SET}
+    make = lambda: FBMPC(SinusoidReference(), sets[frame], Q_REF1, R_REF1, 0.1, 20, frame=frame)  # noqa: E731
+    blind, _ = fly(make(), [0.3, -0.2, 1.4, 0, 0, 0], 150, yaw=0.4, d=d)
+    told, results = fly(make(), [0.3, -0.2, 1.4, 0, 0, 0], 150, yaw=0.4, d=d, known=True)
+    rms = lambda e: math.sqrt(np.mean(np.sum(e[60:] ** 2, axis=1)))  # noqa: E731
+    assert rms(blind) > 5e-3  # the paper's MPC has no integral action: it sags
+    assert rms(told) < 1e-3
+    assert all(in_U(r.u) for r in results)
 
 
 def test_yaw_frame_tracks_at_a_constant_yaw() -> None:
