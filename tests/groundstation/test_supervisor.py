@@ -1,0 +1,210 @@
+"""The supervisor, table-tested with a fake clock (PX4's failsafe tests are the model)."""
+
+from dataclasses import replace
+
+import pytest
+
+from groundstation.supervisor import (
+    Action,
+    Command,
+    Limits,
+    Observations,
+    Phase,
+    Supervisor,
+)
+
+DT = 0.01
+HEALTHY = Observations(
+    heartbeat_age_s=0.1,
+    armed=False,
+    mode="HOLD",
+    pose_age_s=0.01,
+    pose_valid=True,
+    position_m=(0.0, 0.0, 0.0),
+)
+
+
+class Flight:
+    """A supervisor driven at 100 Hz on a fake clock."""
+
+    def __init__(self, limits: Limits | None = None) -> None:
+        self.sup = Supervisor(limits or Limits())
+        self.now = 0.0
+        self.obs = HEALTHY
+        self.events = []
+
+    def tick(self, **changes):
+        self.now += DT
+        d = self.sup.update(self.now, replace(self.obs, **changes))
+        self.events.extend(d.events)
+        return d
+
+    def set(self, **changes):
+        self.obs = replace(self.obs, **changes)
+
+    def to_hover(self):
+        self.tick()
+        assert self.tick(command=Command.ARM).action is Action.ARM
+        self.set(armed=True)
+        self.tick()
+        assert self.tick(command=Command.TAKEOFF).action is Action.START_OFFBOARD
+        self.set(mode="OFFBOARD", position_m=(0.0, 0.0, 0.5))
+        self.tick()
+        assert self.tick(takeoff_done=True).phase is Phase.HOVER
+
+    def run(self, seconds, **changes):
+        d = None
+        for _ in range(round(seconds / DT)):
+            d = self.tick(**changes)
+        return d
+
+
+def test_a_whole_flight_by_commands():
+    f = Flight()
+    assert f.tick(heartbeat_age_s=None).phase is Phase.DISCONNECTED
+    f.to_hover()
+    assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
+    assert f.tick(command=Command.STOP).phase is Phase.HOVER
+    assert f.tick(command=Command.LAND).phase is Phase.LANDING
+    d = f.tick(landing_done=True, landed=True)
+    assert (d.phase, d.action) == (Phase.LANDED, Action.DISARM)
+    reasons = [e.reason for e in f.events]
+    assert reasons == [
+        "vehicle heartbeat received",
+        "operator arm",
+        "operator take off",
+        "take-off complete",
+        "operator track",
+        "operator stop",
+        "operator land",
+        "touched down",
+    ]
+
+
+def test_streams_before_offboard_and_while_airborne_never_when_idle_or_killed():
+    f = Flight()
+    assert not f.tick().stream
+    f.tick(command=Command.ARM)
+    assert f.tick().stream  # PX4 needs the stream before the switch to offboard
+    f.set(armed=True)
+    f.tick(command=Command.TAKEOFF)
+    assert f.tick().stream
+    assert not f.tick(command=Command.KILL).stream
+
+
+@pytest.mark.parametrize(
+    ("command", "phase_word"),
+    [(Command.TAKEOFF, "armed"), (Command.TRACK, "hover"), (Command.LAND, "idle")],
+)
+def test_commands_out_of_order_are_refused_with_a_reason(command, phase_word):
+    f = Flight()
+    f.tick()
+    reply = f.tick(command=command).reply
+    assert reply is not None and not reply[0]
+    assert phase_word in reply[1]
+
+
+def test_arm_needs_a_fresh_pose():
+    f = Flight()
+    f.tick()
+    reply = f.tick(command=Command.ARM, pose_age_s=5.0).reply
+    assert reply == (False, "no fresh mocap pose")
+
+
+def test_arm_refused_by_the_vehicle_returns_to_idle():
+    f = Flight()
+    f.tick()
+    f.tick(command=Command.ARM)
+    assert f.tick(action_failed="DENIED").phase is Phase.IDLE
+
+
+def test_armed_flag_may_lag_the_accepted_arm_by_the_grace():
+    f = Flight(Limits(arm_grace_s=1.0))
+    f.tick()
+    f.tick(command=Command.ARM)
+    assert f.run(0.9).phase is Phase.ARMED  # the 1 Hz heartbeat has not told us yet
+    assert f.run(0.2).phase is Phase.IDLE
+
+
+def test_kill_at_any_time_airborne():
+    f = Flight()
+    f.to_hover()
+    d = f.tick(command=Command.KILL)
+    assert (d.phase, d.action, d.reply) == (Phase.KILLED, Action.KILL, (True, "killed"))
+
+
+def test_mocap_dropout_shorter_than_the_timeout_is_ridden_out():
+    f = Flight(Limits(pose_timeout_s=1.0))
+    f.to_hover()
+    f.tick(command=Command.TRACK)
+    for k in range(30):  # 0.3 s without a pose
+        d = f.tick(pose_age_s=0.01 + k * DT)
+        assert d.phase is Phase.TRACKING and d.action is Action.NONE
+
+
+def test_mocap_lost_lands_the_vehicle_itself():
+    f = Flight(Limits(pose_timeout_s=1.0))
+    f.to_hover()
+    actions = [f.tick(pose_age_s=0.01 + k * DT).action for k in range(120)]
+    assert actions.count(Action.LAND_VEHICLE) == 1
+    assert actions.index(Action.LAND_VEHICLE) == 100  # the first tick with age > 1.0 s
+    assert f.sup.phase is Phase.LANDING and f.sup.vehicle_in_control
+    assert any("mocap lost" in e.reason and e.warning for e in f.events)
+
+
+@pytest.mark.parametrize(
+    ("changes", "ticks", "words"),
+    [
+        ({"position_m": (2.5, 0.0, 1.0)}, 1, "geofence"),
+        ({"fallback": True}, 10, "fallback"),
+        ({"setpoint_refused": True}, 3, "refused"),
+        ({"pose_valid": False}, 20, "invalid poses"),
+    ],
+)
+def test_safety_triggers_land_the_vehicle(changes, ticks, words):
+    f = Flight()
+    f.to_hover()
+    decisions = [f.tick(**changes) for _ in range(ticks)]
+    assert [d.action for d in decisions[:-1]] == [Action.NONE] * (ticks - 1)
+    assert decisions[-1].action is Action.LAND_VEHICLE
+    assert words in f.events[-1].reason
+
+
+def test_a_streak_broken_by_a_good_tick_starts_again():
+    f = Flight()
+    f.to_hover()
+    for _ in range(9):
+        f.tick(fallback=True)
+    f.tick()
+    assert all(f.tick(fallback=True).action is Action.NONE for _ in range(9))
+
+
+def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
+    f = Flight(Limits(heartbeat_timeout_s=1.5))
+    f.to_hover()
+    f.tick(command=Command.TRACK)
+    d = f.tick(heartbeat_age_s=1.6)
+    assert d.phase is Phase.HOVER and d.stream
+    assert f.sup.link_lost
+    d = f.tick(heartbeat_age_s=0.1)
+    assert d.phase is Phase.HOVER and not f.sup.link_lost
+    assert f.run(1.0).phase is Phase.HOVER  # no resume without the operator
+    assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
+
+
+def test_vehicle_failsafe_after_link_loss_is_not_fought_and_ends_landed():
+    f = Flight()
+    f.to_hover()
+    f.tick(heartbeat_age_s=2.0)
+    d = f.tick(heartbeat_age_s=0.1, mode="LAND")  # the vehicle's offboard-loss failsafe
+    assert f.sup.vehicle_in_control
+    assert f.tick(command=Command.TRACK).reply[0] is False
+    d = f.tick(armed=False, mode="LAND")
+    assert d.phase is Phase.LANDED
+
+
+def test_disarm_refused_in_the_air():
+    f = Flight()
+    f.to_hover()
+    reply = f.tick(command=Command.DISARM).reply
+    assert reply == (False, "airborne: land first, or kill")
