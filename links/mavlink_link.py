@@ -1,0 +1,428 @@
+"""The vehicle link over pymavlink: the default :class:`links.vehicle.VehicleLink` backend.
+
+Thread model: :meth:`MavlinkLink.connect` starts one receive thread, which reads the
+transport (``select`` with a 50 ms bound), parses, updates the telemetry, matches
+COMMAND_ACKs and sends the GCS HEARTBEAT at 1 Hz. Any thread may send: outgoing
+frames go through one lock (sequence number, transport, tlog). Commands block their
+caller; one command is in flight at a time.
+
+Clocks: ages (``heartbeat_age_s``) are measured on the station's ``clock``. Command
+timeouts are wall-clock (``time.monotonic``): an autopilot answers commands at once
+whatever its clock, and a lockstep simulation frozen before its first mocap frame
+must not make a command wait forever. The GCS HEARTBEAT goes out when a second has
+passed on either clock.
+
+Lockstep: pass the mocap frame's ``time_boot_ms`` (:func:`links.vehicle.echo_time_boot_ms`)
+to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGET.
+"""
+
+from __future__ import annotations
+
+import math
+import selectors
+import threading
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import all as mavlink
+
+from links import frames
+from links.clock import Clock, MonotonicClock
+from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
+from links.mocap.pose import Pose
+from links.px4_mode import mode_named, set_mode_params
+from links.tlog import TlogWriter
+from links.transport import Transport, open_transport, parse_address
+from links.vehicle import (
+    CommandResult,
+    LinkCounters,
+    SetpointLimits,
+    Telemetry,
+    check_setpoint,
+)
+
+FORCE_MAGIC = 21196
+"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces it (PX4's kill)."""
+
+IGNORE_BODY_RATES = 0b0000_0111
+"""SET_ATTITUDE_TARGET type_mask: ignore roll, pitch and yaw body rates."""
+
+POLL_S = 0.05
+RESULT_NAMES = {r: mavlink.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_")
+                for r in mavlink.enums["MAV_RESULT"] if r < mavlink.MAV_RESULT_ENUM_END}
+
+
+class _PendingCommand:
+    def __init__(self, command: int) -> None:
+        self.command = command
+        self.result: int | None = None
+
+
+class MavlinkLink:
+    """A MAVLink 2 vehicle link over UDP, TCP or serial.
+
+    Parameters
+    ----------
+    address
+        A connection string (:mod:`links.transport`): ``udpin:HOST:PORT``,
+        ``udpout:HOST:PORT``, ``udp:`` (= udpin), ``tcp:HOST:PORT``, ``/dev/tty..:BAUD``.
+    limits
+        The box ``U`` every setpoint is checked against.
+    clock
+        The station's clock (default: wall-clock monotonic).
+    vehicle_thrust_max
+        The vehicle's ``T_max`` (m/s^2): MAVLink thrust is ``T / vehicle_thrust_max``.
+        Must be at least ``limits.thrust_max``.
+    system_id, component_id
+        Our MAVLink address (a GCS: 255, 190).
+    target_system
+        Only this vehicle; None: the first autopilot whose HEARTBEAT arrives.
+    tlog_path
+        Where to write the ``.tlog`` of all traffic; None: no tlog.
+    heartbeat_timeout_s
+        ``Telemetry.connected`` while the vehicle's HEARTBEAT is at most this old.
+    command_timeout_s, command_attempts
+        Per-attempt wait for a COMMAND_ACK (wall clock) and the number of attempts.
+    """
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        limits: SetpointLimits,
+        clock: Clock | None = None,
+        vehicle_thrust_max: float = frames.DEFAULT_THRUST_MAX,
+        system_id: int = 255,
+        component_id: int = 190,
+        target_system: int | None = None,
+        tlog_path: str | Path | None = None,
+        heartbeat_timeout_s: float = 1.5,
+        command_timeout_s: float = 0.5,
+        command_attempts: int = 3,
+    ) -> None:
+        self.address = parse_address(address)
+        if not (math.isfinite(vehicle_thrust_max) and vehicle_thrust_max >= limits.thrust_max):
+            raise ValueError(f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
+                             f"and >= limits.thrust_max = {limits.thrust_max!r}")
+        if not (command_timeout_s > 0.0 and command_attempts >= 1):
+            raise ValueError(f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
+                             f"command_attempts = {command_attempts!r} >= 1")
+        self.limits = limits
+        self.clock = clock or MonotonicClock()
+        self.vehicle_thrust_max = vehicle_thrust_max
+        self.target_system = target_system
+        self.command_timeout_s = command_timeout_s
+        self.command_attempts = command_attempts
+        self._tlog_path = None if tlog_path is None else Path(tlog_path)
+        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._tracker = TelemetryTracker(self.clock, heartbeat_timeout_s)
+        self._send_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._command_lock = threading.Lock()
+        self._ack = threading.Condition()
+        self._pending: _PendingCommand | None = None
+        self._vehicle: tuple[int, int] | None = None
+        self._vehicle_seen = threading.Event()
+        self._setpoints_sent = self._setpoints_refused = self._commands_sent = 0
+        self._last_refusal: str | None = None
+        self._transport: Transport | None = None
+        self._tlog: TlogWriter | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._armed = False
+        self.receive_error: str | None = None
+        """Why the receive thread ended early (the transport failed), or None."""
+
+    # -- lifecycle --------------------------------------------------------------------
+
+    def connect(self, timeout_s: float) -> bool:
+        """Open the transport, start the receive thread, wait for a vehicle HEARTBEAT.
+
+        Returns False when none arrives within ``timeout_s`` (the link stays open and
+        keeps listening). Raises :class:`links.vehicle.LinkError` when the transport
+        cannot be opened (it names the address).
+        """
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        if self._transport is None:
+            self._transport = open_transport(self.address, timeout_s)
+            if self._tlog_path is not None:
+                self._tlog = TlogWriter(self._tlog_path)
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._receive_loop,
+                                            name=f"mavlink-{self.address}", daemon=True)
+            self._thread.start()
+        while not self._vehicle_seen.is_set():
+            self._send_heartbeat()
+            # A nudge: a vehicle that only beats once a second answers this at once.
+            self._send(self._encoder.command_long_encode(
+                self.target_system or 0, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+            with self._state_lock:
+                self._commands_sent += 1
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return False
+            self._vehicle_seen.wait(min(0.2, remaining))
+        return True
+
+    def close(self) -> None:
+        """Stop the receive thread, close the transport and the tlog (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._send_lock:
+            if self._transport is not None:
+                self._transport.close()
+                self._transport = None
+            if self._tlog is not None:
+                self._tlog.close()
+                self._tlog = None
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def local_address(self) -> str:
+        """``HOST:PORT`` the transport is bound to (``""`` before :meth:`connect`)."""
+        return "" if self._transport is None else self._transport.local_address()
+
+    @property
+    def tlog_path(self) -> Path | None:
+        """The ``.tlog`` file, or None."""
+        return self._tlog_path
+
+    # -- telemetry --------------------------------------------------------------------
+
+    def telemetry(self) -> Telemetry:
+        """The current :class:`links.vehicle.Telemetry` snapshot."""
+        with self._state_lock:
+            counters = LinkCounters(0, 0, self._setpoints_sent, self._setpoints_refused,
+                                    self._commands_sent)
+            refusal = self._last_refusal
+        return self._tracker.snapshot(counters, refusal)
+
+    # -- commands ---------------------------------------------------------------------
+
+    def arm(self) -> CommandResult:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1)."""
+        return self.command_long("arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def disarm(self) -> CommandResult:
+        """Disarm (param1 = 0); the vehicle refuses it in the air."""
+        return self.command_long("disarm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+
+    def kill(self) -> CommandResult:
+        """Forced disarm (param2 = 21196): motors off at once, in the air too."""
+        return self.command_long("kill", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
+                                 float(FORCE_MAGIC))
+
+    def start_offboard(self) -> CommandResult:
+        """DO_SET_MODE OFFBOARD; PX4 denies it unless setpoints are streaming already."""
+        return self.set_mode("OFFBOARD", "start_offboard")
+
+    def hold(self) -> CommandResult:
+        """DO_SET_MODE AUTO.LOITER (HOLD)."""
+        return self.set_mode("HOLD", "hold")
+
+    def land(self) -> CommandResult:
+        """MAV_CMD_NAV_LAND here (NaN = current yaw and position)."""
+        nan = math.nan
+        return self.command_long("land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, nan,
+                                 nan, nan)
+
+    def set_mode(self, mode: str, name: str | None = None) -> CommandResult:
+        """DO_SET_MODE to a PX4 mode by name (``"OFFBOARD"``, ``"HOLD"``, ``"POSCTL"``...)."""
+        params = set_mode_params(mode_named(mode), self._armed)
+        return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE,
+                                 *params)
+
+    def command_long(self, name: str, command: int, *params: float) -> CommandResult:
+        """Send COMMAND_LONG ``command`` and wait for its ACK, retrying on silence.
+
+        Each attempt waits ``command_timeout_s`` (wall clock) for a COMMAND_ACK with
+        this command id from the vehicle; IN_PROGRESS extends the wait. Re-sends carry
+        an incremented ``confirmation``, and vehicles treat them idempotently.
+        """
+        if self._vehicle is None:
+            return CommandResult(False, "NOT_CONNECTED", 0, name)
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        with self._command_lock:
+            pending = _PendingCommand(command)
+            with self._ack:
+                self._pending = pending
+            try:
+                for attempt in range(1, self.command_attempts + 1):
+                    target_system, target_component = self._vehicle
+                    self._send(self._encoder.command_long_encode(
+                        target_system, target_component, command, attempt - 1, *p))
+                    with self._state_lock:
+                        self._commands_sent += 1
+                    deadline = time.monotonic() + self.command_timeout_s
+                    with self._ack:
+                        while True:
+                            if pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                                pending.result = None
+                                deadline = time.monotonic() + self.command_timeout_s
+                            if pending.result is not None:
+                                result = RESULT_NAMES.get(pending.result,
+                                                          f"RESULT_{pending.result}")
+                                return CommandResult(result == "ACCEPTED", result, attempt, name)
+                            remaining = deadline - time.monotonic()
+                            if remaining <= 0.0:
+                                break
+                            self._ack.wait(remaining)
+                return CommandResult(False, "TIMEOUT", self.command_attempts, name)
+            finally:
+                with self._ack:
+                    self._pending = None
+
+    # -- setpoints and mocap ----------------------------------------------------------
+
+    def send_setpoint(self, thrust_ms2: float, roll_rad: float, pitch_rad: float,
+                      yaw_rad: float, time_boot_ms: int) -> bool:
+        """Send SET_ATTITUDE_TARGET from our ``(T, roll, pitch, yaw)``, checked against ``U``.
+
+        The attitude goes out as the LOCAL_NED -> BODY_FRD quaternion and the thrust as
+        ``T / vehicle_thrust_max`` (:func:`links.frames.attitude_target_from_flu`), body
+        rates ignored (type_mask 7). Not finite, outside ``limits``, a ``time_boot_ms``
+        that is no uint32, or no vehicle to send to: nothing is sent, the refusal is
+        counted (``Telemetry.counters.setpoints_refused``, reason in
+        ``Telemetry.last_refusal``) and False returned.
+        """
+        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        if reason is None and not (isinstance(time_boot_ms, int)
+                                   and 0 <= time_boot_ms <= 2**32 - 1):
+            reason = f"time_boot_ms = {time_boot_ms!r} is not a uint32"
+        if reason is None and self._vehicle is None:
+            reason = "no vehicle connected"
+        target = None
+        if reason is None:
+            try:
+                target = frames.attitude_target_from_flu(thrust_ms2, roll_rad, pitch_rad,
+                                                         yaw_rad, self.vehicle_thrust_max)
+            except frames.FrameError as exc:
+                reason = str(exc)
+        if target is None:
+            with self._state_lock:
+                self._setpoints_refused += 1
+                self._last_refusal = reason
+            return False
+        system, component = self._vehicle
+        msg = self._encoder.set_attitude_target_encode(
+            time_boot_ms, system, component, IGNORE_BODY_RATES,
+            [float(c) for c in target.q_ned_frd], 0.0, 0.0, 0.0, target.thrust_norm)
+        sent = self._send(msg)
+        with self._state_lock:
+            if sent:
+                self._setpoints_sent += 1
+            else:
+                self._setpoints_refused += 1
+                self._last_refusal = "the transport could not send"
+        return sent
+
+    def send_mocap(self, pose: Pose) -> bool:
+        """Forward a valid pose as ATT_POS_MOCAP (NED, FRD in NED); False when not sent."""
+        if not pose.valid:
+            return False
+        try:
+            position = frames.world_flu_to_ned(pose.position_m)
+            q = frames.quaternion_ned_frd_from_flu(
+                frames.euler_from_quaternion(pose.q_wxyz))
+        except frames.FrameError:
+            return False
+        msg = self._encoder.att_pos_mocap_encode(
+            max(0, round(pose.t_s * 1e6)), [float(c) for c in q], float(position[0]),
+            float(position[1]), float(position[2]))
+        return self._send(msg)
+
+    # -- internals --------------------------------------------------------------------
+
+    def _send(self, msg: mavlink.MAVLink_message) -> bool:
+        with self._send_lock:
+            if self._transport is None:
+                return False
+            buf = msg.pack(self._encoder)
+            self._encoder.seq = (self._encoder.seq + 1) % 256
+            ok = self._transport.write(buf)
+            if ok and self._tlog is not None:
+                self._tlog.write(buf)
+            return ok
+
+    def _send_heartbeat(self) -> None:
+        self._send(self._encoder.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  mavlink.MAV_STATE_ACTIVE))
+
+    def _receive_loop(self) -> None:
+        transport = self._transport
+        if transport is None:
+            return
+        selector = selectors.DefaultSelector()
+        selector.register(transport.fileno(), selectors.EVENT_READ)
+        beat_wall, beat_clock = time.monotonic(), self.clock.now()
+        try:
+            while not self._stop.is_set():
+                if selector.select(POLL_S):
+                    for chunk in transport.read():
+                        self._on_bytes(chunk, transport.datagrams)
+                now_wall, now_clock = time.monotonic(), self.clock.now()
+                if now_wall - beat_wall >= 1.0 or now_clock - beat_clock >= 1.0:
+                    beat_wall, beat_clock = now_wall, now_clock
+                    self._send_heartbeat()
+        except (OSError, ValueError) as exc:  # the transport failed under us
+            if not self._stop.is_set():
+                self.receive_error = f"{self.address}: {exc}"
+        finally:
+            selector.close()
+
+    def _on_bytes(self, data: bytes, datagram: bool) -> None:
+        p = self._parser
+        if datagram:  # a datagram is whole frames: never carry a partial one over
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+            p.have_prefix_error = False
+        try:
+            msgs = p.parse_buffer(data) or []
+        except mavlink.MAVError:
+            msgs = []
+            self._tracker.count_bad()
+        bad = sum(1 for m in msgs if m.get_type() == "BAD_DATA")
+        if datagram and p.buf_len() > 0:  # a frame cut short by the datagram's end
+            bad += 1
+        if bad:
+            self._tracker.count_bad(bad)
+        for msg in msgs:
+            if msg.get_type() != "BAD_DATA":
+                self._on_message(msg)
+
+    def _on_message(self, msg: mavlink.MAVLink_message) -> None:
+        if self._tlog is not None:
+            self._tlog.write(msg.get_msgbuf())
+        if self._vehicle is None:
+            if not is_vehicle_heartbeat(msg) or (
+                    self.target_system is not None and msg.get_srcSystem() != self.target_system):
+                return
+            self._vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.get_srcSystem() != self._vehicle[0]:
+            return
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                return
+            self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self._tracker.on_message(msg)
+        if kind == "HEARTBEAT":
+            self._vehicle_seen.set()
+        elif kind == "COMMAND_ACK":
+            with self._ack:
+                pending = self._pending
+                ours = getattr(msg, "target_system", 0) in (0, self._encoder.srcSystem)
+                if pending is not None and msg.command == pending.command and ours:
+                    pending.result = msg.result
+                    self._ack.notify_all()

@@ -1,0 +1,82 @@
+"""The newest pose and its counters, shared between a source's receiver and its readers.
+
+Every adapter's receive thread calls :meth:`PoseBuffer.publish`; the control loop
+calls :meth:`PoseBuffer.latest` or blocks in :meth:`PoseBuffer.wait_next` (lockstep).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from links.clock import Clock
+from links.mocap.pose import Pose, PoseSourceStats
+
+
+class PoseBuffer:
+    """The newest :class:`Pose` behind a condition variable, with counters.
+
+    Parameters
+    ----------
+    clock
+        Where ``last_receive_s`` is read.
+    """
+
+    def __init__(self, clock: Clock) -> None:
+        self._clock = clock
+        self._cond = threading.Condition()
+        self._latest: Pose | None = None
+        self._frames = 0
+        self._invalid = 0
+        self._dropped = 0
+        self._last_receive_s: float | None = None
+        self._closed = False
+
+    def publish(self, pose: Pose) -> None:
+        """Make ``pose`` the newest and count it; wakes every :meth:`wait_next`."""
+        with self._cond:
+            previous = self._latest
+            if previous is not None and pose.frame > previous.frame + 1:
+                self._dropped += pose.frame - previous.frame - 1
+            self._latest = pose
+            self._frames += 1
+            if not pose.valid:
+                self._invalid += 1
+            self._last_receive_s = self._clock.now()
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        """Wake every waiter; later waits return at once with what there is."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def reopen(self) -> None:
+        """Forget everything (a new connection starts from scratch)."""
+        with self._cond:
+            self._latest, self._closed = None, False
+            self._frames = self._invalid = self._dropped = 0
+            self._last_receive_s = None
+
+    def latest(self) -> Pose | None:
+        """The newest pose, or None."""
+        return self._latest
+
+    def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The newest pose once its frame exceeds ``after_frame``; None on timeout or close."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while True:
+                pose = self._latest
+                if pose is not None and pose.frame > after_frame:
+                    return pose
+                remaining = deadline - time.monotonic()
+                if self._closed or remaining <= 0.0:
+                    return None
+                self._cond.wait(remaining)
+
+    def stats(self) -> PoseSourceStats:
+        """The counters, as a snapshot."""
+        with self._cond:
+            return PoseSourceStats(self._frames, self._invalid, self._dropped,
+                                   self._last_receive_s)

@@ -1,0 +1,188 @@
+"""Qualisys QTM through the official ``qtm-rt`` SDK (asyncio, run on its own loop thread).
+
+The body is chosen by name from ``get_parameters(["6d"])``; each 6D frame gives its
+position in mm (converted to m here) and its rotation as a column-major 3x3 matrix
+``R_world_body`` (converted to a quaternion). QTM's world is z-up and is ours by
+definition (DESIGN.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
+QTM does not track comes as NaN: the pose is published with ``valid=False``.
+
+Thread model: :meth:`QualisysSource.connect` starts a thread running an asyncio loop;
+the SDK's packet callback runs there and publishes into a :class:`PoseBuffer`, which
+the control loop reads from its own thread (``latest`` / ``wait_next``).
+
+Lockstep: the SITL publishes frame ``i`` and waits for its setpoint; stream
+``"allframes"`` (the default) and answer each frame ``wait_next`` returns.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import threading
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from links import frames
+from links.clock import Clock, MonotonicClock
+from links.mocap.buffer import PoseBuffer
+from links.mocap.pose import MocapError, Pose, PoseSourceStats
+from links.mocap.rotation import quaternion_from_matrix
+
+try:
+    import qtm_rt
+except ImportError:  # pragma: no cover -- qtm-rt is a core dependency
+    qtm_rt = None
+
+_NAN3 = np.full(3, np.nan)
+_NAN4 = np.full(4, np.nan)
+
+
+def body_names(parameters_xml: str | bytes) -> list[str]:
+    """The 6DOF body names, in QTM's order, from ``get_parameters(["6d"])``'s XML."""
+    root = ET.fromstring(parameters_xml)
+    return [(body.findtext("Name") or "").strip() for body in root.iter("Body")]
+
+
+def pose_from_qtm(t_s: float, frame: int, position_mm, matrix_col_major) -> Pose:
+    """A :class:`Pose` from QTM's 6D body: mm and a column-major matrix; NaN is invalid."""
+    try:
+        R = np.asarray(matrix_col_major, dtype=float).reshape(3, 3).T
+        position, q = frames.mocap_pose_to_world(np.asarray(position_mm, dtype=float) * 1e-3,
+                                                 quaternion_from_matrix(R))
+    except (ValueError, frames.FrameError):
+        return Pose(t_s, frame, _NAN3, _NAN4, False)
+    return Pose(t_s, frame, position, q, True)
+
+
+class QualisysSource:
+    """A :class:`links.mocap.pose.PoseSource` reading one body from QTM (or the SITL).
+
+    Parameters
+    ----------
+    host, port
+        QTM's address (the SITL prints its port in its READY line).
+    body
+        The 6DOF body's name in QTM.
+    clock
+        Where ``PoseSourceStats.last_receive_s`` is read (the station's clock).
+    frames_spec
+        ``"allframes"`` (lockstep and full rate) or ``"frequency:N"``.
+    version
+        The QTM RT protocol version to ask for.
+    """
+
+    def __init__(self, host: str, port: int = 22223, body: str = "cf1", *,
+                 clock: Clock | None = None, frames_spec: str = "allframes",
+                 version: str = "1.25") -> None:
+        if qtm_rt is None:
+            raise MocapError("the Qualisys adapter needs qtm-rt (pip install qtm-rt)")
+        self.host, self.port, self.body = host, int(port), body
+        self.frames_spec, self.version = frames_spec, version
+        self._buffer = PoseBuffer(clock or MonotonicClock())
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._connection = None
+        self._index: int | None = None
+        self.last_error: str | None = None
+
+    # -- PoseSource --------------------------------------------------------------------
+
+    def connect(self, timeout_s: float) -> bool:
+        """Connect, find the body, start streaming; False (``last_error`` says why) on
+        failure or after ``timeout_s``. Raises :class:`MocapError` when QTM has no
+        body of that name (it lists the names it has)."""
+        self.close()
+        self._buffer.reopen()
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        self._thread = threading.Thread(target=loop.run_forever, name="qtm-rt", daemon=True)
+        self._thread.start()
+        future = asyncio.run_coroutine_threadsafe(self._start(timeout_s), loop)
+        try:
+            future.result(timeout=timeout_s + 1.0)
+        except (TimeoutError, concurrent.futures.TimeoutError):
+            future.cancel()
+            self.last_error = f"QTM at {self.host}:{self.port}: no stream within {timeout_s} s"
+            self.close()
+            return False
+        except MocapError:
+            self.close()
+            raise
+        except (OSError, ConnectionError, RuntimeError) as exc:
+            self.last_error = f"QTM at {self.host}:{self.port}: {exc}"
+            self.close()
+            return False
+        return True
+
+    def close(self) -> None:
+        """Stop the stream, disconnect and stop the loop thread (idempotent)."""
+        loop, thread = self._loop, self._thread
+        self._loop = self._thread = None
+        if loop is not None:
+            if self._connection is not None:
+                stop = asyncio.run_coroutine_threadsafe(self._stop(), loop)
+                try:
+                    stop.result(timeout=2.0)
+                except (concurrent.futures.TimeoutError, OSError, RuntimeError):
+                    pass
+            loop.call_soon_threadsafe(loop.stop)
+        if thread is not None:
+            thread.join(timeout=2.0)
+        if loop is not None and not loop.is_running():
+            loop.close()
+        self._connection = None
+        self._buffer.close()
+
+    def latest(self) -> Pose | None:
+        """The newest pose, or None."""
+        return self._buffer.latest()
+
+    def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
+        return self._buffer.wait_next(after_frame, timeout_s)
+
+    def stats(self) -> PoseSourceStats:
+        """Frames, invalid and dropped counts, last receive time."""
+        return self._buffer.stats()
+
+    # -- on the loop thread ------------------------------------------------------------
+
+    async def _start(self, timeout_s: float) -> None:
+        async with asyncio.timeout(timeout_s):
+            connection = await qtm_rt.connect(self.host, self.port, version=self.version,
+                                              on_disconnect=self._on_disconnect,
+                                              timeout=max(0.1, timeout_s))
+            if connection is None:
+                raise ConnectionError("connection or version exchange failed")
+            self._connection = connection
+            names = body_names(await connection.get_parameters(parameters=["6d"]))
+            if self.body not in names:
+                raise MocapError(f"QTM has no 6DOF body {self.body!r}; it has {names!r}")
+            self._index = names.index(self.body)
+            await connection.stream_frames(frames=self.frames_spec, components=["6d"],
+                                           on_packet=self._on_packet)
+
+    async def _stop(self) -> None:
+        connection, self._connection = self._connection, None
+        if connection is not None and connection.has_transport():
+            try:
+                await asyncio.wait_for(connection.stream_frames_stop(), 1.0)
+            except (TimeoutError, OSError, qtm_rt.QRTCommandException):
+                pass
+            connection.disconnect()
+
+    def _on_packet(self, packet) -> None:
+        t_s, frame = packet.timestamp * 1e-6, int(packet.framenumber)
+        _, bodies = packet.get_6d()
+        if self._index is None or self._index >= len(bodies):
+            pose = Pose(t_s, frame, _NAN3, _NAN4, False)
+        else:
+            position, rotation = bodies[self._index]
+            pose = pose_from_qtm(t_s, frame, tuple(position), tuple(rotation.matrix))
+        self._buffer.publish(pose)
+
+    def _on_disconnect(self, reason) -> None:
+        if self._connection is not None:
+            self.last_error = f"QTM disconnected: {reason}"
+        self._buffer.close()

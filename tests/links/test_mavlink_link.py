@@ -1,0 +1,222 @@
+"""The pymavlink backend against the SITL process (lockstep, frozen at t = 0 before any
+mocap client streams, so every command is answered at once) and against raw sockets."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from links import frames
+from links.mavlink_link import MavlinkLink
+from links.px4_mode import Px4Mode, decode_mode, mode_named
+from links.transport import LinkAddress, parse_address
+from links.vehicle import LinkError, VehicleLink
+from tests.links.sitl_process import LIMITS, WAIT_S
+
+SITL_ARGS = ("--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
+             "--mocap-port", "0")
+G = 9.81
+
+
+def _until(predicate, timeout_s: float = WAIT_S):
+    """A bounded wait on a condition the link's thread makes true."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.002)
+    raise AssertionError(f"condition not met within {timeout_s} s")
+
+
+class FakeVehicle:
+    """A raw UDP peer that looks like PX4 (HEARTBEAT) and never acknowledges anything."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.peer: tuple[str, int] | None = None
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def heartbeat_bytes(self) -> bytes:
+        msg = self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                        1, Px4Mode(4, 3).custom_mode, mavlink.MAV_STATE_STANDBY)
+        return msg.pack(self.mav)
+
+    def receive(self, timeout_s: float = WAIT_S) -> list[mavlink.MAVLink_message]:
+        """Every message waiting, after the first datagram (bounded wait)."""
+        out = []
+        self.sock.settimeout(timeout_s)
+        try:
+            while True:
+                data, self.peer = self.sock.recvfrom(65535)
+                self.parser.buf, self.parser.buf_index = bytearray(), 0
+                out.extend(self.parser.parse_buffer(data) or [])
+                self.sock.settimeout(0.0)
+        except (TimeoutError, BlockingIOError):
+            return out
+
+    def answer_heartbeat(self, link: MavlinkLink) -> None:
+        assert not link.connect(0.0)  # opens, sends its heartbeat, returns at once
+        assert self.receive(), "the link sent nothing"
+        self.sock.sendto(self.heartbeat_bytes(), self.peer)
+        assert link.connect(WAIT_S)
+
+
+@pytest.fixture
+def fake(closing) -> FakeVehicle:
+    return closing(FakeVehicle())
+
+
+def test_link_honours_the_interface():
+    link = MavlinkLink("udpout:127.0.0.1:9", limits=LIMITS)
+    assert isinstance(link, VehicleLink)
+
+
+def test_connect_and_telemetry(sitl, closing):
+    s = sitl(*SITL_ARGS)
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS))
+    assert link.connect(WAIT_S)
+    tel = link.telemetry()
+    assert tel.connected and tel.system_id == 1 and tel.mode == "HOLD" and not tel.armed
+    assert 0.0 <= tel.heartbeat_age_s < 1.5
+    assert tel.counters.messages_received >= 1 and tel.counters.bad_frames == 0
+
+
+def test_connect_times_out_when_nothing_answers(fake, closing):
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS))
+    t0 = time.monotonic()
+    assert not link.connect(0.3)
+    assert time.monotonic() - t0 < 2.0
+    assert not link.telemetry().connected
+    assert link.arm().result == "NOT_CONNECTED"  # no vehicle known: nothing is sent
+
+
+def test_every_command_acknowledged_including_denied(sitl, closing):
+    s = sitl(*SITL_ARGS)
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS))
+    assert link.connect(WAIT_S)
+    denied = link.start_offboard()  # no setpoint stream yet: PX4 denies the switch
+    assert (denied.accepted, denied.result, denied.attempts) == (False, "DENIED", 1)
+    assert link.arm().accepted
+    assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+    for command in (link.start_offboard, link.hold, link.disarm, link.arm, link.land,
+                    link.kill):
+        result = command()
+        assert (result.accepted, result.result, result.attempts) == (True, "ACCEPTED", 1), result
+    assert link.command_long("bogus", 31999).result == "UNSUPPORTED"
+    tel = _until(lambda: (t := link.telemetry()).status_text_count >= 6 and t)
+    assert any("Offboard denied" in text for _, text in tel.status_texts)
+    assert tel.counters.commands_sent >= 9
+
+
+def test_command_timeout_retries_idempotently(fake, closing):
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS,
+                               command_timeout_s=0.05, command_attempts=3))
+    fake.answer_heartbeat(link)
+    result = link.arm()
+    assert (result.accepted, result.result, result.attempts) == (False, "TIMEOUT", 3)
+    sent = [m for m in fake.receive() if m.get_type() == "COMMAND_LONG"
+            and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert [m.confirmation for m in sent] == [0, 1, 2]
+    assert all(m.param1 == 1.0 and m.target_system == 1 for m in sent)
+
+
+@pytest.mark.parametrize("setpoint,reason", [
+    ((math.nan, 0.0, 0.0, 0.0), "thrust"),
+    ((G, math.inf, 0.0, 0.0), "roll"),
+    ((G, 0.0, -math.inf, 0.0), "pitch"),
+    ((G, 0.0, 0.0, math.nan), "yaw"),
+    ((2.5 * G, 0.0, 0.0, 0.0), "thrust"),
+    ((-0.1, 0.0, 0.0, 0.0), "thrust"),
+    ((G, math.radians(10.5), 0.0, 0.0), "roll"),
+    ((G, 0.0, -math.radians(11), 0.0), "pitch"),
+])
+def test_setpoints_outside_u_are_refused_and_counted(fake, closing, setpoint, reason):
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS))
+    fake.answer_heartbeat(link)
+    fake.receive(0.05)
+    assert not link.send_setpoint(*setpoint, 1234)
+    assert link.send_setpoint(G, math.radians(5), math.radians(-3), 0.5, 1234)
+    tel = link.telemetry()
+    assert (tel.counters.setpoints_refused, tel.counters.setpoints_sent) == (1, 1)
+    assert tel.last_refusal.startswith(reason)
+    targets = [m for m in fake.receive() if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(targets) == 1  # only the good one left the process
+    m = targets[0]
+    assert (m.time_boot_ms, m.type_mask, m.target_system) == (1234, 7, 1)
+    assert m.thrust == pytest.approx(0.5)
+    T, roll, pitch, yaw = frames.attitude_target_to_flu(
+        frames.MavlinkAttitudeTarget(np.array(m.q), m.thrust))
+    assert (roll, pitch, yaw) == pytest.approx((math.radians(5), math.radians(-3), 0.5), abs=1e-6)
+
+
+def test_junk_datagram_starting_with_the_v2_magic_does_not_swallow_good_ones(fake, closing):
+    link = closing(MavlinkLink("udpin:127.0.0.1:0", limits=LIMITS))
+    assert not link.connect(0.0)
+    address = ("127.0.0.1", int(link.local_address.rsplit(":", 1)[1]))
+    junk = bytes([0xFD, 0x30, 0, 0, 0, 1, 1]) + b"\x00" * 5  # claims 48 payload bytes
+    for _ in range(100):
+        fake.sock.sendto(junk, address)
+        fake.sock.sendto(fake.heartbeat_bytes(), address)
+    tel = _until(lambda: (t := link.telemetry()).counters.messages_received >= 100 and t)
+    assert tel.counters.messages_received == 100
+    assert tel.counters.bad_frames >= 100
+    assert tel.connected and tel.system_id == 1
+
+
+def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
+    s = sitl(*SITL_ARGS)
+    path = tmp_path / "flight.tlog"
+    link = MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS, tlog_path=path)
+    try:
+        assert link.connect(WAIT_S)
+        assert link.arm().accepted
+        assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+    finally:
+        link.close()
+    log = mavutil.mavlink_connection(str(path))
+    seen = []
+    while (msg := log.recv_match()) is not None:
+        seen.append((msg.get_srcSystem(), msg.get_type()))
+    assert (1, "HEARTBEAT") in seen and (1, "COMMAND_ACK") in seen  # vehicle -> us
+    assert (255, "HEARTBEAT") in seen and (255, "COMMAND_LONG") in seen  # us -> vehicle
+    assert (255, "SET_ATTITUDE_TARGET") in seen
+    assert not any(kind == "BAD_DATA" for _, kind in seen)
+
+
+def test_connection_strings():
+    assert parse_address("udp:0.0.0.0:14550") == LinkAddress("udpin", "0.0.0.0", 14550)
+    assert parse_address("udpout:10.0.0.2:14555") == LinkAddress("udpout", "10.0.0.2", 14555)
+    assert parse_address("tcp:127.0.0.1:5760") == LinkAddress("tcp", "127.0.0.1", 5760)
+    assert parse_address("/dev/ttyACM0:57600") == LinkAddress("serial", device="/dev/ttyACM0",
+                                                              baud=57600)
+    for bad in ("udp:host", "ftp:a:1", "udpout:h:0", "tcp:h:x", "/dev/ttyUSB0", "udp:h:70000"):
+        with pytest.raises(LinkError, match=bad.split(":")[0]):
+            parse_address(bad)
+
+
+def test_px4_modes_decode_and_encode():
+    assert decode_mode(1, 393216) == "OFFBOARD"
+    assert decode_mode(129, Px4Mode(4, 3).custom_mode) == "HOLD"
+    assert decode_mode(1, Px4Mode(4, 6).custom_mode) == "LAND"
+    assert decode_mode(1, Px4Mode(4, 2).custom_mode) == "TAKEOFF"
+    assert decode_mode(1, Px4Mode(3).custom_mode) == "POSCTL"
+    assert decode_mode(1, Px4Mode(7).custom_mode) == "STABILIZED"
+    assert decode_mode(0, 393216) == "UNKNOWN"
+    assert decode_mode(1, Px4Mode(42).custom_mode) == "UNKNOWN(42.0)"
+    assert mode_named("OFFBOARD").custom_mode == 393216
+    with pytest.raises(ValueError, match="WARP"):
+        mode_named("WARP")

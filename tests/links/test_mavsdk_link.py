@@ -1,0 +1,78 @@
+"""The MAVSDK backend flies a short offboard hover against the SITL, in real time.
+
+MAVSDK cannot echo ``time_boot_ms`` (it stamps and re-sends setpoints itself), so this
+is the one links test that does not run in lockstep; ``--speed 2`` halves its wall time.
+The SITL sends to MAVSDK's ``udpin`` listener (``--mavlink udpout:...``).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import pytest
+
+pytest.importorskip("mavsdk.asyncio", reason="the MAVSDK backend needs mavsdk>=4")
+
+from links.mavsdk_link import MavsdkLink, mavsdk_url  # noqa: E402
+from links.vehicle import VehicleLink  # noqa: E402
+from tests.links.sitl_process import LIMITS, WAIT_S  # noqa: E402
+
+G = 9.81
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _until(predicate, timeout_s: float = WAIT_S):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError(f"condition not met within {timeout_s} s")
+
+
+def test_urls():
+    assert mavsdk_url("udpin:0.0.0.0:14540") == "udpin://0.0.0.0:14540"
+    assert mavsdk_url("udpout:10.0.0.1:14540") == "udpout://10.0.0.1:14540"
+    assert mavsdk_url("tcp:127.0.0.1:5760") == "tcpout://127.0.0.1:5760"
+    assert mavsdk_url("/dev/ttyACM0:57600") == "serial:///dev/ttyACM0:57600"
+
+
+def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
+    port = _free_udp_port()
+    sitl("--profile", "ideal", "--speed", "2", "--mavlink", f"udpout:127.0.0.1:{port}",
+         "--mocap-port", "0")
+    link = closing(MavsdkLink(f"udpin:127.0.0.1:{port}", limits=LIMITS))
+    assert isinstance(link, VehicleLink)
+    assert link.connect(WAIT_S)
+    tel = _until(lambda: (t := link.telemetry()).connected and t.mode == "HOLD" and t)
+    assert tel.system_id == 1 and tel.counters.bad_frames is None
+    # MAVSDK refuses offboard before any setpoint, without asking the vehicle
+    assert link.start_offboard().result == "NO_SETPOINT_SET"
+    assert not link.send_setpoint(math.nan, 0.0, 0.0, 0.0, 0)
+    assert link.send_setpoint(1.2 * G, 0.0, 0.0, 0.0, 0)
+    assert link.arm().accepted
+    assert link.start_offboard().accepted
+    _until(lambda: link.telemetry().mode == "OFFBOARD")
+    _until(lambda: (p := link.telemetry().position_m) is not None and p[2] > 0.3)
+    assert link.send_setpoint(0.8 * G, 0.0, 0.0, 0.0, 0)  # brake the climb
+    _until(lambda: link.telemetry().velocity_m_s[2] < 0.05)
+    assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)  # hover: ideal profile, exact
+    hover = link.telemetry()
+    assert hover.armed and hover.mode == "OFFBOARD" and hover.position_m[2] > 0.3
+    assert hover.heartbeat_age_s < 1.5 and hover.counters.messages_received > 10
+    assert hover.vehicle_time_boot_ms is not None and hover.attitude_rad is not None
+    assert link.land().accepted
+    _until(lambda: link.telemetry().mode == "LAND")
+    _until(lambda: not link.telemetry().armed, timeout_s=20.0)
+    final = link.telemetry()
+    assert final.landed_state == "ON_GROUND"
+    assert final.counters.setpoints_refused == 1 and final.counters.setpoints_sent == 3
+    assert any("Land" in text for _, text in final.status_texts)

@@ -1,0 +1,167 @@
+"""Mocap adapters: Qualisys against the SITL's QTM stream, replay, libmotioncapture."""
+
+from __future__ import annotations
+
+import math
+import socket
+
+import numpy as np
+import pytest
+
+from links import frames
+from links.clock import SettableClock
+from links.mocap.buffer import PoseBuffer
+from links.mocap.pose import MocapError, Pose, PoseSource
+from links.mocap.qualisys import QualisysSource, body_names, pose_from_qtm
+from links.mocap.replay import COLUMNS, ReplaySource
+from links.mocap.rotation import quaternion_from_matrix
+from tests.links.sitl_process import WAIT_S
+
+SITL_ARGS = ("--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
+             "--mocap-port", "0", "--mocap-body", "drone7")
+
+
+def test_adapters_honour_the_interface(tmp_path):
+    assert isinstance(QualisysSource("127.0.0.1"), PoseSource)
+    assert isinstance(ReplaySource(tmp_path / "x.csv"), PoseSource)
+
+
+def test_qualisys_streams_the_sitl_body_by_name(sitl, closing):
+    s = sitl(*SITL_ARGS, "--lockstep-timeout", "0.01")
+    source = closing(QualisysSource("127.0.0.1", s.mocap_port, "drone7"))
+    assert source.connect(WAIT_S), source.last_error
+    first = source.wait_next(-1, WAIT_S)
+    later = source.wait_next(first.frame + 5, WAIT_S)  # nobody answers: 10 ms timeouts
+    assert first.valid and later.frame > first.frame + 5
+    assert later.t_s == pytest.approx(later.frame * 0.01)
+    np.testing.assert_allclose(later.position_m, [0, 0, 0], atol=1e-6)  # on the ground
+    np.testing.assert_allclose(later.q_wxyz, [1, 0, 0, 0], atol=1e-6)
+    assert source.stats().frames >= 2 and source.stats().last_receive_s is not None
+
+
+def test_qualisys_unknown_body_is_named(sitl, closing):
+    s = sitl(*SITL_ARGS)
+    source = closing(QualisysSource("127.0.0.1", s.mocap_port, "cf1"))
+    with pytest.raises(MocapError, match=r"'cf1'.*'drone7'"):
+        source.connect(WAIT_S)
+
+
+def test_qualisys_connect_fails_without_blocking():
+    with socket.socket() as s:  # a port with nobody listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    source = QualisysSource("127.0.0.1", port, "cf1")
+    try:
+        assert not source.connect(1.0)
+        assert "127.0.0.1" in source.last_error
+    finally:
+        source.close()
+
+
+def test_qtm_body_conversion_and_untracked_bodies():
+    euler = np.array([0.3, -0.2, 1.1])
+    q = frames.quaternion_from_euler(euler)
+    R = frames.rotation_matrix(q)
+    column_major = R.T.reshape(-1)  # QTM sends the matrix column by column
+    pose = pose_from_qtm(1.5, 150, (1000.0, -2000.0, 500.0), column_major)
+    assert pose.valid and pose.frame == 150 and pose.t_s == 1.5
+    np.testing.assert_allclose(pose.position_m, [1.0, -2.0, 0.5])
+    np.testing.assert_allclose(frames.euler_from_quaternion(pose.q_wxyz), euler, atol=1e-12)
+    lost = pose_from_qtm(1.6, 151, (math.nan,) * 3, (math.nan,) * 9)
+    assert not lost.valid
+    xml = "<QTM_Parameters_Ver_1.25><The_6D><Body><Name>a</Name></Body><Body><Name>b</Name>" \
+          "</Body></The_6D></QTM_Parameters_Ver_1.25>"
+    assert body_names(xml) == ["a", "b"]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_matrix_to_quaternion_inverts_rotation_matrix(seed):
+    q = np.random.default_rng(seed).normal(size=4)
+    q = q / np.linalg.norm(q)
+    q = -q if q[0] < 0 else q
+    np.testing.assert_allclose(quaternion_from_matrix(frames.rotation_matrix(q)), q, atol=1e-12)
+    with pytest.raises(ValueError, match="nan"):
+        quaternion_from_matrix(np.full((3, 3), np.nan))
+
+
+def test_buffer_counts_gaps_and_wakes_waiters():
+    buffer = PoseBuffer(SettableClock())
+    p = np.zeros(3)
+    q = np.array([1.0, 0, 0, 0])
+    buffer.publish(Pose(0.0, 1, p, q, True))
+    buffer.publish(Pose(0.03, 4, p, q, False))
+    assert buffer.wait_next(1, 0.0).frame == 4
+    assert buffer.wait_next(4, 0.01) is None
+    stats = buffer.stats()
+    assert (stats.frames, stats.invalid, stats.dropped) == (2, 1, 2)
+
+
+def _write_log(path, rows):
+    with open(path, "w") as f:
+        f.write("t,state_x," + ",".join(COLUMNS) + "\n")
+        for row in rows:
+            f.write(",".join(str(v) for v in row) + "\n")
+
+
+def test_replay_consumer_paced(tmp_path):
+    path = tmp_path / "flight.csv"
+    _write_log(path, [
+        (0.000, 9, "", "", "", "", "", "", "", ""),  # a tick before the first pose
+        (0.005, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),
+        (0.010, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),  # that pose again (no new frame)
+        (0.015, 9, 0.015, 0.01, 0.0, 1.0, 2, 0, 0, 0),  # not normalised in the file
+        (0.020, 9, 0.020, "nan", 0.0, 1.0, 1, 0, 0, 0),
+    ])
+    source = ReplaySource(path)
+    assert source.connect(1.0) and source.latest() is None
+    poses = []
+    frame = -1
+    while (pose := source.wait_next(frame, 0.0)) is not None:
+        poses.append(pose)
+        frame = pose.frame
+    assert [p.frame for p in poses] == [0, 1, 2]
+    assert [p.t_s for p in poses] == [0.005, 0.015, 0.020]
+    assert [p.valid for p in poses] == [True, True, False]
+    np.testing.assert_allclose(poses[1].q_wxyz, [1, 0, 0, 0])
+    assert source.latest() is poses[-1] and source.exhausted
+    assert (source.stats().frames, source.stats().invalid) == (3, 1)
+
+
+def test_replay_clock_paced_and_bad_logs(tmp_path):
+    path = tmp_path / "flight.csv"
+    _write_log(path, [(i, 0, 10.0 + 0.01 * i, i, 0, 1, 1, 0, 0, 0) for i in range(5)])
+    clock = SettableClock(100.0)
+    source = ReplaySource(path, clock=clock)
+    assert source.connect(1.0)
+    assert source.latest().frame == 0
+    clock.set(100.025)
+    assert source.latest().frame == 2
+    assert source.wait_next(2, 0.0) is None  # frame 3 is not due yet
+    clock.set(100.03)
+    assert source.wait_next(2, 0.0).frame == 3
+    bad = tmp_path / "bad.csv"
+    bad.write_text("pose_t,pose_x\n0,0\n")
+    with pytest.raises(MocapError, match="pose_y"):
+        ReplaySource(bad).connect(1.0)
+
+
+def test_libmotioncapture_mock_backend():
+    pytest.importorskip("motioncapture", reason="the optional 'motioncapture' extra is not "
+                        "installed (pip install motioncapture)")
+    from links.mocap.libmotioncapture import MotionCaptureSource
+
+    source = MotionCaptureSource("mock", "cf1", {"rate": "100",
+                                                 "rigid_bodies": "cf1(1,2,3,1,0,0,0)"})
+    other = MotionCaptureSource("mock", "cf9", {"rigid_bodies": "cf1(1,2,3,1,0,0,0)"})
+    try:
+        assert isinstance(source, PoseSource)
+        assert source.connect(WAIT_S), source.last_error
+        pose = source.wait_next(0, WAIT_S)
+        assert pose.valid and pose.frame >= 1
+        np.testing.assert_allclose(pose.position_m, [1, 2, 3])
+        np.testing.assert_allclose(pose.q_wxyz, [1, 0, 0, 0])
+        assert other.connect(WAIT_S)
+        assert not other.wait_next(0, WAIT_S).valid  # no body of that name
+    finally:
+        source.close()
+        other.close()
