@@ -10,12 +10,15 @@ r"""The paper's figures of §IV-C for evaluated runs, drawn with matplotlib (Agg
   ``fig:Comptime_4ref``).
 
 :func:`write_figures` writes all three as PNG files into a directory and returns their
-paths.
+paths. The first two are drawn from plain arrays (:class:`Curve`, by
+:func:`tracking_error_figure` and :func:`inputs_figure`), so a flight log's report
+(:mod:`groundstation.report`) draws the same figures as ``gs eval``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -25,10 +28,34 @@ matplotlib.use("Agg")  # files only; never a window, whatever the environment sa
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
 
+from controllers.limits import InputLimits  # noqa: E402
 from groundstation.evaluation import RunResult  # noqa: E402
 
 AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True, eq=False)
+class Curve:
+    """One line in :func:`tracking_error_figure` and :func:`inputs_figure`: plain arrays.
+
+    Attributes
+    ----------
+    label
+        Legend entry (one colour per label across the figure).
+    t
+        ``(n,)`` time (s).
+    error
+        ``(n, 3)`` tracking error ``e_q = q_ref - q`` (m); NaN rows are gaps.
+    u
+        ``(n, 3)`` ``(T, roll, pitch)`` (m/s^2, rad); NaN rows are gaps.
+    """
+
+    label: str
+    t: NDArray[np.float64]
+    error: NDArray[np.float64]
+    u: NDArray[np.float64]
 
 
 def _by_reference(results: Sequence[RunResult]) -> dict[str, list[RunResult]]:
@@ -38,24 +65,47 @@ def _by_reference(results: Sequence[RunResult]) -> dict[str, list[RunResult]]:
     return groups
 
 
+def _curves(results: Sequence[RunResult]) -> dict[str, list[Curve]]:
+    return {
+        name: [Curve(r.spec.label, r.trace.t, r.trace.error, r.trace.u) for r in runs]
+        for name, runs in _by_reference(results).items()
+    }
+
+
 def _labels(results: Sequence[RunResult]) -> list[str]:
     """Run labels in a fixed order (FB-MPC with S_v first), one colour ``C{i}`` each."""
-    return sorted({r.spec.label for r in results}, key=lambda s: (s != "FB-MPC(S_v)", s))
+    return _ordered({r.spec.label for r in results})
+
+
+def _ordered(labels: Iterable[str]) -> list[str]:
+    return sorted(set(labels), key=lambda s: (s != "FB-MPC(S_v)", s))
+
+
+def _colours(panels: Mapping[str, Sequence[Curve]]) -> dict[str, str]:
+    labels = _ordered(c.label for curves in panels.values() for c in curves)
+    return {label: f"C{i}" for i, label in enumerate(labels)}
 
 
 def plot_tracking_error(results: Sequence[RunResult]) -> Figure:
     """``fig:trackerror_v2``: ``e_q`` (mm) per axis (rows) and reference (columns)."""
-    groups = _by_reference(results)
-    colour = {label: f"C{i}" for i, label in enumerate(_labels(results))}
+    return tracking_error_figure(_curves(results))
+
+
+def tracking_error_figure(
+    panels: Mapping[str, Sequence[Curve]],
+    title: str = r"Tracking error, $e_q = q^{\mathrm{ref}} - q$",
+) -> Figure:
+    """``e_q`` (mm) per axis (rows); one column per entry of ``panels`` (its title)."""
+    colour = _colours(panels)
     fig, axes = plt.subplots(
-        3, len(groups), figsize=(4.0 * len(groups), 6.5), squeeze=False, sharex="col"
+        3, len(panels), figsize=(max(4.0 * len(panels), 6.5), 6.5), squeeze=False, sharex="col"
     )
-    for col, (name, runs) in enumerate(groups.items()):
+    for col, (name, curves) in enumerate(panels.items()):
         for row, axis in enumerate(AXES):
             ax = axes[row, col]
-            for run in runs:
-                ax.plot(run.trace.t, 1e3 * run.trace.error[:, row], label=run.spec.label,
-                        color=colour[run.spec.label], lw=1.0)  # fmt: skip
+            for c in curves:
+                ax.plot(c.t, 1e3 * np.asarray(c.error)[:, row], label=c.label,
+                        color=colour[c.label], lw=1.0)  # fmt: skip
             ax.grid(True, alpha=0.3)
             if col == 0:
                 ax.set_ylabel(f"$e_{axis}$ (mm)")
@@ -64,32 +114,42 @@ def plot_tracking_error(results: Sequence[RunResult]) -> Figure:
             if row == 2:
                 ax.set_xlabel("t (s)")
     _legend(fig, axes)
-    fig.suptitle(r"Tracking error, $e_q = q^{\mathrm{ref}} - q$")
+    fig.suptitle(title)
     fig.tight_layout()
     return fig
 
 
 def plot_inputs(results: Sequence[RunResult]) -> Figure:
     """``fig:Imput_sig_v2``: ``T``, roll, pitch against their bounds (black dashed)."""
-    groups = _by_reference(results)
-    colour = {label: f"C{i}" for i, label in enumerate(_labels(results))}
+    limits = {name: runs[0].limits for name, runs in _by_reference(results).items()}
+    return inputs_figure(_curves(results), limits)
+
+
+def inputs_figure(
+    panels: Mapping[str, Sequence[Curve]],
+    limits: Mapping[str, InputLimits],
+    title: str = "Input signals with their constraints (black dashed line)",
+) -> Figure:
+    """``T``, roll, pitch (rows) per entry of ``panels`` (columns), with the bounds of
+    that entry's ``U`` (``limits[name]``) as black dashed lines."""
+    colour = _colours(panels)
     fig, axes = plt.subplots(
-        3, len(groups), figsize=(4.0 * len(groups), 6.5), squeeze=False, sharex="col"
+        3, len(panels), figsize=(max(4.0 * len(panels), 6.5), 6.5), squeeze=False, sharex="col"
     )
-    for col, (name, runs) in enumerate(groups.items()):
-        limits = runs[0].limits
+    for col, (name, curves) in enumerate(panels.items()):
+        lim = limits[name]
         bounds = (
-            (0.0, limits.thrust_max),
-            (-np.degrees(limits.roll_max_rad), np.degrees(limits.roll_max_rad)),
-            (-np.degrees(limits.pitch_max_rad), np.degrees(limits.pitch_max_rad)),
+            (0.0, lim.thrust_max),
+            (-np.degrees(lim.roll_max_rad), np.degrees(lim.roll_max_rad)),
+            (-np.degrees(lim.pitch_max_rad), np.degrees(lim.pitch_max_rad)),
         )
         labels = ("T (m/s$^2$)", r"$\phi$ (deg)", r"$\theta$ (deg)")
         for row in range(3):
             ax = axes[row, col]
-            for run in runs:
-                values = run.trace.u[:, row]
-                ax.plot(run.trace.t, values if row == 0 else np.degrees(values),
-                        label=run.spec.label, color=colour[run.spec.label], lw=1.0)  # fmt: skip
+            for c in curves:
+                values = np.asarray(c.u)[:, row]
+                ax.plot(c.t, values if row == 0 else np.degrees(values),
+                        label=c.label, color=colour[c.label], lw=1.0)  # fmt: skip
             for bound in bounds[row]:
                 ax.axhline(bound, color="black", ls="--", lw=1.0)
             ax.grid(True, alpha=0.3)
@@ -100,7 +160,7 @@ def plot_inputs(results: Sequence[RunResult]) -> Figure:
             if row == 2:
                 ax.set_xlabel("t (s)")
     _legend(fig, axes)
-    fig.suptitle("Input signals with their constraints (black dashed line)")
+    fig.suptitle(title)
     fig.tight_layout()
     return fig
 

@@ -1,0 +1,470 @@
+r"""The state estimator: position, velocity and a disturbance acceleration from mocap poses.
+
+Model, per world axis (z-up FLU, DESIGN.md Conventions), with the commanded flat input
+``a`` (the controller's ``v``, m/s^2) as a known input:
+
+.. math::
+    \dot p = v,\qquad \dot v = a + d + w_a,\qquad \dot d = w_d,
+
+with white noises of spectral densities :math:`q_a` (m^2/s^3) and :math:`q_d`
+(m^2/s^5). ``d`` is a random walk: it absorbs what the flat model leaves out (the thrust
+or mass mismatch, drag, wind, the ground's reaction), so a controller that adds ``-d``
+to its input tracks without offset. ``w_a`` covers the fast part of the mismatch, above
+all the vehicle's attitude and motor lag between the commanded and the actual
+acceleration. A pose measures ``p`` with noise of standard deviation
+``position_noise_m``.
+
+Discretisation is exact for every interval ``dt`` between two instants (irregular
+timestamps need no resampling): with :math:`F = e^{A\,dt}` of the triple integrator,
+
+.. math::
+    F = \begin{pmatrix}1 & dt & dt^2/2\\ 0 & 1 & dt\\ 0 & 0 & 1\end{pmatrix},\quad
+    Q = q_a \begin{pmatrix}dt^3/3 & dt^2/2 & 0\\ dt^2/2 & dt & 0\\ 0&0&0\end{pmatrix}
+      + q_d \begin{pmatrix}dt^5/20 & dt^4/8 & dt^3/6\\ dt^4/8 & dt^3/3 & dt^2/2\\
+                           dt^3/6 & dt^2/2 & dt\end{pmatrix},
+
+and the input held constant between the instants where it was noted (zero-order hold,
+as the vehicle holds a setpoint): the mean is propagated piecewise over those instants,
+the covariance in one step (the integrated process noise composes exactly). The three
+axes share the model and every pose measures all three, so they share one ``3 x 3``
+covariance. The update uses the Joseph form and is symmetrised, so the covariance stays
+symmetric positive definite whatever the timestamps.
+
+Latency: a pose is stamped with the time it was captured (the mocap's timestamp, e.g.
+QTM's), so it is fused at that time; :meth:`StateEstimator.estimate` then predicts from
+the last fused pose to the control instant with the inputs noted since. Poses at or
+before the last fused one (out of order, duplicates) are ignored and counted.
+
+Rejection:
+
+* a pose with a non-finite position or quaternion (or a zero quaternion) is rejected;
+* a jump: the innovation ``|z - p|`` (3-D) beyond the gate radius
+  ``min(max_jump_m, max(gate_sigma * sigma, min_gate_m))`` with ``sigma`` the
+  innovation's standard deviation per axis. The floor ``min_gate_m`` keeps a pose that
+  the model mispredicts by millimetres (take-off, touch-down, a bump) from being
+  rejected; ``max_jump_m`` rejects a marker swap or a reflection however long the
+  dropout before it;
+* after ``reinit_after`` consecutive jumps the poses agree with each other and not with
+  the filter: a genuine relocation (the body was re-identified, the filter diverged). The
+  filter re-initialises on the last of them exactly as on a first pose (velocity and
+  ``d`` zero, their initial uncertainty), the pose counts as accepted, its verdict says
+  ``"reinitialised"`` and ``counters.reinitialised`` is incremented (the runtime records
+  it as an event). Non-finite poses neither extend nor break that streak.
+
+Yaw is that of the last fused pose (``links.frames``), not predicted.
+
+Before the vehicle is airborne the runtime should note a zero input (or none): with the
+motors idle the commanded ``v`` is about ``-g`` and the floor's reaction would load
+``d`` with ``+g``, which take-off then has to unlearn.
+
+Pure: no threads, no I/O, no clock; every time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from links.frames import FrameError, euler_from_quaternion
+
+INPUT_HISTORY = 4096
+"""Inputs kept after the last fused pose (20 s at 200 Hz); beyond that the oldest are
+dropped, the last dropped one standing for the gap."""
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    r"""Noise and gating of :class:`StateEstimator`; SI units.
+
+    The defaults are tuned on the SITL's ``crazyflie`` profile (0.3 mm pose noise, 4 ms
+    latency, poses at 100 Hz, attitude lag 50 ms, motor lag 72 ms, thrust 3.3 % short)
+    flown by FB-MPC on Ref. 1-4: at the control instants the position error is about
+    0.25 mm RMS and the velocity error about 1 cm/s RMS per axis
+    (``tests/groundstation/test_estimator.py``). Smaller process noises are smoother
+    still on those references but slower to follow an input the model mispredicts.
+
+    Attributes
+    ----------
+    position_noise_m
+        Standard deviation of a pose's position, per axis (m). 0.5 mm: a little above
+        the 0.3 mm of a Qualisys-class system, for the marker model's errors.
+    accel_noise
+        :math:`\sqrt{q_a}`, density of the unmodelled acceleration ((m/s^2)/sqrt(Hz)).
+        The commanded ``v`` reaches the vehicle through its attitude and motor lags;
+        FB-MPC's inputs are smooth enough on Ref. 1-4 that 0.2 follows them (0.1 to 1.0
+        measured: the velocity error grows from 0.6 to 2.8 cm/s RMS).
+    disturbance_rate_noise
+        :math:`\sqrt{q_d}`, density of the random walk of ``d`` ((m/s^3)/sqrt(Hz)):
+        how fast the disturbance may drift; 0.5 learns a step of ``d`` in about 2 s.
+    initial_velocity_std_mps
+        Standard deviation of the zero velocity a (re-)initialisation assumes (m/s).
+    initial_disturbance_std_mps2
+        Standard deviation of the zero ``d`` a (re-)initialisation assumes (m/s^2).
+    gate_sigma
+        Jump gate in innovation standard deviations (3-D norm against the per-axis
+        sigma; ``chi^2_3 > 25`` has probability 1.5e-5).
+    min_gate_m
+        Floor of the gate radius (m): see the module docstring.
+    max_jump_m
+        Ceiling of the gate radius (m): no pose further than this from the prediction
+        is fused.
+    reinit_after
+        Consecutive jumps after which the filter re-initialises on the new pose (10 is
+        0.1 s at 100 Hz, well inside the supervisor's pose-invalid streak).
+    """
+
+    position_noise_m: float = 0.0005
+    accel_noise: float = 0.2
+    disturbance_rate_noise: float = 0.5
+    initial_velocity_std_mps: float = 0.5
+    initial_disturbance_std_mps2: float = 2.0
+    gate_sigma: float = 5.0
+    min_gate_m: float = 0.02
+    max_jump_m: float = 0.2
+    reinit_after: int = 10
+
+    def __post_init__(self) -> None:
+        for name in (
+            "position_noise_m",
+            "accel_noise",
+            "disturbance_rate_noise",
+            "initial_velocity_std_mps",
+            "initial_disturbance_std_mps2",
+            "gate_sigma",
+            "min_gate_m",
+            "max_jump_m",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"EstimatorConfig.{name} = {value!r} must be positive and finite")
+        if self.min_gate_m > self.max_jump_m:
+            raise ValueError(
+                f"EstimatorConfig.min_gate_m = {self.min_gate_m!r} exceeds "
+                f"max_jump_m = {self.max_jump_m!r}"
+            )
+        if not (isinstance(self.reinit_after, int) and self.reinit_after >= 1):
+            raise ValueError(
+                f"EstimatorConfig.reinit_after = {self.reinit_after!r} must be an integer >= 1"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The estimated state at one instant (arrays read-only; NaN before initialisation).
+
+    Attributes
+    ----------
+    t_s
+        The instant the estimate is for (s).
+    position, velocity, disturbance
+        ``(3,)`` position (m), velocity (m/s), disturbance acceleration ``d`` (m/s^2),
+        z-up world.
+    yaw_rad
+        Yaw of the last fused pose (rad).
+    pose_t_s
+        Time of the last fused pose (s); ``t_s - pose_t_s`` is the prediction horizon.
+    initialised
+        False until the first valid pose; then every array is NaN.
+    position_std_m
+        ``(3,)`` standard deviation of the position estimate (m).
+    """
+
+    t_s: float
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+    yaw_rad: float
+    pose_t_s: float
+    initialised: bool
+    position_std_m: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PoseVerdict:
+    """What :meth:`StateEstimator.update` did with a pose.
+
+    Attributes
+    ----------
+    accepted
+        Whether the pose was fused (or initialised the filter).
+    reason
+        ``"initialised"``, ``"fused"``, ``"reinitialised"``, ``"non-finite"``,
+        ``"jump"`` (with the innovation and the gate), ``"out-of-order"``.
+    """
+
+    accepted: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class EstimatorCounters:
+    """Pose counters since construction or :meth:`StateEstimator.reset`.
+
+    Attributes
+    ----------
+    accepted
+        Poses fused, including the initialising and re-initialising ones.
+    non_finite
+        Poses rejected for a non-finite (or zero) position or quaternion.
+    jumps
+        Poses rejected by the jump gate.
+    out_of_order
+        Poses at or before the last fused one (duplicates included), ignored.
+    reinitialised
+        Re-initialisations after ``reinit_after`` consecutive jumps.
+    """
+
+    accepted: int = 0
+    non_finite: int = 0
+    jumps: int = 0
+    out_of_order: int = 0
+    reinitialised: int = 0
+
+
+def transition(dt: float) -> NDArray[np.float64]:
+    """``F = exp(A dt)`` of ``(p, v, d)``: the triple integrator over ``dt`` (s)."""
+    return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+
+
+def process_noise(dt: float, q_a: float, q_d: float) -> NDArray[np.float64]:
+    """``Q(dt)``: the process noise of ``(p, v, d)`` integrated exactly over ``dt`` (s)."""
+    dt2 = dt * dt
+    dt3 = dt2 * dt
+    qa = q_a * np.array([[dt3 / 3.0, dt2 / 2.0, 0.0], [dt2 / 2.0, dt, 0.0], [0.0, 0.0, 0.0]])
+    qd = q_d * np.array(
+        [
+            [dt3 * dt2 / 20.0, dt2 * dt2 / 8.0, dt3 / 6.0],
+            [dt2 * dt2 / 8.0, dt3 / 3.0, dt2 / 2.0],
+            [dt3 / 6.0, dt2 / 2.0, dt],
+        ]
+    )
+    return qa + qd
+
+
+class StateEstimator:
+    """The Kalman filter of the module docstring.
+
+    Parameters
+    ----------
+    config
+        Noise and gating; the defaults fly the SITL's ``crazyflie`` profile.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self._config = EstimatorConfig() if config is None else config
+        c = self._config
+        self._q_a = c.accel_noise**2
+        self._q_d = c.disturbance_rate_noise**2
+        self._r = c.position_noise_m**2
+        self.reset()
+
+    @property
+    def config(self) -> EstimatorConfig:
+        """The configuration."""
+        return self._config
+
+    @property
+    def counters(self) -> EstimatorCounters:
+        """Pose counters since construction or the last :meth:`reset`."""
+        return EstimatorCounters(**self._counts)
+
+    @property
+    def initialised(self) -> bool:
+        """Whether a valid pose has initialised the filter."""
+        return self._x is not None
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """``(3, 3)`` covariance of ``(p, v, d)`` of every axis at the last fused pose."""
+        return self._P.copy()
+
+    def reset(self) -> None:
+        """Forget everything: state, inputs, counters; the next valid pose initialises."""
+        self._x: NDArray[np.float64] | None = None  # (3 states, 3 axes) at self._t
+        self._P = np.eye(3)
+        self._t = -math.inf
+        self._yaw = math.nan
+        self._inputs: deque[tuple[float, NDArray[np.float64]]] = deque()
+        self._before = np.zeros(3)  # the input in force before the first kept note
+        self._jump_streak = 0
+        self._counts = dict.fromkeys(
+            ("accepted", "non_finite", "jumps", "out_of_order", "reinitialised"), 0
+        )
+
+    # ----- inputs ------------------------------------------------------------------------------
+
+    def note_input(self, t_s: float, accel: ArrayLike) -> None:
+        """Record that the flat input ``accel`` ``(3,)`` (m/s^2) is commanded from ``t_s`` on.
+
+        A note at or before an earlier one supersedes it from ``t_s`` on.
+
+        Raises
+        ------
+        ValueError
+            ``t_s`` or ``accel`` not finite, or ``accel`` not of shape ``(3,)``.
+        """
+        a = np.array(accel, dtype=float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
+            raise ValueError(f"note_input(t_s={t_s!r}, accel={a.tolist()!r}): need a finite "
+                             "time and a finite (3,) acceleration")  # fmt: skip
+        while self._inputs and self._inputs[-1][0] >= t_s:
+            self._inputs.pop()
+        if len(self._inputs) >= INPUT_HISTORY:
+            self._before = self._inputs.popleft()[1]
+        self._inputs.append((float(t_s), a))
+
+    # ----- poses -------------------------------------------------------------------------------
+
+    def update(self, t_s: float, position: ArrayLike, quaternion: ArrayLike) -> PoseVerdict:
+        """Fuse the pose captured at ``t_s`` (s): position ``(3,)`` (m) and the body FLU
+        attitude in the world, ``(w, x, y, z)``; see the module docstring for the rules."""
+        z = np.asarray(position, dtype=float).reshape(-1)
+        q = np.asarray(quaternion, dtype=float).reshape(-1)
+        if z.shape != (3,) or q.shape != (4,) or not math.isfinite(t_s):
+            self._counts["non_finite"] += 1
+            return PoseVerdict(False, f"non-finite: t_s={t_s!r}, position shape {z.shape}, "
+                                      f"quaternion shape {q.shape}")  # fmt: skip
+        try:
+            yaw = float(euler_from_quaternion(q)[2])
+        except FrameError as exc:
+            self._counts["non_finite"] += 1
+            return PoseVerdict(False, f"non-finite: {exc}")
+        if not np.all(np.isfinite(z)):
+            self._counts["non_finite"] += 1
+            return PoseVerdict(False, f"non-finite: position {z.tolist()!r}")
+        if self._x is None:
+            self._initialise(t_s, z, yaw)
+            return PoseVerdict(True, "initialised")
+        if t_s <= self._t:
+            self._counts["out_of_order"] += 1
+            return PoseVerdict(False, f"out-of-order: t_s={t_s!r} <= last fused {self._t!r}")
+
+        x, P = self._predict(t_s)
+        innovation = z - x[0]
+        s = P[0, 0] + self._r
+        c = self._config
+        gate = min(c.max_jump_m, max(c.gate_sigma * math.sqrt(s), c.min_gate_m))
+        size = math.sqrt(float(innovation @ innovation))
+        if size > gate:
+            self._counts["jumps"] += 1
+            self._jump_streak += 1
+            if self._jump_streak >= c.reinit_after:
+                self._initialise(t_s, z, yaw)
+                self._counts["reinitialised"] += 1
+                return PoseVerdict(True, f"reinitialised after {c.reinit_after} consecutive "
+                                         f"jumps, at {z.tolist()!r}")  # fmt: skip
+            return PoseVerdict(False, f"jump: innovation {size:.4g} m > gate {gate:.4g} m")
+        self._jump_streak = 0
+
+        k = P[:, 0] / s  # Kalman gain, the same for every axis
+        self._x = x + k[:, None] * innovation[None, :]
+        ikh = np.eye(3)
+        ikh[:, 0] -= k
+        P = ikh @ P @ ikh.T + self._r * (k[:, None] * k[None, :])  # Joseph form
+        self._P = 0.5 * (P + P.T)
+        self._t = float(t_s)
+        self._yaw = yaw
+        self._counts["accepted"] += 1
+        self._prune_inputs()
+        return PoseVerdict(True, "fused")
+
+    def estimate(self, t_s: float) -> Estimate:
+        """The state predicted to ``t_s`` (s) with the inputs noted since the last pose.
+
+        A ``t_s`` before the last fused pose gives the state at that pose (no prediction
+        backwards). Before the first valid pose every array is NaN and ``initialised`` is
+        False.
+        """
+        if self._x is None:
+            nan3 = _frozen(np.full(3, np.nan))
+            return Estimate(float(t_s), nan3, nan3, nan3, math.nan, math.nan, False, nan3)
+        x, P = self._predict(max(float(t_s), self._t))
+        std = math.sqrt(P[0, 0])
+        return Estimate(
+            t_s=float(t_s),
+            position=_frozen(x[0]),
+            velocity=_frozen(x[1]),
+            disturbance=_frozen(x[2]),
+            yaw_rad=self._yaw,
+            pose_t_s=self._t,
+            initialised=True,
+            position_std_m=_frozen(np.full(3, std)),
+        )
+
+    # ----- internals ---------------------------------------------------------------------------
+
+    def _initialise(self, t_s: float, z: NDArray[np.float64], yaw: float) -> None:
+        c = self._config
+        self._x = np.vstack([z, np.zeros(3), np.zeros(3)])
+        self._P = np.diag(
+            [self._r, c.initial_velocity_std_mps**2, c.initial_disturbance_std_mps2**2]
+        )
+        self._t = float(t_s)
+        self._yaw = yaw
+        self._jump_streak = 0
+        self._counts["accepted"] += 1
+        self._prune_inputs()
+
+    def _predict(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean and covariance at ``t_s >= self._t``, not stored."""
+        assert self._x is not None
+        x = self._x.copy()
+        t = self._t
+        a = self._input_at(t)
+        for t_in, a_in in self._inputs:
+            if t_in <= t:
+                continue
+            if t_in >= t_s:
+                break
+            x = _propagate(x, a, t_in - t)
+            t, a = t_in, a_in
+        x = _propagate(x, a, t_s - t)
+        dt = t_s - self._t
+        F = transition(dt)
+        P = F @ self._P @ F.T + process_noise(dt, self._q_a, self._q_d)
+        return x, 0.5 * (P + P.T)
+
+    def _input_at(self, t_s: float) -> NDArray[np.float64]:
+        """The input in force at ``t_s``: the last note at or before it (zero before the
+        first note)."""
+        current = self._before
+        for t_in, a_in in self._inputs:
+            if t_in > t_s:
+                break
+            current = a_in
+        return current
+
+    def _prune_inputs(self) -> None:
+        """Drop the inputs before the one in force at the last fused pose."""
+        while self._inputs and self._inputs[0][0] <= self._t:
+            self._before = self._inputs.popleft()[1]
+
+
+def _propagate(x: NDArray[np.float64], a: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """Mean of ``(p, v, d)`` (rows) per axis (columns) after ``dt`` with input ``a`` held."""
+    out = x.copy()
+    accel = x[2] + a
+    out[0] += dt * x[1] + (0.5 * dt * dt) * accel
+    out[1] += dt * accel
+    return out
+
+
+def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.array(array, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+__all__ = [
+    "Estimate",
+    "EstimatorConfig",
+    "EstimatorCounters",
+    "PoseVerdict",
+    "StateEstimator",
+    "process_noise",
+    "transition",
+]

@@ -1,0 +1,554 @@
+"""The flight recorder: one directory per flight, one row per control tick (DESIGN.md).
+
+A flight's directory ``flight-YYYYmmdd-HHMMSS[-N]/`` (local time of the start; ``-2``,
+``-3``, ... when two flights start in the same second) under the log directory holds:
+
+``ticks.csv``
+    A header, then one row per control tick: the fields of :class:`TickRecord` in their
+    order (:data:`TICK_COLUMNS`). Floats are written as ``repr`` (the shortest text that
+    reads back to the same double), ``nan`` where unknown; ``phase`` and ``status`` as
+    text; booleans as ``0``/``1``.
+``events.jsonl``
+    One JSON object per line: ``{"t": ..., "kind": ..., **fields}`` (supervisor
+    transitions, commands and their replies, estimator re-initialisations, ...).
+``meta.json``
+    What the caller passes (the configuration dump; by convention ``limits`` holds the
+    :class:`controllers.limits.InputLimits` fields, which ``gs report`` reads, and
+    ``rate_hz`` the control rate), plus ``format``, ``created`` (ISO 8601), the
+    versions of Python, numpy and this package, and, once closed, ``closed`` and the
+    counts. A log without ``closed`` did not end cleanly.
+``flight.tlog``
+    The vehicle link's MAVLink log (the link writes it, at :attr:`FlightRecorder.tlog_path`).
+
+Why CSV and not Parquet: a CSV file is appended a row at a time and every flushed row
+can be read after a crash (a SIGKILL, a power cut of the laptop), with any tool; a
+Parquet file is only readable once its footer is written at close, so a crash loses
+the whole flight unless it is split into many small files, and ``pyarrow`` would be
+a heavy dependency for ~45 numbers at 200 Hz (about 100 kB/s).
+
+Durability: rows go to a buffer that is written to the operating system whenever the
+last flush is :data:`FLUSH_INTERVAL_S` or more of wall time old, checked on every
+:meth:`FlightRecorder.record`; the loop records every tick, so a crash of the process
+loses at most the rows of the last 0.1 s (the kernel has everything written before).
+Events are written through at once: they are rare and the ones a post-mortem needs.
+No ``fsync``: it would cost milliseconds in the loop, and only a crash of the machine
+would need it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from datetime import datetime
+from enum import Enum
+from operator import attrgetter
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+LOG_FORMAT = "fbmpc-flight-log/1"
+"""The ``format`` written into ``meta.json``."""
+
+FLUSH_INTERVAL_S = 0.1
+"""Wall time after which buffered rows are written to the operating system (s)."""
+
+TICKS_FILE, EVENTS_FILE, META_FILE, TLOG_FILE = (
+    "ticks.csv",
+    "events.jsonl",
+    "meta.json",
+    "flight.tlog",
+)
+
+
+class FlightLogError(ValueError):
+    """A flight log that cannot be written or read; the message names the file."""
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One control tick: what the loop knew, asked for and sent. SI units, z-up world.
+
+    Every field but ``t`` and ``phase`` has a default meaning "unknown" (NaN, ``""``,
+    0, False), so a tick without a controller step or a pose still has a row.
+
+    Attributes
+    ----------
+    t
+        The tick's time (s, the station's clock).
+    phase
+        The supervisor's phase (``"tracking"``, ``"hover"``, ...).
+    ref_x, ref_y, ref_z, ref_vx, ref_vy, ref_vz
+        Reference position (m) and velocity (m/s).
+    est_x, est_y, est_z, est_vx, est_vy, est_vz, est_dx, est_dy, est_dz
+        The estimate at the control instant: position (m), velocity (m/s),
+        disturbance acceleration (m/s^2).
+    yaw
+        Estimated yaw (rad).
+    pose_t, pose_x, pose_y, pose_z, pose_qw, pose_qx, pose_qy, pose_qz
+        The last mocap pose: its capture time (s), position (m), attitude quaternion
+        (body FLU in the world). The replay mocap source reads these.
+    pose_age
+        ``t - pose_t`` (s).
+    v1, v2, v3
+        The flat input ``v`` (m/s^2).
+    thrust, roll, pitch, yaw_cmd
+        The setpoint ``u``: ``T`` (m/s^2), roll, pitch, commanded yaw (rad).
+    thrust_norm
+        ``T / T_max`` as sent.
+    solve_time_s, step_time_s
+        The QP's and the whole controller step's wall time (s).
+    status
+        The solver status.
+    iterations
+        Solver iterations.
+    fallback
+        Whether ``u`` was a fallback.
+    sent
+        Whether a setpoint left the station this tick.
+    refused
+        Whether the link refused the setpoint (outside U or not finite).
+    tick_late_s
+        How late the tick started against its deadline schedule (s).
+    latency_s
+        Pose-to-setpoint latency (s): from the pose's arrival to the setpoint's send.
+    """
+
+    t: float
+    phase: str
+    ref_x: float = math.nan
+    ref_y: float = math.nan
+    ref_z: float = math.nan
+    ref_vx: float = math.nan
+    ref_vy: float = math.nan
+    ref_vz: float = math.nan
+    est_x: float = math.nan
+    est_y: float = math.nan
+    est_z: float = math.nan
+    est_vx: float = math.nan
+    est_vy: float = math.nan
+    est_vz: float = math.nan
+    est_dx: float = math.nan
+    est_dy: float = math.nan
+    est_dz: float = math.nan
+    yaw: float = math.nan
+    pose_t: float = math.nan
+    pose_x: float = math.nan
+    pose_y: float = math.nan
+    pose_z: float = math.nan
+    pose_qw: float = math.nan
+    pose_qx: float = math.nan
+    pose_qy: float = math.nan
+    pose_qz: float = math.nan
+    pose_age: float = math.nan
+    v1: float = math.nan
+    v2: float = math.nan
+    v3: float = math.nan
+    thrust: float = math.nan
+    roll: float = math.nan
+    pitch: float = math.nan
+    yaw_cmd: float = math.nan
+    thrust_norm: float = math.nan
+    solve_time_s: float = math.nan
+    step_time_s: float = math.nan
+    status: str = ""
+    iterations: int = 0
+    fallback: bool = False
+    sent: bool = False
+    refused: bool = False
+    tick_late_s: float = math.nan
+    latency_s: float = math.nan
+
+
+TICK_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(TickRecord))
+"""The columns of ``ticks.csv``, in order."""
+
+TEXT_COLUMNS = frozenset({"phase", "status"})
+BOOL_COLUMNS = frozenset({"fallback", "sent", "refused"})
+INT_COLUMNS = frozenset({"iterations"})
+
+
+def _text(value: Any) -> str:
+    return str(value.value if isinstance(value, Enum) else value)
+
+
+def _flag(value: Any) -> str:
+    return "1" if value else "0"
+
+
+def _integer(value: Any) -> str:
+    return str(int(value))
+
+
+def _real(value: Any) -> str:
+    return repr(float(value))  # the shortest text that reads back to the same double
+
+
+def _converter(name: str) -> Callable[[Any], str]:
+    if name in TEXT_COLUMNS:
+        return _text
+    if name in BOOL_COLUMNS:
+        return _flag
+    return _integer if name in INT_COLUMNS else _real
+
+
+_CONVERTERS: tuple[Callable[[Any], str], ...] = tuple(_converter(n) for n in TICK_COLUMNS)
+
+
+def _cell(name: str, value: Any) -> str:
+    return _converter(name)(value)
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` as plain JSON: enums by value, numpy to lists/scalars, non-finite -> null."""
+    if isinstance(value, Enum):
+        return jsonable(value.value)
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, str | int | bool):
+        return value
+    return str(value)
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    for name in ("fbmpc-groundstation", "pymavlink"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+def _write_json_atomically(path: Path, data: Mapping[str, Any]) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+class FlightRecorder:
+    """Writes one flight's log (module docstring); open with :meth:`open`.
+
+    Use as a context manager, or call :meth:`close`; after close, writing raises.
+    """
+
+    def __init__(self, directory: Path, meta: dict[str, Any]) -> None:
+        self._directory = directory
+        self._meta = meta
+        self._ticks: IO[str] = open(directory / TICKS_FILE, "w", newline="", buffering=1 << 20)
+        self._events: IO[str] = open(directory / EVENTS_FILE, "w")
+        self._rows = csv.writer(self._ticks, lineterminator="\n")
+        self._rows.writerow(TICK_COLUMNS)
+        self._ticks.flush()
+        self._values = attrgetter(*TICK_COLUMNS)
+        self._last_flush = time.monotonic()
+        self._n_ticks = 0
+        self._n_events = 0
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls, log_dir: str | Path, meta: Mapping[str, Any], now: datetime | None = None
+    ) -> FlightRecorder:
+        """Create ``log_dir/flight-YYYYmmdd-HHMMSS[-N]/`` and start its files.
+
+        Parameters
+        ----------
+        log_dir
+            The log directory (created if missing).
+        meta
+            JSON-able description of the flight (configuration dump, ``limits``,
+            ``rate_hz``, controller, reference, ...), written to ``meta.json``.
+        now
+            The start time (local); default: the wall clock.
+
+        Raises
+        ------
+        FlightLogError
+            The directory cannot be created or written.
+        """
+        now = datetime.now().astimezone() if now is None else now
+        base = Path(log_dir) / f"flight-{now:%Y%m%d-%H%M%S}"
+        try:
+            base.parent.mkdir(parents=True, exist_ok=True)
+            directory = base
+            for n in range(2, 1000):
+                try:
+                    directory.mkdir()
+                    break
+                except FileExistsError:
+                    directory = base.with_name(f"{base.name}-{n}")
+            else:
+                raise FlightLogError(f"{base}: too many flights in one second")
+            full = {
+                "format": LOG_FORMAT,
+                "created": now.isoformat(),
+                "versions": _versions(),
+                "columns": list(TICK_COLUMNS),
+                **dict(meta),
+            }
+            _write_json_atomically(directory / META_FILE, full)
+            return cls(directory, full)
+        except OSError as exc:
+            raise FlightLogError(f"cannot create a flight log under {log_dir!s}: {exc}") from exc
+
+    @property
+    def directory(self) -> Path:
+        """The flight's directory."""
+        return self._directory
+
+    @property
+    def tlog_path(self) -> Path:
+        """Where the vehicle link writes its ``.tlog``."""
+        return self._directory / TLOG_FILE
+
+    @property
+    def ticks_recorded(self) -> int:
+        """Rows recorded so far."""
+        return self._n_ticks
+
+    def record(self, tick: TickRecord) -> None:
+        """Append one tick's row; flushed within :data:`FLUSH_INTERVAL_S` of wall time.
+
+        Raises
+        ------
+        FlightLogError
+            After :meth:`close`, or a field that is not of its type (it is named).
+        """
+        self._check_open()
+        try:
+            row = [f(v) for f, v in zip(_CONVERTERS, self._values(tick), strict=True)]
+        except (TypeError, ValueError) as exc:
+            bad = next(n for n in TICK_COLUMNS if not _formats(n, getattr(tick, n)))
+            raise FlightLogError(
+                f"TickRecord.{bad} = {getattr(tick, bad)!r} is not a valid value"
+            ) from exc
+        self._rows.writerow(row)
+        self._n_ticks += 1
+        if time.monotonic() - self._last_flush >= FLUSH_INTERVAL_S:
+            self.flush()
+
+    def event(self, t: float, kind: str, **fields: Any) -> None:
+        """Append ``{"t": t, "kind": kind, **fields}`` to ``events.jsonl``, written at once.
+
+        Values are made JSON-able: enums by value, numpy arrays as lists, non-finite
+        floats as ``null``, anything else unknown as its ``str``.
+        """
+        self._check_open()
+        line = json.dumps(jsonable({"t": float(t), "kind": str(kind), **fields}))
+        self._events.write(line + "\n")
+        self._events.flush()
+        self._n_events += 1
+
+    def flush(self) -> None:
+        """Write every buffered row to the operating system now."""
+        self._check_open()
+        self._ticks.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Flush, close the files and mark ``meta.json`` closed (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._ticks.close()
+        self._events.close()
+        self._meta.update(
+            closed=datetime.now().astimezone().isoformat(),
+            ticks=self._n_ticks,
+            events=self._n_events,
+        )
+        _write_json_atomically(self._directory / META_FILE, self._meta)
+
+    def __enter__(self) -> FlightRecorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise FlightLogError(f"{self._directory}: the flight recorder is closed")
+
+
+def _formats(name: str, value: Any) -> bool:
+    try:
+        _cell(name, value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+# ----- reading -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class FlightLog:
+    """A flight log read back by :func:`read_flight_log`.
+
+    Attributes
+    ----------
+    directory
+        The flight's directory.
+    ticks
+        Column name -> ``(n,)`` array: floats for numbers, ``str`` for ``phase`` and
+        ``status``, ``bool`` for ``fallback``, ``sent``, ``refused``, ``int`` for
+        ``iterations``.
+    events
+        The events in file order, each a dict with ``t`` and ``kind``.
+    meta
+        ``meta.json`` (empty if missing).
+    warnings
+        What was wrong but readable: a dropped truncated line, a missing ``meta.json``,
+        an unclosed log.
+    """
+
+    directory: Path
+    ticks: dict[str, NDArray[Any]]
+    events: list[dict[str, Any]]
+    meta: dict[str, Any]
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def n_ticks(self) -> int:
+        """Rows in ``ticks.csv``."""
+        return len(self.ticks["t"]) if "t" in self.ticks else 0
+
+    @property
+    def tlog_path(self) -> Path | None:
+        """The ``.tlog`` of the flight, or None if the link wrote none."""
+        path = self.directory / TLOG_FILE
+        return path if path.exists() else None
+
+    def __getitem__(self, column: str) -> NDArray[Any]:
+        return self.ticks[column]
+
+
+def read_flight_log(path: str | Path) -> FlightLog:
+    """Read a flight log: its directory, or its ``ticks.csv``.
+
+    A last line cut short by a crash (no newline, or fewer cells than the header) is
+    dropped and reported in :attr:`FlightLog.warnings`; so is an unreadable last line of
+    ``events.jsonl``.
+
+    Raises
+    ------
+    FlightLogError
+        No such log, or a file that is not a flight log (the message names it).
+    """
+    path = Path(path)
+    directory = path.parent if path.name == TICKS_FILE else path
+    ticks_path = directory / TICKS_FILE
+    if not ticks_path.is_file():
+        raise FlightLogError(f"{path}: not a flight log (no {TICKS_FILE})")
+    warnings: list[str] = []
+    try:
+        text = ticks_path.read_text()
+        meta = _read_meta(directory, warnings)
+        events = _read_events(directory, warnings)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FlightLogError(f"{path}: cannot read the flight log: {exc}") from exc
+    return FlightLog(directory, _parse_ticks(ticks_path, text, warnings), events, meta,
+                     tuple(warnings))  # fmt: skip
+
+
+def _parse_ticks(path: Path, text: str, warnings: list[str]) -> dict[str, NDArray[Any]]:
+    lines = text.split("\n")
+    complete = text.endswith("\n")
+    if not complete and lines[-1]:
+        warnings.append(f"{path}: dropped a truncated last line {lines[-1][:40]!r}")
+    lines = lines[:-1]  # after the last newline: empty or truncated
+    rows = list(csv.reader(io.StringIO("\n".join(lines))))
+    if not rows:
+        raise FlightLogError(f"{path}: empty file, no header")
+    header = rows[0]
+    if "t" not in header:
+        raise FlightLogError(f"{path}: header {header[:5]!r}... has no column 't'")
+    body = rows[1:]
+    if body and len(body[-1]) != len(header):
+        warnings.append(f"{path}: dropped a truncated last line ({len(body[-1])} cells)")
+        body = body[:-1]
+    for number, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise FlightLogError(f"{path}:{number}: {len(row)} cells, the header has {len(header)}")
+    columns = list(zip(*body, strict=True)) if body else [() for _ in header]
+    out: dict[str, NDArray[Any]] = {}
+    for number, (name, cells) in enumerate(zip(header, columns, strict=True)):
+        try:
+            if name in TEXT_COLUMNS:
+                out[name] = np.array(cells, dtype=str)
+            elif name in BOOL_COLUMNS:
+                out[name] = np.array([int(c) for c in cells], dtype=int).astype(bool)
+            elif name in INT_COLUMNS:
+                out[name] = np.array([int(c) for c in cells], dtype=int)
+            else:
+                out[name] = np.array([float(c) for c in cells], dtype=float)
+        except ValueError as exc:
+            raise FlightLogError(f"{path}: column {number + 1} {name!r}: {exc}") from exc
+    return out
+
+
+def _read_meta(directory: Path, warnings: list[str]) -> dict[str, Any]:
+    path = directory / META_FILE
+    if not path.exists():
+        warnings.append(f"{path}: missing")
+        return {}
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise FlightLogError(f"{path}: not JSON: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise FlightLogError(f"{path}: not a JSON object")
+    if "closed" not in meta:
+        warnings.append(f"{directory}: the log was not closed (the station stopped early)")
+    return meta
+
+
+def _read_events(directory: Path, warnings: list[str]) -> list[dict[str, Any]]:
+    path = directory / EVENTS_FILE
+    if not path.exists():
+        return []
+    lines = path.read_text().split("\n")
+    events = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            event = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if number >= len(lines) - 1:  # the last line, cut short by a crash
+                warnings.append(f"{path}: dropped a truncated last line")
+                break
+            raise FlightLogError(f"{path}:{number}: not JSON: {exc}") from exc
+        events.append(event)
+    return events
+
+
+__all__ = [
+    "FLUSH_INTERVAL_S",
+    "TICK_COLUMNS",
+    "FlightLog",
+    "FlightLogError",
+    "FlightRecorder",
+    "TickRecord",
+    "jsonable",
+    "read_flight_log",
+]

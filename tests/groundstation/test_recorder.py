@@ -1,0 +1,172 @@
+"""The flight recorder: layout, exact round trip, events, crash safety under SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import fields
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.recorder import (
+    TICK_COLUMNS,
+    FlightLogError,
+    FlightRecorder,
+    TickRecord,
+    read_flight_log,
+)
+
+EXPECTED_COLUMNS = (
+    "t phase ref_x ref_y ref_z ref_vx ref_vy ref_vz est_x est_y est_z est_vx est_vy est_vz "
+    "est_dx est_dy est_dz yaw pose_t pose_x pose_y pose_z pose_qw pose_qx pose_qy pose_qz "
+    "pose_age v1 v2 v3 thrust roll pitch yaw_cmd thrust_norm solve_time_s step_time_s status "
+    "iterations fallback sent refused tick_late_s latency_s"
+).split()
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_columns_are_the_agreed_ones_in_order() -> None:
+    assert list(TICK_COLUMNS) == EXPECTED_COLUMNS
+    assert [f.name for f in fields(TickRecord)] == EXPECTED_COLUMNS
+
+
+def _tick(k: int) -> TickRecord:
+    rng = np.random.default_rng(k)
+    values = {name: float(rng.normal()) for name in TICK_COLUMNS}
+    values.update(t=0.01 * k, phase="tracking" if k % 3 else "hover", status="solved",
+                  iterations=k % 7, fallback=k % 5 == 0, sent=True, refused=k % 11 == 0,
+                  pose_x=math.nan if k == 4 else 1.0 / 3.0)  # fmt: skip
+    return TickRecord(**values)
+
+
+def test_round_trip_is_exact_and_the_layout_is_the_documented_one(tmp_path: Path) -> None:
+    start = datetime(2024, 5, 17, 14, 3, 9)
+    ticks = [_tick(k) for k in range(50)]
+    with FlightRecorder.open(tmp_path, {"rate_hz": 100.0, "limits": {"thrust_max": 19.62}},
+                             now=start) as rec:  # fmt: skip
+        for tick in ticks:
+            rec.record(tick)
+        rec.event(0.25, "transition", phase_from="hover", phase_to="tracking", reason="track")
+        rec.event(0.30, "estimator", reason="reinitialised", position=np.array([1.0, 2.0, 3.0]),
+                  std=math.nan)  # fmt: skip
+        assert rec.tlog_path == rec.directory / "flight.tlog"
+    directory = tmp_path / "flight-20240517-140309"
+    assert rec.directory == directory
+    assert sorted(p.name for p in directory.iterdir()) == ["events.jsonl", "meta.json",
+                                                           "ticks.csv"]  # fmt: skip
+    for path in (directory, directory / "ticks.csv"):
+        log = read_flight_log(path)
+        assert log.n_ticks == 50 and log.warnings == ()
+        for name in TICK_COLUMNS:
+            expected = [getattr(t, name) for t in ticks]
+            if log[name].dtype.kind == "f":
+                np.testing.assert_array_equal(log[name], np.array(expected, dtype=float))
+            else:
+                assert log[name].tolist() == expected, name
+    assert log["fallback"].dtype == bool and log["iterations"].dtype.kind == "i"
+    assert log.events[0] == {"t": 0.25, "kind": "transition", "phase_from": "hover",
+                             "phase_to": "tracking", "reason": "track"}  # fmt: skip
+    assert log.events[1]["position"] == [1.0, 2.0, 3.0] and log.events[1]["std"] is None
+    assert log.meta["rate_hz"] == 100.0 and log.meta["ticks"] == 50 and "closed" in log.meta
+    assert log.meta["columns"] == EXPECTED_COLUMNS and "numpy" in log.meta["versions"]
+    assert log.tlog_path is None
+    (directory / "flight.tlog").write_bytes(b"")
+    assert read_flight_log(directory).tlog_path == directory / "flight.tlog"
+    # floats are repr-exact text, booleans 0/1
+    row = (directory / "ticks.csv").read_text().splitlines()[1].split(",")
+    assert row[TICK_COLUMNS.index("pose_x")] == repr(1.0 / 3.0)
+    assert row[TICK_COLUMNS.index("fallback")] == "1"
+
+
+def test_two_flights_in_one_second_get_their_own_directories(tmp_path: Path) -> None:
+    start = datetime(2024, 5, 17, 14, 3, 9)
+    names = []
+    for _ in range(3):
+        with FlightRecorder.open(tmp_path / "logs", {}, now=start) as rec:
+            names.append(rec.directory.name)
+    assert names == ["flight-20240517-140309", "flight-20240517-140309-2",
+                     "flight-20240517-140309-3"]  # fmt: skip
+
+
+def test_errors_name_the_problem(tmp_path: Path) -> None:
+    rec = FlightRecorder.open(tmp_path, {})
+    with pytest.raises(FlightLogError, match=r"TickRecord.thrust = 'high'"):
+        rec.record(TickRecord(t=0.0, phase="hover", thrust="high"))  # type: ignore[arg-type]
+    rec.close()
+    rec.close()
+    with pytest.raises(FlightLogError, match="closed"):
+        rec.record(_tick(0))
+    with pytest.raises(FlightLogError, match="not a flight log"):
+        read_flight_log(tmp_path / "nowhere")
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(FlightLogError, match="cannot create a flight log"):
+        FlightRecorder.open(blocker, {})
+
+
+def test_a_truncated_last_line_is_dropped_and_reported(tmp_path: Path) -> None:
+    with FlightRecorder.open(tmp_path, {}) as rec:
+        for k in range(5):
+            rec.record(_tick(k))
+        rec.event(0.0, "a")
+    ticks = rec.directory / "ticks.csv"
+    ticks.write_text(ticks.read_text() + "0.05,tracking,1.5,2")
+    events = rec.directory / "events.jsonl"
+    events.write_text(events.read_text() + '{"t": 0.1, "ki')
+    log = read_flight_log(rec.directory)
+    assert log.n_ticks == 5 and len(log.events) == 1
+    assert len(log.warnings) == 2 and "truncated" in log.warnings[0]
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from groundstation.recorder import FlightRecorder, TickRecord
+    rec = FlightRecorder.open(sys.argv[1], {"child": True})
+    print(rec.directory, flush=True)
+    k = 0
+    while True:
+        rec.record(TickRecord(t=float(k), phase="tracking", pose_t=time.monotonic()))
+        print(k, flush=True)
+        k += 1
+        time.sleep(0.002)
+    """
+)
+
+
+def test_a_sigkill_loses_at_most_the_last_flush_interval(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], env=env,
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        directory = Path(child.stdout.readline().strip())
+        deadline = time.monotonic() + 0.6
+        last = -1
+        while time.monotonic() < deadline:
+            last = int(child.stdout.readline())
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    log = read_flight_log(directory)
+    assert "not closed" in " ".join(log.warnings)
+    n = log.n_ticks
+    # every row up to the last flush, in order, none missing; at most 0.1 s lost
+    np.testing.assert_array_equal(log["t"], np.arange(n, dtype=float))
+    # the child recorded row ``last`` before the kill; rows after the last flush are
+    # those of the last 0.1 s (and the one in progress)
+    rows_per_s = (n - 1) / (log["pose_t"][-1] - log["pose_t"][0])
+    assert n > 0 and last - (n - 1) <= rows_per_s * 0.1 + 5, (last, n, rows_per_s)
+    assert json.loads((directory / "meta.json").read_text())["child"] is True
