@@ -249,6 +249,10 @@ def compute_report(
         A column the metrics need is missing, or the recorded limits are invalid.
     """
     limits, source = limits_from_meta(log.meta)
+    if from_s is None and phase == "tracking":
+        # The runtime starts the tracking phase one horizon before the reference's
+        # t = 0 so that the MPC sees it coming; that lead-in is a hover, not tracking.
+        from_s = float(log.meta.get("tracking_lead_s", 0.0)) or None
     mask = window_mask(log, phase, from_s, to_s)
     t = _column(log, "t", mask)
     error = tracking_error(log, mask)

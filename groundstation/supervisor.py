@@ -100,6 +100,9 @@ class Limits:
     arm_grace_s
         How long after an accepted arm the vehicle may take to report armed (PX4 sends
         its armed flag in the 1 Hz HEARTBEAT).
+    disarm_retry_s
+        After touch-down, how often the disarm is asked again while the vehicle still
+        reports armed (its land detector may need a moment longer than ours).
     """
 
     heartbeat_timeout_s: float = 1.5
@@ -111,6 +114,7 @@ class Limits:
     geofence_max_m: tuple[float, float, float] = (2.0, 2.0, 2.5)
     landed_height_m: float = 0.05
     arm_grace_s: float = 3.0
+    disarm_retry_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -193,11 +197,14 @@ class Supervisor:
     _armed_seen: bool = False
     _offboard_seen: bool = False
     _arm_time: float = -math.inf
+    _disarm_time: float = -math.inf
+    _last_armed: bool = False
 
     def update(self, now: float, obs: Observations) -> Decision:
         """Advance the state machine by one tick at time ``now`` (s)."""
         self._events = []
         self._now = now
+        self._last_armed = obs.armed
         action, reply = Action.NONE, None
         self._count_streaks(obs)
 
@@ -355,7 +362,15 @@ class Supervisor:
             self._go(Phase.HOVER, "take-off complete")
         elif p is Phase.LANDING and not self.vehicle_in_control and obs.landing_done:
             self._go(Phase.LANDED, "touched down")
+            self._disarm_time = self._now
             return Action.DISARM
+        elif p is Phase.LANDED and obs.armed and not self.vehicle_in_control:
+            if (
+                action is Action.NONE
+                and self._now - self._disarm_time >= self.limits.disarm_retry_s
+            ):
+                self._disarm_time = self._now
+                return Action.DISARM
         elif p is Phase.LANDED and not obs.armed and self.vehicle_in_control:
             self.vehicle_in_control = False
         elif p is Phase.ARMED and not obs.armed and action is not Action.ARM:
@@ -374,9 +389,10 @@ class Supervisor:
         self._events.append(Event(self._now, self.phase, self.phase, reason, warning))
 
     def _decide(self, action: Action, reply: tuple[bool, str] | None) -> Decision:
-        stream = self.phase in AIRBORNE or self.phase in (Phase.ARMED,)
-        if self.phase is Phase.KILLED:
-            stream = False
+        # Idle thrust keeps streaming on the ground while armed: a link (MAVSDK) or a
+        # vehicle that holds the last setpoint would otherwise hover at the floor.
+        on_ground_armed = self.phase is Phase.LANDED and self._last_armed
+        stream = self.phase in AIRBORNE or self.phase is Phase.ARMED or on_ground_armed
         return Decision(self.phase, action, stream, reply, tuple(self._events))
 
 

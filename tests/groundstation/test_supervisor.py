@@ -208,3 +208,15 @@ def test_disarm_refused_in_the_air():
     f.to_hover()
     reply = f.tick(command=Command.DISARM).reply
     assert reply == (False, "airborne: land first, or kill")
+
+
+def test_disarm_is_asked_again_until_the_vehicle_reports_disarmed():
+    f = Flight(Limits(disarm_retry_s=1.0))
+    f.to_hover()
+    f.tick(command=Command.LAND)
+    assert f.tick(landing_done=True).action is Action.DISARM
+    later = [f.tick().action for _ in range(250)]  # 2.5 s, still armed
+    retries = [i for i, a in enumerate(later) if a is Action.DISARM]
+    assert retries == pytest.approx([99, 199], abs=1)  # every 1 s of the fake clock
+    f.set(armed=False)
+    assert all(f.tick().action is Action.NONE for _ in range(200))

@@ -1,0 +1,509 @@
+"""The station runtime: the fixed-rate control loop that flies the vehicle.
+
+One loop, one thread (the link and the mocap adapter receive in their own threads):
+
+* Real time: a deadline scheduler ticks at ``1 / ts``. Between deadlines the loop waits
+  for mocap poses (``PoseSource.wait_next``) and fuses each into the estimator as it
+  arrives, so no pose is lost and the tick does not wait on the mocap. Lateness of each
+  tick against its deadline, missed deadlines and pose-to-setpoint latency are measured.
+* Lockstep (the SITL's ``--lockstep``; see ``sitl/__init__.py``): the loop is driven by
+  mocap frames. The station's clock is the frame's simulation time; every frame is
+  answered with a setpoint that echoes its time (``time_boot_ms``), the held one between
+  control ticks, so the simulation advances one frame per answer. Same code path, same
+  sockets, only the clock differs.
+
+Per control tick: telemetry and the estimate at the control instant, the supervisor's
+decision (:mod:`groundstation.supervisor`), the one-off action it asks for (arm, offboard,
+land, disarm, kill), the segment's controller step, the setpoint out through the link
+(checked against ``U`` there), one record to the flight log. Operator commands come from
+:meth:`Runtime.submit` (thread-safe: the control socket, ``gs run``'s own flight script)
+and are answered accepted or refused with the supervisor's reason.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.interface import ControlResult, VehicleState
+from controllers.limits import InputLimits
+from groundstation.config import StationConfig
+from groundstation.estimator import Estimate, StateEstimator
+from groundstation.recorder import FlightRecorder, TickRecord
+from groundstation.segments import Segment, SegmentFactory
+from groundstation.supervisor import (
+    AIRBORNE,
+    Action,
+    Command,
+    Decision,
+    Event,
+    Observations,
+    Phase,
+    Supervisor,
+)
+from groundstation.supervisor import Limits as SupervisorLimits
+from groundstation.timing import RollingStats, SourceTime
+from links.clock import Clock, SettableClock
+from links.mocap.pose import Pose, PoseSource
+from links.vehicle import CommandResult, Telemetry, VehicleLink, echo_time_boot_ms
+
+LOCKSTEP_STALL_S = 5.0
+"""Wall-clock seconds without a mocap frame after which a lockstep flight has stalled."""
+
+REALTIME_POSE_WAIT_S = 0.05
+"""Longest single wait for a pose between deadlines in real time (s)."""
+
+
+@dataclass
+class CommandTicket:
+    """An operator command in flight: ``wait()`` returns ``(accepted, reason)``."""
+
+    command: Command
+    _done: threading.Event = field(default_factory=threading.Event)
+    reply: tuple[bool, str] | None = None
+
+    def resolve(self, reply: tuple[bool, str]) -> None:
+        self.reply = reply
+        self._done.set()
+
+    def wait(self, timeout_s: float | None = None) -> tuple[bool, str] | None:
+        """The supervisor's answer, or ``None`` if none came within ``timeout_s``."""
+        self._done.wait(timeout_s)
+        return self.reply
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The runtime's state after a tick, for the status line, the UI and scripts."""
+
+    t_s: float
+    phase: Phase
+    telemetry: Telemetry
+    estimate: Estimate | None
+    reference_position: tuple[float, float, float] | None
+    segment: str | None
+    segment_time_s: float
+    segment_finished: bool
+    last_result: ControlResult | None
+    solve_time_median_s: float
+    solve_time_p99_s: float
+    step_time_p99_s: float
+    tick_late_p99_s: float
+    deadline_misses: int
+    fallbacks: int
+    setpoints_refused: int
+    pose_age_s: float | None
+    poses_rejected: int
+    vehicle_in_control: bool
+    events: tuple[Event, ...]
+    ticks: int
+    last_reply: tuple[Command, bool, str] | None = None
+
+    @property
+    def error_m(self) -> float:
+        """Distance from the estimate to the reference (NaN when either is missing)."""
+        if self.estimate is None or self.reference_position is None:
+            return math.nan
+        return float(np.linalg.norm(np.asarray(self.reference_position) - self.estimate.position))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a run ended."""
+
+    completed: bool
+    reason: str
+
+
+class Runtime:
+    """The control loop of one flight; see the module docstring.
+
+    Parameters
+    ----------
+    config
+        The station configuration.
+    link, mocap
+        A connected vehicle link and pose source.
+    clock
+        The station's clock: a :class:`~links.clock.SettableClock` in lockstep (the
+        link and the mocap must read the same one), monotonic in real time.
+    factory
+        Builds each segment's controller.
+    estimator
+        The state estimator.
+    recorder
+        The flight recorder (or ``None``).
+    lockstep
+        Whether the vehicle is the SITL in lockstep.
+    """
+
+    def __init__(
+        self,
+        config: StationConfig,
+        link: VehicleLink,
+        mocap: PoseSource,
+        clock: Clock,
+        factory: SegmentFactory,
+        estimator: StateEstimator,
+        recorder: FlightRecorder | None = None,
+        lockstep: bool = False,
+    ) -> None:
+        if lockstep and not isinstance(clock, SettableClock):
+            raise ValueError("lockstep needs a SettableClock shared with the link and mocap")
+        self.config = config
+        self.link, self.mocap, self.clock = link, mocap, clock
+        self.factory, self.estimator, self.recorder = factory, estimator, recorder
+        self.lockstep = lockstep
+        self.limits = factory.limits
+        self.ts = factory.sample_time_s
+        s = config.safety
+        self.supervisor = Supervisor(SupervisorLimits(
+            heartbeat_timeout_s=s.heartbeat_timeout_s, pose_timeout_s=s.pose_timeout_s,
+            invalid_pose_streak=s.invalid_pose_streak, fallback_streak=s.fallback_streak,
+            refused_streak=s.refused_streak, geofence_min_m=s.geofence_min_m,
+            geofence_max_m=s.geofence_max_m,
+        ))  # fmt: skip
+        self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
+        self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
+        self._segment: Segment | None = None
+        self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) sent between ticks in lockstep
+        self._last_frame = -1
+        self._last_pose: Pose | None = None
+        self._pose_wall_s = math.nan
+        self._source_time = SourceTime()
+        self._pose_valid = True
+        self._last_result: ControlResult | None = None
+        self._last_refused = False
+        self._failed_action: str | None = None
+        self._solve = RollingStats(500)
+        self._step = RollingStats(500)
+        self._late = RollingStats(2000)
+        self._misses = 0
+        self._fallbacks = 0
+        self._ticks = 0
+        self._poses_rejected = 0
+        self._events: list[Event] = []
+        self._stop_reason: str | None = None
+        self._last_reply: tuple[Command, bool, str] | None = None
+        self._snapshot_lock = threading.Lock()
+        self._snapshot: Snapshot | None = None
+
+    # --- the thread-safe face -----------------------------------------------------------
+
+    def submit(self, command: Command) -> CommandTicket:
+        """Queue an operator command; the next tick answers it."""
+        ticket = CommandTicket(command)
+        self._commands.put(ticket)
+        return ticket
+
+    def snapshot(self) -> Snapshot | None:
+        """The state after the latest tick (``None`` before the first)."""
+        with self._snapshot_lock:
+            return self._snapshot
+
+    def stop(self, reason: str) -> None:
+        """Ask the loop to end after the current tick (used on fatal errors)."""
+        self._stop_reason = reason
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def run(self, script: Callable[[Snapshot], Command | Outcome | None]) -> Outcome:
+        """Fly until ``script`` returns an :class:`Outcome` (it may also return commands)."""
+        next_tick = None
+        stalled_since = time.monotonic()
+        while True:
+            if self._stop_reason is not None:
+                return Outcome(False, self._stop_reason)
+            if self.lockstep:
+                pose = self.mocap.wait_next(self._last_frame, 0.2)
+                if pose is None:
+                    if time.monotonic() - stalled_since > LOCKSTEP_STALL_S:
+                        return Outcome(
+                            False,
+                            f"no mocap frame for {LOCKSTEP_STALL_S} s of wall "
+                            "clock: the SITL stalled or died",
+                        )
+                    continue
+                stalled_since = time.monotonic()
+                self.clock.set(max(pose.t_s, self.clock.now()))  # type: ignore[attr-defined]
+                self._fuse(pose)
+                now = self.clock.now()
+                if next_tick is None:
+                    next_tick = now
+                if now + 1e-9 < next_tick:
+                    self._send(*self._held, now)  # answer the frame with the held setpoint
+                    continue
+                late = now - next_tick
+                next_tick += self.ts
+            else:
+                now = self.clock.now()
+                if next_tick is None:
+                    next_tick = now
+                wait = next_tick - now
+                if wait > 0.0:
+                    pose = self.mocap.wait_next(self._last_frame, min(wait, REALTIME_POSE_WAIT_S))
+                    if pose is not None:
+                        self._fuse(pose)
+                    continue
+                late = -wait
+                missed = int(late // self.ts)
+                if missed:
+                    self._misses += missed
+                next_tick += (missed + 1) * self.ts
+            outcome = self._tick(now, late, script)
+            if outcome is not None:
+                return outcome
+
+    # --- pieces of a tick ---------------------------------------------------------------
+
+    def _fuse(self, pose: Pose) -> None:
+        self._last_frame = max(self._last_frame, pose.frame)
+        receive = self.clock.now()
+        self._pose_wall_s = time.perf_counter()
+        if self.lockstep:
+            stamp = pose.t_s - self.config.mocap.latency_s
+        else:
+            self._source_time.observe(pose.t_s, receive)
+            stamp = pose.t_s - self.config.mocap.latency_s
+        self._last_pose = pose
+        verdict = self.estimator.update(stamp, pose.position_m, pose.q_wxyz)
+        self._pose_valid = verdict.accepted
+        if not verdict.accepted:
+            self._poses_rejected += 1
+
+    def _source_now(self, now: float) -> float:
+        if self.lockstep or not self._source_time.known:
+            return now
+        return self._source_time.to_source(now)
+
+    def _tick(
+        self, now: float, late: float, script: Callable[[Snapshot], Command | Outcome | None]
+    ) -> Outcome | None:
+        self._ticks += 1
+        self._late.add(late)
+        tel = self.link.telemetry()
+        src_now = self._source_now(now)
+        est = self.estimator.estimate(src_now)
+        estimate = est if est.initialised else None
+        pose_age = (src_now - est.pose_t_s) if estimate is not None else None
+        ticket = self._take_command()
+        obs = Observations(
+            heartbeat_age_s=tel.heartbeat_age_s,
+            armed=tel.armed,
+            mode=tel.mode,
+            pose_age_s=pose_age,
+            pose_valid=self._pose_valid,
+            position_m=tuple(est.position) if estimate is not None else None,
+            fallback=self._last_result is not None and self._last_result.fallback,
+            setpoint_refused=self._last_refused,
+            landed=tel.landed_state == "ON_GROUND",
+            command=ticket.command if ticket else None,
+            takeoff_done=self._takeoff_done(now, estimate),
+            landing_done=self._landing_done(now, estimate, tel),
+            action_failed=self._failed_action,
+        )
+        self._failed_action = None
+        previous = self.supervisor.phase
+        decision = self.supervisor.update(now, obs)
+        if ticket is not None:
+            reply = decision.reply or (False, "no answer")
+            ticket.resolve(reply)
+            self._last_reply = (ticket.command, *reply)
+            self._event("command", command=ticket.command.value, accepted=reply[0], reason=reply[1])
+        self._log_events(decision)
+        if decision.phase is not previous:
+            self._enter(decision.phase, now, estimate)
+        self._act(decision)
+
+        result, thrust_roll_pitch, v_applied = self._control(decision, now, estimate)
+        sent = False
+        if decision.stream or self.lockstep:
+            sent = self._send(*thrust_roll_pitch, now)
+        self._held = thrust_roll_pitch
+        self.estimator.note_input(src_now, v_applied)
+        latency = time.perf_counter() - self._pose_wall_s if sent else math.nan
+        self._record(
+            now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age
+        )
+        snap = self._publish(now, decision, tel, estimate, pose_age)
+        verdict = script(snap)
+        if isinstance(verdict, Outcome):
+            return verdict
+        if isinstance(verdict, Command):
+            self.submit(verdict)
+        return None
+
+    def _take_command(self) -> CommandTicket | None:
+        try:
+            return self._commands.get_nowait()
+        except queue.Empty:
+            return None
+
+    def _takeoff_done(self, now: float, est: Estimate | None) -> bool:
+        seg = self._segment
+        if seg is None or seg.name != "takeoff" or est is None or not seg.finished(now):
+            return False
+        target = self.factory.start_point()
+        return bool(np.linalg.norm(est.position - target) <= self.config.flight.settle_tolerance_m)
+
+    def _landing_done(self, now: float, est: Estimate | None, tel: Telemetry) -> bool:
+        seg = self._segment
+        if seg is None or seg.name != "landing" or est is None:
+            return False
+        if tel.landed_state == "ON_GROUND":
+            return True
+        low = est.position[2] <= self.config.flight.touchdown_height_m
+        return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
+
+    def _enter(self, phase: Phase, now: float, est: Estimate | None) -> None:
+        """Build the segment of a new phase (a few ms: one tick may run late)."""
+        position = est.position if est is not None else np.zeros(3)
+        f = self.factory
+        if self.supervisor.vehicle_in_control or phase not in AIRBORNE:
+            self._segment = None
+        elif phase is Phase.TAKEOFF:
+            self._segment = f.takeoff(position, now)
+        elif phase is Phase.HOVER:
+            came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
+            self._segment = f.hover(f.start_point() if came_from_takeoff else position, now)
+        elif phase is Phase.TRACKING:
+            self._segment = f.tracking(now + f.tracking_lead_s)
+        elif phase is Phase.LANDING:
+            self._segment = f.landing(position, now)
+
+    def _act(self, decision: Decision) -> None:
+        calls: dict[Action, Callable[[], CommandResult]] = {
+            Action.ARM: self.link.arm,
+            Action.START_OFFBOARD: self.link.start_offboard,
+            Action.LAND_VEHICLE: self.link.land,
+            Action.DISARM: self.link.disarm,
+            Action.KILL: self.link.kill,
+        }
+        if decision.action is Action.NONE:
+            return
+        result = calls[decision.action]()
+        self._event(
+            "action", action=decision.action.value, result=result.result, attempts=result.attempts
+        )
+        if not result.accepted:
+            self._failed_action = f"{result.command}: {result.result}"
+
+    def _control(
+        self, decision: Decision, now: float, est: Estimate | None
+    ) -> tuple[ControlResult | None, tuple[float, float, float], np.ndarray]:
+        """The controller's step in a flown phase; idle thrust on the ground; level hover
+        thrust while the vehicle flies itself (it ignores offboard setpoints then)."""
+        seg = self._segment
+        if seg is None or est is None or decision.phase not in AIRBORNE:
+            self._last_result = None
+            return None, (0.0, 0.0, 0.0), np.zeros(3)
+        if self.supervisor.vehicle_in_control:
+            self._last_result = None
+            return None, (self.limits.g, 0.0, 0.0), np.zeros(3)
+        d = est.disturbance if self.config.controller.offset_free else None
+        state = VehicleState.from_parts(est.position, est.velocity, est.yaw_rad, d)
+        result = seg.step(state, now)
+        self._last_result = result
+        self._fallbacks += int(result.fallback)
+        self._solve.add(result.solve_time_s)
+        self._step.add(result.step_time_s)
+        T, roll, pitch = (float(x) for x in result.u)
+        return result, (T, roll, pitch), np.asarray(result.v, dtype=float)
+
+    def _send(self, thrust: float, roll: float, pitch: float, now: float) -> bool:
+        ok = self.link.send_setpoint(thrust, roll, pitch, self.yaw_cmd_rad, echo_time_boot_ms(now))
+        self._last_refused = not ok
+        return ok
+
+    # --- bookkeeping --------------------------------------------------------------------
+
+    def _event(self, kind: str, **fields: object) -> None:
+        if self.recorder is not None:
+            self.recorder.event(self.clock.now(), kind, **fields)
+
+    def _log_events(self, decision: Decision) -> None:
+        for e in decision.events:
+            self._events.append(e)
+            self._event(
+                "supervisor",
+                phase_from=e.phase_from.value,
+                phase_to=e.phase_to.value,
+                reason=e.reason,
+                warning=e.warning,
+            )
+        del self._events[:-50]
+
+    def _record(self, now, late, decision, est, result, u, sent, latency, pose_age) -> None:
+        if self.recorder is None:
+            return
+        nan3 = (math.nan,) * 3
+        ref_p, ref_v = (
+            self._segment.reference_at(now) if self._segment is not None else (nan3, nan3)
+        )
+        pose = self._last_pose
+        pose_p = tuple(pose.position_m) if pose is not None else nan3
+        pose_q = tuple(pose.q_wxyz) if pose is not None else (math.nan,) * 4
+        p = tuple(est.position) if est is not None else nan3
+        v = tuple(est.velocity) if est is not None else nan3
+        d = tuple(est.disturbance) if est is not None else nan3
+        flat = tuple(result.v) if result is not None else nan3
+        self.recorder.record(TickRecord(
+            now, decision.phase.value, *ref_p, *ref_v, *p, *v, *d,
+            est.yaw_rad if est is not None else math.nan,
+            pose.t_s if pose is not None else math.nan, *pose_p, *pose_q,
+            math.nan if pose_age is None else pose_age,
+            *flat, *u, self.yaw_cmd_rad, u[0] / self.config.vehicle.thrust_max,
+            result.solve_time_s if result else math.nan,
+            result.step_time_s if result else math.nan,
+            result.status.value if result else "",
+            result.iterations if result else 0,
+            bool(result.fallback) if result else False,
+            sent, self._last_refused, late, latency,
+        ))  # fmt: skip
+
+    def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
+        seg = self._segment
+        ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
+        snap = Snapshot(
+            t_s=now, phase=decision.phase, telemetry=tel, estimate=est,
+            reference_position=ref, segment=seg.name if seg else None,
+            segment_time_s=seg.local_time(now) if seg else 0.0,
+            segment_finished=seg.finished(now) if seg else False,
+            last_result=self._last_result,
+            solve_time_median_s=self._solve.median, solve_time_p99_s=self._solve.p99,
+            step_time_p99_s=self._step.p99, tick_late_p99_s=self._late.p99,
+            deadline_misses=self._misses,
+            fallbacks=self._fallbacks,
+            setpoints_refused=tel.counters.setpoints_refused, pose_age_s=pose_age,
+            poses_rejected=self._poses_rejected,
+            vehicle_in_control=self.supervisor.vehicle_in_control,
+            events=tuple(self._events[-20:]), ticks=self._ticks, last_reply=self._last_reply,
+        )  # fmt: skip
+        with self._snapshot_lock:
+            self._snapshot = snap
+        return snap
+
+    def timing_summary(self) -> dict[str, float]:
+        """Loop timing over the flight so far (seconds)."""
+        return {
+            "ticks": self._ticks,
+            "tick_late_p50_s": self._late.median,
+            "tick_late_p99_s": self._late.p99,
+            "deadline_misses": self._misses,
+            "solve_time_median_s": self._solve.median,
+            "solve_time_p99_s": self._solve.p99,
+            "step_time_median_s": self._step.median,
+            "step_time_p99_s": self._step.p99,
+        }
+
+
+def input_limits(config: StationConfig) -> InputLimits:
+    """The box ``U`` of the configured vehicle."""
+    v = config.vehicle
+    return InputLimits(v.thrust_max, math.radians(v.roll_max_deg), math.radians(v.pitch_max_deg))

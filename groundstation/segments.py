@@ -1,0 +1,138 @@
+"""The controllers of a flight's segments: take-off, hover, tracking and landing.
+
+Every segment flies the configured controller (FB-MPC or PWA-MPC, its constraint set
+and QP backend; built by :mod:`groundstation.controller_factory`, as ``gs eval`` builds
+it) with the tracking reference's Table III preset, so the loop rate is the
+same through the whole flight; only the reference changes. A segment's reference time
+starts at the tick that starts it, so its MPC steps on its precomputed grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.errors import ControllersError
+from controllers.interface import Controller, ControlResult, VehicleState
+from controllers.limits import InputLimits
+from controllers.polytope import Polytope
+from controllers.presets import MPCPreset, get_preset
+from controllers.references import Reference, get_reference
+from controllers.references.transfer import hold, transfer
+from groundstation.config import StationConfig
+from groundstation.controller_factory import make_controller, preset_for
+
+
+class SegmentError(RuntimeError):
+    """A segment's controller cannot be built (bad reference, preset or set)."""
+
+
+@dataclass
+class Segment:
+    """One segment: a controller flying a reference from ``start_s`` on."""
+
+    name: str
+    controller: Controller
+    reference: Reference
+    start_s: float
+
+    def local_time(self, t: float) -> float:
+        """The reference time at station time ``t``."""
+        return t - self.start_s
+
+    def step(self, state: VehicleState, t: float) -> ControlResult:
+        """One controller step at station time ``t``."""
+        return self.controller.step(state, self.local_time(t))
+
+    def reference_at(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(position, velocity)`` of the reference at station time ``t``."""
+        sample = self.reference.sample(self.local_time(t))
+        return sample.position[0], sample.velocity[0]
+
+    def finished(self, t: float) -> bool:
+        """Whether the reference has reached its end."""
+        return self.local_time(t) >= self.reference.duration_s
+
+
+class SegmentFactory:
+    """Builds the segments of one flight from the configuration.
+
+    Parameters
+    ----------
+    config
+        The station configuration (controller, reference, flight speeds).
+    limits
+        The vehicle's input limits.
+    input_set
+        The constraint set of FB-MPC (computed once, possibly from the cache).
+    """
+
+    def __init__(self, config: StationConfig, limits: InputLimits, input_set: Polytope) -> None:
+        self.config = config
+        self.limits = limits
+        self.input_set = input_set
+        try:
+            self.reference = get_reference(config.reference.name)
+            self.preset = self._preset()
+        except ControllersError as exc:
+            raise SegmentError(str(exc)) from exc
+        self.sample_time_s = self.preset.ts
+
+    def _preset(self) -> MPCPreset:
+        cfg = self.config.controller
+        if cfg.preset:
+            preset = get_preset(cfg.preset)
+            if preset.controller != cfg.name:
+                raise SegmentError(
+                    f"[controller].preset = {cfg.preset!r} is for {preset.controller}, "
+                    f"not {cfg.name}"
+                )
+            return preset
+        return preset_for(self.reference, cfg.name)
+
+    def start_point(self) -> NDArray[np.float64]:
+        """Where the tracking reference starts (m)."""
+        return self.reference.sample(0.0).position[0]
+
+    @property
+    def tracking_lead_s(self) -> float:
+        """How long before the reference's ``t = 0`` the tracking segment starts: one
+        horizon, so that the MPC, hovering at the start point, sees the reference's
+        first motion coming (without it a reference that starts moving, like Ref. 3's
+        circle, begins with a step in velocity)."""
+        return self.preset.ts * self.preset.horizon
+
+    def tracking(self, start_s: float) -> Segment:
+        """The tracking segment, whose reference time is 0 at ``start_s``."""
+        return self._segment("tracking", self.reference, start_s)
+
+    def takeoff(self, position: NDArray[np.float64], start_s: float) -> Segment:
+        """From the ground at ``position`` to the tracking reference's start point."""
+        ref = transfer(
+            "takeoff", position, self.start_point(), self.config.flight.takeoff_speed_m_s
+        )
+        return self._segment("takeoff", ref, start_s)
+
+    def hover(self, position: NDArray[np.float64], start_s: float) -> Segment:
+        """Hover at ``position``."""
+        return self._segment("hover", hold("hover", position), start_s)
+
+    def landing(self, position: NDArray[np.float64], start_s: float) -> Segment:
+        """Down to the floor below ``position``."""
+        ground = np.array([position[0], position[1], 0.0])
+        ref = transfer("landing", position, ground, self.config.flight.landing_speed_m_s)
+        return self._segment("landing", ref, start_s)
+
+    def _segment(self, name: str, reference: Reference, start_s: float) -> Segment:
+        cfg = self.config.controller
+        try:
+            controller = make_controller(
+                cfg.name, reference, self.preset, limits=self.limits, input_set=self.input_set,
+                set_name=cfg.set, backend=cfg.backend,
+                yaw_rad=float(np.radians(self.config.reference.yaw_deg)),
+            )  # fmt: skip
+        except ControllersError as exc:
+            raise SegmentError(f"{name} segment: {exc}") from exc
+        return Segment(name, controller, reference, start_s)

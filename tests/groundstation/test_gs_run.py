@@ -1,0 +1,223 @@
+"""``gs run --sitl``: whole flights over loopback UDP/TCP against the SITL process.
+
+Every flight is the real command line in a subprocess, which starts the SITL as its own
+child; each test checks afterwards that nothing is left running or bound.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from groundstation.evaluation import RunSpec, run_closed_loop
+from groundstation.recorder import read_flight_log
+from groundstation.report import compute_report
+
+RUN_TIMEOUT_S = 240.0
+
+NETWORK_FACTOR = 1.5
+NETWORK_SLACK_M = 0.005
+"""How much worse than the same controller in-process (gs eval: same plant profile, seed,
+estimator and offset-free setting) a flight over the network may track. In lockstep the
+network adds no simulated latency, so the two should agree, and on Ref. 1, 2 and 4 they
+do within 2 % (measured: 5.73/5.88, 78.7/78.8, 11.65/11.41 mm for FB-MPC). Ref. 3 is
+the exception: 19.9 mm over the network against 14.3 in-process, all of it in the first
+second of the circle (40 mm against 15), after a take-off and hover instead of the
+in-process run's settling on the reference itself; the bound leaves room for that
+start and still fails a network path that doubles the error."""
+
+
+def gs_run(
+    log_dir: Path, *args: str, lockstep: bool = True
+) -> tuple[subprocess.CompletedProcess, Path]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--quiet",
+        "--log-dir",
+        str(log_dir),
+        *args,
+    ]
+    if lockstep:
+        cmd.append("--lockstep")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    flights = sorted(log_dir.glob("flight-*"))
+    assert len(flights) == 1, (proc.stdout, proc.stderr)
+    return proc, flights[0]
+
+
+def assert_nothing_left(flight: Path) -> None:
+    meta = json.loads((flight / "meta.json").read_text())
+    sitl = meta["sitl"]
+    with pytest.raises(ProcessLookupError):
+        os.kill(sitl["pid"], 0)
+    host, port = sitl["mocap"].rsplit(":", 1)
+    with socket.socket() as tcp:
+        tcp.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        tcp.bind((host, int(port)))  # the QTM port is free again
+    udp_port = int(sitl["mavlink"].split(",")[0].rsplit(":", 1)[1])
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        udp.bind(("127.0.0.1", udp_port))  # and the MAVLink port
+
+
+def tlog_setpoints(path: Path) -> int:
+    log = mavutil.mavlink_connection(str(path))
+    count = 0
+    while log.recv_match(type="SET_ATTITUDE_TARGET") is not None:
+        count += 1
+    return count
+
+
+@pytest.mark.parametrize("controller", ["fbmpc", "pwampc"])
+@pytest.mark.parametrize("ref", ["ref1", "ref2", "ref3", "ref4"])
+def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, controller):
+    proc, flight = gs_run(tmp_path, "--ref", ref, "--controller", controller)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "flight completed" in proc.stderr
+    log = read_flight_log(flight)
+    report = compute_report(log)
+    in_process = run_closed_loop(RunSpec(ref, controller, "sv", "crazyflie"))
+    bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
+    print(
+        f"{ref} {controller}: network {1e3 * report.tracking.rms_total_m:.2f} mm, "
+        f"in-process {1e3 * in_process.metrics.rms_total_m:.2f} mm"
+    )
+    assert report.tracking.rms_total_m <= bound
+    assert report.outside_u == 0 and report.refused == 0
+    phases = [e["phase_to"] for e in log.events if e["kind"] == "supervisor"]
+    assert phases[:5] == ["idle", "armed", "takeoff", "hover", "tracking"]
+    assert phases[-1] == "landed"
+    assert tlog_setpoints(log.tlog_path) > report.ticks
+    assert_nothing_left(flight)
+
+
+def test_a_killed_sitl_is_noticed_recorded_and_ends_the_run(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--lockstep",
+        "--quiet",
+        "--ref",
+        "ref1",
+        "--log-dir",
+        str(tmp_path),
+    ]
+    station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        flight = None
+        while time.monotonic() < deadline:  # wait until the vehicle tracks
+            flights = list(tmp_path.glob("flight-*"))
+            if flights and '"phase_to": "tracking"' in (flights[0] / "events.jsonl").read_text():
+                flight = flights[0]
+                break
+            time.sleep(0.05)  # polling a file another process writes
+        assert flight is not None, "the flight never reached tracking"
+        pid = json.loads((flight / "meta.json").read_text())["sitl"]["pid"]
+        os.kill(pid, signal.SIGKILL)
+        out, err = station.communicate(timeout=60.0)
+    finally:
+        if station.poll() is None:
+            station.kill()
+    assert station.returncode == 1
+    assert "SITL" in err and "NOT completed" in err
+    events = [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
+    outcome = events[-1]
+    assert outcome["kind"] == "outcome" and not outcome["completed"]
+    assert "SITL" in outcome["reason"]
+    assert_nothing_left(flight)
+
+
+def short_reference(tmp_path: Path) -> Path:
+    path = tmp_path / "short.csv"
+    path.write_text("t,x,y,z\n0,0,0,0.4\n2,0.3,0,0.5\n4,0.3,0.3,0.4\n")
+    return path
+
+
+def short_config(tmp_path: Path) -> Path:
+    path = tmp_path / "short.toml"
+    path.write_text("[flight]\nhover_s = 0.5\n")
+    return path
+
+
+def test_real_time_flight_has_plausible_timing(tmp_path):
+    logs = tmp_path / "logs"
+    proc, flight = gs_run(
+        logs,
+        "--ref",
+        str(short_reference(tmp_path)),
+        "--config",
+        str(short_config(tmp_path)),
+        lockstep=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = compute_report(read_flight_log(flight))
+    period = 0.1  # a way-point file flies Ref. 1's preset, ts = 0.1 s
+    # Plausibility, not speed: ticks start at or after their deadline and well within
+    # their period; the loop did not fall behind; a pose reaches the link in under a tick.
+    assert 0.0 <= report.tick_late_s.p50 < 0.1 * period
+    assert report.tick_late_s.p99 < 0.5 * period
+    assert report.deadline_misses <= 0.02 * report.ticks
+    assert 0.0 < report.latency_s.p50 < period
+    assert report.tracking.rms_total_m < 0.05
+    assert_nothing_left(flight)
+
+
+def test_flight_through_the_mavsdk_link(tmp_path):
+    logs = tmp_path / "logs"
+    proc, flight = gs_run(
+        logs,
+        "--ref",
+        str(short_reference(tmp_path)),
+        "--config",
+        str(short_config(tmp_path)),
+        "--link-backend",
+        "mavsdk",
+        lockstep=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = compute_report(read_flight_log(flight))
+    assert report.tracking.rms_total_m < 0.05
+    assert report.refused == 0
+    assert_nothing_left(flight)
+
+
+def test_bad_reference_file_refuses_to_fly(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y,z\n0,0,0,0.4\n0,1,0,0.5\n")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "run",
+            "--sitl",
+            "--lockstep",
+            "--quiet",
+            "--ref",
+            str(bad),
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "bad.csv:3" in proc.stderr and "cannot fly" in proc.stderr
+    assert not (tmp_path / "logs").exists()  # nothing started, nothing armed
