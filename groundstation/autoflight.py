@@ -78,10 +78,9 @@ class AutoFlight:
         elif phase is Phase.TRACKING and snap.segment_finished:
             self.tracked = True
             return self._once(phase, Command.STOP)
-        if snap.last_reply is not None and not snap.last_reply[1]:
-            command, _, reason = snap.last_reply
-            if any(command is asked for _, asked in self._asked):
-                return Outcome(False, f"{command.value} refused: {reason}")
+        if snap.script_reply is not None and not snap.script_reply[1]:
+            command, _, reason = snap.script_reply  # only our own commands' answers
+            return Outcome(False, f"{command.value} refused: {reason}")
         limit = math.inf if phase is Phase.TRACKING else self.phase_timeout_s
         if phase is not Phase.DISCONNECTED and in_phase > limit:
             if phase in AIRBORNE and phase is not Phase.LANDING:

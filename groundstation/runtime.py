@@ -56,6 +56,9 @@ from links.vehicle import CommandResult, Telemetry, VehicleLink, echo_time_boot_
 LOCKSTEP_STALL_S = 5.0
 """Wall-clock seconds without a mocap frame after which a lockstep flight has stalled."""
 
+STATS_PERIOD_S = 0.2
+"""Wall seconds between recomputations of the snapshot's timing percentiles."""
+
 REALTIME_POSE_WAIT_S = 0.05
 """Longest single wait for a pose between deadlines in real time (s)."""
 
@@ -104,6 +107,7 @@ class Snapshot:
     events: tuple[Event, ...]
     ticks: int
     last_reply: tuple[Command, bool, str] | None = None
+    script_reply: tuple[Command, bool, str] | None = None
 
     @property
     def error_m(self) -> float:
@@ -191,7 +195,10 @@ class Runtime:
         self._events: list[Event] = []
         self._stop_reason: str | None = None
         self._last_reply: tuple[Command, bool, str] | None = None
+        self._script_ticket: CommandTicket | None = None
         self._snapshot_lock = threading.Lock()
+        self._stats_wall_s = -math.inf
+        self._stats = (math.nan,) * 4
         self._snapshot: Snapshot | None = None
 
     # --- the thread-safe face -----------------------------------------------------------
@@ -336,7 +343,7 @@ class Runtime:
         if isinstance(verdict, Outcome):
             return verdict
         if isinstance(verdict, Command):
-            self.submit(verdict)
+            self._script_ticket = self.submit(verdict)
         return None
 
     def _take_command(self) -> CommandTicket | None:
@@ -469,6 +476,7 @@ class Runtime:
 
     def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
         seg = self._segment
+        solve_median, solve_p99, step_p99, late_p99 = self._statistics(time.monotonic())
         ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
         snap = Snapshot(
             t_s=now, phase=decision.phase, telemetry=tel, estimate=est,
@@ -476,18 +484,34 @@ class Runtime:
             segment_time_s=seg.local_time(now) if seg else 0.0,
             segment_finished=seg.finished(now) if seg else False,
             last_result=self._last_result,
-            solve_time_median_s=self._solve.median, solve_time_p99_s=self._solve.p99,
-            step_time_p99_s=self._step.p99, tick_late_p99_s=self._late.p99,
+            solve_time_median_s=solve_median, solve_time_p99_s=solve_p99,
+            step_time_p99_s=step_p99, tick_late_p99_s=late_p99,
             deadline_misses=self._misses,
             fallbacks=self._fallbacks,
             setpoints_refused=tel.counters.setpoints_refused, pose_age_s=pose_age,
             poses_rejected=self._poses_rejected,
             vehicle_in_control=self.supervisor.vehicle_in_control,
             events=tuple(self._events[-20:]), ticks=self._ticks, last_reply=self._last_reply,
+            script_reply=self._script_reply(),
         )  # fmt: skip
         with self._snapshot_lock:
             self._snapshot = snap
         return snap
+
+    def _script_reply(self) -> tuple[Command, bool, str] | None:
+        ticket = self._script_ticket
+        if ticket is None or ticket.reply is None:
+            return None
+        return (ticket.command, *ticket.reply)
+
+    def _statistics(self, wall_s: float) -> tuple[float, float, float, float]:
+        """Solve median and p99, step p99, lateness p99: recomputed at most every
+        :data:`STATS_PERIOD_S` of wall time (percentiles cost 0.1 ms each; a 200 Hz
+        loop cannot pay that every tick for numbers read at a few Hz)."""
+        if wall_s - self._stats_wall_s >= STATS_PERIOD_S:
+            self._stats_wall_s = wall_s
+            self._stats = (self._solve.median, self._solve.p99, self._step.p99, self._late.p99)
+        return self._stats
 
     def timing_summary(self) -> dict[str, float]:
         """Loop timing over the flight so far (seconds)."""

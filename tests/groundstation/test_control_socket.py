@@ -1,0 +1,150 @@
+"""The control socket against real lockstep flights of ``gs run --sitl``.
+
+Each test starts ``gs run`` as a process of its own (as the TUI will find it), talks to
+it through :class:`~groundstation.control_client.ControlClient` and other clients
+(one killed mid-flight, one that never reads), and waits on conditions with bounds,
+never on the clock.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from groundstation.control_client import ControlClient
+
+FLIGHT_TIMEOUT_S = 60.0
+CONNECT_TIMEOUT_S = 30.0
+FLOWN = ["idle", "armed", "takeoff", "hover", "tracking", "hover", "landing", "landed"]
+
+
+@pytest.fixture
+def socket_dir() -> Iterator[Path]:
+    # a short path: sun_path holds 104-108 bytes, pytest's tmp_path can be long
+    with tempfile.TemporaryDirectory(prefix="gs-cs-", dir="/tmp") as d:
+        yield Path(d)
+
+
+def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> subprocess.Popen[str]:
+    command = [
+        sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--quiet",
+        "--ref", ref, "--log-dir", str(log_dir), "--control-socket", str(path),
+    ]  # fmt: skip
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen[str]) -> tuple[int, str]:
+    """Wait for the flight (bounded); on a timeout stop it (it lands, stops the SITL)."""
+    try:
+        out, err = proc.communicate(timeout=FLIGHT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30.0)
+        pytest.fail(f"flight did not end in {FLIGHT_TIMEOUT_S} s: {err[-2000:]}")
+    return proc.returncode, out + err
+
+
+@pytest.fixture
+def flights() -> Iterator[list[subprocess.Popen[str]]]:
+    started: list[subprocess.Popen[str]] = []
+    yield started
+    for proc in started:  # nothing is left running, whatever the test did
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def phase_order(phases: list[str]) -> bool:
+    """Whether ``phases`` (with repeats) follows the flown order."""
+    i = 0
+    for phase in phases:
+        while i < len(FLOWN) and FLOWN[i] != phase:
+            i += 1
+        if i == len(FLOWN):
+            return False
+    return True
+
+
+def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path, flights):
+    path = socket_dir / "c.sock"
+    flights.append(proc := start_flight(path, tmp_path))
+    client = ControlClient(path)
+    hello = client.connect(CONNECT_TIMEOUT_S)
+    assert hello["version"] == 1
+    assert hello["controller"] == "fbmpc" and hello["reference"] == "ref3"
+    assert hello["limits"]["thrust_max_m_s2"] > 9.81 and hello["rate_hz"] == pytest.approx(5.0)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+
+    # requests the server cannot use are answered, and the server carries on
+    client.send_line(b'{"type": "command", "id": 7, "command": ')
+    bad = client.wait_reply(None)
+    assert not bad["accepted"] and "malformed JSON" in bad["reason"]
+    odd = client.request({"type": "command", "command": "loop"})
+    assert not odd["accepted"] and "unknown command 'loop'" in odd["reason"]
+    assert not client.request({"type": "dance"})["accepted"]
+    assert client.request({"type": "hello"})["version"] == 1
+
+    # a client that never reads, and one that dies mid-flight
+    silent = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    silent.connect(str(path))
+    tracking = client.wait_for(lambda s: s["phase"] == "tracking", FLIGHT_TIMEOUT_S)
+    assert tracking is not None, "no tracking snapshot"
+    doomed = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.control_client", str(path)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    readable, _, _ = select.select([doomed.stdout], [], [], CONNECT_TIMEOUT_S)
+    assert readable and b'"hello"' in doomed.stdout.readline()
+    doomed.kill()
+    doomed.wait()
+
+    accepted, reason = client.command("disarm")
+    assert not accepted and reason == "airborne: land first, or kill"
+
+    snaps = [tracking, *client.snapshots(FLIGHT_TIMEOUT_S)]
+    code, output = finish(proc)
+    silent.close()
+    client.close()
+    assert code == 0, output[-2000:]
+    assert client.bye == "the flight is over"
+    assert snaps[-1]["phase"] == "landed" and not snaps[-1]["link"]["armed"]
+    assert phase_order([s["phase"] for s in snaps])
+    assert [s["seq"] for s in snaps] == sorted({s["seq"] for s in snaps})
+    for a, b in zip(snaps, snaps[1:], strict=False):  # new samples only, no gap
+        assert b["samples"]["first_seq"] == a["samples"]["first_seq"] + len(a["samples"]["t_s"])
+    assert len(client.samples()) >= snaps[-1]["ticks"] - 1
+    last_t = client.samples()[-1][0]
+    assert last_t == pytest.approx(snaps[-1]["t_s"])
+    moves = [e["to"] for s in snaps for e in s["events"] if e["from"] != e["to"]]
+    assert phase_order(moves) and "tracking" in moves and moves[-1] == "landed"
+    assert not path.exists(), "the socket is removed when the flight ends"
+
+
+def test_kill_from_a_client_ends_the_flight(socket_dir, tmp_path, flights):
+    path = socket_dir / "k.sock"
+    flights.append(proc := start_flight(path, tmp_path))
+    with ControlClient(path) as client:
+        client.connect(CONNECT_TIMEOUT_S)
+        first = client.wait_for(lambda s: s["phase"] in ("hover", "tracking"), FLIGHT_TIMEOUT_S)
+        assert first is not None
+        assert client.command("kill") == (True, "killed")
+        after = list(client.snapshots(FLIGHT_TIMEOUT_S))
+        assert after and after[-1]["phase"] == "killed"
+        events = [e for s in (first, *after) for e in s["events"]]
+        assert any(e["to"] == "killed" and e["reason"] == "operator kill" for e in events)
+    code, output = finish(proc)
+    assert code == 1 and "killed" in output
