@@ -1,6 +1,7 @@
 r"""In-process closed-loop evaluation: a reference, a controller and the plant (paper §IV-C).
 
-One run, :func:`run_closed_loop`, flies a controller from ``controllers`` against the
+One run, :func:`run_closed_loop`, flies a controller from ``controllers`` (built by
+:mod:`groundstation.controller_factory`, as the flight runtime builds it) against the
 plant of ``sitl.dynamics`` with the same conversions as over MAVLink
 (:mod:`links.frames`), in lockstep: each control period the controller sees the state,
 its ``u = (T, roll, pitch)`` and the commanded yaw (0, as in the paper's experiments) go
@@ -11,30 +12,33 @@ Start: the plant is placed at the reference's start point, level, at rest, with 
 yaw. The plant's motors start at zero thrust, so the loop first flies a settling period
 of :data:`SETTLE_S` seconds on the reference's pre-start hold (every reference holds
 its start point before ``t = 0``); the run proper, and every metric, starts at ``t = 0``
-of the reference, with the vehicle hovering at its start point.
+of the reference, with the vehicle hovering at its start point (offset-free: within a
+few mm of it on ``crazyflie``; without, at the sag of the thrust shortfall).
 
-State fed to the controller, ``xi = (position, velocity)`` in our z-up frame:
+The estimator of the runtime, :class:`groundstation.estimator.StateEstimator` with its
+default configuration, runs in every run: it fuses the plant's mocap poses at
+:data:`MOCAP_RATE_HZ` (the profile's noise and latency, each pose at its capture time;
+:class:`groundstation.mocap_feed.PlantMocapFeed`), is told each step's commanded flat
+input ``v`` (``note_input``), and is asked for the estimate at the control instant.
 
-* ``"true"``: the plant's true position and velocity (NED -> z-up by :mod:`links.frames`).
-* ``"mocap"``: what a station without a full estimator would have: the plant's mocap
-  pose (with the profile's noise and latency) sampled at :data:`MOCAP_RATE_HZ`, the
-  velocity and position from a least-squares line through the last
-  :data:`MOCAP_WINDOW` poses, evaluated at the control instant (a stand-in until
-  ``groundstation.estimator`` exists).
-* ``"auto"`` (default): ``"true"`` on the noise-free ``ideal`` profile, else ``"mocap"``.
+State fed to the controller, ``xi = (position, velocity)`` and yaw, z-up:
+
+* ``"true"``: the plant's true position, velocity and yaw (NED -> z-up).
+* ``"estimator"``: the estimate at the control instant, as in a flight.
+* ``"auto"`` (default): ``"true"`` on the noise-free ``ideal`` profile, else
+  ``"estimator"``.
+
+Offset-free (``offset_free``, default on, as the runtime's ``[controller].offset_free``):
+the estimate's disturbance acceleration ``d`` goes into the controller's
+``VehicleState``, which the MPCs compensate; off, ``d`` is zero, as in the paper's MPC.
+The run result says which state source and which setting were used.
 
 End: every reference stops at its end point (it holds it, at rest), and the MPC sees
 that stop one horizon ``Np ts`` ahead and brakes for it; the metrics of a run cover
 ``0 <= t <= duration`` and so include that braking, as they include the start.
 :meth:`RunResult.metrics_between` gives the metrics of a window (e.g. the steady
-tracking between the start transient and the last horizon).
-
-Metrics (:class:`RunMetrics`) use the true position at the control instants: the
-tracking error :math:`e_q = q^\mathrm{ref} - q` per axis, its RMS per axis and in total
-(:math:`\sqrt{\overline{\lVert e \rVert^2}}`), the largest :math:`\lVert e \rVert`, the
-share of steps whose ``u`` lies on the boundary of ``U`` (within
-:data:`BOUNDARY_REL_TOL` of a bound's range), the controller's whole step time (median,
-p99) and the fallbacks.
+tracking between the start transient and the last horizon). The metrics are those of
+:mod:`groundstation.tracking_metrics`, on the true position.
 """
 
 from __future__ import annotations
@@ -46,18 +50,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from controllers.constraint_sets import SET_NAMES, YAW_FRAME_SETS, build_constraint_set
+from controllers.constraint_sets import SET_NAMES, SetOptions, build_constraint_set
 from controllers.errors import ControllersError
-from controllers.fbmpc import FBMPC
-from controllers.input_sets import in_u
 from controllers.interface import Controller, ControlResult
 from controllers.interface import VehicleState as ControllerState
 from controllers.limits import InputLimits
-from controllers.presets import get_preset
-from controllers.pwampc import PWAMPC
-from controllers.references import Reference, get_reference, reference_names
+from controllers.references import Reference, get_reference
+from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
+from groundstation.estimator import EstimatorCounters, StateEstimator
+from groundstation.mocap_feed import MOCAP_RATE_HZ, PlantMocapFeed
+from groundstation.tracking_metrics import (
+    BOUNDARY_REL_TOL,
+    MetricsError,
+    RunMetrics,
+    RunTrace,
+    compute_metrics,
+    on_boundary_of_u,
+)
 from links.frames import (
     attitude_target_from_flu,
     euler_flu_from_quaternion_ned_frd,
@@ -66,26 +76,19 @@ from links.frames import (
 )
 from sitl.dynamics import PROFILES, AttitudeTarget, Plant
 
-SETTLE_S = 2.0
-"""Seconds of hover on the reference's start point flown before ``t = 0`` (see above)."""
-
-MOCAP_RATE_HZ = 100.0
-"""Rate of the emulated mocap poses in the ``"mocap"`` state source (Hz)."""
-
-MOCAP_WINDOW = 5
-"""Poses in the least-squares line of the ``"mocap"`` state source (40 ms at 100 Hz)."""
-
-BOUNDARY_REL_TOL = 1e-3
-"""A bound of ``U`` counts as reached within this fraction of its range (saturation)."""
+SETTLE_S = 5.0
+"""Seconds of hover on the reference's start point flown before ``t = 0`` (see above).
+On ``crazyflie`` the motors' spin-up drops the vehicle, the estimator learns ``d`` in
+about 2 s and the MPC climbs back: 2 s left FB-MPC 42 mm and PWA-MPC 153 mm below the
+start point at ``t = 0`` of Ref. 1 (offset-free), 5 s leaves 1.9 mm for both."""
 
 COMMANDED_YAW_RAD = 0.0
 """The commanded yaw: 0, as in the paper's experiments (§IV-C)."""
 
-CONTROLLER_NAMES = ("fbmpc", "pwampc")
-"""Controllers :func:`run_closed_loop` can build."""
+SET_N0 = 2
+"""``N0`` of Algorithm 1 for ``S_v``: the runtime's default (``[controller].n0``)."""
 
-
-STATE_SOURCES = ("auto", "true", "mocap")
+STATE_SOURCES = ("auto", "true", "estimator")
 """Where the controller's state comes from (module docstring)."""
 
 
@@ -114,7 +117,9 @@ class RunSpec:
     duration_s
         Length of the run (s) or ``None`` for the reference's duration.
     state_source
-        ``"auto"``, ``"true"`` or ``"mocap"`` (module docstring).
+        ``"auto"``, ``"true"`` or ``"estimator"`` (module docstring).
+    offset_free
+        Whether the estimated disturbance goes to the controller (module docstring).
     """
 
     reference: str
@@ -125,117 +130,38 @@ class RunSpec:
     seed: int = 0
     duration_s: float | None = None
     state_source: str = "auto"
+    offset_free: bool = True
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLER_NAMES:
-            raise EvaluationError(
-                f"unknown controller {self.controller!r}: use one of {', '.join(CONTROLLER_NAMES)}"
-            )
-        if self.constraint_set not in SET_NAMES:
-            raise EvaluationError(
-                f"unknown constraint set {self.constraint_set!r}: use one of {', '.join(SET_NAMES)}"
-            )
-        if self.profile not in PROFILES:
-            raise EvaluationError(
-                f"unknown profile {self.profile!r}: use one of {', '.join(PROFILES)}"
-            )
-        if self.state_source not in STATE_SOURCES:
-            raise EvaluationError(
-                f"unknown state source {self.state_source!r}: use one of {', '.join(STATE_SOURCES)}"
-            )
+        for what, value, names in (
+            ("controller", self.controller, CONTROLLER_NAMES),
+            ("constraint set", self.constraint_set, SET_NAMES),
+            ("profile", self.profile, tuple(PROFILES)),
+            ("state source", self.state_source, STATE_SOURCES),
+        ):
+            if value not in names:
+                raise EvaluationError(f"unknown {what} {value!r}: use one of {', '.join(names)}")
         if self.duration_s is not None and not (
             math.isfinite(self.duration_s) and self.duration_s > 0.0
         ):
             raise EvaluationError(f"duration_s = {self.duration_s!r} must be positive")
 
     @property
-    def label(self) -> str:
-        """Short name for tables and legends, e.g. ``"FB-MPC(S_v)"``, ``"PWA-MPC"``."""
-        if self.controller == "pwampc":
-            return "PWA-MPC"
-        names = {"sv": "S_v", "pv": "P_v", "bv": "B_v", "inscribed": "inscribed", "yaw": "yaw"}
-        return f"FB-MPC({names[self.constraint_set]})"
-
-
-@dataclass(frozen=True, eq=False)
-class RunTrace:
-    """Per control step of the run proper (``t >= 0``), arrays of ``n`` rows.
-
-    Attributes
-    ----------
-    t
-        ``(n,)`` reference time (s).
-    position, velocity
-        ``(n, 3)`` true position (m) and velocity (m/s), z-up.
-    position_ref
-        ``(n, 3)`` reference position (m).
-    v
-        ``(n, 3)`` the flat input the controller asked for (m/s^2).
-    u
-        ``(n, 3)`` ``(T, roll, pitch)`` sent (m/s^2, rad).
-    yaw
-        ``(n,)`` measured yaw (rad).
-    step_time_s
-        ``(n,)`` wall time of each controller step (s).
-    fallback
-        ``(n,)`` whether the step returned a fallback.
-    status
-        ``(n,)`` the solver status of each step (strings).
-    """
-
-    t: NDArray[np.float64]
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    position_ref: NDArray[np.float64]
-    v: NDArray[np.float64]
-    u: NDArray[np.float64]
-    yaw: NDArray[np.float64]
-    step_time_s: NDArray[np.float64]
-    fallback: NDArray[np.bool_]
-    status: NDArray[np.str_]
+    def resolved_state_source(self) -> str:
+        """``"true"`` or ``"estimator"``: ``"auto"`` resolved for the profile."""
+        if self.state_source != "auto":
+            return self.state_source
+        return "true" if self.profile == "ideal" else "estimator"
 
     @property
-    def error(self) -> NDArray[np.float64]:
-        """``(n, 3)`` tracking error ``e_q = q_ref - q`` (m)."""
-        return self.position_ref - self.position
-
-
-@dataclass(frozen=True)
-class RunMetrics:
-    """The paper's numbers for one run (module docstring).
-
-    Attributes
-    ----------
-    rms_m
-        ``(x, y, z)`` RMS tracking error (m).
-    rms_total_m
-        RMS of the error's norm (m).
-    max_error_m
-        Largest error norm (m).
-    saturation_share
-        Share of steps with ``u`` on the boundary of ``U``.
-    outside_u
-        Steps whose ``u`` was outside ``U`` (must be 0).
-    step_time_median_s, step_time_p99_s
-        Controller step wall time (s).
-    fallbacks
-        Steps that returned a fallback.
-    steps
-        Steps counted.
-    from_s
-        Start of the window the metrics cover (s of reference time).
-    """
-
-    rms_m: tuple[float, float, float]
-    rms_total_m: float
-    max_error_m: float
-    saturation_share: float
-    outside_u: int
-    step_time_median_s: float
-    step_time_p99_s: float
-    fallbacks: int
-    steps: int
-    from_s: float
+    def label(self) -> str:
+        """Short name for tables and legends, e.g. ``"FB-MPC(S_v)"``, ``"PWA-MPC"``;
+        ``" w/o d"`` appended when the run is not offset-free."""
+        suffix = "" if self.offset_free else " w/o d"
+        if self.controller == "pwampc":
+            return "PWA-MPC" + suffix
+        names = {"sv": "S_v", "pv": "P_v", "bv": "B_v", "inscribed": "inscribed", "yaw": "yaw"}
+        return f"FB-MPC({names[self.constraint_set]}){suffix}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,6 +176,12 @@ class RunResult:
         The controller's ``ts`` (s) and ``Np``.
     limits
         The input box ``U`` the run was held against.
+    state_source
+        ``"true"`` or ``"estimator"``: what the controller was given.
+    offset_free
+        Whether the estimated disturbance was given to the controller.
+    estimator
+        The estimator's pose counters at the end of the run (settling included).
     trace
         The per-step record of the run proper.
     metrics
@@ -260,23 +192,45 @@ class RunResult:
     sample_time_s: float
     horizon: int
     limits: InputLimits
+    state_source: str
+    offset_free: bool
+    estimator: EstimatorCounters
     trace: RunTrace
     metrics: RunMetrics = field(repr=False)
 
+    @property
+    def conditions(self) -> str:
+        """The state source and the offset-free setting, e.g. ``"est+d"``, ``"true"``."""
+        short = {"true": "true", "estimator": "est"}[self.state_source]
+        return short + ("+d" if self.offset_free else "")
+
     def metrics_between(self, from_s: float, to_s: float = math.inf) -> RunMetrics:
-        """The metrics over ``from_s <= t <= to_s`` only (e.g. after the start transient)."""
+        """The metrics over ``from_s <= t <= to_s`` only (e.g. after the start transient).
+
+        Raises
+        ------
+        EvaluationError
+            No control step in the window.
+        """
         t = self.trace.t
-        return compute_metrics(
-            self.trace, self.limits, mask=(t >= from_s) & (t <= to_s), from_s=from_s
-        )
+        try:
+            return compute_metrics(
+                self.trace, self.limits, mask=(t >= from_s) & (t <= to_s), from_s=from_s
+            )
+        except MetricsError as exc:
+            raise EvaluationError(str(exc)) from exc
 
     def to_json(self) -> dict[str, Any]:
-        """Spec, ``ts``, ``Np`` and metrics as JSON-ready values."""
+        """Spec, ``ts``, ``Np``, what the controller was given and metrics, JSON-ready."""
         return {
             "spec": asdict(self.spec),
             "label": self.spec.label,
             "sample_time_s": self.sample_time_s,
             "horizon": self.horizon,
+            "state_source": self.state_source,
+            "offset_free": self.offset_free,
+            "estimator": asdict(self.estimator),
+            "disturbance_final_m_s2": [float(c) for c in self.trace.disturbance[-1]],
             "metrics": asdict(self.metrics),
         }
 
@@ -298,32 +252,35 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
     except ValueError as exc:
         raise EvaluationError(str(exc)) from exc
     controller, horizon = build_controller(spec, reference, limits)
-    profile = PROFILES[spec.profile]
-    source = spec.state_source
-    if source == "auto":
-        source = "true" if spec.profile == "ideal" else "mocap"
+    source = spec.resolved_state_source
 
     ts = float(controller.sample_time_s)
     duration = reference.duration_s if spec.duration_s is None else spec.duration_s
     start = reference.sample(0.0).position[0]
-    plant = Plant(profile, seed=spec.seed, position_ned=world_flu_to_ned(start), yaw_rad=0.0)
-    estimator = _MocapEstimator(plant) if source == "mocap" else None
+    plant = Plant(
+        PROFILES[spec.profile], seed=spec.seed, position_ned=world_flu_to_ned(start), yaw_rad=0.0
+    )
+    estimator = StateEstimator()
+    feed = PlantMocapFeed(plant, estimator, MOCAP_RATE_HZ)
     controller.reset()
 
     n_settle = int(round(SETTLE_S / ts))
     n_run = int(math.floor(duration / ts + 1e-9)) + 1
     rows: list[tuple[Any, ...]] = []
     for k in range(-n_settle, n_run):
-        t = k * ts
+        t = k * ts  # reference time; the plant's (and the estimator's) is t + n_settle ts
+        now = (k + n_settle) * ts
         true = plant.state
         position = world_ned_to_flu(true.position_ned)
         velocity = world_ned_to_flu(true.velocity_ned)
-        yaw = float(euler_flu_from_quaternion_ned_frd(np.asarray(true.q_ned_frd))[2])
-        if estimator is not None:
-            est_position, est_velocity, yaw = estimator.estimate()
+        est = estimator.estimate(now)
+        if source == "true":
+            yaw = float(euler_flu_from_quaternion_ned_frd(np.asarray(true.q_ned_frd))[2])
+            state_p, state_v = position, velocity
         else:
-            est_position, est_velocity = position, velocity
-        state = ControllerState.from_parts(est_position, est_velocity, yaw)
+            yaw, state_p, state_v = est.yaw_rad, est.position, est.velocity
+        d = est.disturbance if spec.offset_free else None
+        state = ControllerState.from_parts(state_p, state_v, yaw, d)
         tic = time.perf_counter()
         result: ControlResult = controller.step(state, t)
         step_time = time.perf_counter() - tic
@@ -339,6 +296,9 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
                     position,
                     velocity,
                     reference.sample(t).position[0],
+                    est.position,
+                    est.velocity,
+                    est.disturbance,
                     np.asarray(result.v),
                     np.asarray(result.u),
                     yaw,
@@ -347,69 +307,32 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
                     str(result.status),
                 )
             )
-        if estimator is not None:
-            estimator.advance(target, ts)
-        else:
-            plant.step(target, ts)
+        estimator.note_input(now, result.v)
+        if k < n_run - 1:
+            feed.advance_to(target, now + ts)
 
-    columns = list(zip(*rows, strict=True))
-    trace = RunTrace(
-        t=np.array(columns[0]),
-        position=np.array(columns[1]),
-        velocity=np.array(columns[2]),
-        position_ref=np.array(columns[3]),
-        v=np.array(columns[4]),
-        u=np.array(columns[5]),
-        yaw=np.array(columns[6]),
-        step_time_s=np.array(columns[7]),
-        fallback=np.array(columns[8], dtype=bool),
-        status=np.array(columns[9]),
-    )
-    metrics = compute_metrics(trace, limits)
+    trace = _trace(rows)
     return RunResult(
-        spec=spec, sample_time_s=ts, horizon=horizon, limits=limits, trace=trace, metrics=metrics
+        spec=spec,
+        sample_time_s=ts,
+        horizon=horizon,
+        limits=limits,
+        state_source=source,
+        offset_free=spec.offset_free,
+        estimator=estimator.counters,
+        trace=trace,
+        metrics=compute_metrics(trace, limits),
     )
 
 
-def compute_metrics(
-    trace: RunTrace,
-    limits: InputLimits,
-    mask: NDArray[np.bool_] | None = None,
-    from_s: float = 0.0,
-) -> RunMetrics:
-    """The metrics of ``trace`` over the steps in ``mask`` (all by default)."""
-    keep = np.ones(trace.t.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    if not np.any(keep):
-        raise EvaluationError(f"no control step at or after {from_s!r} s to evaluate")
-    error = trace.error[keep]
-    u = trace.u[keep]
-    norm = np.linalg.norm(error, axis=1)
-    rms = np.sqrt(np.mean(error**2, axis=0))
-    times = trace.step_time_s[keep]
-    return RunMetrics(
-        rms_m=(float(rms[0]), float(rms[1]), float(rms[2])),
-        rms_total_m=float(np.sqrt(np.mean(norm**2))),
-        max_error_m=float(np.max(norm)),
-        saturation_share=float(np.mean(on_boundary_of_u(u, limits))),
-        outside_u=int(np.sum(~in_u(u, limits, tol=1e-9))),
-        step_time_median_s=float(np.median(times)),
-        step_time_p99_s=float(np.percentile(times, 99)),
-        fallbacks=int(np.sum(trace.fallback[keep])),
-        steps=int(np.sum(keep)),
-        from_s=float(from_s),
-    )
-
-
-def on_boundary_of_u(u: NDArray[np.float64], limits: InputLimits) -> NDArray[np.bool_]:
-    """Per row of ``u`` ``(n, 3)``: whether some bound of ``U`` is reached (saturation)."""
-    thrust, roll, pitch = u[:, 0], u[:, 1], u[:, 2]
-    tol_t = BOUNDARY_REL_TOL * limits.thrust_max
-    return (
-        (thrust <= tol_t)
-        | (thrust >= limits.thrust_max - tol_t)
-        | (np.abs(roll) >= limits.roll_max_rad * (1 - 2 * BOUNDARY_REL_TOL))
-        | (np.abs(pitch) >= limits.pitch_max_rad * (1 - 2 * BOUNDARY_REL_TOL))
-    )
+def _trace(rows: list[tuple[Any, ...]]) -> RunTrace:
+    """The columns of the loop's rows (in :class:`RunTrace`'s field order) as arrays."""
+    c = [np.array(column) for column in zip(*rows, strict=True)]
+    return RunTrace(
+        t=c[0], position=c[1], velocity=c[2], position_ref=c[3], position_est=c[4],
+        velocity_est=c[5], disturbance=c[6], v=c[7], u=c[8], yaw=c[9], step_time_s=c[10],
+        fallback=c[11].astype(bool), status=c[12],
+    )  # fmt: skip
 
 
 # ----- the paper's matrix ----------------------------------------------------------------------
@@ -420,38 +343,41 @@ def paper_matrix(
     backend: str | None = None,
     seed: int = 0,
     duration_s: float | None = None,
+    state_source: str = "auto",
+    offset_free: bool = True,
 ) -> tuple[RunSpec, ...]:
     """The runs of §IV-C: Ref. 1-4 with FB-MPC (S_v) and PWA-MPC, and FB-MPC with B_v on
     Ref. 4 (the comparison with the box of Greeff 2018)."""
-    specs = []
-    for ref in ("ref1", "ref2", "ref3", "ref4"):
-        for controller in ("fbmpc", "pwampc"):
-            specs.append(RunSpec(ref, controller, "sv", profile, backend, seed, duration_s))
-    specs.append(RunSpec("ref4", "fbmpc", "bv", profile, backend, seed, duration_s))
-    return tuple(specs)
+    runs = [(ref, c, "sv") for ref in ("ref1", "ref2", "ref3", "ref4") for c in CONTROLLER_NAMES]
+    runs.append(("ref4", "fbmpc", "bv"))
+    return tuple(
+        RunSpec(ref, c, s, profile, backend, seed, duration_s, state_source, offset_free)
+        for ref, c, s in runs
+    )
 
 
 def format_table(results: list[RunResult]) -> str:
     """One text table: a row per run with every metric (errors in mm, times in µs)."""
     header = (
-        f"{'reference':<10} {'controller':<14} {'ts':>5} {'Np':>3} {'rms x':>7} {'rms y':>7} "
-        f"{'rms z':>7} {'rms':>7} {'max':>7} {'sat %':>6} {'med µs':>7} {'p99 µs':>7} "
-        f"{'fallb':>5}"
+        f"{'reference':<10} {'controller':<24} {'state':<6} {'ts':>5} {'Np':>3} {'rms x':>7} "
+        f"{'rms y':>7} {'rms z':>7} {'rms':>7} {'max':>7} {'sat %':>6} {'med µs':>7} "
+        f"{'p99 µs':>7} {'fallb':>5}"
     )
     lines = [header, "-" * len(header)]
     for result in results:
         m = result.metrics
         rx, ry, rz = (1e3 * c for c in m.rms_m)
         lines.append(
-            f"{Path(result.spec.reference).stem:<10} {result.spec.label:<14} "
-            f"{result.sample_time_s:>5.2f} {result.horizon:>3d} {rx:>7.2f} {ry:>7.2f} {rz:>7.2f} "
-            f"{1e3 * m.rms_total_m:>7.2f} {1e3 * m.max_error_m:>7.2f} "
-            f"{100 * m.saturation_share:>6.1f} {1e6 * m.step_time_median_s:>7.0f} "
-            f"{1e6 * m.step_time_p99_s:>7.0f} {m.fallbacks:>5d}"
+            f"{Path(result.spec.reference).stem:<10} {result.spec.label:<24} "
+            f"{result.conditions:<6} {result.sample_time_s:>5.2f} {result.horizon:>3d} "
+            f"{rx:>7.2f} {ry:>7.2f} {rz:>7.2f} {1e3 * m.rms_total_m:>7.2f} "
+            f"{1e3 * m.max_error_m:>7.2f} {100 * m.saturation_share:>6.1f} "
+            f"{1e6 * m.step_time_median_s:>7.0f} {1e6 * m.step_time_p99_s:>7.0f} "
+            f"{m.fallbacks:>5d}"
         )
     lines.append(
-        "errors in mm (e_q = q_ref - q, true position, t >= 0); step times of the "
-        "whole controller step"
+        "errors in mm (e_q = q_ref - q, true position, t >= 0); step times of the whole "
+        "controller step; state: true or est(imator), +d: offset-free"
     )
     return "\n".join(lines)
 
@@ -462,78 +388,35 @@ def format_table(results: list[RunResult]) -> str:
 def build_controller(
     spec: RunSpec, reference: Reference, limits: InputLimits
 ) -> tuple[Controller, int]:
-    """The controller of ``spec`` with its Table III preset (:mod:`controllers.presets`),
-    and its horizon ``Np``. A way-point file uses Ref. 1's preset (it is smoothed the
-    same way)."""
-    preset_reference = reference.name if reference.name in reference_names() else "ref1"
-    options: dict[str, Any] = {"limits": limits}
-    if spec.backend is not None:
-        options["backend"] = spec.backend
+    """The controller of ``spec`` with its Table III preset, built as the runtime builds
+    it (:func:`groundstation.controller_factory.make_controller`), and its ``Np``."""
     try:
-        preset = get_preset(preset_reference, spec.controller)
+        preset = preset_for(reference, spec.controller)
+        input_set = None
         if spec.controller == "fbmpc":
-            input_set = build_constraint_set(spec.constraint_set, limits, n0=2)
-            frame = "yaw" if spec.constraint_set in YAW_FRAME_SETS else "world"
-            controller: Controller = FBMPC.from_preset(
-                preset, reference, input_set, frame=frame, **options
-            )
-        else:
-            controller = PWAMPC.from_preset(preset, reference, **options)
+            options = SetOptions(n0=SET_N0)
+            input_set = build_constraint_set(spec.constraint_set, limits, options=options)
+        controller = make_controller(
+            spec.controller, reference, preset, limits=limits, input_set=input_set,
+            set_name=spec.constraint_set, backend=spec.backend, yaw_rad=COMMANDED_YAW_RAD,
+        )  # fmt: skip
     except ControllersError as exc:  # a bad backend name, a set that cannot be built
         raise EvaluationError(str(exc)) from exc
     return controller, preset.horizon
 
 
-# ----- the stand-in estimator ------------------------------------------------------------------
-
-
-class _MocapEstimator:
-    """Mocap poses at :data:`MOCAP_RATE_HZ`, a least-squares line through the last
-    :data:`MOCAP_WINDOW`: position and velocity at the current time (module docstring)."""
-
-    def __init__(self, plant: Plant) -> None:
-        self._plant = plant
-        self._period_s = 1.0 / MOCAP_RATE_HZ
-        self._times: list[float] = []
-        self._positions: list[NDArray[np.float64]] = []
-        self._yaws: list[float] = []
-        self._sample()
-
-    def advance(self, target: AttitudeTarget, duration_s: float) -> None:
-        """Hold ``target`` for ``duration_s``, taking a pose every mocap period."""
-        end = self._plant.time_s + duration_s
-        while self._plant.time_s + self._period_s <= end + 1e-9:
-            self._plant.step(target, self._period_s)
-            self._sample()
-        if end - self._plant.time_s > 1e-9:
-            self._plant.step_to(target, end)
-
-    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-        """Position (m), velocity (m/s) and yaw (rad) now, z-up."""
-        now = self._plant.time_s
-        t = np.array(self._times) - now
-        p = np.array(self._positions)
-        if t.size < 2:
-            return p[-1], np.zeros(3), self._yaws[-1]
-        design = np.stack([np.ones_like(t), t], axis=1)
-        coef, *_ = np.linalg.lstsq(design, p, rcond=None)
-        return coef[0], coef[1], self._yaws[-1]
-
-    def _sample(self) -> None:
-        pose = self._plant.measure_pose()
-        self._times.append(pose.time_s)
-        self._positions.append(world_ned_to_flu(pose.position_ned))
-        self._yaws.append(float(euler_flu_from_quaternion_ned_frd(np.asarray(pose.q_ned_frd))[2]))
-        del self._times[:-MOCAP_WINDOW], self._positions[:-MOCAP_WINDOW], self._yaws[:-MOCAP_WINDOW]
-
-
 __all__ = [
     "BOUNDARY_REL_TOL",
+    "CONTROLLER_NAMES",
+    "SETTLE_S",
     "SET_NAMES",
+    "STATE_SOURCES",
+    "EvaluationError",
     "RunMetrics",
     "RunResult",
     "RunSpec",
     "RunTrace",
+    "build_controller",
     "compute_metrics",
     "format_table",
     "on_boundary_of_u",

@@ -10,9 +10,10 @@ r"""The paper's figures of §IV-C for evaluated runs, drawn with matplotlib (Agg
   ``fig:Comptime_4ref``).
 
 :func:`write_figures` writes all three as PNG files into a directory and returns their
-paths. The first two are drawn from plain arrays (:class:`Curve`, by
-:func:`tracking_error_figure` and :func:`inputs_figure`), so a flight log's report
-(:mod:`groundstation.report`) draws the same figures as ``gs eval``.
+paths. Each title says what the runs were flown on (:func:`conditions`: the profile, the
+controller's state source, offset-free or not). The first two are drawn from plain arrays
+(:class:`Curve`, by :func:`tracking_error_figure` and :func:`inputs_figure`), so a flight
+log's report (:mod:`groundstation.report`) draws the same figures as ``gs eval``.
 """
 
 from __future__ import annotations
@@ -86,9 +87,20 @@ def _colours(panels: Mapping[str, Sequence[Curve]]) -> dict[str, str]:
     return {label: f"C{i}" for i, label in enumerate(labels)}
 
 
+def conditions(results: Sequence[RunResult]) -> str:
+    """What the runs were flown on, for a figure's title: profile, the controller's state
+    source and whether it was offset-free, e.g. ``"crazyflie, estimator, offset-free"``."""
+    seen = {
+        f"{r.spec.profile}, {r.state_source}, {'offset-free' if r.offset_free else 'without d'}"
+        for r in results
+    }
+    return "; ".join(sorted(seen))
+
+
 def plot_tracking_error(results: Sequence[RunResult]) -> Figure:
     """``fig:trackerror_v2``: ``e_q`` (mm) per axis (rows) and reference (columns)."""
-    return tracking_error_figure(_curves(results))
+    title = rf"Tracking error, $e_q = q^{{\mathrm{{ref}}}} - q$ ({conditions(results)})"
+    return tracking_error_figure(_curves(results), title)
 
 
 def tracking_error_figure(
@@ -122,7 +134,8 @@ def tracking_error_figure(
 def plot_inputs(results: Sequence[RunResult]) -> Figure:
     """``fig:Imput_sig_v2``: ``T``, roll, pitch against their bounds (black dashed)."""
     limits = {name: runs[0].limits for name, runs in _by_reference(results).items()}
-    return inputs_figure(_curves(results), limits)
+    title = f"Input signals with their constraints (black dashed line; {conditions(results)})"
+    return inputs_figure(_curves(results), limits, title)
 
 
 def inputs_figure(
@@ -199,7 +212,7 @@ def plot_rms_and_time(results: Sequence[RunResult]) -> Figure:
         ax.legend(fontsize="x-small", ncol=2)
     ax_rms.set_ylabel("RMS tracking error (mm)")
     ax_time.set_ylabel("controller step time, median and p99 (µs)")
-    fig.suptitle("RMS of tracking errors and computation time")
+    fig.suptitle(f"RMS of tracking errors and computation time ({conditions(results)})")
     fig.tight_layout()
     return fig
 

@@ -30,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Closed loop in-process: the reference (ref1..ref4 or a way-point .csv/.toml "
             "file), the controller with its Table III preset, the plant of the SITL. Prints "
             "RMS tracking error per axis and in total, the maximum error, the share of "
-            "steps with u on the boundary of U, the controller step time and fallbacks."
+            "steps with u on the boundary of U, the controller step time and fallbacks. "
+            "The controller is built as in a flight and, off the ideal profile, given the "
+            "flight's state estimate from the plant's mocap poses."
         ),
     )
     what = parser.add_mutually_exclusive_group(required=True)
@@ -49,6 +51,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--backend", choices=BACKENDS, default=None, help="QP backend (default: the faster, daqp)"
     )
+    parser.add_argument(
+        "--state", choices=("true", "estimator"), default=None,
+        help="the controller's state: the plant's true one, or the runtime's estimator fed "
+        "with the plant's mocap poses (default: true on ideal, estimator otherwise)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--offset-free", action=argparse.BooleanOptionalAction, default=True,
+        help="feed the estimated disturbance acceleration to the controller (default: on; "
+        "the paper's MPC is without)",
+    )  # fmt: skip
     parser.add_argument("--plot", metavar="DIR", help="write the paper's figures into DIR")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant's noise")
@@ -61,9 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fly the requested runs and print their metrics; exit code 0."""
+    state = "auto" if args.state is None else args.state
     try:
         if args.all:
-            specs = paper_matrix(args.profile, args.backend, args.seed, args.duration)
+            specs = paper_matrix(
+                args.profile, args.backend, args.seed, args.duration, state, args.offset_free
+            )
         else:
             specs = (
                 RunSpec(
@@ -74,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
                     backend=args.backend,
                     seed=args.seed,
                     duration_s=args.duration,
+                    state_source=state,
+                    offset_free=args.offset_free,
                 ),
             )
         results: list[RunResult] = [run_closed_loop(spec) for spec in specs]
@@ -83,7 +100,11 @@ def run(args: argparse.Namespace) -> int:
         json.dump([r.to_json() for r in results], sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print(f"profile {args.profile}, seed {args.seed}")
+        first = results[0]
+        print(
+            f"profile {args.profile}, seed {args.seed}, state {first.state_source}, "
+            f"offset-free {'on' if first.offset_free else 'off'}"
+        )
         print(format_table(results))
     if args.plot:
         from groundstation.figures import write_figures

@@ -9,8 +9,13 @@ Claims (issue 3, "What must show"):
 * Ref. 2: FB-MPC's RMS is below PWA-MPC's.
 * Ref. 4: FB-MPC with S_v is at least as good as with B_v.
 
-Every run is the reference's full duration except where a test says otherwise. Runs
-are shared within the module (fixtures), so each is flown once.
+Beyond the paper: on ``crazyflie`` the offset-free MPC (the estimator's disturbance
+``d`` fed to the controller) removes the z sag of the plant's 3.3 % thrust shortfall.
+
+Runs on ``crazyflie`` give the controller the runtime's estimator (fed with the plant's
+mocap poses), on ``ideal`` the true state; offset-free is on unless a test says
+otherwise. Every run is the reference's full duration except where a test says
+otherwise. Runs are shared within the module (fixtures), so each is flown once.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from controllers.input_sets import in_u
 from controllers.references import get_reference
 from groundstation.cli import main
 from groundstation.evaluation import (
+    SETTLE_S,
     EvaluationError,
     RunResult,
     RunSpec,
@@ -113,6 +119,40 @@ def test_crazyflie_fbmpc_never_leaves_U(fly, ref: str) -> None:
     assert result.metrics.outside_u == 0
     assert result.metrics.fallbacks == 0
     assert result.metrics.saturation_share == 0.0  # S_v lies strictly inside V
+    assert result.state_source == "estimator" and result.offset_free
+    # every pose of the 100 Hz mocap fused, settling included
+    assert result.estimator.accepted == pytest.approx(100 * (result.trace.t[-1] + SETTLE_S), abs=1)
+
+
+# ----- crazyflie: offset-free ---------------------------------------------------------------
+
+
+def test_crazyflie_offset_free_removes_the_z_sag(fly) -> None:
+    # Measured on Ref. 1 (z RMS, t >= 0): FB-MPC 2.85 mm with d vs 59.1 mm without;
+    # x and y change by under 1.1 mm. (PWA-MPC, not flown here to keep the module
+    # short: 3.80 vs 123.5 mm; every reference: `gs eval --all [--no-offset-free]`.)
+    with_d = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie"))
+    without = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie", offset_free=False))
+    assert without.metrics.rms_m[2] > 0.05  # the sag: 3.3 % of g short, MPC without d
+    assert with_d.metrics.rms_m[2] < 0.1 * without.metrics.rms_m[2]
+    assert with_d.metrics.rms_m[2] < 5e-3
+    # the error left is mostly below the reference without d, centred with it
+    assert np.mean(without.trace.error[:, 2]) > 0.05
+    assert abs(np.mean(with_d.trace.error[:, 2])) < 2e-3
+    assert with_d.metrics.rms_total_m < without.metrics.rms_total_m
+    assert (with_d.conditions, without.conditions) == ("est+d", "est")
+
+
+def test_crazyflie_estimator_learns_the_thrust_shortfall(fly) -> None:
+    # thrust_gain 0.967: d_z = -(1 - 0.967) g = -0.324 m/s^2 in hover (measured mean
+    # over Ref. 1: -0.334, the rest is the attitude/motor lag on the reference's moves)
+    result = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie"))
+    d = result.trace.disturbance
+    assert np.mean(d[:, 2]) == pytest.approx(-0.033 * 9.81, rel=0.1)
+    assert np.all(np.abs(np.mean(d[:, :2], axis=0)) < 0.02)
+    # the estimate the controller flew on: sub-millimetre at the control instants
+    est_error = result.trace.position_est - result.trace.position
+    assert np.sqrt(np.mean(est_error**2)) < 1e-3
 
 
 # ----- the comparisons of §IV-C ---------------------------------------------------------------
@@ -120,26 +160,44 @@ def test_crazyflie_fbmpc_never_leaves_U(fly, ref: str) -> None:
 
 @pytest.mark.xfail(
     reason=(
-        "Not reproduced on our crazyflie plant with Table III's weights: RMS FB-MPC 168.9 mm "
-        "vs PWA-MPC 164.3 mm (x 51.8/41.6, y 51.6/41.7, z 152.2/153.4 mm); on ideal 79.0 vs "
-        "68.2 mm. Neither saturates (0 % of steps on the boundary of U). PWA-MPC's "
-        "R = diag(5, 75, 75) on (T, rad, rad) costs a 1 m/s^2 lateral acceleration about "
-        "0.8, FB-MPC's R = 5 I about 5: PWA-MPC is the more aggressive one on steps."
+        "Not reproduced on our crazyflie plant with Table III's weights, with the runtime's "
+        "estimator: RMS FB-MPC 78.8 mm vs PWA-MPC 66.3 mm offset-free (x 51.1/41.1, "
+        "y 50.5/40.4, z 32.5/32.7 mm), 168.9 vs 164.2 mm without d (the paper's MPC; "
+        "z 152.1/153.2 mm); on ideal 79.0 vs 68.2 mm. Neither saturates (0 % of steps on "
+        "the boundary of U). PWA-MPC's R = diag(5, 75, 75) on (T, rad, rad) costs a "
+        "1 m/s^2 lateral acceleration about 0.8, FB-MPC's R = 5 I about 5: PWA-MPC is the "
+        "more aggressive one on steps, and x, y are where it wins."
     ),
     strict=True,
 )
-def test_ref2_fbmpc_rms_is_below_pwampc(fly) -> None:
-    fb = fly(RunSpec("ref2", "fbmpc", "sv", "crazyflie"))
-    pwa = fly(RunSpec("ref2", "pwampc", "sv", "crazyflie"))
+@pytest.mark.parametrize("offset_free", [True, False], ids=["offset-free", "without-d"])
+def test_ref2_fbmpc_rms_is_below_pwampc(fly, offset_free: bool) -> None:
+    fb = fly(RunSpec("ref2", "fbmpc", "sv", "crazyflie", offset_free=offset_free))
+    pwa = fly(RunSpec("ref2", "pwampc", "sv", "crazyflie", offset_free=offset_free))
     assert fb.metrics.rms_total_m < pwa.metrics.rms_total_m
 
 
-def test_ref4_fbmpc_with_sv_is_at_least_as_good_as_with_bv(fly) -> None:
+def test_ref4_fbmpc_with_sv_is_at_least_as_good_as_with_bv_without_d(fly) -> None:
+    # The paper's MPC (no d): equal, in fact, as Ref. 4 asks at most ~0.6 m/s^2 and
+    # neither set is ever active (measured RMS 116.64 mm both).
+    sv = fly(RunSpec("ref4", "fbmpc", "sv", "crazyflie", offset_free=False))
+    bv = fly(RunSpec("ref4", "fbmpc", "bv", "crazyflie", offset_free=False))
+    assert sv.metrics.rms_total_m <= bv.metrics.rms_total_m + 1e-9
+    assert sv.metrics.rms_total_m == pytest.approx(bv.metrics.rms_total_m, rel=1e-6)
+
+
+def test_ref4_fbmpc_with_sv_and_bv_offset_free_differ_only_by_the_settling(fly) -> None:
+    # Offset-free, S_v is 4 µm RMS worse than B_v (11.408 vs 11.404 mm, 0.04 %): the two
+    # differ only through the settling period before t = 0, where the climb-back after
+    # the motors' spin-up touches B_v for one step (t = -4.75 s; S_v never), which
+    # leaves the runs 0.45 mm apart at t = 0, decaying; on t >= 0 neither set is
+    # active. Not the paper's claim broken, but not "at least as good" to the
+    # micrometre either: asserted as equal within 0.1 %.
     sv = fly(RunSpec("ref4", "fbmpc", "sv", "crazyflie"))
     bv = fly(RunSpec("ref4", "fbmpc", "bv", "crazyflie"))
-    assert sv.metrics.rms_total_m <= bv.metrics.rms_total_m + 1e-9
-    # Equal, in fact: Ref. 4 asks at most ~0.1 m/s^2 and neither set is ever active.
-    assert sv.metrics.rms_total_m == pytest.approx(bv.metrics.rms_total_m, rel=1e-6)
+    assert sv.metrics.rms_total_m == pytest.approx(bv.metrics.rms_total_m, rel=1e-3)
+    gap = np.linalg.norm(sv.trace.position - bv.trace.position, axis=1)
+    assert gap[0] < 1e-3 and np.all(gap[sv.trace.t >= 5.0] < 1e-5) and gap[-1] < 1e-9
 
 
 # ----- the machinery --------------------------------------------------------------------------
@@ -150,6 +208,26 @@ def test_paper_matrix_is_nine_runs() -> None:
     assert len(specs) == 9
     assert [s.label for s in specs].count("PWA-MPC") == 4
     assert specs[-1] == RunSpec("ref4", "fbmpc", "bv", "crazyflie")
+    off = paper_matrix(state_source="true", offset_free=False)
+    assert all(s.state_source == "true" and not s.offset_free for s in off)
+    assert [s.label for s in off].count("PWA-MPC w/o d") == 4
+
+
+def test_state_source_and_offset_free_are_recorded() -> None:
+    auto_ideal = RunSpec("ref1", profile="ideal")
+    assert auto_ideal.resolved_state_source == "true"
+    assert RunSpec("ref1").resolved_state_source == "estimator"
+    result = run_closed_loop(
+        RunSpec("ref3", profile="crazyflie", duration_s=1.0, state_source="true",
+                offset_free=False)
+    )  # fmt: skip
+    assert (result.state_source, result.offset_free, result.conditions) == ("true", False, "true")
+    # the estimator runs all the same (settling included), so d is in the trace
+    assert result.estimator.accepted == pytest.approx(100 * (1.0 + SETTLE_S), abs=1)
+    assert result.trace.disturbance[-1, 2] == pytest.approx(-0.33, abs=0.05)
+    data = result.to_json()
+    assert data["state_source"] == "true" and data["offset_free"] is False
+    assert data["estimator"]["jumps"] == 0
 
 
 def test_table_lists_every_run(fly) -> None:
@@ -170,9 +248,33 @@ def test_pwampc_runs_on_osqp_too() -> None:
     assert result.metrics.rms_total_m < 1e-3
 
 
+def test_ref3_yaw_frame_set_tracks_at_least_as_well_as_sv(fly) -> None:
+    # The yaw-frame set (volume 301.9 (m/s^2)^3 against S_v's 124.0) is active on Ref. 3
+    # only where S_v is too: the step before the circle starts (t = -0.2 s, the MPC
+    # leaves early for the circle's jump in speed) and the stop at its end. Measured
+    # RMS 13.73 mm against 14.33 (max 46.0 against 55.5 mm); the inscribed set 13.73.
+    sv = fly(RunSpec("ref3", "fbmpc", "sv", "crazyflie"))
+    yaw = fly(RunSpec("ref3", "fbmpc", "yaw", "crazyflie"))
+    assert yaw.metrics.rms_total_m <= sv.metrics.rms_total_m
+    assert yaw.metrics.max_error_m <= sv.metrics.max_error_m
+    assert yaw.metrics.outside_u == 0 and yaw.metrics.fallbacks == 0
+
+
 def test_yaw_frame_set_runs() -> None:
     result = run_closed_loop(RunSpec("ref3", "fbmpc", "yaw", "crazyflie", duration_s=4.0))
     assert np.all(in_u(result.trace.u, result.limits))
+
+
+def test_mocap_quaternion_conversion_matches_the_frames_module() -> None:
+    from groundstation.mocap_feed import quaternion_flu
+    from links.frames import euler_flu_from_quaternion_ned_frd, quaternion_from_euler
+
+    rng = np.random.default_rng(7)
+    for q in rng.normal(size=(50, 4)):
+        q /= np.linalg.norm(q)
+        expected = quaternion_from_euler(euler_flu_from_quaternion_ned_frd(q))
+        got = quaternion_flu(q)
+        assert min(np.abs(got - expected).max(), np.abs(got + expected).max()) < 1e-12
 
 
 def test_saturation_is_counted_on_the_boundary() -> None:
@@ -187,6 +289,28 @@ def test_saturation_is_counted_on_the_boundary() -> None:
     assert on_boundary_of_u(u, limits).tolist() == [False, True, True, True, True, False]
 
 
+def test_evaluation_builds_the_runtime_s_controller() -> None:
+    from controllers.constraint_sets import SetOptions, build_constraint_set
+    from controllers.limits import InputLimits
+    from groundstation.config import ControllerConfig, ReferenceConfig, StationConfig
+    from groundstation.evaluation import build_controller
+    from groundstation.segments import SegmentFactory
+
+    limits = InputLimits()
+    for name, cset in (("fbmpc", "yaw"), ("pwampc", "sv")):
+        config = StationConfig(
+            controller=ControllerConfig(name=name, set=cset), reference=ReferenceConfig("ref3")
+        )
+        input_set = build_constraint_set(cset, limits, options=SetOptions(n0=2))
+        flown = SegmentFactory(config, limits, input_set).tracking(0.0).controller
+        evaluated, _ = build_controller(
+            RunSpec("ref3", name, cset, backend="daqp"), get_reference("ref3"), limits
+        )
+        assert type(flown) is type(evaluated)
+        assert flown.sample_time_s == evaluated.sample_time_s
+        assert getattr(flown, "frame", None) == getattr(evaluated, "frame", None)
+
+
 def test_bad_names_are_evaluation_errors() -> None:
     with pytest.raises(EvaluationError, match="'lqr'"):
         RunSpec("ref1", controller="lqr")
@@ -194,6 +318,8 @@ def test_bad_names_are_evaluation_errors() -> None:
         RunSpec("ref1", constraint_set="zz")
     with pytest.raises(EvaluationError, match="'mars'"):
         RunSpec("ref1", profile="mars")
+    with pytest.raises(EvaluationError, match="'mocap'"):
+        RunSpec("ref1", state_source="mocap")
     with pytest.raises(EvaluationError, match="'ref7'"):
         run_closed_loop(RunSpec("ref7"))
 
@@ -205,14 +331,18 @@ def test_gs_eval_prints_the_table(capsys) -> None:
     assert main(["eval", "--ref", "ref1", "--profile", "ideal", "--duration", "2"]) == 0
     out = capsys.readouterr().out
     assert "ref1" in out and "FB-MPC(S_v)" in out and "rms" in out
+    assert "state true, offset-free on" in out and " true+d " in out
 
 
 def test_gs_eval_json_and_plots(tmp_path: Path, capsys) -> None:
     argv = ["eval", "--ref", "ref3", "--controller", "pwampc", "--profile", "ideal",
-            "--duration", "2", "--json", "--plot", str(tmp_path)]  # fmt: skip
+            "--duration", "2", "--state", "estimator", "--no-offset-free", "--json",
+            "--plot", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data[0]["label"] == "PWA-MPC" and data[0]["horizon"] == 10
+    assert data[0]["label"] == "PWA-MPC w/o d" and data[0]["horizon"] == 10
+    assert data[0]["state_source"] == "estimator" and data[0]["offset_free"] is False
+    assert data[0]["spec"]["state_source"] == "estimator"
     expected = {"rms_m", "rms_total_m", "max_error_m", "saturation_share", "step_time_median_s",
                 "step_time_p99_s", "fallbacks"}  # fmt: skip
     assert set(data[0]["metrics"]) >= expected

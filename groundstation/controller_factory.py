@@ -1,0 +1,96 @@
+"""One way to build a controller from its name, its preset and its constraint set.
+
+The flight runtime (:mod:`groundstation.segments`) and the in-process evaluation
+(:mod:`groundstation.evaluation`) fly the same controllers; both build them here, so a
+run of ``gs eval`` and a flight of ``gs run`` with the same choices fly the same
+controller object.
+
+* :func:`preset_for`: the Table III preset of a reference (:mod:`controllers.presets`);
+  a way-point file uses Ref. 1's (it is smoothed the same way).
+* :func:`make_controller`: FB-MPC on the given constraint set (in the yaw frame for the
+  sets of :data:`controllers.constraint_sets.YAW_FRAME_SETS`, else in the world frame) or
+  PWA-MPC, with the preset's ``Q``, ``R``, ``ts`` and ``Np``.
+
+Both raise :class:`controllers.errors.ControllersError` subclasses; the callers turn them
+into their own errors (``SegmentError``, ``EvaluationError``).
+"""
+
+from __future__ import annotations
+
+from controllers.constraint_sets import YAW_FRAME_SETS
+from controllers.errors import ParameterError
+from controllers.fbmpc import FBMPC
+from controllers.interface import Controller
+from controllers.limits import InputLimits
+from controllers.polytope import Polytope
+from controllers.presets import MPCPreset, get_preset
+from controllers.pwampc import PWAMPC
+from controllers.references import Reference, reference_names
+
+CONTROLLER_NAMES = ("fbmpc", "pwampc")
+"""Controllers :func:`make_controller` builds."""
+
+
+def preset_for(reference: Reference, controller: str) -> MPCPreset:
+    """The Table III preset of ``reference`` for ``controller`` (``"fbmpc"``,
+    ``"pwampc"``); Ref. 1's for a reference that is not one of the paper's."""
+    name = reference.name if reference.name in reference_names() else "ref1"
+    return get_preset(name, controller)
+
+
+def make_controller(
+    controller: str,
+    reference: Reference,
+    preset: MPCPreset,
+    *,
+    limits: InputLimits,
+    input_set: Polytope | None = None,
+    set_name: str = "sv",
+    backend: str | None = None,
+    yaw_rad: float = 0.0,
+) -> Controller:
+    """The controller ``controller`` flying ``reference`` with ``preset``.
+
+    Parameters
+    ----------
+    controller
+        ``"fbmpc"`` or ``"pwampc"``.
+    reference
+        The reference it tracks (its clock starts at the controller's ``t = 0``).
+    preset
+        ``Q``, ``R``, ``ts`` and ``Np`` (:func:`preset_for`, or a named preset).
+    limits
+        The input box ``U``.
+    input_set
+        FB-MPC's constraint set on ``v`` (required for FB-MPC, ignored by PWA-MPC).
+    set_name
+        The name ``input_set`` was built under; a yaw-frame set makes FB-MPC act in the
+        yaw frame.
+    backend
+        QP backend name, or ``None`` for the controller's default.
+    yaw_rad
+        PWA-MPC's commanded yaw, the ``psi`` of its linearisation (rad).
+
+    Raises
+    ------
+    ParameterError
+        An unknown controller, FB-MPC without a set, a preset of the other controller.
+    ControllersError
+        What the controller's constructor raises (a bad backend, an unusable set).
+    """
+    options: dict[str, object] = {"limits": limits}
+    if backend is not None:
+        options["backend"] = backend
+    if controller == "fbmpc":
+        if input_set is None:
+            raise ParameterError("FB-MPC needs a constraint set (input_set is None)")
+        frame = "yaw" if set_name in YAW_FRAME_SETS else "world"
+        return FBMPC.from_preset(preset, reference, input_set, frame=frame, **options)
+    if controller == "pwampc":
+        return PWAMPC.from_preset(preset, reference, yaw_rad=yaw_rad, **options)
+    raise ParameterError(
+        f"unknown controller {controller!r}: use one of {', '.join(CONTROLLER_NAMES)}"
+    )
+
+
+__all__ = ["CONTROLLER_NAMES", "make_controller", "preset_for"]
