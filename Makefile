@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/gs constraints --set all
+	$(BIN)/gs run --sitl
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -103,43 +103,57 @@ def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, contr
     assert_nothing_left(flight)
 
 
-def test_a_killed_sitl_is_noticed_recorded_and_ends_the_run(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--lockstep",
-        "--quiet",
-        "--ref",
-        "ref1",
-        "--log-dir",
-        str(tmp_path),
-    ]
+def start_tracking_flight(log_dir: Path) -> tuple[subprocess.Popen, Path]:
+    """A lockstep flight of Ref. 1 in a subprocess, returned once it is tracking."""
+    cmd = [sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--quiet",
+           "--ref", "ref1", "--log-dir", str(log_dir)]  # fmt: skip
     station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        events = [f / "events.jsonl" for f in log_dir.glob("flight-*")]
+        if events and events[0].exists() and '"phase_to": "tracking"' in events[0].read_text():
+            return station, events[0].parent
+        if station.poll() is not None:
+            break
+        time.sleep(0.05)  # polling a file another process writes
+    station.kill()
+    raise AssertionError(f"the flight never reached tracking: {station.communicate()[1]}")
+
+
+def read_events(flight: Path) -> list[dict]:
+    return [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
+
+
+def test_a_killed_sitl_is_noticed_recorded_and_ends_the_run(tmp_path):
+    station, flight = start_tracking_flight(tmp_path)
     try:
-        deadline = time.monotonic() + 60.0
-        flight = None
-        while time.monotonic() < deadline:  # wait until the vehicle tracks
-            flights = list(tmp_path.glob("flight-*"))
-            if flights and '"phase_to": "tracking"' in (flights[0] / "events.jsonl").read_text():
-                flight = flights[0]
-                break
-            time.sleep(0.05)  # polling a file another process writes
-        assert flight is not None, "the flight never reached tracking"
-        pid = json.loads((flight / "meta.json").read_text())["sitl"]["pid"]
-        os.kill(pid, signal.SIGKILL)
-        out, err = station.communicate(timeout=60.0)
+        os.kill(json.loads((flight / "meta.json").read_text())["sitl"]["pid"], signal.SIGKILL)
+        _, err = station.communicate(timeout=60.0)
     finally:
         if station.poll() is None:
             station.kill()
     assert station.returncode == 1
     assert "SITL" in err and "NOT completed" in err
-    events = [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
-    outcome = events[-1]
+    outcome = read_events(flight)[-1]
     assert outcome["kind"] == "outcome" and not outcome["completed"]
     assert "SITL" in outcome["reason"]
+    assert_nothing_left(flight)
+
+
+def test_ctrl_c_in_the_air_lands_first_then_exits(tmp_path):
+    station, flight = start_tracking_flight(tmp_path)
+    try:
+        station.send_signal(signal.SIGINT)
+        _, err = station.communicate(timeout=60.0)
+    finally:
+        if station.poll() is None:
+            station.kill()
+    assert station.returncode == 1, err
+    events = read_events(flight)
+    phases = [e["phase_to"] for e in events
+              if e["kind"] == "supervisor" and e["phase_from"] != e["phase_to"]]  # fmt: skip
+    assert phases[-3:] == ["tracking", "landing", "landed"]
+    assert "SIGINT" in events[-1]["reason"]
     assert_nothing_left(flight)
 
 
