@@ -1,4 +1,4 @@
-"""The SITL as a child process on free loopback ports, and a lockstep flight driver.
+"""The SITL started by the station's own launcher, and a lockstep flight driver.
 
 Every wait is bounded and on a condition; nothing paces by sleeping.
 """
@@ -6,72 +6,27 @@ Every wait is bounded and on a condition; nothing paces by sleeping.
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
+from groundstation.sitl_process import SitlProcess
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.mocap.pose import Pose
 from links.mocap.qualisys import QualisysSource
 from links.vehicle import SetpointLimits, echo_time_boot_ms
 
-ROOT = Path(__file__).resolve().parents[2]
 WAIT_S = 10.0
 G = 9.81
 LIMITS = SetpointLimits(thrust_max=2 * G, roll_max_rad=math.radians(10),
                         pitch_max_rad=math.radians(10))
 
 
-@dataclass
-class SitlProcess:
-    """A running ``python -m sitl``: its READY fields and the process."""
-
-    proc: subprocess.Popen
-    fields: dict[str, str]
-
-    @property
-    def mavlink(self) -> str:
-        """The first MAVLink URI it bound (``udp:HOST:PORT`` or ``udpout:...``)."""
-        return self.fields["mavlink"].split(",")[0]
-
-    @property
-    def vehicle_port(self) -> int:
-        return int(self.mavlink.rsplit(":", 1)[1])
-
-    @property
-    def mocap_port(self) -> int:
-        return int(self.fields["mocap"].rsplit(":", 1)[1])
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=WAIT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                stream.close()
-
-
 def start_sitl(*args: str) -> SitlProcess:
-    """Start the SITL with ``args`` and wait for its READY line."""
-    proc = subprocess.Popen([sys.executable, "-m", "sitl", *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
-    line = proc.stdout.readline()
-    if not line.startswith("SITL READY "):
-        proc.kill()
-        err = proc.stderr.read()
-        proc.wait()
-        raise AssertionError(f"SITL did not start: {line!r} {err!r}")
-    fields = dict(f.split("=", 1) for f in line.split()[2:])
-    return SitlProcess(proc, fields)
+    """Start the SITL with ``args`` (the station's own launcher) and wait until it is ready."""
+    sitl = SitlProcess(args)
+    sitl.start()
+    return sitl
 
 
 Plan = Callable[[float], tuple[float, float, float, float]]

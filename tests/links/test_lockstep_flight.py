@@ -41,9 +41,9 @@ def flight(tmp_path_factory):
                    "--mocap-port", "0")
     clock = SettableClock()
     tlog = tmp_path_factory.mktemp("flight") / "flight.tlog"
-    link = MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS, clock=clock,
+    link = MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS, clock=clock,
                        tlog_path=tlog)
-    mocap = QualisysSource("127.0.0.1", s.mocap_port, "cf1", clock=clock)
+    mocap = QualisysSource("127.0.0.1", s.endpoints.mocap_port, "cf1", clock=clock)
     try:
         assert link.connect(WAIT_S)
         # at t = 0, frozen until the mocap stream starts: stream, arm, offboard

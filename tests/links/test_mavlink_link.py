@@ -87,7 +87,7 @@ def test_link_honours_the_interface():
 
 def test_connect_and_telemetry(sitl, closing):
     s = sitl(*SITL_ARGS)
-    link = closing(MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS))
+    link = closing(MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS))
     assert link.connect(WAIT_S)
     tel = link.telemetry()
     assert tel.connected and tel.system_id == 1 and tel.mode == "HOLD" and not tel.armed
@@ -106,7 +106,7 @@ def test_connect_times_out_when_nothing_answers(fake, closing):
 
 def test_every_command_acknowledged_including_denied(sitl, closing):
     s = sitl(*SITL_ARGS)
-    link = closing(MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS))
+    link = closing(MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS))
     assert link.connect(WAIT_S)
     denied = link.start_offboard()  # no setpoint stream yet: PX4 denies the switch
     assert (denied.accepted, denied.result, denied.attempts) == (False, "DENIED", 1)
@@ -180,7 +180,7 @@ def test_junk_datagram_starting_with_the_v2_magic_does_not_swallow_good_ones(fak
 def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     s = sitl(*SITL_ARGS)
     path = tmp_path / "flight.tlog"
-    link = MavlinkLink(f"udpout:127.0.0.1:{s.vehicle_port}", limits=LIMITS, tlog_path=path)
+    link = MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS, tlog_path=path)
     try:
         assert link.connect(WAIT_S)
         assert link.arm().accepted

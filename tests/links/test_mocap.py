@@ -28,7 +28,7 @@ def test_adapters_honour_the_interface(tmp_path):
 
 def test_qualisys_streams_the_sitl_body_by_name(sitl, closing):
     s = sitl(*SITL_ARGS, "--lockstep-timeout", "0.01")
-    source = closing(QualisysSource("127.0.0.1", s.mocap_port, "drone7"))
+    source = closing(QualisysSource("127.0.0.1", s.endpoints.mocap_port, "drone7"))
     assert source.connect(WAIT_S), source.last_error
     first = source.wait_next(-1, WAIT_S)
     later = source.wait_next(first.frame + 5, WAIT_S)  # nobody answers: 10 ms timeouts
@@ -41,7 +41,7 @@ def test_qualisys_streams_the_sitl_body_by_name(sitl, closing):
 
 def test_qualisys_unknown_body_is_named(sitl, closing):
     s = sitl(*SITL_ARGS)
-    source = closing(QualisysSource("127.0.0.1", s.mocap_port, "cf1"))
+    source = closing(QualisysSource("127.0.0.1", s.endpoints.mocap_port, "cf1"))
     with pytest.raises(MocapError, match=r"'cf1'.*'drone7'"):
         source.connect(WAIT_S)
 
