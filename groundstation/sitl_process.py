@@ -80,7 +80,7 @@ class SitlProcess:
 
     def start(self) -> SitlEndpoints:
         """Start the child and wait for its READY line."""
-        args = [sys.executable, "-m", "sitl"]
+        args = [sys.executable, "-m", "sitl", "--exit-with-parent"]
         if not _has_option(self.options, "--mavlink"):
             args += ["--mavlink", "udp:127.0.0.1:0"]
         if not _has_option(self.options, "--mocap-port"):

@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+import time
+from collections.abc import Callable, Sequence
 
 from sitl.config import SitlConfig, SitlConfigError, load_config
 from sitl.profiles import PROFILES
@@ -76,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
     a("--battery-capacity", type=float, metavar="MAH", help="battery capacity, mAh")
     a("--offboard-loss-timeout", type=float, metavar="S", help="COM_OF_LOSS_T, s (default 1)")
+    a("--exit-with-parent", action="store_true",
+      help="end (as on SIGTERM) when the process that started this one is gone: for a "
+           "SITL that is another program's child, so it never outlives it")
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -120,6 +126,8 @@ def run_from_args(args: argparse.Namespace) -> int:
     try:
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, lambda *_: sim.stop())
+        if getattr(args, "exit_with_parent", False):
+            _watch_parent(sim.stop)
         print(sim.ready_line(), flush=True)
         sim.run()
     finally:
@@ -127,6 +135,18 @@ def run_from_args(args: argparse.Namespace) -> int:
             signal.signal(signum, handler)
         sim.close()
     return 0
+
+
+def _watch_parent(stop: Callable[[], None], period_s: float = 0.5) -> None:
+    """Call ``stop`` once the parent process is gone (this process is re-parented)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)  # a watchdog's poll, not pacing of the simulation
+        stop()
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -235,3 +235,24 @@ def test_bad_reference_file_refuses_to_fly(tmp_path):
     assert proc.returncode == 2
     assert "bad.csv:3" in proc.stderr and "cannot fly" in proc.stderr
     assert not (tmp_path / "logs").exists()  # nothing started, nothing armed
+
+
+def test_a_sigkilled_station_does_not_leave_its_sitl_running(tmp_path):
+    station, flight = start_tracking_flight(tmp_path)
+    pid = json.loads((flight / "meta.json").read_text())["sitl"]["pid"]
+    station.kill()  # SIGKILL: no cleanup code of the station runs
+    station.communicate(timeout=30.0)
+    deadline = time.monotonic() + 15.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)  # polling another process's exit
+    else:
+        os.kill(pid, signal.SIGKILL)
+        raise AssertionError("the SITL outlived its station")
+    # The flight log up to the last flush (at most 0.1 s of wall time old) reads back.
+    log = read_flight_log(flight)
+    assert log.n_ticks > 0 and {"idle", "armed", "takeoff"} <= set(log["phase"])
+    assert any("not closed" in w for w in log.warnings)
