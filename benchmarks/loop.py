@@ -3,7 +3,7 @@
 For each rate (50, 100, 200 Hz) the station flies the bundled SITL in real time (no
 lockstep), in this process through :func:`groundstation.flight.open_flight`: arm, take
 off, hover, track Ref. 1, land. Its FB-MPC runs at the rate by a benchmark-only preset:
-Table III's Q, R and Np of the reference with ``ts = 1 / rate`` (:class:`RateFactory`).
+Table III's Q, R and Np of the reference with ``ts = 1 / rate`` (``[controller].rate_hz``).
 The SITL's mocap streams at the loop's rate (at least 100 Hz). Every rate is flown
 twice, without and with a control-socket client attached: a separate process
 (``python -m groundstation.control_client --quiet``) reading every snapshot, as the TUI
@@ -39,8 +39,7 @@ from typing import Any
 import numpy as np
 
 from controllers.constraint_sets import SetOptions
-from controllers.presets import MPCPreset
-from groundstation.config import StationConfig, load_config
+from groundstation.config import load_config
 from groundstation.estimator import StateEstimator
 from groundstation.flight import open_flight
 from groundstation.recorder import read_flight_log
@@ -72,17 +71,6 @@ def instrument(runtime: object) -> dict[str, list[float]]:
 
         setattr(runtime, name, timed)
     return durations
-
-
-class RateFactory(SegmentFactory):
-    """The reference's Table III preset (Q, R, Np) flown at ``rate_hz``."""
-
-    def __init__(self, config: StationConfig, limits: Any, input_set: Any, rate_hz: float):
-        self.rate_hz = rate_hz
-        super().__init__(config, limits, input_set)
-
-    def _preset(self) -> MPCPreset:
-        return dataclasses.replace(super()._preset(), ts=1.0 / self.rate_hz)
 
 
 @dataclasses.dataclass
@@ -126,11 +114,12 @@ class BenchFlight:
 def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[str, Any]:
     """One real-time flight at ``rate_hz``; its timing statistics."""
     config = load_config(None).replace("log", dir=str(log_dir))
+    config = config.replace("controller", rate_hz=rate_hz)
     limits = input_limits(config)
     input_set = cached_constraint_set(
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
     ).polytope
-    factory = RateFactory(config, limits, input_set, rate_hz)
+    factory = SegmentFactory(config, limits, input_set)
     mocap_hz = max(100.0, rate_hz)
     args = argparse.Namespace(
         sitl=True, lockstep=False, profile="crazyflie", seed=0,

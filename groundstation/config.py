@@ -107,6 +107,7 @@ class ControllerConfig:
     preset: str = ""  # a Table III preset such as "ref2-fbmpc"; "" = the reference's own
     offset_free: bool = True  # compensate the estimator's disturbance acceleration
     n0: int = 2  # N0 of Algorithm 1 for the set "sv"
+    rate_hz: float = 0.0  # control rate; 0 = the preset's 1/ts (Table III: 4 to 10 Hz)
 
     def __post_init__(self) -> None:
         _choice("controller", "name", self.name, ("fbmpc", "pwampc"))
@@ -114,6 +115,8 @@ class ControllerConfig:
         _choice("controller", "backend", self.backend, ("daqp", "osqp"))
         if self.n0 < 1:
             raise ConfigError(f"[controller].n0 = {self.n0!r}: must be >= 1")
+        if not (math.isfinite(self.rate_hz) and 0.0 <= self.rate_hz <= 1000.0):
+            raise ConfigError(f"[controller].rate_hz = {self.rate_hz!r}: must lie in [0, 1000]")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ starts at the tick that starts it, so its MPC steps on its precomputed grid.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,8 +90,11 @@ class SegmentFactory:
                     f"[controller].preset = {cfg.preset!r} is for {preset.controller}, "
                     f"not {cfg.name}"
                 )
-            return preset
-        return preset_for(self.reference, cfg.name)
+        else:
+            preset = preset_for(self.reference, cfg.name)
+        if cfg.rate_hz > 0.0:  # the preset's Q, R and Np at another rate
+            preset = dataclasses.replace(preset, ts=1.0 / cfg.rate_hz)
+        return preset
 
     def start_point(self) -> NDArray[np.float64]:
         """Where the tracking reference starts (m)."""

@@ -28,6 +28,7 @@ def test_the_commented_default_file_loads_back_to_the_defaults(tmp_path, capsys)
         ({"safety": {"geofence_min_m": [0, 0]}}, "must have 3 entries"),
         ({"safety": {"geofence_min_m": [3, 0, 0]}}, "is not below"),
         ({"controller": {"name": "pwampc", "set": "yaw"}}, "needs [controller].name"),
+        ({"controller": {"rate_hz": -1}}, "[controller].rate_hz = -1.0"),
     ],
 )
 def test_bad_values_are_errors_that_name_them(data, message):
