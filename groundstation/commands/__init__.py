@@ -4,6 +4,6 @@ A module's ``register`` adds its parser with a one-line ``help`` (what ``gs --he
 lists) and sets ``handler`` to a function ``(args) -> exit code``.
 """
 
-from groundstation.commands import config, constraints, eval, report, run, sitl
+from groundstation.commands import config, constraints, eval, report, run, sitl, tui
 
-COMMANDS = (run, report, config, constraints, eval, sitl)
+COMMANDS = (run, report, config, constraints, eval, sitl, tui)

@@ -22,6 +22,7 @@ from groundstation.runtime import Outcome, Snapshot, input_limits
 from groundstation.segments import SegmentError, SegmentFactory
 from groundstation.set_cache import cached_constraint_set
 from groundstation.sitl_process import SitlError
+from groundstation.supervisor import AIRBORNE, Command, Phase
 
 STATUS_PERIOD_S = 0.25
 
@@ -86,6 +87,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="serve the control socket (gs tui --attach) here; 'off' for none (default: "
         "a per-run path under $XDG_RUNTIME_DIR or /tmp, printed at start)",
     )
+    parser.add_argument(
+        "--manual",
+        action="store_true",
+        help="fly no script: wait for the operator's commands on the control socket "
+        "(gs tui); the run ends once landed and disarmed after flying, on kill, or on Ctrl-C",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -125,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     except (ControllersError, SegmentError) as exc:
         raise UsageError(f"cannot fly: {exc}") from exc
 
-    script = AutoFlight(hover_s=config.flight.hover_s)
+    script = ManualFlight() if args.manual else AutoFlight(hover_s=config.flight.hover_s)
     interrupts = []
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -172,6 +179,43 @@ def run(args: argparse.Namespace) -> int:
     verdict = "completed" if outcome.completed else "NOT completed"
     print(f"gs run: flight {verdict}: {outcome.reason}", file=sys.stderr)
     return 0 if outcome.completed else 1
+
+
+class ManualFlight(AutoFlight):
+    """``--manual``: no commands of its own; ends the run when the operator's flight is over.
+
+    Over once the vehicle is down and disarmed after flying (completed unless a failsafe
+    landed it or the run was aborted), or killed and on the floor disarmed (or
+    ``KILL_SETTLE_S`` after the kill); :meth:`abort` (Ctrl-C, SIGTERM) lands first, as
+    for :class:`AutoFlight`.
+    """
+
+    KILL_SETTLE_S = 10.0
+
+    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
+        phase, tel = snap.phase, snap.telemetry
+        if phase is not self._phase:
+            self._phase, self._since = phase, snap.t_s
+        self.tracked = self.tracked or phase in AIRBORNE
+        if snap.vehicle_in_control and self._failsafe is None:
+            self._failsafe = next(
+                (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
+            )
+        if phase is Phase.KILLED:
+            down = not tel.armed and tel.landed_state == "ON_GROUND"
+            if down or snap.t_s - self._since > self.KILL_SETTLE_S:
+                return Outcome(False, "killed")
+        elif phase is Phase.LANDED and not tel.armed and (self.tracked or self.aborted):
+            why = self.aborted or (self._failsafe and f"failsafe: {self._failsafe}")
+            return Outcome(not why, f"landed and disarmed{f' after {why}' if why else ''}")
+        elif self.aborted:
+            if phase in (Phase.DISCONNECTED, Phase.IDLE):
+                return Outcome(False, f"quit before take-off: {self.aborted}")
+            if phase is Phase.ARMED:
+                return self._once(phase, Command.DISARM)
+            if phase in AIRBORNE and phase is not Phase.LANDING:
+                return self._once(phase, Command.LAND)
+        return None
 
 
 def print_report(directory: Path) -> None:

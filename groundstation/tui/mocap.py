@@ -1,0 +1,30 @@
+"""The Mocap panel: pose age and poses rejected."""
+
+from __future__ import annotations
+
+from rich.text import Text
+
+from groundstation.tui.panel import Message, Panel, number
+
+STALE_S = 0.1
+"""A pose older than this is shown as a warning."""
+
+
+class MocapPanel(Panel):
+    """The motion-capture feed as the runtime sees it."""
+
+    TITLE = "Mocap"
+
+    def lines(self, snapshot: Message, hello: Message) -> list[Text]:
+        """Pose age (red when stale or missing), poses rejected, the estimate."""
+        mocap = snapshot.get("mocap") or {}
+        age = mocap.get("pose_age_s")
+        stale = age is None or age > STALE_S
+        estimate = snapshot.get("estimate") or {}
+        position = estimate.get("position_m") or [None] * 3
+        return [
+            self.row(("pose age", number(age, 1e3, 0, " ms"), "bold red" if stale else "green")),
+            self.row(("rejected", str(mocap.get("poses_rejected", "-")))),
+            self.row(*((a, number(p, 1.0, 2)) for a, p in zip("xyz", position, strict=False))),
+            self.row(("yaw", number(estimate.get("yaw_rad"), 57.29577951308232, 1, " deg"))),
+        ]

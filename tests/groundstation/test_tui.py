@@ -1,0 +1,411 @@
+"""``gs tui`` driven by key presses against real lockstep flights.
+
+Each flight is a ``gs run --sitl --lockstep --manual`` of its own (started here, or by
+the app with ``sitl=True``), flown only by the keys the operator would press, with
+the screen's state (phase, armed, what the panels and the status line show) asserted
+after each. Waits are bounded waits on conditions; every runtime started is stopped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from textual.pilot import Pilot
+
+from groundstation.tui.app import GroundStationApp
+from groundstation.tui.choice import ChoiceScreen
+from groundstation.tui.events import EventLog
+from groundstation.tui.panel import Panel
+
+WAIT_S = 20.0
+"""Bound of every wait on the flight."""
+NO_PREFLIGHT_DISARM = "[vehicle]\ndisarm_preflight_s = 0.0\n"
+"""A SITL configuration without PX4's pre-flight auto-disarm (``COM_DISARM_PRFLT``,
+10 s): lockstep runs the simulation many times faster than the wall clock, so on a
+busy machine those 10 s could pass between the key presses of arm and take off."""
+PANELS = ("link", "mocap", "controller", "flight")
+
+
+@pytest.fixture
+def socket_dir() -> Iterator[Path]:
+    # a short path: sun_path holds 104-108 bytes, pytest's tmp_path can be long
+    with tempfile.TemporaryDirectory(prefix="gs-tui-", dir="/tmp") as d:
+        yield Path(d)
+
+
+@pytest.fixture
+def sitl_option(tmp_path: Path) -> str:
+    """The ``--sitl-option`` of :data:`NO_PREFLIGHT_DISARM`."""
+    config = tmp_path / "sitl.toml"
+    config.write_text(NO_PREFLIGHT_DISARM)
+    return f"--sitl-option=--config={config}"
+
+
+@pytest.fixture
+def runtime(
+    socket_dir: Path, tmp_path: Path, sitl_option: str
+) -> Iterator[tuple[Path, subprocess.Popen[str]]]:
+    """A ``gs run --manual`` in lockstep, waiting for commands; stopped at the end."""
+    path = socket_dir / "control.sock"
+    command = [
+        sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--manual",
+        "--quiet", "--log-dir", str(tmp_path / "flights"), "--control-socket", str(path),
+        sitl_option,
+    ]  # fmt: skip
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield path, proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            pytest.fail("the runtime did not end on SIGTERM")
+
+
+async def until(pilot: Pilot, condition: Callable[[], bool], what: str) -> None:
+    """Let the app run until ``condition()`` holds; fail after :data:`WAIT_S`."""
+    deadline = time.monotonic() + WAIT_S
+    while not condition():
+        if time.monotonic() > deadline:
+            app = pilot.app
+            pytest.fail(f"not {what} within {WAIT_S} s (phase {app.phase}, {app.message!r})")
+        await pilot.pause(0.05)
+
+
+def panel_text(app: GroundStationApp, name: str) -> str:
+    return app.query_one(f"#{name}", Panel).text.plain
+
+
+def screen_text(app: GroundStationApp) -> str:
+    """What the terminal shows, line by line (from the screen's compositor)."""
+    return "\n".join(strip.text for strip in app.screen._compositor.render_strips())
+
+
+async def ready(pilot: Pilot, app: GroundStationApp) -> None:
+    """Wait until attached, idle and with a mocap pose (ready to arm)."""
+    await until(
+        pilot,
+        lambda: (
+            app.connected
+            and app.phase == "idle"
+            and (app.latest or {}).get("mocap", {}).get("pose_age_s") is not None
+        ),
+        "attached and idle",
+    )
+    assert "link up" in panel_text(app, "link") and "disarmed" in panel_text(app, "link")
+
+
+async def press_and_confirm(pilot: Pilot, app: GroundStationApp, key: str) -> None:
+    """Press ``key``, see the question, answer yes."""
+    await pilot.press(key)
+    await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), f"asked after {key!r}")
+    await pilot.press("y")
+    await until(pilot, lambda: not isinstance(app.screen, ChoiceScreen), "answered")
+
+
+async def take_off(pilot: Pilot, app: GroundStationApp) -> None:
+    """Arm and take off by keys, asserting the screen after each, until hovering."""
+    await press_and_confirm(pilot, app, "a")
+    await until(pilot, lambda: app.armed, "armed")
+    assert app.phase == "armed" and "ARMED" in panel_text(app, "link")
+    await press_and_confirm(pilot, app, "t")
+    await until(pilot, lambda: app.phase == "hover", "hovering")
+    assert app.armed and "HOVER" in panel_text(app, "flight")
+    assert "OFFBOARD" in panel_text(app, "link")
+
+
+def test_arm_take_off_track_stop_land_by_keys(runtime) -> None:
+    asyncio.run(arm_take_off_track_stop_land_by_keys(runtime))
+
+
+async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
+    path, proc = runtime
+    app = GroundStationApp(attach=path)
+    async with app.run_test(size=(120, 40)) as pilot:
+        await ready(pilot, app)
+        await pilot.press("r")  # refused while idle: the supervisor's reason is shown
+        await until(pilot, lambda: bool(app.replies), "answered")
+        assert app.replies[-1] == ("track", False, "tracking starts from hover, not idle")
+        assert "tracking starts from hover, not idle" in screen_text(app).splitlines()[0]
+
+        await pilot.press("a")
+        await pilot.press("n")  # cancelled: nothing sent
+        assert not isinstance(app.screen, ChoiceScreen) and len(app.replies) == 1
+
+        await take_off(pilot, app)
+        await pilot.press("r")
+        await until(pilot, lambda: app.phase == "tracking", "tracking")
+        await until(pilot, lambda: (app.latest or {}).get("segment_time_s", 0) > 2.0, "2 s in")
+        assert app.armed and "segment tracking" in panel_text(app, "flight")
+        assert "err" in panel_text(app, "flight") and "mm" in panel_text(app, "flight")
+        await pilot.press("s")
+        await until(pilot, lambda: app.phase == "hover", "back to hover")
+        await pilot.press("l")
+        await until(pilot, lambda: app.phase in ("landing", "landed"), "landing")
+        await until(pilot, lambda: app.phase == "landed" and not app.armed, "landed, disarmed")
+        assert "LANDED" in panel_text(app, "flight") and "disarmed" in panel_text(app, "link")
+        await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
+        events = app.query_one(EventLog).text.plain.splitlines()
+        whys = ("touched down", "operator land", "operator track")
+        order = [next(i for i, e in enumerate(events) if why in e) for why in whys]
+        assert order == sorted(order)  # newest first
+        assert events[-1].endswith("vehicle heartbeat received")
+        assert [n for n, ok, _ in app.replies if ok] == ["arm", "takeoff", "track", "stop", "land"]
+    app.shutdown()
+    assert proc.wait(30.0) == 0  # "landed and disarmed": the run completed
+
+
+def test_kill_from_the_air_ends_on_the_floor_disarmed(tmp_path, sitl_option) -> None:
+    asyncio.run(kill_from_the_air_ends_on_the_floor_disarmed(tmp_path, sitl_option))
+
+
+async def kill_from_the_air_ends_on_the_floor_disarmed(tmp_path, sitl_option) -> None:
+    # gs tui --sitl: the app starts the runtime child itself
+    options = ["--lockstep", "--log-dir", str(tmp_path / "flights"), sitl_option]
+    app = GroundStationApp(sitl=True, runtime_options=options)
+    try:
+        async with app.run_test(size=(120, 40)) as pilot:
+            await ready(pilot, app)
+            await take_off(pilot, app)
+            await pilot.press("k")  # instant: no question
+            await until(pilot, lambda: app.phase == "killed", "killed")
+            assert not isinstance(app.screen, ChoiceScreen)
+            assert app.screen.has_class("killed")
+            await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
+            last = app.latest or {}
+            assert last["phase"] == "killed" and not last["link"]["armed"]
+            assert last["link"]["landed_state"] == "ON_GROUND"
+            assert last["estimate"]["position_m"][2] < 0.05  # not in the air
+            assert "operator kill" in app.query_one(EventLog).text.plain.splitlines()[0]
+            await pilot.press("q")  # on the floor: quits without asking
+            await until(pilot, lambda: app.return_code is not None, "quit")
+    finally:
+        app.shutdown()
+        if app.runtime is not None and app.runtime.alive():
+            app.runtime.stop()
+    assert app.runtime is not None and not app.runtime.alive()
+    assert "killed" in app.runtime.output()
+
+
+def test_quit_while_flying_lands_first(runtime) -> None:
+    asyncio.run(quit_while_flying_lands_first(runtime))
+
+
+async def quit_while_flying_lands_first(runtime) -> None:
+    path, proc = runtime
+    app = GroundStationApp(attach=path)
+    async with app.run_test(size=(120, 40)) as pilot:
+        await ready(pilot, app)
+        await take_off(pilot, app)
+        await pilot.press("q")
+        await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
+        await pilot.press("escape")  # cancel: still flying, still here
+        assert app.return_code is None and app.phase == "hover"
+        await pilot.press("q")
+        await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
+        await pilot.press("enter")  # the default: land, then quit
+        await until(pilot, lambda: app.return_code is not None, "quit after landing")
+    app.shutdown()
+    assert ("land", True, "landing") in app.replies
+    assert app.phase == "landed"
+    assert proc.wait(30.0) == 0
+
+
+BUSY_SNAPSHOT = {
+    "t_s": 1234.5, "phase": "disconnected", "segment": "tracking", "segment_time_s": 123.4,
+    "segment_finished": True, "error_m": 1.234,
+    "link": {"connected": False, "heartbeat_age_s": 123.45, "mode": "POSITION_CONTROL",
+             "armed": False, "landed_state": "UNDEFINED",
+             "battery": {"voltage_v": 16.8, "remaining": 1.0},
+             "messages_received": 1234567, "bad_frames": 12345, "setpoints_sent": 123456,
+             "setpoints_refused": 12345, "commands_sent": 123},
+    "mocap": {"pose_age_s": 12.345, "poses_rejected": 123456},
+    "estimate": {"position_m": [-9.99, -9.99, -9.99], "yaw_rad": -3.14},
+    "controller": {"name": "pwampc", "set": "inscribed", "rate_hz": 100.0,
+                   "solve_time_median_s": 0.012345, "solve_time_p99_s": 0.123456,
+                   "deadline_misses": 123456, "fallbacks": 123456, "last_status": "max_iter"},
+}  # fmt: skip
+"""Wide values in every field, to see that nothing is cut off."""
+HELLO = {"reference": "ref4", "pid": 12345, "limits": {}}
+
+
+@pytest.mark.parametrize("size", [(80, 24), (120, 40)])
+def test_required_panels_fit_the_screen(size) -> None:
+    asyncio.run(required_panels_fit_the_screen(size))
+
+
+async def required_panels_fit_the_screen(size) -> None:
+    width, height = size
+    app = GroundStationApp()
+    async with app.run_test(size=size) as pilot:
+        for panel in app.query(Panel).results(Panel):
+            panel.show(BUSY_SNAPSHOT, HELLO)
+        app.query_one(EventLog).add(
+            [
+                {
+                    "t_s": 1.0,
+                    "from": "hover",
+                    "to": "landing",
+                    "reason": "mocap lost",
+                    "warning": True,
+                }
+            ]
+        )
+        await pilot.pause()
+        for name in (*PANELS, "events", "status"):
+            widget = app.query_one(f"#{name}")
+            region, content = widget.region, widget.content_region
+            assert region.width > 0 and region.height > 0, name
+            assert region.right <= width and region.bottom <= height - 1, name  # above the footer
+            if isinstance(widget, Panel):
+                lines = widget.text.split("\n")
+                assert len(lines) <= content.height, (name, len(lines), content.height)
+                assert max(line.cell_len for line in lines) <= content.width, name
+        shown = screen_text(app)
+        for title in ("Link", "Mocap", "Controller", "Flight", "Events"):
+            assert f"─ {title}" in shown, title
+        footer = shown.splitlines()[-1]
+        for label in ("Connect", "Arm", "Take off", "Track", "Stop", "Land", "KILL", "Quit"):
+            assert label in footer, (label, footer)
+        assert "mocap lost" in shown
+        plots = app.query_one("#plots")
+        assert plots.display == (width >= 100)
+        if plots.display:
+            assert plots.region.height >= 10 and plots.region.bottom <= height - 1
+
+
+def test_the_latest_warning_stays_in_view() -> None:
+    asyncio.run(latest_warning_stays_in_view())
+
+
+async def latest_warning_stays_in_view() -> None:
+    app = GroundStationApp()
+    async with app.run_test(size=(80, 24)) as pilot:
+        log = app.query_one(EventLog)
+        warning = {"t_s": 1.0, "from": "hover", "to": "landing", "reason": "mocap lost",
+                   "warning": True}  # fmt: skip
+        calm = [{"t_s": 2.0 + i, "from": "landed", "to": "landed", "reason": f"note {i}",
+                 "warning": False} for i in range(20)]  # fmt: skip
+        log.add([warning, *calm])
+        await pilot.pause()
+        first = log.text.split("\n")[0]
+        assert first.plain.startswith("! ") and "mocap lost" in first.plain  # pinned
+        assert any("red" in str(span.style) for span in first.spans)  # coloured
+        assert "mocap lost" in screen_text(app)
+        assert "note 19" in log.text.plain.splitlines()[1]  # then newest first
+
+
+def test_gs_tui_options() -> None:
+    from groundstation.cli import build_parser, main
+    from groundstation.commands.tui import runtime_options
+
+    args = build_parser().parse_args(
+        ["tui", "--sitl", "--lockstep", "--ref", "ref3", "--sitl-option=--seed=3"]
+    )
+    assert runtime_options(args) == ["--lockstep", "--ref", "ref3", "--sitl-option=--seed=3"]
+    assert main(["tui"]) == 2  # neither --sitl nor --attach
+    assert main(["tui", "--attach", "/nonexistent", "--lockstep"]) == 2
+
+
+TMUX = shutil.which("tmux")
+
+
+def stop_processes_mentioning(marker: str) -> None:
+    """SIGTERM (then wait for) this test's own processes: those with ``marker`` in
+    their command line (a per-test directory, so nothing else matches)."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if marker in cmdline.read_bytes().decode(errors="replace"):
+                pids.append(int(cmdline.parent.name))
+        except OSError:
+            continue
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + 30.0
+    while pids and time.monotonic() < deadline:
+        pids = [pid for pid in pids if Path(f"/proc/{pid}").exists()]
+        time.sleep(0.1)
+    for pid in pids:
+        os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install -y tmux)")
+def test_in_a_real_terminal_under_tmux(tmp_path, sitl_option) -> None:
+    session = f"gs-tui-test-{os.getpid()}"
+    log_dir = tmp_path / "flights"
+    # without COLUMNS/LINES from this environment, the app asks the pane for its size
+    command = (
+        f"env -u COLUMNS -u LINES {sys.executable} -m groundstation tui --sitl --lockstep "
+        f"--log-dir {log_dir} {sitl_option}"
+    )
+    tmux = [TMUX, "-L", session]  # a tmux server of its own
+    subprocess.run([*tmux, "new-session", "-d", "-s", session, "-x", "120", "-y", "40",
+                    command], check=True)  # fmt: skip
+
+    def pane() -> str:
+        out = subprocess.run([*tmux, "capture-pane", "-p", "-t", session],
+                             capture_output=True, text=True)  # fmt: skip
+        return out.stdout
+
+    def wait_for(text: str) -> str:
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            shown = pane()
+            if text in shown:
+                return shown
+            time.sleep(0.1)  # polling the pane: tmux cannot wait for text
+        pytest.fail(f"{text!r} not shown within {WAIT_S} s:\n{pane()}")
+
+    def keys(*names: str) -> None:
+        subprocess.run([*tmux, "send-keys", "-t", session, *names], check=True)
+
+    try:
+        wait_for("phase IDLE")
+        shown = wait_for("link up")
+        lines = shown.rstrip("\n").splitlines()
+        assert len(lines) == 40 and "Position vs reference" in shown  # 120x40: with plots
+        assert "pose age" in shown and "q Quit" in lines[-1]
+        keys("a")
+        wait_for("Arm the vehicle?")
+        keys("y")
+        wait_for("ARMED")
+        keys("t")
+        wait_for("Take off and hover?")
+        keys("y")
+        wait_for("phase HOVER")
+        keys("q")
+        wait_for("The vehicle is flying.")
+        keys("l")  # land, then quit
+        deadline = time.monotonic() + WAIT_S
+        while subprocess.run([*tmux, "has-session", "-t", session],
+                             capture_output=True).returncode == 0:  # fmt: skip
+            if time.monotonic() > deadline:
+                pytest.fail(f"gs tui did not quit after landing:\n{pane()}")
+            time.sleep(0.1)
+    finally:
+        subprocess.run([*tmux, "kill-server"], capture_output=True)
+        stop_processes_mentioning(str(log_dir))
+    (flight,) = log_dir.iterdir()
+    events = [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
+    outcome = events[-1]
+    assert outcome["kind"] == "outcome" and outcome["completed"], outcome
+    assert outcome["reason"] == "landed and disarmed"
