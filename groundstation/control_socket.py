@@ -158,8 +158,14 @@ class ControlServer:
             "sample_window_s": SAMPLE_WINDOW_S,
             "commands": list(COMMANDS),
             "phases": [p.value for p in Phase],
+            "mocap": {
+                "source": cfg.mocap.source,
+                "body": cfg.mocap.body,
+                "address": f"{cfg.mocap.host}:{cfg.mocap.port}",
+            },
             **(info or {}),
         }
+        self._mocap_rate = _FrameRate()
         self._clients: dict[int, _Client] = {}
         self._pending: list[_Pending] = []
         self._stop = threading.Event()
@@ -386,7 +392,16 @@ class ControlServer:
 
     def _base_fields(self) -> dict[str, Any]:
         assert self._latest is not None
-        return snapshot_fields(self._latest, self._controller)
+        fields = snapshot_fields(self._latest, self._controller)
+        # The pose source's counters have their own lock, never the loop's: read here.
+        stats = self.runtime.mocap.stats()
+        fields["mocap"].update(
+            frames=stats.frames,
+            dropped=stats.dropped,
+            invalid=stats.invalid,
+            rate_hz=self._mocap_rate.update(stats.frames, time.monotonic()),
+        )
+        return fields
 
     def _broadcast(self) -> None:
         self._drain_feed()
@@ -485,3 +500,17 @@ def _bind(path: Path) -> socket.socket:
 
 
 __all__ = ["DEFAULT_RATE_HZ", "ControlServer", "ControlSocketError", "default_socket_path"]
+
+
+class _FrameRate:
+    """Frames per second of wall time between two reads of a frame counter."""
+
+    def __init__(self) -> None:
+        self._last: tuple[int, float] | None = None
+        self.rate_hz: float | None = None
+
+    def update(self, frames: int, wall_s: float) -> float | None:
+        if self._last is not None and wall_s > self._last[1]:
+            self.rate_hz = (frames - self._last[0]) / (wall_s - self._last[1])
+        self._last = (frames, wall_s)
+        return self.rate_hz

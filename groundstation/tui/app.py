@@ -24,6 +24,7 @@ from textual.widgets import Footer, Static
 from groundstation.control_client import ControlClient, ControlClientError
 from groundstation.tui.choice import ChoiceScreen
 from groundstation.tui.controller import ControllerPanel
+from groundstation.tui.error_plot import ErrorPlot
 from groundstation.tui.events import EventLog
 from groundstation.tui.flight import FlightPanel
 from groundstation.tui.inputs_plot import InputsPlot
@@ -118,6 +119,7 @@ class GroundStationApp(App[None]):
             yield FlightPanel(id="flight")
         with Horizontal(id="plots"):
             yield PositionPlot(id="position")
+            yield ErrorPlot(id="error")
             yield InputsPlot(id="inputs")
         yield EventLog(id="events")
         yield Footer()
@@ -231,9 +233,9 @@ class GroundStationApp(App[None]):
         if self.client is None or not self.is_running:
             return
         samples = self.client.samples()
-        position = self.query_one(PositionPlot)
-        if position.display:
-            position.show(samples)
+        for plot in (self.query_one(PositionPlot), self.query_one(ErrorPlot)):
+            if plot.display:
+                plot.show(samples)
         inputs = self.query_one(InputsPlot)
         if inputs.display:
             inputs.show(samples, (self.hello or {}).get("limits") or {})

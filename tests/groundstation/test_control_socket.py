@@ -88,6 +88,7 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     assert hello["controller"] == "fbmpc" and hello["reference"] == "ref3"
     assert hello["limits"]["thrust_max_m_s2"] > 9.81 and hello["rate_hz"] == pytest.approx(5.0)
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    assert hello["mocap"]["source"] == "qualisys" and hello["mocap"]["body"] == "cf1"
 
     # requests the server cannot use are answered, and the server carries on
     client.send_line(b'{"type": "command", "id": 7, "command": ')
@@ -103,6 +104,7 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     silent.connect(str(path))
     tracking = client.wait_for(lambda s: s["phase"] == "tracking", FLIGHT_TIMEOUT_S)
     assert tracking is not None, "no tracking snapshot"
+    assert tracking["mocap"]["frames"] > 0 and tracking["mocap"]["dropped"] == 0
     doomed = subprocess.Popen(
         [sys.executable, "-m", "groundstation.control_client", str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
