@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.flatness import GRAVITY
+from links.signing import SigningKeyError, load_key
 
 
 class ConfigError(ValueError):
@@ -67,10 +68,22 @@ class LinkConfig:
     url: str = "udpout:127.0.0.1:14550"  # the SITL listens there; gs run --sitl picks a port
     tlog: bool = True  # write a .tlog of all MAVLink traffic into the flight directory
     connect_timeout_s: float = 10.0
+    signing_key_file: str = ""  # MAVLink 2 signing key: 64 hex digits or 32 raw bytes
+    signing_passphrase: str = ""  # or a passphrase (key = its SHA-256); "": no signing
 
     def __post_init__(self) -> None:
         _choice("link", "backend", self.backend, ("pymavlink", "mavsdk"))
         _positive("link", connect_timeout_s=self.connect_timeout_s)
+        try:
+            key = self.signing_key()
+        except SigningKeyError as exc:
+            raise ConfigError(f"[link].signing_key_file / signing_passphrase: {exc}") from None
+        if key is not None and self.backend != "pymavlink":
+            raise ConfigError(f"[link].backend = {self.backend!r}: signing needs pymavlink")
+
+    def signing_key(self) -> bytes | None:
+        """The 32-byte MAVLink 2 signing key, or None when signing is off."""
+        return load_key(self.signing_key_file or None, self.signing_passphrase or None)
 
 
 @dataclass(frozen=True)

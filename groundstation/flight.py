@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import dataclasses
 import socket
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -46,13 +47,15 @@ class Flight:
     """The control socket's server (``args.control_socket``); feed it every tick."""
 
     def finish(self, outcome: Outcome) -> None:
-        """Record how the flight ended and the loop's timing."""
+        """Record how the flight ended, the loop's timing and the estimator's pose
+        counters (accepted, rejected as non-finite or as a jump, ...)."""
         self.recorder.event(
             self.runtime.clock.now(),
             "outcome",
             completed=outcome.completed,
             reason=outcome.reason,
             timing=self.runtime.timing_summary(),
+            poses=dataclasses.asdict(self.runtime.estimator.counters),
         )
 
 
@@ -72,6 +75,10 @@ def sitl_options(args: argparse.Namespace, config: StationConfig) -> list[str]:
         options.append("--lockstep")
     if config.link.backend == "mavsdk":
         options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
+    if config.link.signing_key_file:  # the bundled vehicle shares the station's key
+        options += ["--signing-key-file", config.link.signing_key_file]
+    elif config.link.signing_passphrase:
+        options += ["--signing-passphrase", config.link.signing_passphrase]
     return options + list(args.sitl_option)
 
 
@@ -106,7 +113,7 @@ def open_flight(
             )  # fmt: skip
         elif lockstep:
             raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
-        clock: Clock = SettableClock() if lockstep else MonotonicClock()
+        clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
         meta = {
             "config": jsonable(dataclasses.asdict(config)),
             "limits": jsonable(dataclasses.asdict(factory.limits)),
@@ -170,7 +177,8 @@ def _make_link(
 
         tlog = recorder.tlog_path if config.link.tlog else None
         return MavlinkLink(
-            config.link.url, tlog_path=tlog, target_system=config.vehicle.system_id, **common
+            config.link.url, tlog_path=tlog, target_system=config.vehicle.system_id,
+            signing_key=config.link.signing_key(), **common
         )
     except LinkError as exc:
         raise FlightError(str(exc)) from exc

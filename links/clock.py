@@ -23,11 +23,23 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """Wall-clock monotonic time (``time.monotonic``): the real-time clock."""
+    """Wall-clock monotonic time (``time.monotonic``): the real-time clock.
+
+    Parameters
+    ----------
+    epoch_s
+        The ``time.monotonic()`` reading that is time 0 (a flight's start, so that its
+        log and screen read seconds into the flight); 0 by default.
+    """
+
+    def __init__(self, epoch_s: float = 0.0) -> None:
+        if not math.isfinite(epoch_s):
+            raise ValueError(f"clock epoch_s = {epoch_s!r} is not finite")
+        self._epoch_s = float(epoch_s)
 
     def now(self) -> float:
-        """``time.monotonic()``, s."""
-        return time.monotonic()
+        """``time.monotonic()`` less the epoch, s."""
+        return time.monotonic() - self._epoch_s
 
 
 class SettableClock:

@@ -14,6 +14,9 @@ passed on either clock.
 
 Lockstep: pass the mocap frame's ``time_boot_ms`` (:func:`links.vehicle.echo_time_boot_ms`)
 to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGET.
+
+Signing: with ``signing_key`` everything sent is signed and only signed frames are
+accepted (:mod:`links.signing`); :meth:`MavlinkLink.rejected` counts what was refused.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from links.clock import Clock, MonotonicClock
 from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
 from links.mocap.pose import Pose
 from links.px4_mode import mode_named, set_mode_params
+from links.signing import SigningMAVLink
 from links.tlog import TlogWriter
 from links.transport import Transport, open_transport, parse_address
 from links.vehicle import (
@@ -83,6 +87,8 @@ class MavlinkLink:
         ``Telemetry.connected`` while the vehicle's HEARTBEAT is at most this old.
     command_timeout_s, command_attempts
         Per-attempt wait for a COMMAND_ACK (wall clock) and the number of attempts.
+    signing_key
+        The 32-byte MAVLink 2 signing key (:mod:`links.signing`); None: no signing.
     """
 
     def __init__(
@@ -99,6 +105,7 @@ class MavlinkLink:
         heartbeat_timeout_s: float = 1.5,
         command_timeout_s: float = 0.5,
         command_attempts: int = 3,
+        signing_key: bytes | None = None,
     ) -> None:
         self.address = parse_address(address)
         if not (math.isfinite(vehicle_thrust_max) and vehicle_thrust_max >= limits.thrust_max):
@@ -114,8 +121,9 @@ class MavlinkLink:
         self.command_timeout_s = command_timeout_s
         self.command_attempts = command_attempts
         self._tlog_path = None if tlog_path is None else Path(tlog_path)
-        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._parser = mavlink.MAVLink(None)
+        self._encoder = SigningMAVLink(signing_key, system_id, component_id)
+        self._parser = SigningMAVLink(signing_key)
+        self._not_vehicle = 0
         self._parser.robust_parsing = True
         self._tracker = TelemetryTracker(self.clock, heartbeat_timeout_s)
         self._send_lock = threading.Lock()
@@ -206,6 +214,11 @@ class MavlinkLink:
                                     self._commands_sent)
             refusal = self._last_refusal
         return self._tracker.snapshot(counters, refusal)
+
+    def rejected(self) -> dict[str, int]:
+        """Refused inbound frames by reason: signing's, not our vehicle's, invalid values."""
+        return {**self._parser.rejects, "not_vehicle": self._not_vehicle,
+                "invalid_value": self._tracker.invalid}
 
     # -- commands ---------------------------------------------------------------------
 
@@ -409,12 +422,12 @@ class MavlinkLink:
                     self.target_system is not None and msg.get_srcSystem() != self.target_system):
                 return
             self._vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.get_srcSystem() != self._vehicle[0]:
-            return
         kind = msg.get_type()
+        if msg.get_srcSystem() != self._vehicle[0] or (
+                kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS):
+            self._not_vehicle += 1
+            return
         if kind == "HEARTBEAT":
-            if msg.type == mavlink.MAV_TYPE_GCS:
-                return
             self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         self._tracker.on_message(msg)
         if kind == "HEARTBEAT":

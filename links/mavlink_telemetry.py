@@ -53,17 +53,43 @@ class TelemetryTracker:
         self._text_count = 0
         self._messages = 0
         self._bad = 0
+        self.invalid = 0
+        """Messages refused for a value we cannot use (NaN or inf in a pose or attitude)."""
 
     def count_bad(self, n: int = 1) -> None:
         """Count ``n`` frames that did not parse."""
         with self._lock:
             self._bad += n
 
-    def on_message(self, msg: mavlink.MAVLink_message) -> None:
-        """Take one good message from the vehicle."""
+    def on_message(self, msg: mavlink.MAVLink_message) -> bool:
+        """Take one good message from the vehicle; False (and counted) when refused.
+
+        A message whose values are not finite is refused whole, so a snapshot never
+        holds NaN or inf from the wire (the previous values stay).
+        """
+        try:
+            update = self._update(msg)
+        except frames.FrameError:
+            with self._lock:
+                self.invalid += 1
+            return False
+        kind = msg.get_type()
+        with self._lock:
+            self._messages += 1
+            if kind == "HEARTBEAT":
+                self._heartbeat_s = self._clock.now()
+            elif kind == "STATUSTEXT":
+                text = msg.text if isinstance(msg.text, str) else msg.text.decode(
+                    "ascii", "replace")
+                self._texts.append((int(msg.severity), text.rstrip("\0")))
+                self._text_count += 1
+            self._fields.update(update)
+        return True
+
+    @staticmethod
+    def _update(msg: mavlink.MAVLink_message) -> dict[str, object]:
         kind = msg.get_type()
         update: dict[str, object] = {}
-        now = self._clock.now()
         if kind == "HEARTBEAT":
             update["armed"] = bool(msg.base_mode & MODE_FLAG_SAFETY_ARMED)
             update["mode"] = (decode_mode(msg.base_mode, msg.custom_mode)
@@ -89,16 +115,7 @@ class TelemetryTracker:
         time_ms = getattr(msg, "time_boot_ms", None)
         if time_ms is not None:
             update["vehicle_time_boot_ms"] = int(time_ms)
-        with self._lock:
-            self._messages += 1
-            if kind == "HEARTBEAT":
-                self._heartbeat_s = now
-            elif kind == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else msg.text.decode(
-                    "ascii", "replace")
-                self._texts.append((int(msg.severity), text.rstrip("\0")))
-                self._text_count += 1
-            self._fields.update(update)
+        return update
 
     def snapshot(self, counters: LinkCounters, last_refusal: str | None) -> Telemetry:
         """The current state; ``counters`` gets this tracker's message and bad-frame counts."""

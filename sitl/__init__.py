@@ -12,7 +12,8 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
 -------------------------------------------------------------------------------
 1. Simulation time starts at 0 and stays there until the first QTM client sends
    ``streamframes``. Meanwhile the vehicle answers MAVLink (at t = 0) and sends a
-   HEARTBEAT once a wall-clock second so it can be discovered.
+   HEARTBEAT once a wall-clock second so it can be discovered; ``--mavlink-latency``
+   applies only once the clock runs (frozen time delays nothing).
 2. Mocap frame ``i`` is due at simulation time ``t_i = round(i * 1e6 / rate_hz)`` µs.
    When a streaming client takes it, it is published with QTM timestamp ``t_i`` (µs)
    and frame number ``i``, and the simulation stops at ``t_i``.

@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
-from sitl.config import SitlConfig, SitlConfigError, load_config
+from sitl.config import GLITCH_KINDS, SitlConfig, SitlConfigError, load_config
 from sitl.profiles import PROFILES
 from sitl.simulation import Simulation
 
@@ -36,6 +36,30 @@ def _window(text: str) -> tuple[float, float]:
     if start < 0 or length <= 0:
         raise argparse.ArgumentTypeError(f"mocap dropout {text!r}: needs START >= 0, DURATION > 0")
     return (start, length)
+
+
+def _blackout(text: str) -> tuple[float, float]:
+    try:
+        return _window(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"MAVLink blackout {text!r}: expected START:DURATION in seconds, START >= 0, "
+            "DURATION > 0") from None
+
+
+def _glitch(text: str) -> tuple[float, float, str]:
+    parts = text.split(":")
+    try:
+        start, length = float(parts[0]), float(parts[1])
+        kind = parts[2]
+    except (ValueError, IndexError):
+        raise argparse.ArgumentTypeError(
+            f"mocap glitch {text!r}: expected START:DURATION:KIND") from None
+    if len(parts) != 3 or start < 0 or length <= 0 or kind not in GLITCH_KINDS:
+        raise argparse.ArgumentTypeError(
+            f"mocap glitch {text!r}: needs START >= 0, DURATION > 0, KIND one of "
+            f"{', '.join(GLITCH_KINDS)}")
+    return (start, length, kind)
 
 
 def _vector(text: str) -> tuple[float, float, float]:
@@ -63,6 +87,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
       help="udp:HOST:PORT (listen, reply to the sender; default udp:127.0.0.1:14550) or "
            "udpout:HOST:PORT (send to a listener, e.g. MAVSDK udpin://); repeatable; port 0 = "
            "any free port")
+    a("--signing-key-file", metavar="FILE",
+      help="MAVLink 2 signing key (64 hex digits or 32 raw bytes): sign all we send, accept "
+           "only signed frames (default: no signing)")
+    a("--signing-passphrase", metavar="TEXT",
+      help="MAVLink 2 signing key as SHA-256 of TEXT (as MAVProxy); not with --signing-key-file")
     a("--mocap-port", type=int, metavar="N", help="QTM RT port (default 22223; 0 = any free)")
     a("--mocap-host", metavar="HOST", help="QTM RT bind address (default 127.0.0.1)")
     a("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (default 100)")
@@ -72,8 +101,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--mocap-latency", type=float, metavar="S", help="mocap pose age, s")
     a("--mocap-dropout", action="append", type=_window, metavar="START:DURATION",
       help="no mocap frames in this window of simulation time, s (repeatable)")
+    a("--mocap-glitch", action="append", type=_glitch, metavar="START:DURATION:KIND",
+      help="bad poses in this window of simulation time: KIND nan (an untracked body) or "
+           "jump (the position 0.5 m off, a marker swap) (repeatable)")
     a("--mavlink-loss", type=float, metavar="P", help="MAVLink datagram loss probability")
     a("--mavlink-latency", type=float, metavar="S", help="added one-way MAVLink latency, s")
+    a("--mavlink-blackout", action="append", type=_blackout, metavar="START:DURATION",
+      help="every MAVLink datagram lost, both ways, in this window of simulation time, s "
+           "(repeatable)")
     a("--wind", type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
     a("--gust-std", type=float, metavar="M_S", help="gust standard deviation, m/s")
     a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
@@ -89,12 +124,17 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     base = load_config(args.config) if args.config else SitlConfig()
     top = {"profile": args.profile, "seed": args.seed, "lockstep": args.lockstep,
            "lockstep_timeout_s": args.lockstep_timeout, "speed": args.speed,
-           "mavlink": tuple(args.mavlink) if args.mavlink else None}
+           "mavlink": tuple(args.mavlink) if args.mavlink else None,
+           "signing_key_file": args.signing_key_file,
+           "signing_passphrase": args.signing_passphrase}
     mocap = {"port": args.mocap_port, "host": args.mocap_host, "rate_hz": args.mocap_rate,
              "body_name": args.mocap_body, "noise_pos_m": args.mocap_noise,
              "noise_rot_rad": args.mocap_rot_noise, "latency_s": args.mocap_latency,
-             "dropouts": tuple(args.mocap_dropout) if args.mocap_dropout else None}
+             "dropouts": tuple(args.mocap_dropout) if args.mocap_dropout else None,
+             "glitches": tuple(args.mocap_glitch) if args.mocap_glitch else None}
     faults = {"mavlink_loss": args.mavlink_loss, "mavlink_latency_s": args.mavlink_latency,
+              "mavlink_blackouts": (tuple(args.mavlink_blackout) if args.mavlink_blackout
+                                    else None),
               "wind_ned": args.wind, "gust_std": args.gust_std,
               "battery_drain": args.battery_drain, "battery_capacity_mah": args.battery_capacity}
     vehicle = {"offboard_loss_timeout_s": args.offboard_loss_timeout}

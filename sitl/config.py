@@ -8,6 +8,8 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     lockstep_timeout_s = 0.5
     speed = 1.0                    # free-running speed factor (not in lockstep)
     mavlink = ["udp:127.0.0.1:14550"]
+    signing_key_file = "key.hex"   # MAVLink 2 signing: 64 hex digits or 32 raw bytes,
+    signing_passphrase = "..."     # or a passphrase (its SHA-256); not both. Default: off
 
     [mocap]
     host = "127.0.0.1"
@@ -18,6 +20,7 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     noise_rot_rad = 0.002
     latency_s = 0.004
     dropouts = [[5.0, 0.5]]        # [start_s, duration_s]: no frames in that window
+    glitches = [[6.0, 0.1, "nan"]] # [start_s, duration_s, "nan" | "jump"]: bad poses
 
     [vehicle]
     system_id = 1
@@ -32,6 +35,7 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     [faults]
     mavlink_loss = 0.0             # probability per datagram, each direction
     mavlink_latency_s = 0.0        # one way, simulation time
+    mavlink_blackouts = [[8.0, 2.0]]  # [start_s, duration_s]: every datagram lost, both ways
     wind_ned = [0.0, 0.0, 0.0]     # m/s, overrides the profile
     gust_std = 0.0                 # m/s, overrides the profile
     battery_drain = 1.0            # current multiplier
@@ -54,6 +58,11 @@ from typing import Any
 
 from sitl.mavlink_endpoint import parse_uri
 from sitl.profiles import PROFILES
+from sitl.signing import SigningKeyError, load_key
+
+GLITCH_KINDS = ("nan", "jump")
+"""Kinds of bad mocap pose: ``nan`` (QTM's untracked body), ``jump`` (a marker swap:
+the position 0.5 m off, :data:`sitl.simulation.GLITCH_JUMP_M`)."""
 
 
 class SitlConfigError(ValueError):
@@ -72,9 +81,14 @@ class MocapConfig:
     noise_rot_rad: float | None = None
     latency_s: float | None = None
     dropouts: tuple[tuple[float, float], ...] = ()
+    glitches: tuple[tuple[float, float, str], ...] = ()
 
     def __post_init__(self) -> None:
         _check(0 <= self.port <= 65535, "mocap.port", self.port)
+        for glitch in self.glitches:
+            _check(len(glitch) == 3 and glitch[0] >= 0 and glitch[1] > 0
+                   and glitch[2] in GLITCH_KINDS, "mocap.glitches", glitch,
+                   f"[start_s, duration_s, kind], kind one of {', '.join(GLITCH_KINDS)}")
         _check(self.rate_hz > 0 and math.isfinite(self.rate_hz), "mocap.rate_hz", self.rate_hz)
         for name in ("noise_pos_m", "noise_rot_rad", "latency_s"):
             value = getattr(self, name)
@@ -113,6 +127,7 @@ class FaultConfig:
 
     mavlink_loss: float = 0.0
     mavlink_latency_s: float = 0.0
+    mavlink_blackouts: tuple[tuple[float, float], ...] = ()
     wind_ned: tuple[float, float, float] | None = None
     gust_std: float | None = None
     battery_drain: float = 1.0
@@ -122,6 +137,9 @@ class FaultConfig:
     def __post_init__(self) -> None:
         _check(0.0 <= self.mavlink_loss < 1.0, "faults.mavlink_loss", self.mavlink_loss)
         _check(self.mavlink_latency_s >= 0.0, "faults.mavlink_latency_s", self.mavlink_latency_s)
+        for window in self.mavlink_blackouts:
+            _check(len(window) == 2 and window[0] >= 0 and window[1] > 0,
+                   "faults.mavlink_blackouts", window)
         _check(self.wind_ned is None or len(self.wind_ned) == 3, "faults.wind_ned", self.wind_ned)
         _check(self.gust_std is None or self.gust_std >= 0, "faults.gust_std", self.gust_std)
         _check(self.battery_drain >= 0, "faults.battery_drain", self.battery_drain)
@@ -144,6 +162,8 @@ class SitlConfig:
     mocap: MocapConfig = field(default_factory=MocapConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    signing_key_file: str | None = None
+    signing_passphrase: str | None = None
 
     def __post_init__(self) -> None:
         _check(self.profile in PROFILES, "profile", self.profile,
@@ -156,6 +176,14 @@ class SitlConfig:
                 parse_uri(uri)
             except ValueError as exc:
                 raise SitlConfigError(str(exc)) from None
+        try:
+            self.signing_key()
+        except SigningKeyError as exc:
+            raise SitlConfigError(f"signing_key_file / signing_passphrase: {exc}") from None
+
+    def signing_key(self) -> bytes | None:
+        """The MAVLink 2 signing key (32 bytes), or None when signing is off."""
+        return load_key(self.signing_key_file, self.signing_passphrase)
 
 
 def _check(ok: bool, key: str, value: Any, hint: str = "") -> None:

@@ -17,10 +17,19 @@ datagram boundary, so a truncated or garbage datagram (even one that starts with
 v2 magic byte 0xFD) can never swallow the frames after it (the pymavlink pitfall in
 ``mavlink-facts.md``). Bad or incomplete frames are counted in :attr:`stats`.
 
+Signing (:mod:`sitl.signing`): with a key every frame sent is signed and only
+properly signed frames are accepted; the refused ones are counted by reason in
+:attr:`MavlinkEndpoint.signing_rejects`. A ``udp`` socket replies to the sender of
+the last datagram that held an accepted frame, so junk or unsigned datagrams cannot
+turn the vehicle's telemetry away from its ground station.
+
 Faults: ``loss`` drops each datagram in either direction with that probability
 (seeded, but over a wall-clock-timed peer the sequence of draws is only as
 deterministic as the peer's traffic); ``latency_s`` delays delivery in simulation
-time, in both directions.
+time, in both directions; ``blackouts`` (``(start_s, duration_s)`` windows of simulation
+time) drop every datagram, both ways, sent or read inside a window: the radio out of
+range. Blacked-out datagrams are counted apart from random losses (``blackout_in``,
+``blackout_out``).
 """
 
 from __future__ import annotations
@@ -33,6 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
+
+from sitl.signing import SigningMAVLink
 
 MAX_DATAGRAM = 65535
 
@@ -74,6 +85,8 @@ class LinkStats:
     lost_in: int = 0
     datagrams_out: int = 0
     lost_out: int = 0
+    blackout_in: int = 0
+    blackout_out: int = 0
     send_errors: int = 0
 
 
@@ -106,6 +119,11 @@ class MavlinkEndpoint:
         Added one-way latency, s of simulation time.
     seed : int
         Seeds the loss draws.
+    blackouts : sequence of (float, float)
+        ``(start_s, duration_s)`` windows of simulation time in which every datagram is
+        lost, both ways.
+    signing_key : bytes or None
+        The 32-byte MAVLink 2 signing key; None: no signing.
     """
 
     def __init__(
@@ -116,6 +134,8 @@ class MavlinkEndpoint:
         loss: float = 0.0,
         latency_s: float = 0.0,
         seed: int = 0,
+        blackouts: Sequence[tuple[float, float]] = (),
+        signing_key: bytes | None = None,
     ) -> None:
         if not 0.0 <= loss < 1.0:
             raise ValueError(f"MAVLink loss = {loss!r} is outside [0, 1)")
@@ -124,10 +144,11 @@ class MavlinkEndpoint:
         if not uris:
             raise ValueError("at least one MAVLink URI is needed")
         self.loss, self.latency_s = loss, latency_s
+        self.blackouts = tuple((float(a), float(b)) for a, b in blackouts)
         self.stats = LinkStats()
         self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
-        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._parser = mavlink.MAVLink(None)
+        self._encoder = SigningMAVLink(signing_key, system_id, component_id)
+        self._parser = SigningMAVLink(signing_key)
         self._parser.robust_parsing = True
         self._out: list[_Queued] = []
         self._order = 0
@@ -200,14 +221,26 @@ class MavlinkEndpoint:
             except OSError:  # e.g. ICMP port unreachable from an earlier send
                 continue
             self.stats.datagrams_in += 1
-            if entry.uri.kind == "udp":
-                entry.peer = addr
+            if self.blacked_out(now_s):
+                self.stats.blackout_in += 1
+                continue
             if self.loss > 0.0 and self._rng.random() < self.loss:
                 self.stats.lost_in += 1
                 continue
-            for msg in self.parse_datagram(data):
-                out.append((now_s + self.latency_s, msg))
+            msgs = self.parse_datagram(data)
+            if msgs and entry.uri.kind == "udp":
+                entry.peer = addr
+            out.extend((now_s + self.latency_s, msg) for msg in msgs)
         return out
+
+    @property
+    def signing_rejects(self) -> dict[str, int]:
+        """Frames refused by signing, by reason (:data:`sitl.signing.REJECT_REASONS`)."""
+        return dict(self._parser.rejects)
+
+    def blacked_out(self, now_s: float) -> bool:
+        """Whether simulation time ``now_s`` is inside a blackout window."""
+        return any(start <= now_s < start + length for start, length in self.blackouts)
 
     def parse_datagram(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The good frames of one datagram; bad and truncated ones are counted."""
@@ -242,6 +275,9 @@ class MavlinkEndpoint:
         """Send ``msg`` to every known peer, after ``latency_s`` and subject to ``loss``."""
         buf = msg.pack(self._encoder)
         self._encoder.seq = (self._encoder.seq + 1) % 256
+        if self.blacked_out(now_s):
+            self.stats.blackout_out += 1
+            return
         if self.loss > 0.0 and self._rng.random() < self.loss:
             self.stats.lost_out += 1
             return
@@ -256,8 +292,14 @@ class MavlinkEndpoint:
         return self._out[0].due_s if self._out else None
 
     def flush_due(self, now_s: float) -> None:
-        """Transmit the delayed datagrams due at ``now_s``."""
-        while self._out and self._out[0].due_s <= now_s:
+        """Transmit the delayed datagrams due at ``now_s``.
+
+        The simulation asks at whole microseconds (``ceil(due_s * 1e6) * 1e-6``), which
+        can fall a rounding error short of ``due_s``: hence the nanosecond of slack, as
+        for incoming messages, without which a delayed datagram is never due and the
+        event loop spins on it.
+        """
+        while self._out and self._out[0].due_s <= now_s + 1e-9:
             self._transmit(heapq.heappop(self._out).payload)
 
     def _transmit(self, payload: bytes) -> None:

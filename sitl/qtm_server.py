@@ -50,6 +50,12 @@ COMPONENT_6D = 5
 EVENT_CONNECTED = 1
 MAX_OUTPUT_BYTES = 1 << 20
 """A client further behind than this is sent no more frames until it catches up."""
+MAX_COMMAND_BYTES = 4096
+"""A client packet larger than this (header included) is no command: the client is dropped."""
+MAX_ANSWER_BACKLOG = 4 * MAX_OUTPUT_BYTES
+"""A client that sends commands but leaves this much of their answers unread is dropped."""
+MAX_ECHO_CHARS = 64
+"""How much of a bad command an error packet quotes."""
 
 
 def pack_packet(packet_type: int, payload: bytes) -> bytes:
@@ -113,6 +119,10 @@ class QtmServer:
             raise ValueError(f"mocap body name {body_name!r} is empty or not XML-safe")
         self.body_name, self.rate_hz = body_name, rate_hz
         self.frames_skipped_slow_client = 0
+        self.clients_dropped = 0
+        """Clients cut off for a malformed or oversized packet or an unread answer backlog."""
+        self.commands_rejected = 0
+        """Packets answered with an error (unknown or malformed command, wrong type)."""
         self._clients: dict[socket.socket, _Client] = {}
         self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         try:
@@ -188,7 +198,8 @@ class QtmServer:
         client.inbuf += data
         while len(client.inbuf) >= HEADER.size:
             size, ptype = HEADER.unpack_from(client.inbuf)
-            if size < HEADER.size:
+            if not HEADER.size <= size <= MAX_COMMAND_BYTES:
+                self.clients_dropped += 1
                 self._drop(client)
                 return
             if len(client.inbuf) < size:
@@ -197,7 +208,11 @@ class QtmServer:
             if ptype == PACKET_COMMAND:
                 self._command(client, payload.rstrip(b"\0").decode("ascii", "replace"))
             else:
-                self._queue(client, pack_text(PACKET_ERROR, "Command parse error"))
+                self._reject(client, "Command parse error")
+            if len(client.outbuf) > MAX_ANSWER_BACKLOG:
+                self.clients_dropped += 1
+                self._drop(client)
+                return
 
     def on_writable(self, sock: socket.socket) -> None:
         """Send what a client has waiting."""
@@ -244,10 +259,16 @@ class QtmServer:
         self._clients.pop(client.sock, None)
         client.sock.close()
 
+    def _reject(self, client: _Client, text: str) -> None:
+        self.commands_rejected += 1
+        self._queue(client, pack_text(PACKET_ERROR, text))
+
     def _command(self, client: _Client, text: str) -> None:
         words = text.split()
         verb = words[0].lower() if words else ""
-        if verb == "version" and len(words) == 2:
+        if verb == "version" and len(words) == 2 and not _is_version(words[1]):
+            self._reject(client, f"Parse error: version {words[1][:MAX_ECHO_CHARS]!r}")
+        elif verb == "version" and len(words) == 2:
             client.version = words[1]
             self._queue(client, pack_text(PACKET_COMMAND, f"Version set to {words[1]}"))
         elif verb == "qtmversion":
@@ -273,19 +294,19 @@ class QtmServer:
         elif verb == "streamframes" and len(words) >= 3:
             divisor = self._divisor(words[1])
             if divisor is None:
-                self._queue(client, pack_text(PACKET_ERROR, f"Parse error: {words[1]}"))
+                self._reject(client, f"Parse error: {words[1][:MAX_ECHO_CHARS]}")
             elif self._components_ok(client, words[2:]):
                 client.divisor = divisor
         elif verb == "getcurrentframe":
             pass  # _components_ok answered with an error
         else:
-            self._queue(client, pack_text(PACKET_ERROR, f"Parse error: {text!r}"))
+            self._reject(client, f"Parse error: {text[:MAX_ECHO_CHARS]!r}")
 
     def _components_ok(self, client: _Client, components: list[str]) -> bool:
         if [c.lower() for c in components] == ["6d"]:
             return True
-        self._queue(client, pack_text(
-            PACKET_ERROR, f"Unsupported components {' '.join(components)!r}: only 6d"))
+        self._reject(client, f"Unsupported components "
+                             f"{' '.join(components)[:MAX_ECHO_CHARS]!r}: only 6d")
         return False
 
     def _divisor(self, spec: str) -> int | None:
@@ -299,7 +320,7 @@ class QtmServer:
             if spec.startswith("frequencydivisor:"):
                 n = int(spec.split(":", 1)[1])
                 return n if n >= 1 else None
-        except ValueError:
+        except (ValueError, OverflowError):  # "frequency:1e-320": rate / hz is inf
             return None
         return None
 
@@ -321,3 +342,9 @@ class QtmServer:
             )
         tag = "QTM_Parameters_Ver_" + client.version
         return f'<?xml version="1.0" encoding="UTF-8"?><{tag}>{"".join(parts)}</{tag}>'
+
+
+def _is_version(text: str) -> bool:
+    """``MAJOR.MINOR`` in digits (the client puts it into an XML tag name)."""
+    major, dot, minor = text.partition(".")
+    return bool(dot) and major.isdigit() and minor.isdigit() and len(text) <= 16

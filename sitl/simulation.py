@@ -23,13 +23,14 @@ import socket
 import time
 from dataclasses import dataclass
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import telemetry
 from sitl.battery import Battery, BatteryParams
 from sitl.clock import PacedClock
 from sitl.config import SitlConfig
-from sitl.dynamics import AttitudeTarget, Plant, VehicleProfile, VehicleState
+from sitl.dynamics import AttitudeTarget, Plant, PoseSample, VehicleProfile, VehicleState
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.profiles import PROFILES
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
@@ -42,6 +43,9 @@ CMD_SET_MESSAGE_INTERVAL = 511
 CMD_REQUEST_MESSAGE = 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 
+GLITCH_JUMP_M = 0.5
+"""How far off a ``jump`` glitch puts the pose (north, m): beyond any jump gate."""
+
 IGNORE_RATES = 0b0000_0111
 IGNORE_THRUST = 0b0100_0000
 IGNORE_ATTITUDE = 0b1000_0000
@@ -53,12 +57,17 @@ class SimulationStats:
 
     frames_published: int = 0
     frames_dropped: int = 0
+    frames_glitched: int = 0
     lockstep_releases: int = 0
     lockstep_timeouts: int = 0
     setpoints: int = 0
     setpoints_rejected: int = 0
     commands: int = 0
     messages_rejected: int = 0
+    messages_not_for_us: int = 0
+    """Setpoints and commands addressed to another system (ignored)."""
+    messages_unknown: int = 0
+    """Frames with a message id the vehicle's dialect does not know (ignored)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +145,8 @@ class Simulation:
             self.link = MavlinkEndpoint([parse_uri(u) for u in config.mavlink],
                                         system_id=v.system_id, component_id=v.component_id,
                                         loss=f.mavlink_loss, latency_s=f.mavlink_latency_s,
-                                        seed=config.seed)
+                                        seed=config.seed, blackouts=f.mavlink_blackouts,
+                                        signing_key=config.signing_key())
             self.mocap = QtmServer(config.mocap.host, config.mocap.port, config.mocap.body_name,
                                    config.mocap.rate_hz)
         except OSError:
@@ -211,7 +221,10 @@ class Simulation:
                 self._send_message(telemetry.HEARTBEAT)
                 next_beat += 1.0
             self._poll(max(0.0, min(0.05, next_beat - time.monotonic())))
-            self._deliver_due()
+            # Frozen time cannot delay: --mavlink-latency starts with the clock (else
+            # no heartbeat would ever reach a station that waits for one to stream).
+            self._deliver_due(everything=True)
+            self.link.flush_due(math.inf)
         while not self._stop:
             if not self.mocap.streaming:  # the client went away: keep flying in real time
                 self._run_realtime(PacedClock(1.0), while_streaming_stops=True)
@@ -293,7 +306,7 @@ class Simulation:
             return
         if not self.mocap.wants(number):
             return
-        sample = self.plant.measure_pose()
+        sample = self._glitch(t_s, self.plant.measure_pose())
         if self.mocap.publish(self._now_us, number, sample):
             self.stats.frames_published += 1
             if self.trajectory is not None:
@@ -304,6 +317,18 @@ class Simulation:
             if self.config.lockstep:
                 self._awaiting_ms = self._now_us // 1000
                 self._released = False
+
+    def _glitch(self, t_s: float, sample: PoseSample) -> PoseSample:
+        """``sample`` spoiled as a glitch window at ``t_s`` says (``--mocap-glitch``)."""
+        kind = next((k for start, length, k in self.config.mocap.glitches
+                     if start <= t_s < start + length), None)
+        if kind is None:
+            return sample
+        self.stats.frames_glitched += 1
+        offset = (math.nan,) * 3 if kind == "nan" else (GLITCH_JUMP_M, 0.0, 0.0)
+        position = np.asarray(sample.position_ned, dtype=float) + np.asarray(offset)
+        position.setflags(write=False)
+        return dataclasses.replace(sample, position_ned=position)
 
     def _send_message(self, message_id: int) -> None:
         report = telemetry.VehicleReport(self._now_us, self.plant.state, self.commander,
@@ -360,8 +385,8 @@ class Simulation:
                 and self._for_us(msg) and msg.time_boot_ms >= self._awaiting_ms):
             self._released = True
 
-    def _deliver_due(self) -> None:
-        now_s = self._now_us * 1e-6
+    def _deliver_due(self, everything: bool = False) -> None:
+        now_s = math.inf if everything else self._now_us * 1e-6
         while self._incoming and self._incoming[0][0] <= now_s + 1e-9:
             _, _, msg = heapq.heappop(self._incoming)
             try:
@@ -396,6 +421,10 @@ class Simulation:
                                                        0, 0, msg.get_srcSystem(),
                                                        msg.get_srcComponent())
             self.link.send(ack, self._now_us * 1e-6)
+        elif kind in ("SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_INT"):
+            self.stats.messages_not_for_us += 1
+        elif kind.startswith("UNKNOWN_"):
+            self.stats.messages_unknown += 1
 
     @staticmethod
     def _setpoint(msg: mavlink.MAVLink_message) -> Setpoint | None:

@@ -4,7 +4,10 @@ The body is chosen by name from ``get_parameters(["6d"])``; each 6D frame gives 
 position in mm (converted to m here) and its rotation as a column-major 3x3 matrix
 ``R_world_body`` (converted to a quaternion). QTM's world is z-up and is ours by
 definition (DESIGN.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
-QTM does not track comes as NaN: the pose is published with ``valid=False``.
+QTM does not track comes as NaN: the pose is published with ``valid=False``; so is a
+matrix that is not a rotation. A data packet that cannot be read (truncated, wrong
+component sizes, no 6D component) is counted in :attr:`QualisysSource.packets_rejected`
+and dropped, and the stream goes on.
 
 Thread model: :meth:`QualisysSource.connect` starts a thread running an asyncio loop;
 the SDK's packet callback runs there and publishes into a :class:`PoseBuffer`, which
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import struct
 import threading
 import xml.etree.ElementTree as ET
 
@@ -36,6 +40,9 @@ except ImportError:  # pragma: no cover -- qtm-rt is a core dependency
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
+ROTATION_TOLERANCE = 1e-3
+"""Largest ``|R^T R - I|`` entry and ``|det R - 1|`` of a matrix taken for a rotation
+(QTM sends float32, good to about 1e-7)."""
 
 
 def body_names(parameters_xml: str | bytes) -> list[str]:
@@ -48,6 +55,10 @@ def pose_from_qtm(t_s: float, frame: int, position_mm, matrix_col_major) -> Pose
     """A :class:`Pose` from QTM's 6D body: mm and a column-major matrix; NaN is invalid."""
     try:
         R = np.asarray(matrix_col_major, dtype=float).reshape(3, 3).T
+        if not (np.all(np.isfinite(R))
+                and np.max(np.abs(R.T @ R - np.eye(3))) <= ROTATION_TOLERANCE
+                and abs(np.linalg.det(R) - 1.0) <= ROTATION_TOLERANCE):
+            raise ValueError(f"matrix {R.tolist()!r} is not a rotation")
         position, q = frames.mocap_pose_to_world(np.asarray(position_mm, dtype=float) * 1e-3,
                                                  quaternion_from_matrix(R))
     except (ValueError, frames.FrameError):
@@ -85,6 +96,8 @@ class QualisysSource:
         self._connection = None
         self._index: int | None = None
         self.last_error: str | None = None
+        self.packets_rejected = 0
+        """Data packets that could not be read (truncated, malformed, no 6D component)."""
 
     # -- PoseSource --------------------------------------------------------------------
 
@@ -173,8 +186,13 @@ class QualisysSource:
             connection.disconnect()
 
     def _on_packet(self, packet) -> None:
-        t_s, frame = packet.timestamp * 1e-6, int(packet.framenumber)
-        _, bodies = packet.get_6d()
+        # An exception here would end the SDK's connection: count and drop the packet.
+        try:
+            t_s, frame = packet.timestamp * 1e-6, int(packet.framenumber)
+            _, bodies = packet.get_6d()
+        except (struct.error, TypeError, ValueError, IndexError, KeyError):
+            self.packets_rejected += 1
+            return
         if self._index is None or self._index >= len(bodies):
             pose = Pose(t_s, frame, _NAN3, _NAN4, False)
         else:

@@ -1,0 +1,218 @@
+"""The four inbound parsers under fuzz, each behind ``feed(data)`` (see :mod:`tests.fuzzing`).
+
+Every ``feed`` raises ``AssertionError`` when a property fails: the input was not
+counted, a good message sent after it did not get through, or state became
+non-finite. Anything else it raises is a crash of the parser under test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import select
+import socket
+import struct
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from links.mavlink_link import MavlinkLink
+from links.mocap.qualisys import QualisysSource
+from links.vehicle import SetpointLimits
+from sitl.config import MocapConfig, SitlConfig
+from sitl.qtm_server import MAX_ANSWER_BACKLOG, MAX_COMMAND_BYTES, QtmServer
+from sitl.simulation import Simulation
+from tests.fuzzing import drain, finite
+
+LEVEL = [1.0, 0.0, 0.0, 0.0]
+
+
+class StationTarget:
+    """The station's receive path: :meth:`MavlinkLink._on_bytes`, one datagram at a time."""
+
+    name = "station MAVLink receive"
+
+    def __init__(self, signing_key: bytes | None = None) -> None:
+        self.link = MavlinkLink("udpout:127.0.0.1:9", limits=SetpointLimits(19.0, 0.3, 0.3),
+                                target_system=1, signing_key=signing_key)
+        self.vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        if signing_key is not None:
+            from links.signing import SigningMAVLink  # noqa: PLC0415 -- only when signed
+
+            self.vehicle = SigningMAVLink(signing_key, 1, 1)
+        self.good_ms = 0
+        self._good(self.vehicle.heartbeat_encode(2, 12, 0, 0, 4))
+        assert self.link.telemetry().system_id == 1
+
+    def _good(self, msg: mavlink.MAVLink_message) -> None:
+        self.link._on_bytes(bytes(msg.pack(self.vehicle)), True)
+
+    def _handled(self) -> int:
+        c = self.link.telemetry().counters
+        return c.messages_received + c.bad_frames + sum(self.link.rejected().values())
+
+    def feed(self, data: bytes) -> None:
+        before = self._handled()
+        self.link._on_bytes(data, True)
+        assert self._handled() > before, f"datagram {data!r} was not counted"
+        t = self.link.telemetry()
+        for name in ("attitude_rad", "position_m", "velocity_m_s"):
+            assert finite(getattr(t, name)), f"{name} = {getattr(t, name)!r} from {data!r}"
+        self.good_ms += 1
+        self._good(self.vehicle.attitude_encode(self.good_ms, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0))
+        t = self.link.telemetry()
+        assert t.attitude_time_ms == self.good_ms, f"a good ATTITUDE was lost after {data!r}"
+        assert self.link.receive_error is None
+
+    def close(self) -> None:
+        self.link.close()
+
+
+class SitlTarget:
+    """The SITL's endpoint and handlers, armed in OFFBOARD: parse, deliver, integrate 10 ms."""
+
+    name = "SITL MAVLink endpoint"
+
+    def __init__(self, signing_key_passphrase: str | None = None) -> None:
+        config = dataclasses.replace(SitlConfig(mavlink=("udp:127.0.0.1:0",),
+                                                mocap=MocapConfig(port=0), profile="ideal"),
+                                     signing_passphrase=signing_key_passphrase)
+        self.sim = Simulation(config)
+        self.gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        if signing_key_passphrase is not None:
+            from sitl.signing import SigningMAVLink, key_from_passphrase  # noqa: PLC0415
+
+            self.gcs = SigningMAVLink(key_from_passphrase(signing_key_passphrase), 255, 190)
+        self._step(self._good_setpoint())
+        self._step(self.gcs.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(self.gcs))
+        self._step(self.gcs.command_long_encode(1, 1, 176, 0, 129, 6, 0, 0, 0, 0, 0)
+                   .pack(self.gcs))
+        assert self.sim.commander.armed
+
+    def _good_setpoint(self) -> bytes:
+        return bytes(self.gcs.set_attitude_target_encode(0, 1, 1, 7, LEVEL, 0, 0, 0, 0.5)
+                     .pack(self.gcs))
+
+    def _step(self, data: bytes) -> None:
+        sim = self.sim
+        for msg in sim.link.parse_datagram(data):
+            sim._order += 1
+            heapq.heappush(sim._incoming, (sim.now_us * 1e-6, sim._order, msg))
+        sim._deliver_due()
+        sim._advance_to(sim.now_us + 10_000)
+
+    def _handled(self) -> int:
+        link = self.sim.link.stats
+        return link.frames_in + link.bad_frames + sum(self.sim.link.signing_rejects.values())
+
+    def feed(self, data: bytes) -> None:
+        before = self._handled()
+        self._step(data)
+        assert self._handled() > before, f"datagram {data!r} was not counted"
+        state = self.sim.state
+        for name in ("position_ned", "velocity_ned", "q_ned_frd"):
+            assert finite(getattr(state, name)), f"state.{name} not finite after {data!r}"
+        count = self.sim.commander.setpoint_count
+        self._step(self._good_setpoint())
+        assert self.sim.commander.setpoint_count == count + 1, f"good setpoint lost: {data!r}"
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+class QtmTarget:
+    """The SITL's QTM RT server over a real loopback TCP socket, fed in-process."""
+
+    name = "SITL QTM server"
+
+    def __init__(self) -> None:
+        self.server = QtmServer("127.0.0.1", 0)
+        self.client = self._connect()
+
+    def _connect(self) -> socket.socket:
+        client = socket.create_connection(self.server.address)
+        self._pump()
+        drain(client)
+        return client
+
+    def _pump(self) -> None:
+        for _ in range(50):
+            socks = self.server.read_sockets
+            ready = select.select(socks, [], [], 0.01)[0]
+            if not ready:
+                return
+            for s in ready:
+                self.server.on_readable(s)
+
+    def _ask_version(self) -> bool:
+        self.client.sendall(struct.pack("<II", 8 + 13, 1) + b"Version 1.25\0")
+        self._pump()
+        self.client.settimeout(1.0)
+        try:
+            answer = self.client.recv(4096)
+        except (TimeoutError, ConnectionError):
+            return False
+        return b"Version set to 1.25" in answer
+
+    def feed(self, data: bytes) -> None:
+        try:
+            self.client.sendall(data)
+        except ConnectionError:
+            pass
+        self._pump()
+        for c in self.server._clients.values():
+            assert len(c.inbuf) <= MAX_COMMAND_BYTES, f"{len(c.inbuf)} bytes buffered"
+            assert len(c.outbuf) <= MAX_ANSWER_BACKLOG + MAX_COMMAND_BYTES
+        if self.client.fileno() >= 0 and self.server._clients:
+            drain(self.client)
+        if not self._ask_version():  # the server cut us off (or our junk ate it): again
+            self.client.close()
+            self.client = self._connect()
+            assert self._ask_version(), f"the server no longer answers after {data!r}"
+        drain(self.client)
+
+    def close(self) -> None:
+        self.client.close()
+        self.server.close()
+
+
+class QualisysTarget:
+    """The station's Qualisys adapter's packet callback, on qtm-rt's packet class."""
+
+    name = "station Qualisys adapter"
+
+    def __init__(self) -> None:
+        from qtm_rt.packet import QRTPacket  # noqa: PLC0415
+
+        self.packet = QRTPacket
+        self.source = QualisysSource("127.0.0.1")
+        self.source._index = 0
+        self.sdk_failures = 0
+
+    def feed(self, data: bytes) -> None:
+        stats, rejected = self.source.stats(), self.source.packets_rejected
+        count = struct.unpack_from("<I", data, 12)[0] if len(data) >= 16 else 0
+        if count > len(data) // 8:
+            # qtm-rt loops over the announced component count; with a zero component
+            # size it spins for ever (2^32 - 1 components): a hang inside the SDK
+            # that no callback of ours can prevent. Counted, not fed.
+            self.sdk_failures += 1
+            return
+        try:
+            packet = self.packet(data)
+        except (struct.error, ValueError):
+            # qtm-rt parses component headers in QRTPacket() itself, inside its
+            # data_received, before our callback: such a packet ends the SDK's
+            # connection (the station then sees a mocap dropout). Counted, not ours.
+            self.sdk_failures += 1
+            return
+        self.source._on_packet(packet)
+        after = self.source.stats()
+        assert after.frames + self.source.packets_rejected > stats.frames + rejected
+        pose = self.source.latest()
+        if pose is not None and pose.valid:
+            assert finite(pose.position_m) and finite(pose.q_wxyz), pose
+            assert abs(np.linalg.norm(pose.q_wxyz) - 1.0) < 1e-6, pose
+
+    def close(self) -> None:
+        self.source.close()
