@@ -1,6 +1,10 @@
-"""The headless flight script of ``gs run``: the operator's commands, issued in order.
+"""The flight scripts of ``gs run``: the operator's commands in order, or none at all.
 
-It sends the same commands as the operator UI (through :meth:`Runtime.submit`), one at a
+:class:`AutoFlight` (the default) flies the whole sequence headless; :class:`ManualFlight`
+(``gs run --manual``, what ``gs tui`` starts) sends nothing and only ends the run when the
+operator's flight is over.
+
+:class:`AutoFlight` sends the same commands as the operator UI (through :meth:`Runtime.submit`), one at a
 time, each when the flight is ready for it::
 
     idle -> arm -> take off -> hover (hover_s) -> track -> (reference done) stop ->
@@ -59,6 +63,7 @@ class AutoFlight:
             if not self.tracked:
                 return Outcome(False, "landed before tracking the reference")
             return Outcome(True, "flight completed")
+        command: Command | None = None  # the next command of the sequence, if any
         if self.aborted:
             if phase in (Phase.DISCONNECTED, Phase.IDLE):
                 return Outcome(False, f"aborted before take-off: {self.aborted}")
@@ -70,14 +75,19 @@ class AutoFlight:
             return Outcome(False, f"no vehicle heartbeat within {self.connect_timeout_s} s")
         elif phase is Phase.IDLE and not self.tracked:
             if snap.pose_age_s is not None:
-                return self._once(phase, Command.ARM)
+                command = self._once(phase, Command.ARM)
         elif phase is Phase.ARMED and snap.telemetry.armed:
-            return self._once(phase, Command.TAKEOFF)
+            command = self._once(phase, Command.TAKEOFF)
         elif phase is Phase.HOVER and in_phase >= self.hover_s:
-            return self._once(phase, Command.LAND if self.tracked else Command.TRACK)
+            command = self._once(phase, Command.LAND if self.tracked else Command.TRACK)
         elif phase is Phase.TRACKING and snap.segment_finished:
             self.tracked = True
-            return self._once(phase, Command.STOP)
+            command = self._once(phase, Command.STOP)
+        if command is not None:
+            return command
+        # A command already asked in this phase falls through to the phase's time limit:
+        # a flight stuck there (e.g. offboard refused, then the vehicle disarmed itself)
+        # ends with the reason instead of waiting for ever.
         if snap.script_reply is not None and not snap.script_reply[1]:
             command, _, reason = snap.script_reply  # only our own commands' answers
             return Outcome(False, f"{command.value} refused: {reason}")
@@ -100,3 +110,40 @@ class AutoFlight:
     def new_visit(self) -> None:
         """Forget the commands asked (used when a phase is entered again)."""
         self._asked.clear()
+
+
+class ManualFlight(AutoFlight):
+    """``--manual``: no commands of its own; ends the run when the operator's flight is over.
+
+    Over once the vehicle is down and disarmed after flying (completed unless a failsafe
+    landed it or the run was aborted), or killed and on the floor disarmed (or
+    ``KILL_SETTLE_S`` after the kill); :meth:`abort` (Ctrl-C, SIGTERM) lands first, as
+    for :class:`AutoFlight`.
+    """
+
+    KILL_SETTLE_S = 10.0
+
+    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
+        phase, tel = snap.phase, snap.telemetry
+        if phase is not self._phase:
+            self._phase, self._since = phase, snap.t_s
+        self.tracked = self.tracked or phase in AIRBORNE
+        if snap.vehicle_in_control and self._failsafe is None:
+            self._failsafe = next(
+                (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
+            )
+        if phase is Phase.KILLED:
+            down = not tel.armed and tel.landed_state == "ON_GROUND"
+            if down or snap.t_s - self._since > self.KILL_SETTLE_S:
+                return Outcome(False, "killed")
+        elif phase is Phase.LANDED and not tel.armed and (self.tracked or self.aborted):
+            why = self.aborted or (self._failsafe and f"failsafe: {self._failsafe}")
+            return Outcome(not why, f"landed and disarmed{f' after {why}' if why else ''}")
+        elif self.aborted:
+            if phase in (Phase.DISCONNECTED, Phase.IDLE):
+                return Outcome(False, f"quit before take-off: {self.aborted}")
+            if phase is Phase.ARMED:
+                return self._once(phase, Command.DISARM)
+            if phase in AIRBORNE and phase is not Phase.LANDING:
+                return self._once(phase, Command.LAND)
+        return None

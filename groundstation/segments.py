@@ -80,6 +80,23 @@ class SegmentFactory:
         except ControllersError as exc:
             raise SegmentError(str(exc)) from exc
         self.sample_time_s = self.preset.ts
+        self._check_inside_geofence()
+
+    def _check_inside_geofence(self) -> None:
+        """Refuse a reference that leaves ``[safety]``'s geofence: flown, it would only
+        end in the supervisor's failsafe landing at the fence."""
+        s = self.config.safety
+        lo, hi = np.asarray(s.geofence_min_m), np.asarray(s.geofence_max_m)
+        duration = self.reference.duration_s
+        for t in np.append(np.arange(0.0, duration, self.sample_time_s), duration):
+            p = self.reference.sample(float(t)).position[0]
+            if not (np.all(np.isfinite(p)) and np.all(p >= lo) and np.all(p <= hi)):
+                where = ", ".join(f"{x:.3f}" for x in p)
+                raise SegmentError(
+                    f"reference {self.config.reference.name!r} leaves the geofence at "
+                    f"t = {t:.2f} s: ({where}) m is outside [safety].geofence_min_m = "
+                    f"{list(s.geofence_min_m)} .. geofence_max_m = {list(s.geofence_max_m)}"
+                )
 
     def _preset(self) -> MPCPreset:
         cfg = self.config.controller

@@ -290,7 +290,8 @@ class Supervisor:
         elif obs.position_m is not None and not _inside(
             obs.position_m, lim.geofence_min_m, lim.geofence_max_m
         ):
-            reason = f"geofence left at {tuple(round(p, 3) for p in obs.position_m)}"
+            where = ", ".join(f"{float(p):.3f}" for p in obs.position_m)
+            reason = f"geofence left at ({where}) m"
         elif self._streaks.fallback >= lim.fallback_streak:
             reason = f"controller fallback {self._streaks.fallback} ticks in a row"
         elif self._streaks.refused >= lim.refused_streak:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
-from groundstation.autoflight import AutoFlight
+from groundstation.autoflight import AutoFlight, ManualFlight
 from groundstation.config import ConfigError, StationConfig, load_config
 from groundstation.errors import UsageError
 from groundstation.estimator import StateEstimator
@@ -22,7 +22,6 @@ from groundstation.runtime import Outcome, Snapshot, input_limits
 from groundstation.segments import SegmentError, SegmentFactory
 from groundstation.set_cache import cached_constraint_set
 from groundstation.sitl_process import SitlError
-from groundstation.supervisor import AIRBORNE, Command, Phase
 
 STATUS_PERIOD_S = 0.25
 
@@ -179,43 +178,6 @@ def run(args: argparse.Namespace) -> int:
     verdict = "completed" if outcome.completed else "NOT completed"
     print(f"gs run: flight {verdict}: {outcome.reason}", file=sys.stderr)
     return 0 if outcome.completed else 1
-
-
-class ManualFlight(AutoFlight):
-    """``--manual``: no commands of its own; ends the run when the operator's flight is over.
-
-    Over once the vehicle is down and disarmed after flying (completed unless a failsafe
-    landed it or the run was aborted), or killed and on the floor disarmed (or
-    ``KILL_SETTLE_S`` after the kill); :meth:`abort` (Ctrl-C, SIGTERM) lands first, as
-    for :class:`AutoFlight`.
-    """
-
-    KILL_SETTLE_S = 10.0
-
-    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
-        phase, tel = snap.phase, snap.telemetry
-        if phase is not self._phase:
-            self._phase, self._since = phase, snap.t_s
-        self.tracked = self.tracked or phase in AIRBORNE
-        if snap.vehicle_in_control and self._failsafe is None:
-            self._failsafe = next(
-                (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
-            )
-        if phase is Phase.KILLED:
-            down = not tel.armed and tel.landed_state == "ON_GROUND"
-            if down or snap.t_s - self._since > self.KILL_SETTLE_S:
-                return Outcome(False, "killed")
-        elif phase is Phase.LANDED and not tel.armed and (self.tracked or self.aborted):
-            why = self.aborted or (self._failsafe and f"failsafe: {self._failsafe}")
-            return Outcome(not why, f"landed and disarmed{f' after {why}' if why else ''}")
-        elif self.aborted:
-            if phase in (Phase.DISCONNECTED, Phase.IDLE):
-                return Outcome(False, f"quit before take-off: {self.aborted}")
-            if phase is Phase.ARMED:
-                return self._once(phase, Command.DISARM)
-            if phase in AIRBORNE and phase is not Phase.LANDING:
-                return self._once(phase, Command.LAND)
-        return None
 
 
 def print_report(directory: Path) -> None:

@@ -1,0 +1,138 @@
+"""The station SIGKILLed mid-flight, its SITL started independently (as a real vehicle).
+
+The test starts ``python -m sitl`` (real time: ``gs run`` flies lockstep only with its
+own ``--sitl``), points ``gs run --config FILE`` at it, and SIGKILLs the station while
+it tracks. Then: the SITL's offboard-loss failsafe holds and lands on its own; the dead
+station's flight log reads back up to its last flush; a restarted station (in-process,
+:func:`groundstation.flight.open_flight`) reconnects, watches the vehicle land and
+disarm, and can arm and disarm it again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from groundstation.config import load_config
+from groundstation.estimator import StateEstimator
+from groundstation.flight import open_flight
+from groundstation.recorder import read_flight_log
+from groundstation.runtime import Outcome, Snapshot, input_limits
+from groundstation.segments import SegmentFactory
+from groundstation.sitl_process import SitlProcess
+from groundstation.supervisor import Command, Phase
+from tests.reliability.flights import assert_setpoints_safe, waypoints_8s, write
+
+WALL_LIMIT_S = 40.0
+
+
+@dataclass
+class TakeOver:
+    """The restarted station's script: watch the failsafe, then arm and disarm."""
+
+    killed_at: float
+    deadline: float
+    timeline: list[tuple[float, str, bool, str]] = field(default_factory=list)
+    replies: list[tuple[str, bool, str]] = field(default_factory=list)
+    _asked: set[Command] = field(default_factory=set)
+
+    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
+        tel = snap.telemetry
+        state = (tel.mode, tel.armed, tel.landed_state)
+        if not self.timeline or self.timeline[-1][1:] != state:
+            self.timeline.append((time.monotonic() - self.killed_at, *state))
+        if snap.script_reply is not None and (
+            not self.replies or self.replies[-1][0] != snap.script_reply[0].value
+        ):
+            command, ok, reason = snap.script_reply
+            self.replies.append((command.value, ok, reason))
+        if time.monotonic() > self.deadline:
+            return Outcome(False, "test: no end in time")
+        if snap.phase is Phase.DISCONNECTED:
+            return None
+        if tel.armed and tel.landed_state == "IN_AIR":
+            return self._once(Command.LAND)  # refused: this station never flew it
+        down = not tel.armed and tel.landed_state == "ON_GROUND"
+        if down and Command.ARM not in self._asked and snap.pose_age_s is not None:
+            return self._once(Command.ARM)
+        if snap.phase is Phase.ARMED and tel.armed:
+            return self._once(Command.DISARM)
+        if Command.DISARM in self._asked and down and snap.phase is Phase.IDLE:
+            return Outcome(True, "armed and disarmed by the restarted station")
+        return None
+
+    def _once(self, command: Command) -> Command | None:
+        if command in self._asked:
+            return None
+        self._asked.add(command)
+        return command
+
+
+def test_a_sigkilled_station_leaves_a_vehicle_that_lands_and_a_new_station_controls(
+    tmp_path: Path,
+) -> None:
+    with SitlProcess(["--seed", "0"]) as sitl:
+        ep = sitl.endpoints
+        assert ep is not None
+        config_file = write(tmp_path / "station.toml", (
+            f'[link]\nurl = "{ep.mavlink_url}"\n'
+            f'[mocap]\nhost = "{ep.mocap_host}"\nport = {ep.mocap_port}\nlatency_s = 0.004\n'
+            "[flight]\nhover_s = 0.5\n"
+        ))  # fmt: skip
+        logs = tmp_path / "logs"
+        cmd = [sys.executable, "-m", "groundstation", "run", "--config", str(config_file),
+               "--ref", str(waypoints_8s(tmp_path)), "--quiet", "--control-socket", "off",
+               "--log-dir", str(logs)]  # fmt: skip
+        station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            flight = wait_for_tracking(logs, station)
+            time.sleep(1.0)  # a second of tracking
+        finally:
+            station.kill()  # SIGKILL: no cleanup code of the station runs
+            station.communicate(timeout=30.0)
+        killed_at = time.monotonic()
+        assert sitl.alive(), "the SITL must outlive a station it is not the child of"
+
+        dead = read_flight_log(flight)
+        assert dead.n_ticks > 0 and "tracking" in set(dead["phase"])
+        assert any("not closed" in w for w in dead.warnings)
+        assert_setpoints_safe(dead)
+
+        config = load_config(config_file).replace("log", dir=str(tmp_path / "logs2"))
+        factory = SegmentFactory(config, input_limits(config), None)
+        args = argparse.Namespace(sitl=False, lockstep=False, control_socket="off")
+        script = TakeOver(killed_at, killed_at + WALL_LIMIT_S)
+        with open_flight(config, factory, StateEstimator(), args) as second:
+            outcome = second.runtime.run(script)
+            second.finish(outcome)
+        assert sitl.alive()
+
+    modes = [m for _, m, _, _ in script.timeline]
+    assert outcome.completed, (outcome.reason, script.timeline, script.replies)
+    first_failsafe = next(i for i, m in enumerate(modes) if m != "OFFBOARD")
+    assert "OFFBOARD" not in modes[first_failsafe:] and modes[first_failsafe] in ("HOLD", "LAND")
+    failsafe_s = script.timeline[first_failsafe][0]
+    landed = next(t for t, _, armed, ls in script.timeline if not armed and ls == "ON_GROUND")
+    replies = {c: (ok, why) for c, ok, why in script.replies}
+    assert replies["arm"][0] and replies["disarm"][0], replies
+    print(f"\nstation SIGKILLed while tracking: {dead.n_ticks} ticks read back; the SITL alone "
+          f"went {' -> '.join(dict.fromkeys(modes))} ({failsafe_s:.1f} s after the kill), down "
+          f"and disarmed {landed:.1f} s after the kill; the restarted station reconnected, "
+          f"replies {replies}")
+
+
+def wait_for_tracking(logs: Path, station: subprocess.Popen[str]) -> Path:
+    """The flight directory, once its events say tracking (bounded)."""
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        events = [f / "events.jsonl" for f in logs.glob("flight-*")]
+        if events and events[0].exists() and '"phase_to": "tracking"' in events[0].read_text():
+            return events[0].parent
+        if station.poll() is not None:
+            break
+        time.sleep(0.05)  # polling a file another process writes
+    raise AssertionError(f"the flight never reached tracking: {station.stderr}")
