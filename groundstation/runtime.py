@@ -273,11 +273,9 @@ class Runtime:
         self._last_frame = max(self._last_frame, pose.frame)
         receive = self.clock.now()
         self._pose_wall_s = time.perf_counter()
-        if self.lockstep:
-            stamp = pose.t_s - self.config.mocap.latency_s
-        else:
+        if not self.lockstep:  # in lockstep both clocks are the simulation's
             self._source_time.observe(pose.t_s, receive)
-            stamp = pose.t_s - self.config.mocap.latency_s
+        stamp = pose.t_s - self.config.mocap.latency_s  # the capture time
         self._last_pose = pose
         verdict = self.estimator.update(stamp, pose.position_m, pose.q_wxyz)
         self._pose_valid = verdict.accepted

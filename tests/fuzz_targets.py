@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from links.mavlink_link import MavlinkLink
 from links.mocap.qualisys import QualisysSource
 from links.vehicle import SetpointLimits
-from sitl.config import MocapConfig, SitlConfig
+from sitl.config import MocapConfig, SitlConfig, VehicleConfig
 from sitl.qtm_server import MAX_ANSWER_BACKLOG, MAX_COMMAND_BYTES, QtmServer
 from sitl.simulation import Simulation
 from tests.fuzzing import drain, finite
@@ -74,8 +74,11 @@ class SitlTarget:
     name = "SITL MAVLink endpoint"
 
     def __init__(self, signing_key_passphrase: str | None = None) -> None:
+        # The vehicle sits armed on the floor at hover thrust for as long as the inputs
+        # last; PX4's pre-flight auto-disarm (10 s) would end that mid-campaign.
         config = dataclasses.replace(SitlConfig(mavlink=("udp:127.0.0.1:0",),
-                                                mocap=MocapConfig(port=0), profile="ideal"),
+                                                mocap=MocapConfig(port=0), profile="ideal",
+                                                vehicle=VehicleConfig(disarm_preflight_s=0.0)),
                                      signing_passphrase=signing_key_passphrase)
         self.sim = Simulation(config)
         self.gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
