@@ -361,8 +361,8 @@ class Runtime:
         seg = self._segment
         if seg is None or seg.name != "landing" or est is None:
             return False
-        if tel.landed_state == "ON_GROUND":
-            return True
+        if tel.landed_state != "UNDEFINED":  # the vehicle's land detector decides: it
+            return tel.landed_state == "ON_GROUND"  # refuses a disarm before it agrees
         low = est.position[2] <= self.config.flight.touchdown_height_m
         return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
 
