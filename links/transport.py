@@ -93,7 +93,23 @@ class Transport:
         return ""
 
 
-class UdpTransport(Transport):
+class _SocketTransport(Transport):
+    """What a transport over one socket (``self._sock``) does the same way."""
+
+    _sock: socket.socket
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def local_address(self) -> str:
+        host, port = self._sock.getsockname()[:2]
+        return f"{host}:{port}"
+
+
+class UdpTransport(_SocketTransport):
     """UDP in (listen, reply to the last sender) or out (send to a fixed peer)."""
 
     datagrams = True
@@ -112,9 +128,6 @@ class UdpTransport(Transport):
         except OSError as exc:
             self._sock.close()
             raise LinkError(f"link address {address}: {exc.strerror or exc}") from exc
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
 
     def read(self) -> list[bytes]:
         out = []
@@ -138,15 +151,9 @@ class UdpTransport(Transport):
             return False
         return True
 
-    def close(self) -> None:
-        self._sock.close()
-
-    def local_address(self) -> str:
-        host, port = self._sock.getsockname()[:2]
-        return f"{host}:{port}"
 
 
-class TcpTransport(Transport):
+class TcpTransport(_SocketTransport):
     """A TCP client connected within ``timeout_s``."""
 
     def __init__(self, address: LinkAddress, timeout_s: float) -> None:
@@ -156,9 +163,6 @@ class TcpTransport(Transport):
         except OSError as exc:
             raise LinkError(f"link address {address}: {exc.strerror or exc}") from exc
         self._sock.setblocking(False)
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
 
     def read(self) -> list[bytes]:
         try:
@@ -176,12 +180,6 @@ class TcpTransport(Transport):
             return False
         return True
 
-    def close(self) -> None:
-        self._sock.close()
-
-    def local_address(self) -> str:
-        host, port = self._sock.getsockname()[:2]
-        return f"{host}:{port}"
 
 
 class SerialTransport(Transport):
