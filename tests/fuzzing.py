@@ -18,8 +18,11 @@ import math
 import select
 import socket
 import struct
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -151,3 +154,25 @@ def drain(sock: socket.socket) -> None:
                 return
         except (BlockingIOError, ConnectionError):
             return
+
+
+FUZZ = settings(max_examples=200, deadline=None, database=None, phases=[Phase.generate],
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+"""The suite's bound: 200 examples, no shrinking (a hang must show as a hang)."""
+
+
+def fuzz(target: Any, inputs: st.SearchStrategy, prop: Callable[[Any, Any], None] | None = None
+         ) -> None:
+    """Check ``prop(target, x)`` (default: ``target.feed(x)``) for :data:`FUZZ` examples of
+    ``inputs``, then close ``target`` whatever happened."""
+    check = prop or (lambda t, x: t.feed(x))
+
+    @FUZZ
+    @given(inputs)
+    def run(x: Any) -> None:
+        check(target, x)
+
+    try:
+        run()
+    finally:
+        target.close()
