@@ -109,26 +109,13 @@ def tracking_error_figure(
 ) -> Figure:
     """``e_q`` (mm) per axis (rows); one column per entry of ``panels`` (its title)."""
     colour = _colours(panels)
-    fig, axes = plt.subplots(
-        3, len(panels), figsize=(max(4.0 * len(panels), 6.5), 6.5), squeeze=False, sharex="col"
-    )
-    for col, (name, curves) in enumerate(panels.items()):
-        for row, axis in enumerate(AXES):
-            ax = axes[row, col]
+    fig, axes = _grid(len(panels))
+    for col, curves in enumerate(panels.values()):
+        for row in range(3):
             for c in curves:
-                ax.plot(c.t, 1e3 * np.asarray(c.error)[:, row], label=c.label,
-                        color=colour[c.label], lw=1.0)  # fmt: skip
-            ax.grid(True, alpha=0.3)
-            if col == 0:
-                ax.set_ylabel(f"$e_{axis}$ (mm)")
-            if row == 0:
-                ax.set_title(name)
-            if row == 2:
-                ax.set_xlabel("t (s)")
-    _legend(fig, axes)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+                axes[row, col].plot(c.t, 1e3 * np.asarray(c.error)[:, row], label=c.label,
+                                    color=colour[c.label], lw=1.0)  # fmt: skip
+    return _finish(fig, axes, list(panels), [f"$e_{axis}$ (mm)" for axis in AXES], title)
 
 
 def plot_inputs(results: Sequence[RunResult]) -> Figure:
@@ -146,9 +133,7 @@ def inputs_figure(
     """``T``, roll, pitch (rows) per entry of ``panels`` (columns), with the bounds of
     that entry's ``U`` (``limits[name]``) as black dashed lines."""
     colour = _colours(panels)
-    fig, axes = plt.subplots(
-        3, len(panels), figsize=(max(4.0 * len(panels), 6.5), 6.5), squeeze=False, sharex="col"
-    )
+    fig, axes = _grid(len(panels))
     for col, (name, curves) in enumerate(panels.items()):
         lim = limits[name]
         bounds = (
@@ -156,7 +141,6 @@ def inputs_figure(
             (-np.degrees(lim.roll_max_rad), np.degrees(lim.roll_max_rad)),
             (-np.degrees(lim.pitch_max_rad), np.degrees(lim.pitch_max_rad)),
         )
-        labels = ("T (m/s$^2$)", r"$\phi$ (deg)", r"$\theta$ (deg)")
         for row in range(3):
             ax = axes[row, col]
             for c in curves:
@@ -165,13 +149,29 @@ def inputs_figure(
                         label=c.label, color=colour[c.label], lw=1.0)  # fmt: skip
             for bound in bounds[row]:
                 ax.axhline(bound, color="black", ls="--", lw=1.0)
-            ax.grid(True, alpha=0.3)
-            if col == 0:
-                ax.set_ylabel(labels[row])
-            if row == 0:
-                ax.set_title(name)
-            if row == 2:
-                ax.set_xlabel("t (s)")
+    labels = ["T (m/s$^2$)", r"$\phi$ (deg)", r"$\theta$ (deg)"]
+    return _finish(fig, axes, list(panels), labels, title)
+
+
+def _grid(columns: int) -> tuple[Figure, np.ndarray]:
+    """Three rows by ``columns``, sharing each column's time axis."""
+    return plt.subplots(
+        3, columns, figsize=(max(4.0 * columns, 6.5), 6.5), squeeze=False, sharex="col"
+    )
+
+
+def _finish(
+    fig: Figure, axes: np.ndarray, names: list[str], ylabels: list[str], title: str
+) -> Figure:
+    """Grid lines, row labels on the left, column titles on top, time at the bottom."""
+    for (row, col), ax in np.ndenumerate(axes):
+        ax.grid(True, alpha=0.3)
+        if col == 0:
+            ax.set_ylabel(ylabels[row])
+        if row == 0:
+            ax.set_title(names[col])
+        if row == axes.shape[0] - 1:
+            ax.set_xlabel("t (s)")
     _legend(fig, axes)
     fig.suptitle(title)
     fig.tight_layout()
