@@ -7,6 +7,7 @@ non-finite. Anything else it raises is a crash of the parser under test.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import heapq
 import select
@@ -20,7 +21,15 @@ from links.mavlink_link import MavlinkLink
 from links.mocap.qualisys import QualisysSource
 from links.vehicle import SetpointLimits
 from sitl.config import MocapConfig, SitlConfig, VehicleConfig
-from sitl.qtm_server import MAX_ANSWER_BACKLOG, MAX_COMMAND_BYTES, QtmServer
+from sitl.dynamics import PoseSample
+from sitl.qtm_server import (
+    MAX_ANSWER_BACKLOG,
+    MAX_COMMAND_BYTES,
+    PACKET_DATA,
+    QtmServer,
+    pack_6d_frame,
+    pack_packet,
+)
 from sitl.simulation import Simulation
 from tests.fuzzing import drain, finite
 
@@ -180,42 +189,49 @@ class QtmTarget:
 
 
 class QualisysTarget:
-    """The station's Qualisys adapter's packet callback, on qtm-rt's packet class."""
+    """The station's Qualisys adapter's receive path: each payload framed as a data packet
+    and fed to the guarded qtm-rt protocol the adapter connects with, then a good frame."""
 
     name = "station Qualisys adapter"
 
     def __init__(self) -> None:
-        from qtm_rt.packet import QRTPacket  # noqa: PLC0415
-
-        self.packet = QRTPacket
         self.source = QualisysSource("127.0.0.1")
         self.source._index = 0
-        self.sdk_failures = 0
+        self.loop = asyncio.new_event_loop()  # never run: a data packet makes no future
+        self.protocol = self.source.make_protocol(self.loop)
+        self.protocol.set_on_packet(self.source._on_packet)
+        self.sdk_parses = 0
+        sdk_parse = self.protocol.guard._parse_received
+
+        def parse_if_bounded(payload: bytes, packet_type: int) -> None:
+            # Bounded by construction: qtm-rt's QRTPacket() loops over the announced
+            # component count, so a count the bytes cannot hold must never reach it.
+            if packet_type == PACKET_DATA and len(payload) >= 16:
+                count = struct.unpack_from("<I", payload, 12)[0]
+                assert count <= (len(payload) - 16) // 8, f"guard let {payload[:24]!r} through"
+            self.sdk_parses += 1
+            sdk_parse(payload, packet_type)
+
+        self.protocol.guard._parse_received = parse_if_bounded
+        self.good_frames = 0
+
+    def _handled(self) -> int:
+        return self.source.stats().frames + self.source.packets_rejected
 
     def feed(self, data: bytes) -> None:
-        stats, rejected = self.source.stats(), self.source.packets_rejected
-        count = struct.unpack_from("<I", data, 12)[0] if len(data) >= 16 else 0
-        if count > len(data) // 8:
-            # qtm-rt loops over the announced component count; with a zero component
-            # size it spins for ever (2^32 - 1 components): a hang inside the SDK
-            # that no callback of ours can prevent. Counted, not fed.
-            self.sdk_failures += 1
-            return
-        try:
-            packet = self.packet(data)
-        except (struct.error, ValueError):
-            # qtm-rt parses component headers in QRTPacket() itself, inside its
-            # data_received, before our callback: such a packet ends the SDK's
-            # connection (the station then sees a mocap dropout). Counted, not ours.
-            self.sdk_failures += 1
-            return
-        self.source._on_packet(packet)
-        after = self.source.stats()
-        assert after.frames + self.source.packets_rejected > stats.frames + rejected
+        before = self._handled()
+        self.protocol.data_received(pack_packet(PACKET_DATA, data))
+        assert self._handled() == before + 1, f"packet {data!r}: not one frame or rejection"
         pose = self.source.latest()
         if pose is not None and pose.valid:
             assert finite(pose.position_m) and finite(pose.q_wxyz), pose
             assert abs(np.linalg.norm(pose.q_wxyz) - 1.0) < 1e-6, pose
+        self.good_frames += 1
+        sample = PoseSample(0.0, np.array([0.5, -0.25, -1.0]), (1.0, 0.0, 0.0, 0.0))
+        self.protocol.data_received(pack_6d_frame(self.good_frames, self.good_frames, [sample]))
+        pose = self.source.latest()
+        assert pose.frame == self.good_frames and pose.valid, f"good frame lost after {data!r}"
 
     def close(self) -> None:
         self.source.close()
+        self.loop.close()

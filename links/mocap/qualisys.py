@@ -5,9 +5,13 @@ position in mm (converted to m here) and its rotation as a column-major 3x3 matr
 ``R_world_body`` (converted to a quaternion). QTM's world is z-up and is ours by
 definition (DESIGN.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
 QTM does not track comes as NaN: the pose is published with ``valid=False``; so is a
-matrix that is not a rotation. A data packet that cannot be read (truncated, wrong
-component sizes, no 6D component) is counted in :attr:`QualisysSource.packets_rejected`
-and dropped, and the stream goes on.
+matrix that is not a rotation.
+
+Every inbound packet passes :mod:`links.mocap.qtm_guard` before qtm-rt parses it: a
+packet qtm-rt would raise or loop on (truncated, inconsistent component count or
+sizes, unknown type), and a data packet without a 6D component, is counted in
+:attr:`QualisysSource.packets_rejected` (the last reason in
+:attr:`QualisysSource.last_rejection`) and dropped, and the stream goes on.
 
 Thread model: :meth:`QualisysSource.connect` starts a thread running an asyncio loop;
 the SDK's packet callback runs there and publishes into a :class:`PoseBuffer`, which
@@ -35,8 +39,10 @@ from links.mocap.rotation import quaternion_from_matrix
 
 try:
     import qtm_rt
+
+    from links.mocap import qtm_guard
 except ImportError:  # pragma: no cover -- qtm-rt is a core dependency
-    qtm_rt = None
+    qtm_rt = qtm_guard = None
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
@@ -97,7 +103,9 @@ class QualisysSource:
         self._index: int | None = None
         self.last_error: str | None = None
         self.packets_rejected = 0
-        """Data packets that could not be read (truncated, malformed, no 6D component)."""
+        """Packets dropped: refused by the guard, raised in qtm-rt or without a 6D component."""
+        self.last_rejection: str | None = None
+        """Why the last of them was dropped."""
 
     # -- PoseSource --------------------------------------------------------------------
 
@@ -159,15 +167,26 @@ class QualisysSource:
         """Frames, invalid and dropped counts, last receive time."""
         return self._buffer.stats()
 
+    def make_protocol(self, loop: asyncio.AbstractEventLoop) -> qtm_guard.GuardedProtocol:
+        """The guarded qtm-rt protocol a connection of this source reads through: its
+        rejections count in :attr:`packets_rejected`; the packets it passes go to the
+        SDK's parser, then (once streaming) to this source. One per connection."""
+        return qtm_guard.GuardedProtocol(
+            loop=loop, on_disconnect=self._on_disconnect, on_reject=self._reject
+        )
+
     # -- on the loop thread ------------------------------------------------------------
 
     async def _start(self, timeout_s: float) -> None:
+        loop = asyncio.get_running_loop()
         async with asyncio.timeout(timeout_s):
-            connection = await qtm_rt.connect(self.host, self.port, version=self.version,
-                                              on_disconnect=self._on_disconnect,
-                                              timeout=max(0.1, timeout_s))
-            if connection is None:
-                raise ConnectionError("connection or version exchange failed")
+            connection = await qtm_guard.open_connection(
+                self.host,
+                self.port,
+                lambda: self.make_protocol(loop),
+                version=self.version,
+                timeout=max(0.1, timeout_s),
+            )
             self._connection = connection
             names = body_names(await connection.get_parameters(parameters=["6d"]))
             if self.body not in names:
@@ -185,13 +204,17 @@ class QualisysSource:
                 pass
             connection.disconnect()
 
+    def _reject(self, reason: str) -> None:
+        self.packets_rejected += 1
+        self.last_rejection = reason
+
     def _on_packet(self, packet) -> None:
-        # An exception here would end the SDK's connection: count and drop the packet.
+        # The guard has checked the framing and the 6D component, if there is one.
         try:
             t_s, frame = packet.timestamp * 1e-6, int(packet.framenumber)
             _, bodies = packet.get_6d()
-        except (struct.error, TypeError, ValueError, IndexError, KeyError):
-            self.packets_rejected += 1
+        except (struct.error, TypeError, ValueError, IndexError, KeyError) as exc:
+            self._reject(f"no readable 6D component ({type(exc).__name__}: {exc})")
             return
         if self._index is None or self._index >= len(bodies):
             pose = Pose(t_s, frame, _NAN3, _NAN4, False)

@@ -7,6 +7,8 @@ for the properties.
 
 from __future__ import annotations
 
+import struct
+
 from hypothesis import strategies as st
 
 from links.signing import key_from_passphrase
@@ -32,3 +34,16 @@ def test_signed_station_counts_and_refuses_every_unsigned_datagram():
 
 def test_qualisys_adapter_survives_hostile_packets():
     fuzz(QualisysTarget(), qtm_data_payload())
+
+
+def test_qualisys_adapter_survives_the_packets_that_broke_qtm_rt():
+    # what the fuzzer found, fed every time: a data header cut short (qtm-rt raised and
+    # the connection ended) and 2^32 - 1 components of size 0 (qtm-rt looped for ever)
+    target = QualisysTarget()
+    try:
+        for payload in (struct.pack("<qI", 0, 1), struct.pack("<qIIII", 0, 1, 2**32 - 1, 0, 5)):
+            target.feed(payload)
+        assert target.source.packets_rejected == 2
+        assert target.sdk_parses == 2  # only the good frame after each reached qtm-rt
+    finally:
+        target.close()
