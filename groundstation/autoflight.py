@@ -4,8 +4,8 @@
 (``gs run --manual``, what ``gs tui`` starts) sends nothing and only ends the run when the
 operator's flight is over.
 
-:class:`AutoFlight` sends the same commands as the operator UI (through :meth:`Runtime.submit`), one at a
-time, each when the flight is ready for it::
+:class:`AutoFlight` sends the same commands as the operator UI (through
+:meth:`Runtime.submit`), one at a time, each when the flight is ready for it::
 
     idle -> arm -> take off -> hover (hover_s) -> track -> (reference done) stop ->
     hover (hover_s) -> land -> landed: completed
@@ -46,6 +46,11 @@ class AutoFlight:
 
     def __call__(self, snap: Snapshot) -> Command | Outcome | None:
         if snap.phase is not self._phase:
+            adopted = snap.phase in AIRBORNE or snap.phase is Phase.LANDED
+            if self._phase in (None, Phase.DISCONNECTED) and adopted:
+                # an armed vehicle adopted on connecting (a restarted station): a headless
+                # run does not fly a reference from wherever it is; it lands it
+                self.abort(f"the vehicle was armed ({snap.phase.value}) when the station came")
             self._phase, self._since = snap.phase, snap.t_s
         in_phase = snap.t_s - self._since
         phase = snap.phase

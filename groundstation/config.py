@@ -172,7 +172,7 @@ class FlightConfig:
 class SafetyConfig:
     """The supervisor's thresholds (groundstation.supervisor.Limits)."""
 
-    heartbeat_timeout_s: float = 1.5
+    link_timeout_s: float = 1.5  # age of the vehicle's last message, any type
     pose_timeout_s: float = 1.0  # shorter dropouts are ridden out on the estimator
     invalid_pose_streak: int = 20
     fallback_streak: int = 10
@@ -183,7 +183,7 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         _positive(
             "safety",
-            heartbeat_timeout_s=self.heartbeat_timeout_s,
+            link_timeout_s=self.link_timeout_s,
             pose_timeout_s=self.pose_timeout_s,
         )
         for key in ("invalid_pose_streak", "fallback_streak", "refused_streak"):
@@ -259,13 +259,21 @@ def config_from_dict(data: dict[str, Any]) -> StationConfig:
     return StationConfig(**built)
 
 
+_RENAMED = {("safety", "heartbeat_timeout_s"): "link_timeout_s"}
+"""Keys that were renamed, for the error an old file gets."""
+
+
 def _build(section: str, cls: type, table: dict[str, Any]) -> Any:
     hints = typing.get_type_hints(cls)
     known = {f.name for f in dataclasses.fields(cls)}
     values = {}
     for key, value in table.items():
         if key not in known:
-            raise ConfigError(f"unknown key [{section}].{key}; known: {', '.join(sorted(known))}")
+            renamed = _RENAMED.get((section, key))
+            hint = f"; it is now [{section}].{renamed}" if renamed else ""
+            raise ConfigError(
+                f"unknown key [{section}].{key}{hint}; known: {', '.join(sorted(known))}"
+            )
         values[key] = _coerce(section, key, value, hints[key])
     try:
         return cls(**values)

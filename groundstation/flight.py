@@ -102,17 +102,42 @@ def open_flight(
         sitl = None
         if getattr(args, "sitl", False):
             sitl = stack.enter_context(SitlProcess(sitl_options(args, config)))
+        elif lockstep:
+            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
+        yield stack.enter_context(attach_flight(
+            config, factory, estimator, sitl, lockstep=lockstep,
+            profile=getattr(args, "profile", "crazyflie"),
+            control_socket=getattr(args, "control_socket", "off"),
+        ))  # fmt: skip
+
+
+@contextlib.contextmanager
+def attach_flight(
+    config: StationConfig,
+    factory: SegmentFactory,
+    estimator: StateEstimator,
+    sitl: SitlProcess | None,
+    *,
+    lockstep: bool = False,
+    profile: str = "crazyflie",
+    control_socket: str = "off",
+) -> Iterator[Flight]:
+    """A flight on a vehicle that is already there: ``sitl`` (a running SITL, lockstep
+    or not, whose ``profile`` tells the pose latency) or, with None, the one the
+    configuration names. Opens the log, the link, the mocap and the runtime, and closes
+    them (not the SITL) on the way out. Also how a station restarted after a crash
+    meets its vehicle again (the supervisor adopts it armed)."""
+    with contextlib.ExitStack() as stack:
+        if sitl is not None:
             ep = sitl.endpoints
             config = config.replace("link", url=ep.mavlink_url)
             # The SITL stamps a frame when it sends it; its profile's pose latency is
             # the known capture-to-stamp delay the estimator must compensate.
-            latency = PROFILES[args.profile].pose_latency_s
+            latency = PROFILES[profile].pose_latency_s
             config = config.replace(
                 "mocap", source="qualisys", host=ep.mocap_host, port=ep.mocap_port,
                 latency_s=latency,
             )  # fmt: skip
-        elif lockstep:
-            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
         clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
         meta = {
             "config": jsonable(dataclasses.asdict(config)),
@@ -134,8 +159,8 @@ def open_flight(
                 f"no vehicle heartbeat on {config.link.url} within "
                 f"{config.link.connect_timeout_s} s"
             )
-        if lockstep:  # the SITL waits at t = 0 for a setpoint once the mocap streams
-            link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
+        if lockstep and not link.telemetry().armed:  # a fresh SITL waits at t = 0 for a
+            link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # setpoint once the mocap streams
         mocap = _make_mocap(config, clock)
         stack.callback(mocap.close)
         if not mocap.connect(config.mocap.connect_timeout_s):
@@ -145,10 +170,10 @@ def open_flight(
                 f"(body {config.mocap.body!r}) did not connect: {why}"
             )
         runtime = Runtime(config, link, mocap, clock, factory, estimator, recorder, lockstep)
+        stack.callback(runtime.close)  # its actions still waiting, before the link closes
         control = None
-        socket_path = getattr(args, "control_socket", "off")
-        if socket_path != "off":
-            path = default_socket_path() if socket_path == "auto" else socket_path
+        if control_socket != "off":
+            path = default_socket_path() if control_socket == "auto" else control_socket
             info = {"log_dir": str(recorder.directory), "preset": factory.preset.name}
             try:
                 control = stack.enter_context(ControlServer(runtime, path, info))
@@ -166,7 +191,7 @@ def _make_link(
         "limits": setpoint_limits,
         "clock": clock,
         "vehicle_thrust_max": config.vehicle.thrust_max,
-        "heartbeat_timeout_s": config.safety.heartbeat_timeout_s,
+        "link_timeout_s": config.safety.link_timeout_s,
     }
     try:
         if config.link.backend == "mavsdk":

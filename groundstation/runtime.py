@@ -14,8 +14,10 @@ One loop, one thread (the link and the mocap adapter receive in their own thread
 
 Per control tick: telemetry and the estimate at the control instant, the supervisor's
 decision (:mod:`groundstation.supervisor`), the one-off action it asks for (arm, offboard,
-land, disarm, kill), the segment's controller step, the setpoint out through the link
-(checked against ``U`` there), one record to the flight log. Operator commands come from
+land, disarm, kill; handed to :mod:`groundstation.actions`, so a command waiting for its
+ack never stalls the loop, and answered on a later tick), the segment's controller step,
+the setpoint out through the link (checked against ``U`` there), one record to the flight
+log. Operator commands come from
 :meth:`Runtime.submit` (thread-safe: the control socket, ``gs run``'s own flight script)
 and are answered accepted or refused with the supervisor's reason.
 """
@@ -27,14 +29,15 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from controllers.interface import ControlResult, VehicleState
 from controllers.limits import InputLimits
+from groundstation.actions import ActionRunner
 from groundstation.config import StationConfig
 from groundstation.estimator import Estimate, StateEstimator
+from groundstation.loop_types import CommandTicket, Outcome, Snapshot
 from groundstation.recorder import FlightRecorder, TickRecord
 from groundstation.segments import Segment, SegmentFactory
 from groundstation.supervisor import (
@@ -51,7 +54,7 @@ from groundstation.supervisor import Limits as SupervisorLimits
 from groundstation.timing import RollingStats, SourceTime
 from links.clock import Clock, SettableClock
 from links.mocap.pose import Pose, PoseSource
-from links.vehicle import CommandResult, Telemetry, VehicleLink, echo_time_boot_ms
+from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
 
 LOCKSTEP_STALL_S = 5.0
 """Wall-clock seconds without a mocap frame after which a lockstep flight has stalled."""
@@ -61,68 +64,6 @@ STATS_PERIOD_S = 0.2
 
 REALTIME_POSE_WAIT_S = 0.05
 """Longest single wait for a pose between deadlines in real time (s)."""
-
-
-@dataclass
-class CommandTicket:
-    """An operator command in flight: ``wait()`` returns ``(accepted, reason)``."""
-
-    command: Command
-    _done: threading.Event = field(default_factory=threading.Event)
-    reply: tuple[bool, str] | None = None
-
-    def resolve(self, reply: tuple[bool, str]) -> None:
-        self.reply = reply
-        self._done.set()
-
-    def wait(self, timeout_s: float | None = None) -> tuple[bool, str] | None:
-        """The supervisor's answer, or ``None`` if none came within ``timeout_s``."""
-        self._done.wait(timeout_s)
-        return self.reply
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The runtime's state after a tick, for the status line, the UI and scripts."""
-
-    t_s: float
-    phase: Phase
-    telemetry: Telemetry
-    estimate: Estimate | None
-    reference_position: tuple[float, float, float] | None
-    segment: str | None
-    segment_time_s: float
-    segment_finished: bool
-    last_result: ControlResult | None
-    solve_time_median_s: float
-    solve_time_p99_s: float
-    step_time_p99_s: float
-    tick_late_p99_s: float
-    deadline_misses: int
-    fallbacks: int
-    setpoints_refused: int
-    pose_age_s: float | None
-    poses_rejected: int
-    vehicle_in_control: bool
-    events: tuple[Event, ...]
-    ticks: int
-    last_reply: tuple[Command, bool, str] | None = None
-    script_reply: tuple[Command, bool, str] | None = None
-
-    @property
-    def error_m(self) -> float:
-        """Distance from the estimate to the reference (NaN when either is missing)."""
-        if self.estimate is None or self.reference_position is None:
-            return math.nan
-        return float(np.linalg.norm(np.asarray(self.reference_position) - self.estimate.position))
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """How a run ended."""
-
-    completed: bool
-    reason: str
 
 
 class Runtime:
@@ -168,7 +109,7 @@ class Runtime:
         self.ts = factory.sample_time_s
         s = config.safety
         self.supervisor = Supervisor(SupervisorLimits(
-            heartbeat_timeout_s=s.heartbeat_timeout_s, pose_timeout_s=s.pose_timeout_s,
+            link_timeout_s=s.link_timeout_s, pose_timeout_s=s.pose_timeout_s,
             invalid_pose_streak=s.invalid_pose_streak, fallback_streak=s.fallback_streak,
             refused_streak=s.refused_streak, geofence_min_m=s.geofence_min_m,
             geofence_max_m=s.geofence_max_m,
@@ -184,7 +125,8 @@ class Runtime:
         self._pose_valid = True
         self._last_result: ControlResult | None = None
         self._last_refused = False
-        self._failed_action: str | None = None
+        self._failed_action: tuple[Action, str] | None = None
+        self._actions = ActionRunner(link)
         self._solve = RollingStats(500)
         self._step = RollingStats(500)
         self._late = RollingStats(2000)
@@ -218,6 +160,11 @@ class Runtime:
         """Ask the loop to end after the current tick (used on fatal errors)."""
         self._stop_reason = reason
 
+    def close(self) -> None:
+        """Let the actions still waiting run out (bounded), before the link closes."""
+        self._actions.close()
+        self._take_actions()
+
     # --- the loop -----------------------------------------------------------------------
 
     def run(self, script: Callable[[Snapshot], Command | Outcome | None]) -> Outcome:
@@ -244,7 +191,8 @@ class Runtime:
                 if next_tick is None:
                     next_tick = now
                 if now + 1e-9 < next_tick:
-                    self._send(*self._held, now)  # answer the frame with the held setpoint
+                    if self.supervisor.phase is not Phase.DISCONNECTED:
+                        self._send(*self._held, now)  # answer the frame: the held setpoint
                     continue
                 late = now - next_tick
                 next_tick += self.ts
@@ -292,6 +240,7 @@ class Runtime:
     ) -> Outcome | None:
         self._ticks += 1
         self._late.add(late)
+        self._take_actions()
         tel = self.link.telemetry()
         src_now = self._source_now(now)
         est = self.estimator.estimate(src_now)
@@ -299,7 +248,7 @@ class Runtime:
         pose_age = (src_now - est.pose_t_s) if estimate is not None else None
         ticket = self._take_command()
         obs = Observations(
-            heartbeat_age_s=tel.heartbeat_age_s,
+            link_age_s=tel.link_age_s,
             armed=tel.armed,
             mode=tel.mode,
             pose_age_s=pose_age,
@@ -308,10 +257,11 @@ class Runtime:
             fallback=self._last_result is not None and self._last_result.fallback,
             setpoint_refused=self._last_refused,
             landed=tel.landed_state == "ON_GROUND",
+            in_air=tel.landed_state in ("IN_AIR", "TAKEOFF", "LANDING"),
             command=ticket.command if ticket else None,
             takeoff_done=self._takeoff_done(now, estimate),
             landing_done=self._landing_done(now, estimate, tel),
-            action_failed=self._failed_action,
+            failed_action=self._failed_action,
         )
         self._failed_action = None
         previous = self.supervisor.phase
@@ -328,7 +278,9 @@ class Runtime:
 
         result, thrust_roll_pitch, v_applied = self._control(decision, now, estimate)
         sent = False
-        if decision.stream or self.lockstep:
+        # In lockstep every frame is answered, but not before the vehicle is known: an
+        # armed one (a restarted station) must not get idle thrust before it is adopted.
+        if decision.stream or (self.lockstep and decision.phase is not Phase.DISCONNECTED):
             sent = self._send(*thrust_roll_pitch, now)
         self._held = thrust_roll_pitch
         self.estimator.note_input(src_now, v_applied)
@@ -373,7 +325,7 @@ class Runtime:
         if self.supervisor.vehicle_in_control or phase not in AIRBORNE:
             self._segment = None
         elif phase is Phase.TAKEOFF:
-            self._segment = f.takeoff(position, now)
+            self._segment = None  # built when the vehicle accepts offboard (_take_actions)
         elif phase is Phase.HOVER:
             came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
             self._segment = f.hover(f.start_point() if came_from_takeoff else position, now)
@@ -383,21 +335,26 @@ class Runtime:
             self._segment = f.landing(position, now)
 
     def _act(self, decision: Decision) -> None:
-        calls: dict[Action, Callable[[], CommandResult]] = {
-            Action.ARM: self.link.arm,
-            Action.START_OFFBOARD: self.link.start_offboard,
-            Action.LAND_VEHICLE: self.link.land,
-            Action.DISARM: self.link.disarm,
-            Action.KILL: self.link.kill,
-        }
-        if decision.action is Action.NONE:
-            return
-        result = calls[decision.action]()
-        self._event(
-            "action", action=decision.action.value, result=result.result, attempts=result.attempts
-        )
-        if not result.accepted:
-            self._failed_action = f"{result.command}: {result.result}"
+        if decision.action is not Action.NONE:
+            queued = self._actions.submit(decision.action)
+            self._event("action_asked", action=decision.action.value, queued=queued)
+
+    def _take_actions(self) -> None:
+        """The answers of actions that ended: recorded, a refusal told to the supervisor.
+
+        The take-off's reference starts when the vehicle accepts offboard, not when it
+        was asked: on a lossy link the ack may take a second, and the vehicle ignores
+        setpoints until then (it sits on the floor with the idle ones of ``armed``).
+        """
+        for done in self._actions.take_done():
+            r = done.result
+            self._event("action", action=done.action.value, result=r.result, attempts=r.attempts)
+            if not r.accepted:
+                self._failed_action = (done.action, f"{r.command}: {r.result}")
+            elif done.action is Action.START_OFFBOARD and self.supervisor.phase is Phase.TAKEOFF:
+                est = self.estimator.estimate(self._source_now(self.clock.now()))
+                start = est.position if est.initialised else np.zeros(3)
+                self._segment = self.factory.takeoff(start, self.clock.now())
 
     def _control(
         self, decision: Decision, now: float, est: Estimate | None

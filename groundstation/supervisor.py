@@ -15,8 +15,8 @@ Triggers, each checked every tick and recorded with its reason when it fires:
 trigger                      when                            decision
 ============================ =============================== ===========================
 operator kill                any time                        ``KILL`` (forced disarm)
-link heartbeat lost          age > ``heartbeat_timeout_s``   keep streaming, stop
-                             while airborne                  tracking (hover); on return
+vehicle link lost            no message for                  keep streaming, stop
+                             ``link_timeout_s`` airborne     tracking (hover); on return
                                                              stay in hover until told
 mocap stale                  age > ``pose_timeout_s``        ``LAND_VEHICLE`` (the
                              airborne                        autopilot lands blind)
@@ -28,6 +28,14 @@ vehicle left offboard        mode != OFFBOARD while flying   ``HOLD_OFF``: stop 
                              (its own failsafe, an RC pilot) commands, keep streaming
 vehicle disarmed             not armed while airborne        phase ``landed``
 ============================ =============================== ===========================
+
+Connecting to a vehicle that is already armed (a station restarted after a crash) adopts
+it instead of calling it idle: flying in OFFBOARD, the station hovers it where it is
+(phase ``hover``, under its own control, as if it had flown it there); flying in any other
+mode (the vehicle's failsafe HOLD or LAND, a pilot), the vehicle stays in control and the
+operator may ``land`` it (MAV_CMD_NAV_LAND) or kill it; on the ground, the station
+disarms it (phase ``landed``). "Flying" is the vehicle's land detector when it has one,
+else the height of the pose; with neither known, the vehicle counts as flying.
 
 Operator commands (``arm``, ``takeoff``, ``track``, ``stop``, ``land``, ``disarm``,
 ``kill``) are accepted or refused with a reason (:attr:`Decision.reply`).
@@ -86,8 +94,9 @@ class Limits:
 
     Attributes
     ----------
-    heartbeat_timeout_s
-        Heartbeat age after which the link counts as lost.
+    link_timeout_s
+        Age of the vehicle's last message (any type) after which the link counts as
+        lost. Not the HEARTBEAT's age: at 1 Hz one lost heartbeat would be a lost link.
     pose_timeout_s
         Pose age after which the mocap counts as lost while airborne: the estimator
         rides out shorter dropouts on its prediction.
@@ -105,7 +114,7 @@ class Limits:
         reports armed (its land detector may need a moment longer than ours).
     """
 
-    heartbeat_timeout_s: float = 1.5
+    link_timeout_s: float = 1.5
     pose_timeout_s: float = 1.0
     invalid_pose_streak: int = 20
     fallback_streak: int = 10
@@ -121,11 +130,13 @@ class Limits:
 class Observations:
     """What the runtime saw this tick; ages are on the station's clock (s).
 
-    ``action_failed`` reports that the last :class:`Action` the runtime carried out was
-    not accepted by the vehicle (with the vehicle's answer, e.g. ``"DENIED"``).
+    ``failed_action`` reports an :class:`Action` the runtime carried out that the vehicle
+    did not accept, with its answer (``(Action.ARM, "arm: DENIED")``); actions run off the
+    control thread, so the answer comes some ticks after the decision. ``landed`` and
+    ``in_air`` are the vehicle's land detector (both false when it reports none).
     """
 
-    heartbeat_age_s: float | None
+    link_age_s: float | None
     armed: bool
     mode: str
     pose_age_s: float | None
@@ -134,10 +145,11 @@ class Observations:
     fallback: bool = False
     setpoint_refused: bool = False
     landed: bool = False
+    in_air: bool = False
     command: Command | None = None
     takeoff_done: bool = False
     landing_done: bool = False
-    action_failed: str | None = None
+    failed_action: tuple[Action, str] | None = None
 
 
 @dataclass(frozen=True)
@@ -215,18 +227,16 @@ class Supervisor:
                 self._go(Phase.KILLED, "operator kill", warning=True)
                 return self._decide(Action.KILL, (True, "killed"))
 
-        connected = obs.heartbeat_age_s is not None and obs.heartbeat_age_s <= (
-            self.limits.heartbeat_timeout_s
-        )
+        connected = obs.link_age_s is not None and obs.link_age_s <= self.limits.link_timeout_s
         if self.phase is Phase.DISCONNECTED:
             if connected:
-                self._go(Phase.IDLE, "vehicle heartbeat received")
+                action = self._connect(obs)
             elif obs.command is not None:
                 reply = (False, "not connected to a vehicle")
-            return self._decide(Action.NONE, reply)
+            return self._decide(action, reply)
 
         self._watch_link(connected)
-        self._action_failed(obs)
+        self._failed_action(obs)
         if not self.link_lost:
             self._armed_seen = self._armed_seen or obs.armed
         airborne = self.phase in AIRBORNE
@@ -262,22 +272,45 @@ class Supervisor:
     def _watch_link(self, connected: bool) -> None:
         if not connected and not self.link_lost:
             self.link_lost = True
-            self._event("vehicle heartbeat lost; still streaming", warning=True)
+            silence = self.limits.link_timeout_s
+            self._event(f"vehicle link lost (no message for {silence} s); still streaming", True)
             if self.phase is Phase.TRACKING:
                 self._go(Phase.HOVER, "link lost: tracking stopped", warning=True)
         elif connected and self.link_lost:
             self.link_lost = False
-            self._event("vehicle heartbeat back; waiting for the operator", warning=True)
+            self._event("vehicle link back; waiting for the operator", warning=True)
 
-    def _action_failed(self, obs: Observations) -> None:
-        if obs.action_failed is None:
-            return
-        if self.phase is Phase.ARMED:
-            self._go(Phase.IDLE, f"arm refused by the vehicle: {obs.action_failed}", True)
-        elif self.phase is Phase.TAKEOFF:
-            self._go(Phase.ARMED, f"offboard refused by the vehicle: {obs.action_failed}", True)
+    def _connect(self, obs: Observations) -> Action:
+        if not obs.armed:
+            self._go(Phase.IDLE, "vehicle link up")
+            return Action.NONE
+        self._armed_seen = True
+        z = obs.position_m[2] if obs.position_m is not None else math.inf
+        flying = obs.in_air or (not obs.landed and z > self.limits.landed_height_m)
+        adopted = f"vehicle link up: adopted an armed vehicle (mode {obs.mode})"
+        if not flying:
+            self._go(Phase.LANDED, f"{adopted} on the ground; disarming it", warning=True)
+            self._disarm_time = self._now
+            return Action.DISARM
+        if obs.mode == "OFFBOARD":
+            self._offboard_seen = True
+            self._go(Phase.HOVER, f"{adopted} in the air; hovering it where it is", True)
         else:
-            self._event(f"vehicle refused the last action: {obs.action_failed}", True)
+            self.vehicle_in_control = True
+            phase = Phase.LANDING if obs.mode == "LAND" else Phase.HOVER
+            self._go(phase, f"{adopted} in the air, flying itself; land or kill", True)
+        return Action.NONE
+
+    def _failed_action(self, obs: Observations) -> None:
+        if obs.failed_action is None:
+            return
+        action, answer = obs.failed_action
+        if action is Action.ARM and self.phase is Phase.ARMED:
+            self._go(Phase.IDLE, f"arm refused by the vehicle: {answer}", True)
+        elif action is Action.START_OFFBOARD and self.phase is Phase.TAKEOFF:
+            self._go(Phase.ARMED, f"offboard refused by the vehicle: {answer}", True)
+        else:
+            self._event(f"vehicle refused an action: {answer}", True)
 
     def _safety_triggers(self, obs: Observations) -> Action:
         lim = self.limits
@@ -314,8 +347,13 @@ class Supervisor:
         if cmd is None:
             return Action.NONE, reply
         p = self.phase
+        if self.vehicle_in_control and cmd is Command.LAND and p in AIRBORNE:
+            self._go(Phase.LANDING, "operator land (the vehicle lands itself)")
+            return Action.LAND_VEHICLE, (True, "landing: the vehicle lands itself")
         if self.vehicle_in_control and cmd not in (Command.DISARM,):
-            return Action.NONE, (False, "the vehicle is in control (its own mode); only kill")
+            return Action.NONE, (
+                False, "the vehicle is in control (its own mode); only land, disarm or kill"
+            )
         if cmd is Command.ARM:
             if p is not Phase.IDLE and p is not Phase.LANDED:
                 return Action.NONE, (False, f"cannot arm in phase {p.value}")

@@ -4,13 +4,16 @@ Thread model: :meth:`MavlinkLink.connect` starts one receive thread, which reads
 transport (``select`` with a 50 ms bound), parses, updates the telemetry, matches
 COMMAND_ACKs and sends the GCS HEARTBEAT at 1 Hz. Any thread may send: outgoing
 frames go through one lock (sequence number, transport, tlog). Commands block their
-caller; one command is in flight at a time.
+caller; one command is in flight at a time, except a kill: its first transmission goes
+out at once, ahead of a command still waiting for its ack.
 
-Clocks: ages (``heartbeat_age_s``) are measured on the station's ``clock``. Command
-timeouts are wall-clock (``time.monotonic``): an autopilot answers commands at once
-whatever its clock, and a lockstep simulation frozen before its first mocap frame
-must not make a command wait forever. The GCS HEARTBEAT goes out when a second has
-passed on either clock.
+Clocks: ages (``link_age_s``, ``heartbeat_age_s``) are measured on the station's
+``clock``. An attempt of a command ends when ``command_timeout_s`` has passed on either
+clock: the wall clock, so that a lockstep simulation frozen before its first mocap frame
+cannot make a command wait for ever; the station's clock, so that in lockstep, where
+simulated time may run many times faster than real time, a lost command is re-sent
+after the same simulated delay as in real time. The GCS HEARTBEAT goes out when a
+second has passed on either clock.
 
 Lockstep: pass the mocap frame's ``time_boot_ms`` (:func:`links.vehicle.echo_time_boot_ms`)
 to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGET.
@@ -52,6 +55,8 @@ IGNORE_BODY_RATES = 0b0000_0111
 """SET_ATTITUDE_TARGET type_mask: ignore roll, pitch and yaw body rates."""
 
 POLL_S = 0.05
+ACK_POLL_S = 0.005
+"""How often a command waiting for its ack looks at the station's clock (s)."""
 RESULT_NAMES = {r: mavlink.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_")
                 for r in mavlink.enums["MAV_RESULT"] if r < mavlink.MAV_RESULT_ENUM_END}
 
@@ -83,8 +88,9 @@ class MavlinkLink:
         Only this vehicle; None: the first autopilot whose HEARTBEAT arrives.
     tlog_path
         Where to write the ``.tlog`` of all traffic; None: no tlog.
-    heartbeat_timeout_s
-        ``Telemetry.connected`` while the vehicle's HEARTBEAT is at most this old.
+    link_timeout_s
+        ``Telemetry.connected`` while the vehicle's last message (any type) is at most
+        this old.
     command_timeout_s, command_attempts
         Per-attempt wait for a COMMAND_ACK (wall clock) and the number of attempts.
     signing_key
@@ -102,7 +108,7 @@ class MavlinkLink:
         component_id: int = 190,
         target_system: int | None = None,
         tlog_path: str | Path | None = None,
-        heartbeat_timeout_s: float = 1.5,
+        link_timeout_s: float = 1.5,
         command_timeout_s: float = 0.5,
         command_attempts: int = 3,
         signing_key: bytes | None = None,
@@ -125,7 +131,7 @@ class MavlinkLink:
         self._parser = SigningMAVLink(signing_key)
         self._not_vehicle = 0
         self._parser.robust_parsing = True
-        self._tracker = TelemetryTracker(self.clock, heartbeat_timeout_s)
+        self._tracker = TelemetryTracker(self.clock, link_timeout_s)
         self._send_lock = threading.Lock()
         self._state_lock = threading.Lock()
         self._command_lock = threading.Lock()
@@ -233,7 +239,7 @@ class MavlinkLink:
     def kill(self) -> CommandResult:
         """Forced disarm (param2 = 21196): motors off at once, in the air too."""
         return self.command_long("kill", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
-                                 float(FORCE_MAGIC))
+                                 float(FORCE_MAGIC), urgent=True)
 
     def start_offboard(self) -> CommandResult:
         """DO_SET_MODE OFFBOARD; PX4 denies it unless setpoints are streaming already."""
@@ -255,16 +261,23 @@ class MavlinkLink:
         return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE,
                                  *params)
 
-    def command_long(self, name: str, command: int, *params: float) -> CommandResult:
+    def command_long(self, name: str, command: int, *params: float,
+                     urgent: bool = False) -> CommandResult:
         """Send COMMAND_LONG ``command`` and wait for its ACK, retrying on silence.
 
-        Each attempt waits ``command_timeout_s`` (wall clock) for a COMMAND_ACK with
-        this command id from the vehicle; IN_PROGRESS extends the wait. Re-sends carry
-        an incremented ``confirmation``, and vehicles treat them idempotently.
+        Each attempt waits ``command_timeout_s`` (on either clock: module docstring) for
+        a COMMAND_ACK with this command id from the vehicle; IN_PROGRESS extends the
+        wait. Re-sends carry an incremented ``confirmation``, and vehicles treat them
+        idempotently. ``urgent``: one transmission at once, before waiting for a
+        command in flight to end (the kill).
         """
         if self._vehicle is None:
             return CommandResult(False, "NOT_CONNECTED", 0, name)
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        if urgent:
+            self._send(self._encoder.command_long_encode(*self._vehicle, command, 0, *p))
+            with self._state_lock:
+                self._commands_sent += 1
         with self._command_lock:
             pending = _PendingCommand(command)
             with self._ack:
@@ -272,28 +285,33 @@ class MavlinkLink:
             try:
                 for attempt in range(1, self.command_attempts + 1):
                     target_system, target_component = self._vehicle
+                    deadline = self._ack_deadline()  # before the frame can be answered
                     self._send(self._encoder.command_long_encode(
                         target_system, target_component, command, attempt - 1, *p))
                     with self._state_lock:
                         self._commands_sent += 1
-                    deadline = time.monotonic() + self.command_timeout_s
                     with self._ack:
                         while True:
                             if pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
                                 pending.result = None
-                                deadline = time.monotonic() + self.command_timeout_s
+                                deadline = self._ack_deadline()
                             if pending.result is not None:
                                 result = RESULT_NAMES.get(pending.result,
                                                           f"RESULT_{pending.result}")
                                 return CommandResult(result == "ACCEPTED", result, attempt, name)
-                            remaining = deadline - time.monotonic()
-                            if remaining <= 0.0:
+                            remaining = deadline[0] - time.monotonic()
+                            if remaining <= 0.0 or self.clock.now() >= deadline[1]:
                                 break
-                            self._ack.wait(remaining)
+                            self._ack.wait(min(remaining, ACK_POLL_S))
                 return CommandResult(False, "TIMEOUT", self.command_attempts, name)
             finally:
                 with self._ack:
                     self._pending = None
+
+    def _ack_deadline(self) -> tuple[float, float]:
+        """When an attempt ends: ``(wall clock, station clock)``, whichever comes first."""
+        return (time.monotonic() + self.command_timeout_s,
+                self.clock.now() + self.command_timeout_s)
 
     # -- setpoints and mocap ----------------------------------------------------------
 

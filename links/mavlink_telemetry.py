@@ -33,23 +33,24 @@ class TelemetryTracker:
     ----------
     clock
         Ages are measured on it.
-    heartbeat_timeout_s
-        ``connected`` while the last HEARTBEAT is at most this old.
+    link_timeout_s
+        ``connected`` while the last message from the vehicle is at most this old.
     status_text_capacity
         How many recent STATUSTEXTs a snapshot carries.
     """
 
-    def __init__(self, clock: Clock, heartbeat_timeout_s: float,
+    def __init__(self, clock: Clock, link_timeout_s: float,
                  status_text_capacity: int = 16) -> None:
-        if not heartbeat_timeout_s > 0.0:
-            raise ValueError(f"heartbeat_timeout_s = {heartbeat_timeout_s!r} must be > 0")
+        if not link_timeout_s > 0.0:
+            raise ValueError(f"link_timeout_s = {link_timeout_s!r} must be > 0")
         self._clock = clock
-        self._timeout_s = heartbeat_timeout_s
+        self._timeout_s = link_timeout_s
         self._lock = threading.Lock()
         self._texts: collections.deque[tuple[int, str]] = collections.deque(
             maxlen=status_text_capacity)
         self._fields: dict[str, object] = {}
         self._heartbeat_s: float | None = None
+        self._message_s: float | None = None
         self._text_count = 0
         self._messages = 0
         self._bad = 0
@@ -74,10 +75,12 @@ class TelemetryTracker:
                 self.invalid += 1
             return False
         kind = msg.get_type()
+        now = self._clock.now()
         with self._lock:
             self._messages += 1
+            self._message_s = now
             if kind == "HEARTBEAT":
-                self._heartbeat_s = self._clock.now()
+                self._heartbeat_s = now
             elif kind == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else msg.text.decode(
                     "ascii", "replace")
@@ -120,10 +123,12 @@ class TelemetryTracker:
     def snapshot(self, counters: LinkCounters, last_refusal: str | None) -> Telemetry:
         """The current state; ``counters`` gets this tracker's message and bad-frame counts."""
         with self._lock:
-            age = None if self._heartbeat_s is None else self._clock.now() - self._heartbeat_s
+            now = self._clock.now()
+            age = None if self._message_s is None else now - self._message_s
             return Telemetry(
                 connected=age is not None and age <= self._timeout_s,
-                heartbeat_age_s=age,
+                link_age_s=age,
+                heartbeat_age_s=None if self._heartbeat_s is None else now - self._heartbeat_s,
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
                 last_refusal=last_refusal,

@@ -94,8 +94,8 @@ class MavsdkLink:
         Ages are measured on it (default: wall-clock monotonic).
     vehicle_thrust_max
         The vehicle's ``T_max`` (m/s^2) for the normalised thrust.
-    heartbeat_timeout_s
-        ``connected`` while the vehicle's HEARTBEAT is at most this old.
+    link_timeout_s
+        ``connected`` while the vehicle's last message (any type) is at most this old.
     command_timeout_s
         Longest wait for one MAVSDK command call (wall clock).
     tlog_path
@@ -104,7 +104,7 @@ class MavsdkLink:
 
     def __init__(self, address: str, *, limits: SetpointLimits, clock: Clock | None = None,
                  vehicle_thrust_max: float = frames.DEFAULT_THRUST_MAX,
-                 heartbeat_timeout_s: float = 1.5, command_timeout_s: float = 5.0,
+                 link_timeout_s: float = 1.5, command_timeout_s: float = 5.0,
                  tlog_path: object = None) -> None:
         if Mavsdk is None:
             raise LinkError("the MAVSDK backend needs mavsdk>=4 (mavsdk.asyncio); "
@@ -118,12 +118,13 @@ class MavsdkLink:
         self.url = mavsdk_url(address)
         self.limits, self.vehicle_thrust_max = limits, vehicle_thrust_max
         self.clock = clock or MonotonicClock()
-        self.heartbeat_timeout_s, self.command_timeout_s = heartbeat_timeout_s, command_timeout_s
+        self.link_timeout_s, self.command_timeout_s = link_timeout_s, command_timeout_s
         self._lock = threading.Lock()
         self._fields: dict[str, Any] = {}
         self._texts: collections.deque[tuple[int, str]] = collections.deque(maxlen=16)
         self._text_count = self._messages = 0
         self._heartbeat_s: float | None = None
+        self._message_s: float | None = None
         self._sent = self._refused = 0
         self._last_refusal: str | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -166,10 +167,12 @@ class MavsdkLink:
     def telemetry(self) -> Telemetry:
         """The current snapshot (``bad_frames`` and ``commands_sent`` are None here)."""
         with self._lock:
-            age = None if self._heartbeat_s is None else self.clock.now() - self._heartbeat_s
+            now = self.clock.now()
+            age = None if self._message_s is None else now - self._message_s
             return Telemetry(
-                connected=age is not None and age <= self.heartbeat_timeout_s,
-                heartbeat_age_s=age, status_texts=tuple(self._texts),
+                connected=age is not None and age <= self.link_timeout_s, link_age_s=age,
+                heartbeat_age_s=None if self._heartbeat_s is None else now - self._heartbeat_s,
+                status_texts=tuple(self._texts),
                 status_text_count=self._text_count, last_refusal=self._last_refusal,
                 counters=LinkCounters(self._messages, None, self._sent, self._refused, None),
                 **self._fields)
@@ -361,6 +364,7 @@ class MavsdkLink:
         update: dict[str, Any] = {}
         with self._lock:
             self._messages += 1
+            self._message_s = now
             if message.message_name == "HEARTBEAT":
                 self._heartbeat_s = now
         if '"time_boot_ms"' in message.fields_json:

@@ -129,9 +129,14 @@ class Telemetry:
     Attributes
     ----------
     connected
-        A vehicle HEARTBEAT arrived within the link's heartbeat timeout.
+        A message from the vehicle arrived within the link's timeout (``link_age_s``).
+    link_age_s
+        Age of the last good message from the vehicle, any type, on the link's clock;
+        None before the first. Link health is judged by it: at 1 Hz, HEARTBEAT alone
+        would read one lost datagram as a lost link.
     heartbeat_age_s
-        Age of the last vehicle HEARTBEAT on the link's clock; None before the first.
+        Age of the last vehicle HEARTBEAT (which carries ``armed`` and ``mode``); None
+        before the first.
     armed, mode
         From the HEARTBEAT; ``mode`` is PX4's name (``"OFFBOARD"``, ``"HOLD"``, ``"LAND"``...).
     system_id
@@ -161,6 +166,7 @@ class Telemetry:
     """
 
     connected: bool = False
+    link_age_s: float | None = None
     heartbeat_age_s: float | None = None
     armed: bool = False
     mode: str = "UNKNOWN"

@@ -114,6 +114,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
     a("--battery-capacity", type=float, metavar="MAH", help="battery capacity, mAh")
     a("--offboard-loss-timeout", type=float, metavar="S", help="COM_OF_LOSS_T, s (default 1)")
+    a("--failsafe-hold", type=float, metavar="S",
+      help="after an offboard loss, hold level this long before landing, s (default 1)")
     a("--exit-with-parent", action="store_true",
       help="end (as on SIGTERM) when the process that started this one is gone: for a "
            "SITL that is another program's child, so it never outlives it")
@@ -137,7 +139,8 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
                                     else None),
               "wind_ned": args.wind, "gust_std": args.gust_std,
               "battery_drain": args.battery_drain, "battery_capacity_mah": args.battery_capacity}
-    vehicle = {"offboard_loss_timeout_s": args.offboard_loss_timeout}
+    vehicle = {"offboard_loss_timeout_s": args.offboard_loss_timeout,
+               "failsafe_hold_s": args.failsafe_hold}
 
     def given(d: dict) -> dict:
         return {k: v for k, v in d.items() if v is not None}

@@ -15,7 +15,7 @@ from groundstation.supervisor import (
 
 DT = 0.01
 HEALTHY = Observations(
-    heartbeat_age_s=0.1,
+    link_age_s=0.1,
     armed=False,
     mode="HOLD",
     pose_age_s=0.01,
@@ -61,7 +61,7 @@ class Flight:
 
 def test_a_whole_flight_by_commands():
     f = Flight()
-    assert f.tick(heartbeat_age_s=None).phase is Phase.DISCONNECTED
+    assert f.tick(link_age_s=None).phase is Phase.DISCONNECTED
     f.to_hover()
     assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
     assert f.tick(command=Command.STOP).phase is Phase.HOVER
@@ -70,7 +70,7 @@ def test_a_whole_flight_by_commands():
     assert (d.phase, d.action) == (Phase.LANDED, Action.DISARM)
     reasons = [e.reason for e in f.events]
     assert reasons == [
-        "vehicle heartbeat received",
+        "vehicle link up",
         "operator arm",
         "operator take off",
         "take-off complete",
@@ -115,7 +115,30 @@ def test_arm_refused_by_the_vehicle_returns_to_idle():
     f = Flight()
     f.tick()
     f.tick(command=Command.ARM)
-    assert f.tick(action_failed="DENIED").phase is Phase.IDLE
+    assert f.tick(failed_action=(Action.ARM, "arm: DENIED")).phase is Phase.IDLE
+
+
+def test_a_late_refusal_is_judged_by_the_action_it_answers():
+    """Actions run off the control thread: an answer may come ticks after the decision,
+    when the phase has moved on; it is matched to its action, not to the phase."""
+    f = Flight()
+    f.to_hover()
+    d = f.tick(failed_action=(Action.ARM, "arm: DENIED"))
+    assert d.phase is Phase.HOVER
+    assert d.events[-1].reason == "vehicle refused an action: arm: DENIED"
+    f.tick(command=Command.LAND)
+    d = f.tick(failed_action=(Action.START_OFFBOARD, "start_offboard: TIMEOUT"))
+    assert d.phase is Phase.LANDING and d.events[-1].warning
+
+
+def test_takeoff_refused_returns_to_armed():
+    f = Flight()
+    f.tick()
+    f.tick(command=Command.ARM)
+    f.set(armed=True)
+    f.tick(command=Command.TAKEOFF)
+    d = f.tick(failed_action=(Action.START_OFFBOARD, "start_offboard: DENIED"))
+    assert d.phase is Phase.ARMED and "offboard refused" in d.events[-1].reason
 
 
 def test_armed_flag_may_lag_the_accepted_arm_by_the_grace():
@@ -180,13 +203,13 @@ def test_a_streak_broken_by_a_good_tick_starts_again():
 
 
 def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
-    f = Flight(Limits(heartbeat_timeout_s=1.5))
+    f = Flight(Limits(link_timeout_s=1.5))
     f.to_hover()
     f.tick(command=Command.TRACK)
-    d = f.tick(heartbeat_age_s=1.6)
+    d = f.tick(link_age_s=1.6)
     assert d.phase is Phase.HOVER and d.stream
     assert f.sup.link_lost
-    d = f.tick(heartbeat_age_s=0.1)
+    d = f.tick(link_age_s=0.1)
     assert d.phase is Phase.HOVER and not f.sup.link_lost
     assert f.run(1.0).phase is Phase.HOVER  # no resume without the operator
     assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
@@ -195,8 +218,8 @@ def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
 def test_vehicle_failsafe_after_link_loss_is_not_fought_and_ends_landed():
     f = Flight()
     f.to_hover()
-    f.tick(heartbeat_age_s=2.0)
-    d = f.tick(heartbeat_age_s=0.1, mode="LAND")  # the vehicle's offboard-loss failsafe
+    f.tick(link_age_s=2.0)
+    d = f.tick(link_age_s=0.1, mode="LAND")  # the vehicle's offboard-loss failsafe
     assert f.sup.vehicle_in_control
     assert f.tick(command=Command.TRACK).reply[0] is False
     d = f.tick(armed=False, mode="LAND")
@@ -220,3 +243,64 @@ def test_disarm_is_asked_again_until_the_vehicle_reports_disarmed():
     assert retries == pytest.approx([99, 199], abs=1)  # every 1 s of the fake clock
     f.set(armed=False)
     assert all(f.tick().action is Action.NONE for _ in range(200))
+
+
+ADOPT = {"link_age_s": 0.1, "armed": True}
+
+
+@pytest.mark.parametrize(
+    ("seen", "phase", "in_control", "action_on_land"),
+    [
+        ({"mode": "OFFBOARD", "in_air": True}, Phase.HOVER, False, Action.NONE),
+        ({"mode": "HOLD", "in_air": True}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        ({"mode": "LAND", "in_air": True}, Phase.LANDING, True, Action.LAND_VEHICLE),
+        # no land detector: the pose's height decides; no pose either: it counts as flying
+        ({"mode": "HOLD", "position_m": (0.0, 0.0, 0.4)}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        ({"mode": "HOLD", "position_m": None}, Phase.HOVER, True, Action.LAND_VEHICLE),
+    ],
+)
+def test_a_restarted_station_adopts_an_armed_vehicle_in_the_air(
+    seen, phase, in_control, action_on_land
+):
+    f = Flight()
+    f.set(**ADOPT, **seen)
+    d = f.tick()
+    assert d.phase is phase and d.stream, d
+    assert f.sup.vehicle_in_control is in_control
+    assert "adopted an armed vehicle" in d.events[-1].reason and d.events[-1].warning
+    land = f.tick(command=Command.LAND)  # the station's landing, or NAV_LAND (idempotent)
+    assert land.reply is not None and land.reply[0], land.reply
+    assert land.action is action_on_land and land.phase is Phase.LANDING
+    # the vehicle lands itself (or the station flies it down) and disarms: landed
+    d = f.tick(armed=False, in_air=False, landed=True, mode="LAND")
+    assert d.phase is Phase.LANDED
+
+
+def test_a_restarted_station_disarms_an_armed_vehicle_on_the_ground():
+    f = Flight()
+    f.set(**ADOPT, mode="HOLD", landed=True, position_m=(0.0, 0.0, 0.01))
+    d = f.tick()
+    assert d.phase is Phase.LANDED and d.action is Action.DISARM
+    asked = [i for i in range(1, 151) if f.tick().action is Action.DISARM]
+    assert asked == [100], asked  # asked again after disarm_retry_s (1 s), not before
+    d = f.tick(armed=False)
+    assert d.phase is Phase.LANDED and not d.stream
+
+
+def test_a_disarmed_vehicle_on_connect_is_idle_as_before():
+    f = Flight()
+    d = f.tick(mode="HOLD", in_air=False, landed=True)
+    assert d.phase is Phase.IDLE and d.events[-1].reason == "vehicle link up"
+    assert not f.sup.vehicle_in_control
+
+
+def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
+    f = Flight()
+    f.set(**ADOPT, mode="HOLD", in_air=True)
+    f.tick()
+    for command in (Command.TAKEOFF, Command.TRACK, Command.ARM):
+        reply = f.tick(command=command).reply
+        assert reply == (
+            False, "the vehicle is in control (its own mode); only land, disarm or kill"
+        )
+    assert f.tick(command=Command.KILL).action is Action.KILL

@@ -164,7 +164,7 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
         whys = ("touched down", "operator land", "operator track")
         order = [next(i for i, e in enumerate(events) if why in e) for why in whys]
         assert order == sorted(order)  # newest first
-        assert events[-1].endswith("vehicle heartbeat received")
+        assert events[-1].endswith("vehicle link up")
         assert [n for n, ok, _ in app.replies if ok] == ["arm", "takeoff", "track", "stop", "land"]
     app.shutdown()
     assert proc.wait(30.0) == 0  # "landed and disarmed": the run completed

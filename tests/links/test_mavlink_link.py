@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 
 import numpy as np
@@ -13,6 +14,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from links import frames
+from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.px4_mode import Px4Mode, decode_mode, mode_named
 from links.transport import LinkAddress, parse_address
@@ -134,6 +136,55 @@ def test_command_timeout_retries_idempotently(fake, closing):
     assert all(m.param1 == 1.0 and m.target_system == 1 for m in sent)
 
 
+def _commands(fake: FakeVehicle) -> list[mavlink.MAVLink_message]:
+    """The arm/disarm COMMAND_LONGs received (not the link's HEARTBEAT request)."""
+    return [m for m in fake.receive() if m.get_type() == "COMMAND_LONG"
+            and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+
+
+def test_a_kill_goes_out_while_another_command_waits_for_its_ack(fake, closing):
+    """The kill does not queue behind a command waiting (here for ever) for its ack."""
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS,
+                               command_timeout_s=WAIT_S, command_attempts=1))
+    fake.answer_heartbeat(link)
+    arm = threading.Thread(target=link.arm, daemon=True)
+    arm.start()
+    assert [m.param1 for m in _until(lambda: _commands(fake))] == [1.0]  # out, unanswered
+    kill = threading.Thread(target=link.kill, daemon=True)
+    kill.start()
+    [forced] = _until(lambda: _commands(fake))
+    assert (forced.param1, forced.param2) == (0.0, 21196.0)
+    assert arm.is_alive(), "the kill went out only after the arm's wait ended"
+    ack = fake.mav.command_ack_encode(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                      mavlink.MAV_RESULT_ACCEPTED)
+    fake.sock.sendto(ack.pack(fake.mav), fake.peer)  # ends the arm's wait
+    arm.join(WAIT_S)
+    [again] = _until(lambda: _commands(fake))  # the kill's own acknowledged attempt
+    assert again.param2 == 21196.0
+    fake.sock.sendto(ack.pack(fake.mav), fake.peer)
+    kill.join(WAIT_S)
+    assert not arm.is_alive() and not kill.is_alive()
+
+
+def test_in_lockstep_a_command_attempt_ends_on_the_stations_clock(fake, closing):
+    """Simulated time runs faster than the wall in lockstep: a lost command is re-sent
+    after command_timeout_s of simulated time, as it would be in real time."""
+    clock = SettableClock()
+    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS, clock=clock,
+                               command_timeout_s=60.0, command_attempts=2))
+    fake.answer_heartbeat(link)
+    result: list = []
+    arm = threading.Thread(target=lambda: result.append(link.arm()), daemon=True)
+    arm.start()
+    assert [m.confirmation for m in _until(lambda: _commands(fake))] == [0]
+    clock.set(60.0)  # a minute of simulation: the first attempt is over
+    assert [m.confirmation for m in _until(lambda: _commands(fake))] == [1]
+    clock.set(120.0)
+    arm.join(WAIT_S)
+    assert [(r.result, r.attempts) for r in result] == [("TIMEOUT", 2)]
+
+
+@pytest.mark.bad_setpoints("offers non-finite and out-of-U setpoints to check they are refused")
 @pytest.mark.parametrize("setpoint,reason", [
     ((math.nan, 0.0, 0.0, 0.0), "thrust"),
     ((G, math.inf, 0.0, 0.0), "roll"),

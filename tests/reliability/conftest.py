@@ -20,33 +20,22 @@ DROPOUT_START_S = 9.0
 starts near t = 3 s; the 4 s reference then hovers 5 s at its start, the 8 s one 2 s)."""
 
 LOSS_OPTIONS = ["--sitl-option=--mavlink-loss=0.2", "--sitl-option=--mavlink-latency=0.05"]
-LOSSY_LOCKSTEP = "--sitl-option=--lockstep-timeout=0.025"
-"""For the lossy flight: a command waits up to 0.5 s of wall clock for its ack, with the
-loop blocked (docs/reliability.md); at 25 ms a frame, three failed attempts let the
-simulation run 0.6 s ahead, less than the 1 s pose timeout. Lower, the simulation would
-outrun a blocked station; higher, every lost setpoint would cost more wall clock."""
 FAST_LOCKSTEP = "--sitl-option=--lockstep-timeout=0.01"
 """A lost setpoint holds the SITL's frame for ``--lockstep-timeout`` of wall clock; 10 ms
 (instead of 0.5 s) keeps a lossy flight to seconds. The vehicle then applies its last
 target for that frame, as a real one would."""
 
 
-LOSSY_ATTEMPTS = 3
-"""Flights of the lossy scenario at most, when the take-off handshake fails."""
-
-
 def fleet_specs(root: Path) -> dict[str, FlightRun]:
     """Every scenario's flight (see ``docs/reliability.md``)."""
     ref4, ref8 = str(waypoints_4s(root)), str(waypoints_8s(root))
     short = str(write(root / "short.toml", "[flight]\nhover_s = 0.5\n"))
-    # 20 % loss: at 1 Hz a single lost HEARTBEAT ages it past the default 1.5 s timeout,
-    # so the lossy pair uses MAVLink's "five heartbeats" rule (docs/reliability.md).
-    lossy_toml = "[flight]\nhover_s = 0.5\n[safety]\nheartbeat_timeout_s = 5.0\n"
-    lossy = str(write(root / "lossy.toml", lossy_toml))
     t0 = DROPOUT_START_S
     runs = [
-        FlightRun("clean", ["--ref", ref8, "--config", lossy], root),
-        FlightRun("lossy", ["--ref", ref8, "--config", lossy, *LOSS_OPTIONS, LOSSY_LOCKSTEP],
+        # the default configuration: the link is judged by every message, not the 1 Hz
+        # HEARTBEAT, and commands do not block the loop, so loss needs no special setting
+        FlightRun("clean", ["--ref", ref8, "--config", short, FAST_LOCKSTEP], root),
+        FlightRun("lossy", ["--ref", ref8, "--config", short, *LOSS_OPTIONS, FAST_LOCKSTEP],
                   root),  # fmt: skip
         FlightRun("bad_poses", ["--ref", ref4, "--config", short,
                                 f"--sitl-option=--mocap-glitch={t0}:0.045:nan",
@@ -63,11 +52,6 @@ def fleet_specs(root: Path) -> dict[str, FlightRun]:
     return {run.name: run for run in runs}
 
 
-def reached_tracking(run: FlightRun) -> bool:
-    """Whether the flight got as far as tracking."""
-    return any(e.get("phase_to") == "tracking" for e in run.events)
-
-
 @pytest.fixture(scope="session")
 def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, FlightRun]]:
     """Every fleet flight, flown and finished (each bounded by its timeout)."""
@@ -77,16 +61,6 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Flight
         for run in runs.values():
             if run.lockstep:
                 run.start().wait()
-        for attempt in range(2, LOSSY_ATTEMPTS + 1):
-            lossy = runs["lossy"]
-            if lossy.returncode == 0 or reached_tracking(lossy):
-                break
-            # Before take-off, commands cross the 20 % loss with 3 attempts each and block
-            # the loop meanwhile (docs/reliability.md: "What the tests found"); a flight
-            # that fails there says nothing about flying through loss, so it is flown
-            # again, and the failed tries are reported.
-            runs[f"lossy_try_{attempt - 1}"] = lossy
-            runs["lossy"] = FlightRun(f"lossy_{attempt}", lossy.args, lossy.root).start().wait()
         for run in realtime:
             run.wait()
         yield runs

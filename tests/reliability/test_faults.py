@@ -129,9 +129,9 @@ def test_a_link_blackout_stops_tracking_and_the_vehicle_fails_safe(fleet):
     t0, t1 = DROPOUT_START_S, DROPOUT_START_S + 2.0
     assert run.returncode == 1, run.stderr[-3000:]
     events = run.supervisor_reasons()
-    lost = next(e for e in events if e[3] == "vehicle heartbeat lost; still streaming")
+    lost = next(e for e in events if e[3].startswith("vehicle link lost"))
     stopped = next(e for e in events if e[3] == "link lost: tracking stopped")
-    back = next(e for e in events if e[3].startswith("vehicle heartbeat back"))
+    back = next(e for e in events if e[3].startswith("vehicle link back"))
     left = next(e for e in events if e[3].startswith("vehicle left offboard"))
     assert t0 < lost[0] <= t0 + 1.6 and stopped[0] == lost[0]
     assert (stopped[1], stopped[2]) == ("tracking", "hover")
@@ -166,11 +166,21 @@ def test_loss_and_latency_the_flight_completes_near_the_clean_rms(fleet):
     print(f"\nloss 20 % + latency 50 ms: RMS {1e3 * rms_lossy:.2f} mm against "
           f"{1e3 * rms_clean:.2f} mm clean (8 s way-points, seed 0); downlink {missing} of "
           f"{received + missing} vehicle messages lost ({100 * share:.1f} %)")
-    for name in sorted(n for n in fleet if n.startswith("lossy_try_")):
-        print(f"({name}: ended before tracking: {fleet[name].outcome['reason']})")
+    actions = [e for e in lossy.events if e["kind"] == "action"]
+    gaps = np.diff(lossy.column("t"))
+    ts = 1.0 / lossy.log.meta["rate_hz"]
+    print(f"commands: {[(e['action'], e['result'], e['attempts']) for e in actions]}; "
+          f"longest gap between ticks {1e3 * gaps.max():.0f} ms at {1e3 * ts:.0f} ms a tick")
     assert 0.15 <= share <= 0.25
     assert rms_lossy <= 2.0 * rms_clean + 0.005
-    assert not [w for w in warnings_of(lossy) if "heartbeat lost" in w]
+    assert not [w for w in warnings_of(lossy) if "link lost" in w]
+    # each action in the end accepted (a disarm may be DENIED once: with 50 ms of latency
+    # the last landing setpoints still reach a vehicle that touched down; it is retried)
+    last = {e["action"]: e["result"] for e in actions}
+    assert set(last) == {"arm", "start_offboard", "disarm"}, actions
+    assert set(last.values()) == {"ACCEPTED"}, actions
+    # a command waiting for its ack (up to 3 x 0.5 s) never holds up a tick
+    assert gaps.max() <= 1.5 * ts, gaps.max()
 
 
 @pytest.mark.parametrize(
