@@ -6,7 +6,10 @@ Connection strings (pymavlink's spelling):
   whoever sent the last datagram (for a vehicle that sends to us, e.g. PX4's
   ``udpout`` or the SITL's ``--mavlink udpout:...``).
 - ``udpout:HOST:PORT``: send to HOST:PORT from a free local port (for a vehicle that
-  listens, e.g. the SITL's default ``udp:127.0.0.1:14550``; we speak first).
+  listens, e.g. the SITL's default ``udp:127.0.0.1:14550``; we speak first). The port
+  is bound explicitly: on ``127.0.0.1`` when HOST is a loopback address (``localhost``
+  too), so nothing off this machine can reach it; on every interface only for a
+  vehicle configured off this machine (where an unbound sender would be bound anyway).
 - ``tcp:HOST:PORT``: a TCP client.
 - ``/dev/ttyXXX:BAUD`` or ``serial:/dev/ttyXXX:BAUD``: a serial port (needs ``pyserial``).
 
@@ -17,6 +20,7 @@ its parser at each one, so a junk datagram cannot swallow the good ones after it
 
 from __future__ import annotations
 
+import ipaddress
 import socket
 from dataclasses import dataclass
 
@@ -65,6 +69,20 @@ def parse_address(text: str) -> LinkAddress:
     if not (0 <= port <= 65535) or (port == 0 and kind != "udpin"):
         raise LinkError(f"link address {text!r}: port {port} is out of range")
     return LinkAddress(kind, host=parts[1], port=port)
+
+
+def sender_bind_host(peer_host: str) -> str:
+    """Where a UDP socket that sends to ``peer_host`` binds (see the module docstring).
+
+    ``127.0.0.1`` when ``peer_host`` is, or resolves to, a loopback address; else
+    ``0.0.0.0``, the peer having been configured off this machine. An unresolvable
+    name keeps ``0.0.0.0`` (its writes then fail and return False).
+    """
+    try:
+        loopback = ipaddress.ip_address(socket.gethostbyname(peer_host)).is_loopback
+    except (OSError, ValueError):
+        loopback = False
+    return "127.0.0.1" if loopback else "0.0.0.0"
 
 
 class Transport:
@@ -122,7 +140,7 @@ class UdpTransport(_SocketTransport):
                 self._peer: tuple[str, int] | None = None
                 self._fixed = False
             else:
-                self._sock.bind(("127.0.0.1" if address.host.startswith("127.") else "0.0.0.0", 0))
+                self._sock.bind((sender_bind_host(address.host), 0))
                 self._peer, self._fixed = (address.host, address.port), True
             self._sock.setblocking(False)
         except OSError as exc:

@@ -10,12 +10,29 @@ The setpoint boundary (DESIGN.md Safety): :func:`check_setpoint` is the one test
 setpoint passes before it leaves the process -- every value finite, the thrust in
 ``[0, thrust_max]``, roll and pitch within their bounds. A setpoint that fails is not
 sent; the backend counts it and returns False.
+
+The boundary's tally: every call of :func:`check_setpoint` is also counted process-wide
+(setpoints checked, refused as not finite, refused as outside ``U``), whichever link
+made it; :func:`boundary_counts` returns a snapshot. This is the one piece of
+module-level mutable state in ``links``, on purpose: the question it answers ("did
+this process ever offer a bad setpoint?") is about the process, not one link. With
+the environment variable ``GS_BOUNDARY_TALLY_DIR`` set, a process that checked any
+setpoint writes its tally at exit to ``$GS_BOUNDARY_TALLY_DIR/station-<pid>.json``
+(``{"role": "station", "pid", "argv", "checked", "refused_non_finite",
+"refused_outside_u"}``); the test suite audits these, and a lab can set it to keep a
+record of its flights. A process killed by SIGKILL writes nothing.
 """
 
 from __future__ import annotations
 
+import atexit
+import json
 import math
+import os
+import sys
+import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from links.mocap.pose import Pose
@@ -52,9 +69,93 @@ class SetpointLimits:
                 raise ValueError(f"SetpointLimits.{name} = {value!r} must lie in (0, pi/2)")
 
 
+BOUNDARY_TALLY_DIR_ENV = "GS_BOUNDARY_TALLY_DIR"
+"""The environment variable naming where a process dumps its tally at exit."""
+
+
+@dataclass(frozen=True)
+class BoundaryCounts:
+    """What :func:`check_setpoint` has judged in this process (a snapshot).
+
+    Attributes
+    ----------
+    checked
+        Setpoints checked, refused or not.
+    refused_non_finite
+        Refused because a value is not finite (NaN, inf) or not a number at all.
+    refused_outside_u
+        Refused because the setpoint lies outside ``U``.
+    """
+
+    checked: int = 0
+    refused_non_finite: int = 0
+    refused_outside_u: int = 0
+
+    def since(self, earlier: BoundaryCounts) -> BoundaryCounts:
+        """The counts added after the snapshot ``earlier``."""
+        return BoundaryCounts(self.checked - earlier.checked,
+                              self.refused_non_finite - earlier.refused_non_finite,
+                              self.refused_outside_u - earlier.refused_outside_u)
+
+
+class BoundaryTally:
+    """Thread-safe counters of :func:`check_setpoint`'s verdicts (one lock per setpoint)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the counts (also in a forked child, whose lock may have been held)."""
+        self._lock = threading.Lock()
+        self._checked = self._non_finite = self._outside_u = 0
+
+    def record(self, non_finite: bool, outside_u: bool) -> None:
+        """Count one checked setpoint and how it was refused, if it was."""
+        with self._lock:
+            self._checked += 1
+            self._non_finite += non_finite
+            self._outside_u += outside_u
+
+    def counts(self) -> BoundaryCounts:
+        """The current :class:`BoundaryCounts`."""
+        with self._lock:
+            return BoundaryCounts(self._checked, self._non_finite, self._outside_u)
+
+
+_TALLY = BoundaryTally()
+os.register_at_fork(after_in_child=_TALLY.reset)
+
+
+def boundary_counts() -> BoundaryCounts:
+    """This process's boundary tally so far (see the module docstring)."""
+    return _TALLY.counts()
+
+
+def _dump_boundary_tally() -> None:
+    directory = os.environ.get(BOUNDARY_TALLY_DIR_ENV)
+    counts = _TALLY.counts()
+    if not directory or counts.checked == 0:
+        return
+    path = Path(directory) / f"station-{os.getpid()}.json"
+    record = {"role": "station", "pid": os.getpid(), "argv": sys.argv,
+              "checked": counts.checked, "refused_non_finite": counts.refused_non_finite,
+              "refused_outside_u": counts.refused_outside_u}
+    partial = path.with_name(path.name + ".partial")
+    try:  # written whole, then renamed: a reader never sees half a file
+        partial.write_text(json.dumps(record))
+        os.replace(partial, path)
+    except OSError as exc:  # at exit there is no caller left to tell but stderr
+        print(f"links: cannot write the boundary tally to {path}: {exc}", file=sys.stderr)
+
+
+atexit.register(_dump_boundary_tally)
+
+
 def check_setpoint(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
                    pitch_rad: float, yaw_rad: float) -> str | None:
     """None when the setpoint may leave the station, else the reason it may not.
+
+    Every call is counted in the process's boundary tally (:func:`boundary_counts`).
 
     Parameters
     ----------
@@ -63,21 +164,30 @@ def check_setpoint(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
     thrust_ms2, roll_rad, pitch_rad, yaw_rad
         The setpoint in our frame and units.
     """
+    reason, non_finite = _setpoint_refusal(limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+    refused = reason is not None
+    _TALLY.record(refused and non_finite, refused and not non_finite)
+    return reason
+
+
+def _setpoint_refusal(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
+                      pitch_rad: float, yaw_rad: float) -> tuple[str | None, bool]:
+    """:func:`check_setpoint`'s reason, and whether it is a non-finite value."""
     values = {"thrust": thrust_ms2, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw_rad}
     for name, value in values.items():
         try:
             finite = math.isfinite(value)
         except TypeError:
-            return f"{name} = {value!r} is not a number"
+            return f"{name} = {value!r} is not a number", True
         if not finite:
-            return f"{name} = {value!r} is not finite"
+            return f"{name} = {value!r} is not finite", True
     if not 0.0 <= thrust_ms2 <= limits.thrust_max:
-        return f"thrust = {thrust_ms2!r} m/s^2 is outside [0, {limits.thrust_max!r}]"
+        return f"thrust = {thrust_ms2!r} m/s^2 is outside [0, {limits.thrust_max!r}]", False
     if abs(roll_rad) > limits.roll_max_rad:
-        return f"roll = {roll_rad!r} rad is outside +-{limits.roll_max_rad!r}"
+        return f"roll = {roll_rad!r} rad is outside +-{limits.roll_max_rad!r}", False
     if abs(pitch_rad) > limits.pitch_max_rad:
-        return f"pitch = {pitch_rad!r} rad is outside +-{limits.pitch_max_rad!r}"
-    return None
+        return f"pitch = {pitch_rad!r} rad is outside +-{limits.pitch_max_rad!r}", False
+    return None, False
 
 
 def echo_time_boot_ms(t_s: float) -> int:

@@ -9,6 +9,10 @@ Socket roles follow PX4 SITL:
 - ``udpout:HOST:PORT``: the vehicle sends to ``HOST:PORT`` from a free local port and
   reads the replies there. Use it for a peer that listens, e.g. MAVSDK's
   ``add_any_connection("udpin://127.0.0.1:14540")`` (PX4 SITL's offboard-API port).
+  The local port is bound explicitly, on loopback when ``HOST`` is a loopback address
+  (``localhost`` too), so it cannot receive from other interfaces; only a peer
+  configured off this machine gets a socket on every interface (the kernel would
+  otherwise bind an unbound sender there anyway).
 
 Several URIs may be given; everything the vehicle sends goes to every known peer.
 
@@ -30,11 +34,18 @@ time, in both directions; ``blackouts`` (``(start_s, duration_s)`` windows of si
 time) drop every datagram, both ways, sent or read inside a window: the radio out of
 range. Blacked-out datagrams are counted apart from random losses (``blackout_in``,
 ``blackout_out``).
+
+Witness: every good ``SET_ATTITUDE_TARGET`` frame is judged by :mod:`sitl.boundary`
+(not finite, thrust outside ``[0, 1]``, quaternion not of unit norm) and counted in
+:attr:`stats` (``setpoints_in``, ``setpoints_non_finite``, ``setpoints_thrust_out_of_range``,
+``setpoints_not_unit_quaternion``) and in the process's tally
+(:func:`sitl.boundary.witnessed`). The simulation handles it as before.
 """
 
 from __future__ import annotations
 
 import heapq
+import ipaddress
 import math
 import socket
 from collections.abc import Sequence
@@ -43,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl import boundary
 from sitl.signing import SigningMAVLink
 
 MAX_DATAGRAM = 65535
@@ -75,6 +87,21 @@ def parse_uri(text: str) -> MavlinkUri:
     return MavlinkUri(kind, parts[1], port)
 
 
+def sender_bind_host(peer_host: str) -> str:
+    """Where a socket that sends to ``peer_host`` binds: loopback for a loopback peer.
+
+    The peer's own address when ``peer_host`` is (or names, as ``localhost`` does) a
+    loopback address; else ``0.0.0.0``, because the peer was configured off this
+    machine. An unresolvable name keeps ``0.0.0.0`` (the send then fails and is counted).
+    """
+    try:
+        address = socket.gethostbyname(peer_host)
+        loopback = ipaddress.ip_address(address).is_loopback
+    except (OSError, ValueError):
+        return "0.0.0.0"
+    return address if loopback else "0.0.0.0"
+
+
 @dataclass
 class LinkStats:
     """Counters of the link since start."""
@@ -88,6 +115,12 @@ class LinkStats:
     blackout_in: int = 0
     blackout_out: int = 0
     send_errors: int = 0
+    setpoints_in: int = 0
+    """Good SET_ATTITUDE_TARGET frames received (any target system)."""
+    setpoints_non_finite: int = 0
+    setpoints_thrust_out_of_range: int = 0
+    setpoints_not_unit_quaternion: int = 0
+    """Of those, the invalid ones by fault (:class:`sitl.boundary.SetpointFault`)."""
 
 
 @dataclass
@@ -168,7 +201,7 @@ class MavlinkEndpoint:
                 sock.bind((uri.host, uri.port))
                 peer = None
             else:
-                sock.bind((uri.host if uri.host.startswith("127.") else "0.0.0.0", 0))
+                sock.bind((sender_bind_host(uri.host), 0))
                 peer = (uri.host, uri.port)
             sock.setblocking(False)
         except OSError as exc:
@@ -262,7 +295,26 @@ class MavlinkEndpoint:
         if p.buf_len() > 0:  # a frame cut short by the datagram's end
             self.stats.bad_frames += 1
         self.stats.frames_in += len(good)
+        for msg in good:
+            if msg.get_type() == "SET_ATTITUDE_TARGET":
+                self._witness(msg)
         return good
+
+    def _witness(self, msg: mavlink.MAVLink_message) -> None:
+        fault = boundary.setpoint_fault(
+            msg.type_mask,
+            tuple(msg.q),
+            msg.thrust,
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+        )
+        self.stats.setpoints_in += 1
+        if fault is boundary.SetpointFault.NON_FINITE:
+            self.stats.setpoints_non_finite += 1
+        elif fault is boundary.SetpointFault.THRUST_OUT_OF_RANGE:
+            self.stats.setpoints_thrust_out_of_range += 1
+        elif fault is boundary.SetpointFault.NOT_UNIT_QUATERNION:
+            self.stats.setpoints_not_unit_quaternion += 1
+        boundary.record(fault)
 
     # -- sending ----------------------------------------------------------------------
 

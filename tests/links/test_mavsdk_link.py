@@ -45,6 +45,15 @@ def test_urls():
     assert mavsdk_url("/dev/ttyACM0:57600") == "serial:///dev/ttyACM0:57600"
 
 
+@pytest.mark.bad_setpoints("offers a NaN setpoint to check the MAVSDK backend refuses it")
+def test_mavsdk_link_refuses_a_setpoint_outside_u_and_counts_it():
+    link = MavsdkLink("udpin:127.0.0.1:9", limits=LIMITS)  # never connected: no MAVSDK
+    assert not link.send_setpoint(math.nan, 0.0, 0.0, 0.0, 0)
+    tel = link.telemetry()
+    assert tel.counters.setpoints_refused == 1 and tel.counters.setpoints_sent == 0
+    assert tel.last_refusal == "thrust = nan is not finite"
+
+
 def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
     port = _free_udp_port()
     sitl("--profile", "ideal", "--speed", "2", "--mavlink", f"udpout:127.0.0.1:{port}",
@@ -56,7 +65,6 @@ def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
     assert tel.system_id == 1 and tel.counters.bad_frames is None
     # MAVSDK refuses offboard before any setpoint, without asking the vehicle
     assert link.start_offboard().result == "NO_SETPOINT_SET"
-    assert not link.send_setpoint(math.nan, 0.0, 0.0, 0.0, 0)
     assert link.send_setpoint(1.2 * G, 0.0, 0.0, 0.0, 0)
     assert link.arm().accepted
     assert link.start_offboard().accepted
@@ -74,5 +82,5 @@ def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
     _until(lambda: not link.telemetry().armed, timeout_s=20.0)
     final = link.telemetry()
     assert final.landed_state == "ON_GROUND"
-    assert final.counters.setpoints_refused == 1 and final.counters.setpoints_sent == 3
+    assert final.counters.setpoints_refused == 0 and final.counters.setpoints_sent == 3
     assert any("Land" in text for _, text in final.status_texts)

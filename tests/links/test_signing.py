@@ -166,6 +166,7 @@ def test_a_replayed_signed_command_is_refused(signed_sim):
     sim = signed_sim.sim
     key = key_from_passphrase(PASSPHRASE)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))  # unbound, the kernel would put it on 0.0.0.0
     vehicle = ("127.0.0.1", signed_sim.mavlink_port)
     try:
         genuine = SigningMAVLink(key, 250, 190, link_id=7)

@@ -7,12 +7,14 @@ for longer. See :mod:`tests.fuzzing` and :mod:`tests.fuzz_targets`.
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import strategies as st
 
 from tests.fuzz_targets import QtmTarget, SitlTarget
 from tests.fuzzing import fuzz, mavlink_datagram, qtm_client_bytes
 
 
+@pytest.mark.bad_setpoints("a fuzzer: sends the SITL setpoints with NaN, inf and huge fields")
 def test_sitl_endpoint_survives_hostile_datagrams():
     fuzz(SitlTarget(), mavlink_datagram())
 
