@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.control_client import ControlClient
+from groundstation.control_client import ControlClient, ControlClientError
 
 FLIGHT_TIMEOUT_S = 60.0
 CONNECT_TIMEOUT_S = 30.0
@@ -41,6 +41,17 @@ def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> subprocess.Pop
         "--ref", ref, "--log-dir", str(log_dir), "--control-socket", str(path),
     ]  # fmt: skip
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def connect_or_explain(client: ControlClient, proc: subprocess.Popen[str]) -> dict:
+    """The hello; when no socket came, the failure says what the flight process did."""
+    try:
+        return client.connect(CONNECT_TIMEOUT_S)
+    except ControlClientError as exc:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30.0)
+        pytest.fail(f"{exc}; the flight exited {proc.returncode}: {err[-3000:]}")
 
 
 def finish(proc: subprocess.Popen[str]) -> tuple[int, str]:
@@ -83,7 +94,7 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     path = socket_dir / "c.sock"
     flights.append(proc := start_flight(path, tmp_path))
     client = ControlClient(path)
-    hello = client.connect(CONNECT_TIMEOUT_S)
+    hello = connect_or_explain(client, proc)
     assert hello["version"] == 1
     assert hello["controller"] == "fbmpc" and hello["reference"] == "ref3"
     assert hello["limits"]["thrust_max_m_s2"] > 9.81 and hello["rate_hz"] == pytest.approx(5.0)
