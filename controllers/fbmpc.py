@@ -32,6 +32,27 @@ sound for the measured yaw only). State and reference are rotated by
 exact because ``A``, ``B`` act per axis and ``Q``, ``R`` are invariant under rotations
 about z (equal weights in x and y); the constructor checks that and refuses otherwise.
 The yaw is taken as constant over the horizon, as the paper does.
+
+Lag (``lag_s``, beyond the paper). The vehicle reaches a commanded acceleration through
+its attitude and motor loops, not at once. With ``lag_s > 0`` the prediction model is
+:func:`controllers.lag.lagged_double_integrator`: a first-order lag per axis from the
+commanded ``v`` to the achieved acceleration ``a``, state
+:math:`(\sigma, \dot\sigma, a) \in \mathbb{R}^9`, still one QP per step on the same
+``Np`` commanded inputs, the same constraint set on each of them and the same backend
+(its Hessian is set up once, as before). The cost weighs position and velocity with
+``Q`` and the achieved acceleration with ``lag_weight`` (default 0); the input
+reference leads the reference's acceleration by the lag,
+:math:`v^{ref} = \ddot\sigma^{ref} + \tau\,\dddot\sigma^{ref}` (the command under
+which the lag delivers the reference's acceleration), from central differences of the
+interval means. The achieved acceleration at the step is the controller's own lag
+filter, propagated on the inputs it returned, over the time that really passed between
+steps: no sensor measures it (mocap gives position and attitude, not thrust; twice
+differentiated positions are noise), the commands are known exactly, and what the
+filter gets wrong is a slow acceleration error that the estimator's disturbance ``d``
+absorbs. The first step after a reset assumes a steady hover (``a = -d``). Each
+result's :attr:`~controllers.interface.ControlResult.predicted_acceleration` is the
+filter's mean over the next sample, the known input an estimator should use. With
+``lag_s = 0`` the model, the QP and every input are the paper's.
 """
 
 from __future__ import annotations
@@ -49,6 +70,7 @@ from controllers.errors import ParameterError
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
 from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
+from controllers.lag import lagged_double_integrator, mean_lagged, propagate_lag, validate_lag
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.presets import MPCPreset
@@ -120,6 +142,12 @@ class FBMPC:
         Solver settings passed to a named backend.
     frame
         ``"world"`` or ``"yaw"`` (module docstring).
+    lag_s
+        First-order time constant (s) from commanded to achieved acceleration, one value
+        or ``(x, y, z)``; 0 (default) is the paper's model (module docstring). The yaw
+        frame needs equal x and y values.
+    lag_weight
+        Weight of the achieved acceleration's error in the cost ((m/s^2)^-2); 0 default.
     name
         Name for logs.
     """
@@ -137,6 +165,8 @@ class FBMPC:
         backend: str | BackendFactory = DEFAULT_BACKEND,
         backend_settings: dict[str, Any] | None = None,
         frame: str = "world",
+        lag_s: float | ArrayLike = 0.0,
+        lag_weight: float = 0.0,
         name: str = "fbmpc",
     ) -> None:
         if frame not in FRAMES:
@@ -152,8 +182,20 @@ class FBMPC:
         Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
         if frame == "yaw":
             check_yaw_invariant(Qm, Rm)
+        self.lag_s = validate_lag(lag_s)
+        self.lagged = bool(np.any(self.lag_s > 0.0))
+        A, B = self.model.A, self.model.B
+        if self.lagged:
+            if frame == "yaw" and self.lag_s[0] != self.lag_s[1]:
+                raise ParameterError(
+                    f"the yaw frame needs equal x and y lags; got lag_s = {self.lag_s.tolist()}"
+                )
+            if not (math.isfinite(lag_weight) and lag_weight >= 0.0):
+                raise ParameterError(f"lag_weight = {lag_weight!r} must be >= 0")
+            A, B = lagged_double_integrator(self.model.ts, self.lag_s)
+            Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
         self.problem = HorizonQP(
-            A=self.model.A, B=self.model.B, r=np.zeros(6), Q=Qm, R=Rm, horizon=horizon,
+            A=A, B=B, r=np.zeros(A.shape[0]), Q=Qm, R=Rm, horizon=horizon,
             G=input_set.A, h=input_set.b,
         )  # fmt: skip
         self.input_set = input_set
@@ -167,6 +209,13 @@ class FBMPC:
             self.backend = backend(self.problem)
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
+        if self.lagged:  # input reference led by the lag; achieved-acceleration reference
+            acc = self.window.acceleration
+            self._lead = acc + self.lag_s * np.gradient(acc, self.sample_time_s, axis=0)
+            self._a_point = np.vstack([acc[:1], 0.5 * (acc[1:] + acc[:-1])])
+        self._lag_t: float | None = None
+        self._lag_a = np.zeros(3)
+        self._lag_v = np.zeros(3)
         g = self.limits.g
         self._guard = InputGuard(
             self.limits, self.sample_time_s, self.horizon,
@@ -188,9 +237,30 @@ class FBMPC:
         return self._guard.stats
 
     def reset(self) -> None:
-        """Forget the plan, the solver's hot start and the counters."""
+        """Forget the plan, the solver's hot start, the lag filter and the counters."""
         self._guard.reset()
         self.backend.reset()
+        self._lag_t = None
+
+    def _achieved_acceleration(self, t: float, d: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The lag filter's achieved acceleration at ``t`` (module docstring)."""
+        if self._lag_t is None or t < self._lag_t or t - self._lag_t > 1.0:
+            return -d  # first step (or a clock that jumped): assume a steady hover
+        return propagate_lag(self._lag_a, self._lag_v, t - self._lag_t, self.lag_s)
+
+    def _lag_window(
+        self, t: float, v_ref: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(input reference led by the lag, achieved-acceleration reference)``."""
+        k = self.window.index(t)
+        Np = self.horizon
+        if k is not None:
+            return self._lead[k : k + Np], self._a_point[k + 1 : k + 1 + Np]
+        slope = np.gradient(v_ref, self.sample_time_s, axis=0) if Np > 1 else 0.0 * v_ref
+        return v_ref + self.lag_s * slope, v_ref
+
+    def _remember_command(self, t: float, a: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        self._lag_t, self._lag_a, self._lag_v = float(t), a, np.array(v, dtype=float)
 
     def step(self, state: VehicleState, t: float) -> ControlResult:
         """One MPC step at time ``t`` (s) from the measured ``state``."""
@@ -201,13 +271,23 @@ class FBMPC:
         xi_ref, v_ref = self.window.window(t)
         xi0 = state.xi
         d = state.disturbance
+        a_now = None
+        if self.lagged:
+            a_now = self._achieved_acceleration(t, d)
+            v_ref, a_ref = self._lag_window(t, v_ref)
         if d.any():  # sigma'' = v + d: command v_ref - d, predict the shift of d
             xi_ref = shift_for_disturbance(xi_ref, self._disturbance_response, d)
             v_ref = v_ref - d
+            if a_now is not None:
+                a_ref = a_ref - d
+        if a_now is not None:  # (sigma, sigma', a): the lag-aware state
+            xi0 = np.concatenate([xi0, a_now])
+            xi_ref = np.hstack([xi_ref, a_ref])
+        nx = xi0.shape[0]
         if self.frame == "yaw":
             Rz = rotation_z(yaw)  # a = Rz(-psi) v, i.e. rows a = v @ Rz(psi)
-            xi0 = (xi0.reshape(2, 3) @ Rz).reshape(6)
-            xi_ref = (xi_ref.reshape(-1, 3) @ Rz).reshape(self.horizon, 6)
+            xi0 = (xi0.reshape(-1, 3) @ Rz).reshape(nx)
+            xi_ref = (xi_ref.reshape(-1, 3) @ Rz).reshape(self.horizon, nx)
             v_ref = v_ref @ Rz
         qp = self.backend.solve(xi0, xi_ref, v_ref)
         status = qp.status
@@ -227,12 +307,17 @@ class FBMPC:
                     if clipped:
                         guard.count("clipped")
                     guard.remember(t, plan)
+                    predicted = None
+                    if a_now is not None:
+                        self._remember_command(t, a_now, plan[0])
+                        predicted = mean_lagged(a_now, plan[0], self.sample_time_s, self.lag_s)
                     return ControlResult(
                         v=plan[0].copy(), u=u, status=status, iterations=qp.iterations,
                         solve_time_s=qp.solve_time_s,
                         step_time_s=time.perf_counter() - start,
                         fallback=False, fallback_kind=FallbackKind.NONE, reason="",
                         plan=plan, plan_space="v", clipped=clipped,
+                        predicted_acceleration=predicted,
                     )  # fmt: skip
                 status = SolveStatus.OUTSIDE_U
                 reason = f"phi_psi(v0 = {plan[0].tolist()}) is outside U"
@@ -240,8 +325,12 @@ class FBMPC:
         else:
             reason = f"solver status {status.value} ({self.backend.name} flag {qp.raw_status})"
         v, u, kind, fallback_plan = guard.fallback(t, yaw)
+        predicted = None
+        if a_now is not None:
+            self._remember_command(t, a_now, v)
+            predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
         return ControlResult(
             v=v, u=u, status=status, iterations=qp.iterations, solve_time_s=qp.solve_time_s,
             step_time_s=time.perf_counter() - start, fallback=True, fallback_kind=kind,
-            reason=reason, plan=fallback_plan, plan_space="v",
+            reason=reason, plan=fallback_plan, plan_space="v", predicted_acceleration=predicted,
         )  # fmt: skip

@@ -124,6 +124,11 @@ class ControlResult:
     clipped
         Whether ``u`` was moved onto ``U`` from within the tolerance of
         :class:`controllers.input_guard.InputGuard` (solver round-off).
+    predicted_acceleration
+        ``(3,)`` the mean acceleration (m/s^2, world frame) over ``[t, t + ts]`` that the
+        controller's model predicts from this command (a lag-aware model reaches ``v``
+        only through the vehicle's lag), or ``None``: ``v`` itself, the paper's model.
+        See :attr:`acceleration`.
     """
 
     v: NDArray[np.float64]
@@ -138,6 +143,14 @@ class ControlResult:
     plan: NDArray[np.float64]
     plan_space: str
     clipped: bool = False
+    predicted_acceleration: NDArray[np.float64] | None = None
+
+    @property
+    def acceleration(self) -> NDArray[np.float64]:
+        """``(3,)`` what the vehicle is expected to achieve over the next sample (m/s^2):
+        :attr:`predicted_acceleration`, or ``v`` when the model has no lag. An estimator
+        that takes the commanded acceleration as its known input should be told this."""
+        return self.v if self.predicted_acceleration is None else self.predicted_acceleration
 
 
 @dataclass(frozen=True)
