@@ -9,6 +9,8 @@ horizon are shared by both controllers of a reference in the table.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -99,3 +101,35 @@ def get_preset(name: str, controller: str | None = None) -> MPCPreset:
         raise ParameterError(
             f"unknown MPC preset {key!r}; known presets: {', '.join(PRESETS)}"
         ) from None
+
+
+def retimed(
+    preset: MPCPreset, rate_hz: float | None = None, horizon_s: float | None = None
+) -> MPCPreset:
+    """``preset`` flown at ``rate_hz`` (Hz) with a preview of ``horizon_s`` (s).
+
+    ``rate_hz`` changes ``ts`` to ``1 / rate_hz`` and keeps ``Q``, ``R`` and ``Np``, so
+    the preview ``Np ts`` shrinks with the rate; ``horizon_s`` then sets
+    ``Np = round(horizon_s / ts)`` (at least 1), so that a preset flown at another rate
+    keeps the preview time it was tuned for (pass ``horizon_s = preset.ts *
+    preset.horizon``). ``None`` (or 0) leaves each unchanged.
+
+    Raises
+    ------
+    ParameterError
+        A negative or non-finite rate or horizon, or ``Np`` above 1000.
+    """
+    ts, horizon = preset.ts, preset.horizon
+    if rate_hz:
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise ParameterError(f"rate_hz = {rate_hz!r} must be a positive number (Hz)")
+        ts = 1.0 / rate_hz
+    if horizon_s:
+        if not (math.isfinite(horizon_s) and horizon_s > 0.0):
+            raise ParameterError(f"horizon_s = {horizon_s!r} must be a positive number (s)")
+        horizon = max(1, round(horizon_s / ts))
+        if horizon > 1000:
+            raise ParameterError(
+                f"horizon_s = {horizon_s!r} s at ts = {ts!r} s gives Np = {horizon} > 1000"
+            )
+    return dataclasses.replace(preset, ts=ts, horizon=horizon)

@@ -8,8 +8,10 @@ controller object.
 * :func:`preset_for`: the Table III preset of a reference (:mod:`controllers.presets`);
   a way-point file uses Ref. 1's (it is smoothed the same way).
 * :func:`make_controller`: FB-MPC on the given constraint set (in the yaw frame for the
-  sets of :data:`controllers.constraint_sets.YAW_FRAME_SETS`, else in the world frame) or
-  PWA-MPC, with the preset's ``Q``, ``R``, ``ts`` and ``Np``.
+  sets of :data:`controllers.constraint_sets.YAW_FRAME_SETS`, else in the world frame;
+  lag-aware with ``lag_s``), PWA-MPC, with the preset's ``Q``, ``R``, ``ts`` and ``Np``,
+  or the geometric baseline (:mod:`controllers.geometric`) at the preset's ``ts`` on the
+  same set.
 
 Both raise :class:`controllers.errors.ControllersError` subclasses; the callers turn them
 into their own errors (``SegmentError``, ``EvaluationError``).
@@ -20,21 +22,25 @@ from __future__ import annotations
 from controllers.constraint_sets import YAW_FRAME_SETS
 from controllers.errors import ParameterError
 from controllers.fbmpc import FBMPC
+from controllers.geometric import GEOMETRIC_RATE_HZ, GeometricController
 from controllers.interface import Controller
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
-from controllers.presets import MPCPreset, get_preset
+from controllers.presets import MPCPreset, get_preset, retimed
 from controllers.pwampc import PWAMPC
 from controllers.references import Reference, reference_names
 
-CONTROLLER_NAMES = ("fbmpc", "pwampc")
+CONTROLLER_NAMES = ("fbmpc", "pwampc", "geometric")
 """Controllers :func:`make_controller` builds."""
 
 
 def preset_for(reference: Reference, controller: str) -> MPCPreset:
     """The Table III preset of ``reference`` for ``controller`` (``"fbmpc"``,
-    ``"pwampc"``); Ref. 1's for a reference that is not one of the paper's."""
+    ``"pwampc"``); Ref. 1's for a reference that is not one of the paper's. The
+    geometric baseline flies FB-MPC's at :data:`GEOMETRIC_RATE_HZ` (it uses only ``ts``)."""
     name = reference.name if reference.name in reference_names() else "ref1"
+    if controller == "geometric":
+        return retimed(get_preset(name, "fbmpc"), rate_hz=GEOMETRIC_RATE_HZ)
     return get_preset(name, controller)
 
 
@@ -48,6 +54,7 @@ def make_controller(
     set_name: str = "sv",
     backend: str | None = None,
     yaw_rad: float = 0.0,
+    lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> Controller:
     """The controller ``controller`` flying ``reference`` with ``preset``.
 
@@ -70,6 +77,9 @@ def make_controller(
         QP backend name, or ``None`` for the controller's default.
     yaw_rad
         PWA-MPC's commanded yaw, the ``psi`` of its linearisation (rad).
+    lag_s
+        FB-MPC's lag from commanded to achieved acceleration per axis (s); zeros: the
+        paper's model (:mod:`controllers.lag`).
 
     Raises
     ------
@@ -85,7 +95,12 @@ def make_controller(
         if input_set is None:
             raise ParameterError("FB-MPC needs a constraint set (input_set is None)")
         frame = "yaw" if set_name in YAW_FRAME_SETS else "world"
-        return FBMPC.from_preset(preset, reference, input_set, frame=frame, **options)
+        return FBMPC.from_preset(preset, reference, input_set, frame=frame, lag_s=lag_s, **options)
+    if controller == "geometric":
+        if input_set is None:
+            raise ParameterError("the geometric controller needs a constraint set to saturate into")
+        frame = "yaw" if set_name in YAW_FRAME_SETS else "world"
+        return GeometricController(reference, input_set, preset.ts, limits=limits, frame=frame)
     if controller == "pwampc":
         return PWAMPC.from_preset(preset, reference, yaw_rad=yaw_rad, **options)
     raise ParameterError(

@@ -55,8 +55,10 @@ from controllers.constraint_sets import SET_NAMES, SetOptions, build_constraint_
 from controllers.errors import ControllersError
 from controllers.interface import Controller, ControlResult
 from controllers.interface import VehicleState as ControllerState
+from controllers.lag import validate_lag
 from controllers.limits import InputLimits
-from controllers.references import Reference, get_reference
+from controllers.presets import retimed
+from controllers.references import Reference, get_reference, suite_names
 from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
 from groundstation.estimator import EstimatorCounters, StateEstimator
 from groundstation.mocap_feed import MOCAP_RATE_HZ, PlantMocapFeed
@@ -103,11 +105,13 @@ class RunSpec:
     Attributes
     ----------
     reference
-        ``"ref1"``..``"ref4"`` or a way-point file.
+        ``"ref1"``..``"ref4"``, an aggressive reference (``fig8-fast``, ...) or a
+        way-point file.
     controller
-        ``"fbmpc"`` or ``"pwampc"``.
+        ``"fbmpc"``, ``"pwampc"`` or ``"geometric"`` (the baseline).
     constraint_set
-        FB-MPC's set: ``"sv"`` (default), ``"pv"``, ``"bv"``, ``"inscribed"``, ``"yaw"``.
+        FB-MPC's (and the baseline's) set: ``"yaw"`` (default, the best sound one),
+        ``"sv"`` (the paper's S_v), ``"pv"``, ``"bv"``, ``"inscribed"``.
     profile
         Plant profile (``sitl.dynamics.PROFILES``).
     backend
@@ -120,19 +124,32 @@ class RunSpec:
         ``"auto"``, ``"true"`` or ``"estimator"`` (module docstring).
     offset_free
         Whether the estimated disturbance goes to the controller (module docstring).
+    lag_s
+        FB-MPC's lag from commanded to achieved acceleration (s), ``(x, y, z)``; zeros
+        (default): the paper's model.
+    rate_hz, horizon_s
+        Fly the preset at another rate (Hz) and with a preview (s)
+        (:func:`controllers.presets.retimed`); ``None``: the preset's.
     """
 
     reference: str
     controller: str = "fbmpc"
-    constraint_set: str = "sv"
+    constraint_set: str = "yaw"
     profile: str = "crazyflie"
     backend: str | None = None
     seed: int = 0
     duration_s: float | None = None
     state_source: str = "auto"
     offset_free: bool = True
+    lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rate_hz: float | None = None
+    horizon_s: float | None = None
 
     def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "lag_s", tuple(float(c) for c in validate_lag(self.lag_s)))
+        except ControllersError as exc:
+            raise EvaluationError(str(exc)) from exc
         for what, value, names in (
             ("controller", self.controller, CONTROLLER_NAMES),
             ("constraint set", self.constraint_set, SET_NAMES),
@@ -161,7 +178,10 @@ class RunSpec:
         if self.controller == "pwampc":
             return "PWA-MPC" + suffix
         names = {"sv": "S_v", "pv": "P_v", "bv": "B_v", "inscribed": "inscribed", "yaw": "yaw"}
-        return f"FB-MPC({names[self.constraint_set]}){suffix}"
+        if self.controller == "geometric":
+            return f"geometric({names[self.constraint_set]}){suffix}"
+        lag = "+lag" if any(self.lag_s) else ""
+        return f"FB-MPC({names[self.constraint_set]}){lag}{suffix}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -307,7 +327,7 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
                     str(result.status),
                 )
             )
-        estimator.note_input(now, result.v)
+        estimator.note_input(now, result.acceleration)  # v, or the lag model's a
         if k < n_run - 1:
             feed.advance_to(target, now + ts)
 
@@ -356,6 +376,16 @@ def paper_matrix(
     )
 
 
+def suite_matrix(suite: str, **spec: Any) -> tuple[RunSpec, ...]:
+    """One run per reference of the suite ``suite`` (``"paper"``, ``"aggressive"``), each
+    with the other :class:`RunSpec` fields ``spec``."""
+    try:
+        names = suite_names(suite)
+    except ControllersError as exc:
+        raise EvaluationError(str(exc)) from exc
+    return tuple(RunSpec(name, **spec) for name in names)
+
+
 def format_table(results: list[RunResult]) -> str:
     """One text table: a row per run with every metric (errors in mm, times in µs)."""
     header = (
@@ -391,14 +421,15 @@ def build_controller(
     """The controller of ``spec`` with its Table III preset, built as the runtime builds
     it (:func:`groundstation.controller_factory.make_controller`), and its ``Np``."""
     try:
-        preset = preset_for(reference, spec.controller)
+        preset = retimed(preset_for(reference, spec.controller), spec.rate_hz, spec.horizon_s)
         input_set = None
-        if spec.controller == "fbmpc":
+        if spec.controller in ("fbmpc", "geometric"):
             options = SetOptions(n0=SET_N0)
             input_set = build_constraint_set(spec.constraint_set, limits, options=options)
         controller = make_controller(
             spec.controller, reference, preset, limits=limits, input_set=input_set,
             set_name=spec.constraint_set, backend=spec.backend, yaw_rad=COMMANDED_YAW_RAD,
+            lag_s=spec.lag_s,
         )  # fmt: skip
     except ControllersError as exc:  # a bad backend name, a set that cannot be built
         raise EvaluationError(str(exc)) from exc
@@ -422,4 +453,5 @@ __all__ = [
     "on_boundary_of_u",
     "paper_matrix",
     "run_closed_loop",
+    "suite_matrix",
 ]

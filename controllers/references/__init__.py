@@ -8,12 +8,19 @@ from controllers.references.base import Reference, ReferenceSample
 from controllers.references.files import WaypointFileError, load_waypoints, waypoint_reference
 from controllers.references.nominal import nominal_inputs, reference_within_limits, within_limits
 from controllers.references.paper import ref1, ref2, ref3, ref4
-from controllers.references.registry import UnknownReferenceError, get_reference, reference_names
+from controllers.references.registry import (
+    SUITES,
+    UnknownReferenceError,
+    get_reference,
+    reference_names,
+    suite_names,
+)
 from controllers.references.sinusoid import SinusoidalReference
 from controllers.references.spline import SplineReference, minimum_energy_spline, spline_reference
 from controllers.references.steps import StepReference
 
 __all__ = [
+    "SUITES",
     "Reference",
     "ReferenceSample",
     "SinusoidalReference",
@@ -32,6 +39,7 @@ __all__ = [
     "reference_names",
     "reference_within_limits",
     "spline_reference",
+    "suite_names",
     "waypoint_reference",
     "within_limits",
 ]

@@ -1,4 +1,5 @@
-"""Reference trajectories by name (``ref1`` .. ``ref4``) or from a way-point file."""
+"""Reference trajectories by name (``ref1`` .. ``ref4``, the aggressive suite's
+``fig8-slow`` .. ``bounce``) or from a way-point file."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from pathlib import Path
 from types import MappingProxyType
 
 from controllers.errors import ParameterError
+from controllers.references.aggressive import AGGRESSIVE_REFERENCES
 from controllers.references.base import Reference
 from controllers.references.files import waypoint_reference
 from controllers.references.paper import ref1, ref2, ref3, ref4
@@ -24,9 +26,25 @@ class UnknownReferenceError(ParameterError):
     """A reference name that is neither one of the paper's nor a way-point file."""
 
 
+SUITES: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {"paper": tuple(PAPER_REFERENCES), "aggressive": tuple(AGGRESSIVE_REFERENCES)}
+)
+"""Named sets of references (``gs eval --suite``)."""
+
+
 def reference_names() -> tuple[str, ...]:
-    """The names :func:`get_reference` knows, in order."""
+    """The paper's reference names, in order (each has its Table III presets)."""
     return tuple(PAPER_REFERENCES)
+
+
+def suite_names(suite: str) -> tuple[str, ...]:
+    """The references of the suite ``suite`` (:data:`SUITES`)."""
+    try:
+        return SUITES[suite]
+    except KeyError:
+        raise UnknownReferenceError(
+            f"unknown suite {suite!r}: use one of {', '.join(SUITES)}"
+        ) from None
 
 
 def get_reference(name_or_path: str | Path) -> Reference:
@@ -43,12 +61,15 @@ def get_reference(name_or_path: str | Path) -> Reference:
     key = text.strip().lower()
     if not isinstance(name_or_path, Path) and key in PAPER_REFERENCES:
         return PAPER_REFERENCES[key]()
+    if not isinstance(name_or_path, Path) and key in AGGRESSIVE_REFERENCES:
+        return AGGRESSIVE_REFERENCES[key]()
     path = Path(name_or_path)
     if path.suffix.lower() in FILE_SUFFIXES:
         if not path.is_file():
             raise UnknownReferenceError(f"way-point file {str(path)!r} does not exist")
         return waypoint_reference(path)
     raise UnknownReferenceError(
-        f"unknown reference {text!r}: use one of {', '.join(PAPER_REFERENCES)} "
+        f"unknown reference {text!r}: use one of "
+        f"{', '.join((*PAPER_REFERENCES, *AGGRESSIVE_REFERENCES))} "
         f"or a way-point file ({' or '.join(FILE_SUFFIXES)})"
     )

@@ -17,6 +17,7 @@ from groundstation.evaluation import (
     format_table,
     paper_matrix,
     run_closed_loop,
+    suite_matrix,
 )
 from sitl.dynamics import PROFILES
 
@@ -25,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``gs eval`` to the subcommands."""
     parser = sub.add_parser(
         "eval",
-        help="run a reference with FB-MPC or PWA-MPC against the simulated plant (in-process)",
+        help="run a reference with FB-MPC, PWA-MPC or the geometric baseline against the "
+        "simulated plant (in-process)",
         description=(
             "Closed loop in-process: the reference (ref1..ref4 or a way-point .csv/.toml "
             "file), the controller with its Table III preset, the plant of the SITL. Prints "
@@ -40,12 +42,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     what.add_argument(
         "--all",
         action="store_true",
-        help="the paper's matrix: Ref. 1-4 x FB-MPC, PWA-MPC, and FB-MPC with B_v on Ref. 4",
+        help="the paper's matrix: Ref. 1-4 x FB-MPC (with the paper's S_v), PWA-MPC, and "
+        "FB-MPC with B_v on Ref. 4",
     )
-    parser.add_argument("--controller", choices=CONTROLLER_NAMES, default="fbmpc")
+    what.add_argument(
+        "--suite", choices=("paper", "aggressive"),
+        help="every reference of a suite with the chosen controller, set and plant: paper "
+        "(Ref. 1-4) or aggressive (figure-eights at 50/75/95 %% of the tilt limit, a fast "
+        "circle, a zigzag, a vertical bounce)",
+    )  # fmt: skip
     parser.add_argument(
-        "--set", dest="constraint_set", choices=SET_NAMES, default="sv",
-        help="FB-MPC's flat input constraint set (default: sv, the paper's S_v)",
+        "--controller", choices=CONTROLLER_NAMES, default="fbmpc",
+        help="fbmpc (default), pwampc (the paper's baseline) or geometric (a cascaded "
+        "Mellinger/Lee position PID with the Crazyflie firmware's gains, at 50 Hz)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--set", dest="constraint_set", choices=SET_NAMES, default="yaw",
+        help="FB-MPC's flat input constraint set (default: yaw, the yaw-frame set, the "
+        "best sound one; sv is the paper's S_v)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--lag-s", type=float, default=0.0, metavar="S",
+        help="lag-aware FB-MPC: first-order time constant (s) from commanded to achieved "
+        "horizontal acceleration (default 0: the paper's model)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--lag-z-s", type=float, default=None, metavar="S",
+        help="the same for the vertical axis (default: --lag-s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rate-hz", type=float, default=None, metavar="HZ",
+        help="fly the preset's Q, R at this rate (default: the preset's 1/ts)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--horizon-s", type=float, default=None, metavar="S",
+        help="preview time Np ts (s): Np = round(S / ts) (default: the preset's Np)",
     )  # fmt: skip
     parser.add_argument("--profile", choices=tuple(PROFILES), default="crazyflie")
     parser.add_argument(
@@ -74,11 +105,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Fly the requested runs and print their metrics; exit code 0."""
     state = "auto" if args.state is None else args.state
+    lag_z = args.lag_s if args.lag_z_s is None else args.lag_z_s
     try:
         if args.all:
             specs = paper_matrix(
                 args.profile, args.backend, args.seed, args.duration, state, args.offset_free
             )
+        elif args.suite:
+            specs = suite_matrix(
+                args.suite, controller=args.controller, constraint_set=args.constraint_set,
+                profile=args.profile, backend=args.backend, seed=args.seed,
+                duration_s=args.duration, state_source=state, offset_free=args.offset_free,
+                lag_s=(args.lag_s, args.lag_s, lag_z), rate_hz=args.rate_hz,
+                horizon_s=args.horizon_s,
+            )  # fmt: skip
         else:
             specs = (
                 RunSpec(
@@ -91,6 +131,9 @@ def run(args: argparse.Namespace) -> int:
                     duration_s=args.duration,
                     state_source=state,
                     offset_free=args.offset_free,
+                    lag_s=(args.lag_s, args.lag_s, lag_z),
+                    rate_hz=args.rate_hz,
+                    horizon_s=args.horizon_s,
                 ),
             )
         results: list[RunResult] = [run_closed_loop(spec) for spec in specs]
