@@ -1,12 +1,12 @@
 """Timing of the control loop in real time against the SITL, with and without a client.
 
 For each rate (50, 100, 200 Hz) the station flies the bundled SITL in real time (no
-lockstep), in this process through :func:`groundstation.flight.open_flight`: arm, take
+lockstep), in this process through :func:`groundstation.flight.session.open_flight`: arm, take
 off, hover, track Ref. 1, land. Its FB-MPC runs at the rate by a benchmark-only preset:
 Table III's Q, R and Np of the reference with ``ts = 1 / rate`` (``[controller].rate_hz``).
 The SITL's mocap streams at the loop's rate (at least 100 Hz). Every rate is flown
 twice, without and with a control-socket client attached: a separate process
-(``python -m groundstation.control_client --quiet``) reading every snapshot, as the TUI
+(``python -m groundstation.operator.client --quiet``) reading every snapshot, as the TUI
 would. Over the airborne ticks of the first ``--duration`` seconds after take-off, from
 the flight log's ``ticks.csv``:
 
@@ -40,13 +40,13 @@ import numpy as np
 
 from controllers.constraint_sets import SetOptions
 from groundstation.config import load_config
-from groundstation.estimator import StateEstimator
-from groundstation.flight import open_flight
-from groundstation.recorder import read_flight_log
-from groundstation.runtime import Outcome, Snapshot, input_limits
-from groundstation.segments import SegmentFactory
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import open_flight
+from groundstation.logs.recorder import read_flight_log
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.segments import SegmentFactory
 from groundstation.set_cache import cached_constraint_set
-from groundstation.supervisor import AIRBORNE, Command, Phase
+from groundstation.flight.supervisor import AIRBORNE, Command, Phase
 
 OUT = Path(__file__).parent / "results" / "loop.json"
 RATES_HZ = (50, 100, 200)
@@ -131,7 +131,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
     with open_flight(config, factory, StateEstimator(), args) as flight:
         if flight.control is not None:
             watcher = subprocess.Popen(
-                [sys.executable, "-m", "groundstation.control_client", "--quiet",
+                [sys.executable, "-m", "groundstation.operator.client", "--quiet",
                  str(flight.control.path)],
                 stderr=subprocess.PIPE, text=True,
             )  # fmt: skip

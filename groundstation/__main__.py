@@ -1,5 +1,5 @@
 import sys
 
-from groundstation.cli import main
+from groundstation.cli.main import main
 
 sys.exit(main())

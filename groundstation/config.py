@@ -170,7 +170,7 @@ class FlightConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """The supervisor's thresholds (groundstation.supervisor.Limits)."""
+    """The supervisor's thresholds (groundstation.flight.supervisor.Limits)."""
 
     link_timeout_s: float = 1.5  # age of the vehicle's last message, any type
     pose_timeout_s: float = 1.0  # shorter dropouts are ridden out on the estimator

@@ -1,7 +1,7 @@
 """One way to build a controller from its name, its preset and its constraint set.
 
-The flight runtime (:mod:`groundstation.segments`) and the in-process evaluation
-(:mod:`groundstation.evaluation`) fly the same controllers; both build them here, so a
+The flight runtime (:mod:`groundstation.flight.segments`) and the in-process evaluation
+(:mod:`groundstation.evaluation.closed_loop`) fly the same controllers; both build them here, so a
 run of ``gs eval`` and a flight of ``gs run`` with the same choices fly the same
 controller object.
 

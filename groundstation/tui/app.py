@@ -1,7 +1,7 @@
 """The operator's app: one screen of panels, plots and events; commands on keys.
 
 :class:`GroundStationApp` is a client of the runtime's control socket
-(:class:`~groundstation.control_client.ControlClient`, its reader in a thread of its
+(:class:`~groundstation.operator.client.ControlClient`, its reader in a thread of its
 own): it polls the snapshots received at :data:`POLL_HZ` and the plot samples at
 :data:`PLOT_HZ`, and sends each command from a worker, so the screen never waits on
 the runtime and the runtime never waits on the screen. With ``sitl=True`` it starts
@@ -21,17 +21,17 @@ from textual.containers import Container, Horizontal
 from textual.reactive import reactive
 from textual.widgets import Footer, Static
 
-from groundstation.control_client import ControlClient, ControlClientError
+from groundstation.operator.client import ControlClient, ControlClientError
 from groundstation.tui.choice import ChoiceScreen
-from groundstation.tui.controller import ControllerPanel
-from groundstation.tui.error_plot import ErrorPlot
-from groundstation.tui.events import EventLog
-from groundstation.tui.flight import FlightPanel
-from groundstation.tui.inputs_plot import InputsPlot
-from groundstation.tui.link import LinkPanel
-from groundstation.tui.mocap import MocapPanel
-from groundstation.tui.panel import Message, Panel
-from groundstation.tui.position_plot import PositionPlot
+from groundstation.tui.panels.controller import ControllerPanel
+from groundstation.tui.plots.error import ErrorPlot
+from groundstation.tui.panels.events import EventLog
+from groundstation.tui.panels.phase import FlightPanel
+from groundstation.tui.plots.inputs import InputsPlot
+from groundstation.tui.panels.link import LinkPanel
+from groundstation.tui.panels.mocap import MocapPanel
+from groundstation.tui.panels.base import Message, Panel
+from groundstation.tui.plots.position import PositionPlot
 from groundstation.tui.runtime_process import RuntimeProcess
 
 POLL_HZ = 5.0

@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from groundstation.actions import ActionRunner
-from groundstation.supervisor import Action
+from groundstation.flight.actions import ActionRunner
+from groundstation.flight.supervisor import Action
 from links.vehicle import CommandResult
 
 BOUND_S = 5.0

@@ -2,7 +2,7 @@
 
 import pytest
 
-from groundstation.cli import main
+from groundstation.cli.main import main
 from groundstation.config import ConfigError, StationConfig, config_from_dict, load_config
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from controllers.constraint_sets import SetOptions
 from controllers.limits import InputLimits
-from groundstation.cli import main
+from groundstation.cli.main import main
 from groundstation.set_cache import cache_key, cached_constraint_set
 
 

@@ -1,7 +1,7 @@
 """The control socket against real lockstep flights of ``gs run --sitl``.
 
 Each test starts ``gs run`` as a process of its own (as the TUI will find it), talks to
-it through :class:`~groundstation.control_client.ControlClient` and other clients
+it through :class:`~groundstation.operator.client.ControlClient` and other clients
 (one killed mid-flight, one that never reads), and waits on conditions with bounds,
 never on the clock.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.control_client import ControlClient, ControlClientError
+from groundstation.operator.client import ControlClient, ControlClientError
 
 FLIGHT_TIMEOUT_S = 60.0
 CONNECT_TIMEOUT_S = 30.0
@@ -117,7 +117,7 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     assert tracking is not None, "no tracking snapshot"
     assert tracking["mocap"]["frames"] > 0 and tracking["mocap"]["dropped"] == 0
     doomed = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.control_client", str(path)],
+        [sys.executable, "-m", "groundstation.operator.client", str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     readable, _, _ = select.select([doomed.stdout], [], [], CONNECT_TIMEOUT_S)

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from controllers.interface import VehicleState
 from controllers.limits import InputLimits
 from controllers.references import get_reference
-from groundstation.estimator import EstimatorConfig, StateEstimator
-from groundstation.evaluation import RunSpec, build_controller
+from groundstation.estimation.estimator import EstimatorConfig, StateEstimator
+from groundstation.evaluation.closed_loop import RunSpec, build_controller
 from links.frames import (
     attitude_target_from_flu,
     euler_flu_from_quaternion_ned_frd,

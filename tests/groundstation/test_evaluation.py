@@ -28,8 +28,8 @@ import pytest
 
 from controllers.input_sets import in_u
 from controllers.references import get_reference
-from groundstation.cli import main
-from groundstation.evaluation import (
+from groundstation.cli.main import main
+from groundstation.evaluation.closed_loop import (
     SETTLE_S,
     EvaluationError,
     RunResult,
@@ -266,7 +266,7 @@ def test_yaw_frame_set_runs() -> None:
 
 
 def test_mocap_quaternion_conversion_matches_the_frames_module() -> None:
-    from groundstation.mocap_feed import quaternion_flu
+    from groundstation.evaluation.mocap_feed import quaternion_flu
     from links.frames import euler_flu_from_quaternion_ned_frd, quaternion_from_euler
 
     rng = np.random.default_rng(7)
@@ -293,8 +293,8 @@ def test_evaluation_builds_the_runtime_s_controller() -> None:
     from controllers.constraint_sets import SetOptions, build_constraint_set
     from controllers.limits import InputLimits
     from groundstation.config import ControllerConfig, ReferenceConfig, StationConfig
-    from groundstation.evaluation import build_controller
-    from groundstation.segments import SegmentFactory
+    from groundstation.evaluation.closed_loop import build_controller
+    from groundstation.flight.segments import SegmentFactory
 
     limits = InputLimits()
     for name, cset in (("fbmpc", "yaw"), ("pwampc", "sv")):

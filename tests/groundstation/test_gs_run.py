@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from groundstation.evaluation import RunSpec, run_closed_loop
-from groundstation.recorder import read_flight_log
-from groundstation.report import compute_report
+from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop
+from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.report import compute_report
 
 RUN_TIMEOUT_S = 240.0
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.recorder import (
+from groundstation.logs.recorder import (
     TICK_COLUMNS,
     FlightLogError,
     FlightRecorder,
@@ -131,7 +131,7 @@ def test_a_truncated_last_line_is_dropped_and_reported(tmp_path: Path) -> None:
 CHILD = textwrap.dedent(
     """
     import sys, time
-    from groundstation.recorder import FlightRecorder, TickRecord
+    from groundstation.logs.recorder import FlightRecorder, TickRecord
     rec = FlightRecorder.open(sys.argv[1], {"child": True})
     print(rec.directory, flush=True)
     k = 0

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.cli import main
-from groundstation.recorder import FlightRecorder, TickRecord, read_flight_log
-from groundstation.report import compute_report, format_report
+from groundstation.cli.main import main
+from groundstation.logs.recorder import FlightRecorder, TickRecord, read_flight_log
+from groundstation.logs.report import compute_report, format_report
 
 RATE_HZ = 100.0
 THRUST_MAX = 18.0

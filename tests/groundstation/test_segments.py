@@ -5,8 +5,8 @@ import pytest
 
 from controllers.constraint_sets import build_constraint_set
 from groundstation.config import StationConfig
-from groundstation.runtime import input_limits
-from groundstation.segments import SegmentError, SegmentFactory
+from groundstation.flight.runtime import input_limits
+from groundstation.flight.segments import SegmentError, SegmentFactory
 
 CONFIG = StationConfig()
 LIMITS = input_limits(CONFIG)

@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import pytest
 
-from groundstation.supervisor import (
+from groundstation.flight.supervisor import (
     Action,
     Command,
     Limits,

@@ -25,8 +25,8 @@ from textual.pilot import Pilot
 
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.choice import ChoiceScreen
-from groundstation.tui.events import EventLog
-from groundstation.tui.panel import Panel
+from groundstation.tui.panels.events import EventLog
+from groundstation.tui.panels.base import Panel
 
 WAIT_S = 20.0
 """Bound of every wait on the flight."""
@@ -311,8 +311,8 @@ async def latest_warning_stays_in_view() -> None:
 
 
 def test_gs_tui_options() -> None:
-    from groundstation.cli import build_parser, main
-    from groundstation.commands.tui import runtime_options
+    from groundstation.cli.main import build_parser, main
+    from groundstation.cli.tui import runtime_options
 
     args = build_parser().parse_args(
         ["tui", "--sitl", "--lockstep", "--ref", "ref3", "--sitl-option=--seed=3"]

@@ -9,7 +9,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from groundstation.sitl_process import SitlProcess
+from groundstation.flight.sitl_process import SitlProcess
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.mocap.pose import Pose

@@ -22,8 +22,8 @@ import numpy as np
 from pymavlink import mavutil
 
 from controllers.input_sets import in_u
-from groundstation.recorder import FlightLog, read_flight_log
-from groundstation.report import limits_from_meta
+from groundstation.logs.recorder import FlightLog, read_flight_log
+from groundstation.logs.report import limits_from_meta
 
 FLIGHT_TIMEOUT_S = 120.0
 """Wall-clock bound on any one flight of this folder (they take 3 to 20 s)."""

@@ -1,12 +1,12 @@
 """A station that dies while tracking and is back before the vehicle's failsafe: the new
 one adopts the vehicle still in OFFBOARD and hovers it where it is, then lands it.
 
-In-process and in lockstep: :func:`groundstation.flight.open_flight` starts the SITL and
+In-process and in lockstep: :func:`groundstation.flight.session.open_flight` starts the SITL and
 flies the first station until it tracks; that station then stops dead (no landing, its
 link and mocap closed, as if killed). The simulation waits for setpoints, so the vehicle
 is still in OFFBOARD, holding the dead station's last target, when a second station
-(:func:`groundstation.flight.attach_flight`, a new link, mocap, log and runtime) comes.
-Headless (:class:`~groundstation.autoflight.AutoFlight`), it must not fly the reference
+(:func:`groundstation.flight.session.attach_flight`, a new link, mocap, log and runtime) comes.
+Headless (:class:`~groundstation.flight.scripts.AutoFlight`), it must not fly the reference
 from wherever the vehicle is: it hovers it, lands it with its own landing segment and
 disarms it.
 """
@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from controllers.constraint_sets import SetOptions
-from groundstation.autoflight import AutoFlight
+from groundstation.flight.scripts import AutoFlight
 from groundstation.config import load_config
-from groundstation.estimator import StateEstimator
-from groundstation.flight import attach_flight, open_flight
-from groundstation.recorder import read_flight_log
-from groundstation.runtime import Outcome, Snapshot, input_limits
-from groundstation.segments import SegmentFactory
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import attach_flight, open_flight
+from groundstation.logs.recorder import read_flight_log
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.segments import SegmentFactory
 from groundstation.set_cache import cached_constraint_set
-from groundstation.supervisor import Phase
+from groundstation.flight.supervisor import Phase
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s
 
 WALL_LIMIT_S = 60.0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.report import compute_report
+from groundstation.logs.report import compute_report
 from tests.groundstation.test_gs_run import assert_nothing_left
 from tests.reliability.conftest import DROPOUT_START_S
 from tests.reliability.flights import FlightRun, assert_setpoints_safe, downlink_loss

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.cli import main
-from groundstation.recorder import read_flight_log
+from groundstation.cli.main import main
+from groundstation.logs.recorder import read_flight_log
 from tests.groundstation.test_gs_run import assert_nothing_left, read_events, start_tracking_flight
 from tests.reliability.flights import assert_setpoints_safe
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.control_client import ControlClient
+from groundstation.operator.client import ControlClient
 from links.transport import UdpTransport, parse_address
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 

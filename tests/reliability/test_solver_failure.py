@@ -1,8 +1,8 @@
 """The solver forced to fail mid-flight: the fallback keeps ``u`` inside ``U``; a streak
 of fallbacks makes the supervisor land the vehicle.
 
-In-process: the real :func:`groundstation.flight.open_flight` (a lockstep SITL child,
-the link, the mocap, the recorder) flies a :class:`~groundstation.segments.SegmentFactory`
+In-process: the real :func:`groundstation.flight.session.open_flight` (a lockstep SITL child,
+the link, the mocap, the recorder) flies a :class:`~groundstation.flight.segments.SegmentFactory`
 whose tracking controller solves on a backend that answers ``MAX_ITER`` on chosen steps
 (as the controllers' own tests inject failures), so no test hook lives in the station.
 """
@@ -20,14 +20,14 @@ from numpy.typing import NDArray
 from controllers.constraint_sets import SetOptions
 from controllers.input_sets import in_u
 from controllers.qp import QPBackend, QPResult, SolveStatus, make_backend
-from groundstation.autoflight import AutoFlight
+from groundstation.flight.scripts import AutoFlight
 from groundstation.config import load_config
 from groundstation.controller_factory import make_controller
-from groundstation.estimator import StateEstimator
-from groundstation.flight import open_flight
-from groundstation.recorder import read_flight_log
-from groundstation.runtime import Outcome, Snapshot, input_limits
-from groundstation.segments import Segment, SegmentFactory
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import open_flight
+from groundstation.logs.recorder import read_flight_log
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.segments import Segment, SegmentFactory
 from groundstation.set_cache import cached_constraint_set
 from tests.groundstation.test_gs_run import assert_nothing_left
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s

@@ -5,7 +5,7 @@ own ``--sitl``), points ``gs run --config FILE`` at it, and SIGKILLs the station
 it tracks. Then: the SITL's offboard-loss failsafe takes over (HOLD; its hold before it
 lands is made long, ``--failsafe-hold``, so that the vehicle is still in the air when
 the new station comes); the dead station's flight log reads back up to its last flush;
-a restarted station (in-process, :func:`groundstation.flight.open_flight`) reconnects,
+a restarted station (in-process, :func:`groundstation.flight.session.open_flight`) reconnects,
 adopts the armed vehicle in the air, lands it on the operator's ``land``, and can arm
 and disarm it again once it is down.
 """
@@ -21,13 +21,13 @@ from pathlib import Path
 
 from controllers.limits import InputLimits
 from groundstation.config import load_config
-from groundstation.estimator import StateEstimator
-from groundstation.flight import open_flight
-from groundstation.recorder import read_flight_log
-from groundstation.runtime import Outcome, Snapshot, input_limits
-from groundstation.segments import SegmentFactory
-from groundstation.sitl_process import SitlProcess
-from groundstation.supervisor import Command, Event, Phase
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import open_flight
+from groundstation.logs.recorder import read_flight_log
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.segments import SegmentFactory
+from groundstation.flight.sitl_process import SitlProcess
+from groundstation.flight.supervisor import Command, Event, Phase
 from links.mavlink_link import MavlinkLink
 from links.vehicle import SetpointLimits
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s, write

@@ -1,0 +1,1 @@
+"""The ``gs`` command line: :mod:`~groundstation.cli.main` and one module per subcommand."""

@@ -1,0 +1,52 @@
+"""The ``gs`` command line: one subcommand per module of :mod:`groundstation.cli`.
+
+A module's ``register(subparsers)`` adds its parser with a one-line ``help`` (what
+``gs --help`` lists) and sets ``handler`` to a function ``(args) -> exit code``.
+
+Errors that the user can fix (a bad parameter, a bad file) are printed as one line
+naming the bad value and end the command with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from groundstation.cli import config, constraints, eval, report, run, sitl, tui
+from groundstation.errors import UsageError
+
+COMMANDS = (run, report, config, constraints, eval, sitl, tui)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="gs",
+        description=(
+            "Ground station for indoor quadcopter flight with flatness-based MPC "
+            "(FB-MPC) over MAVLink, with a bundled SITL vehicle."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in COMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``gs`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except UsageError as exc:
+        print(f"gs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"gs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""``gs run``: fly a whole flight (connect, arm, take off, track, land) and report it."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+from controllers.constraint_sets import SetOptions
+from controllers.errors import ControllersError
+from groundstation.flight.scripts import AutoFlight, ManualFlight
+from groundstation.config import ConfigError, StationConfig, load_config
+from groundstation.errors import UsageError
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import FlightError, open_flight
+from groundstation.logs.recorder import FlightLogError
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.segments import SegmentError, SegmentFactory
+from groundstation.set_cache import cached_constraint_set
+from groundstation.flight.sitl_process import SitlError
+
+STATUS_PERIOD_S = 0.25
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "run",
+        help="fly a flight: take off, track the reference with the MPC, land, report",
+        description=(
+            "Fly the whole sequence: connect, wait for a healthy link and mocap, arm, take "
+            "off to the reference's start, hover, track it, hover, land, disarm, then print "
+            "the report. With --sitl the bundled simulated vehicle is started on free "
+            "loopback ports and stopped at the end; without it, the configuration's link "
+            "and mocap are used (a real vehicle). Ctrl-C lands first, then exits. Exit code "
+            "0 on a completed flight, 1 otherwise (the reason is printed), 2 on bad input."
+        ),
+    )
+    parser.add_argument("--sitl", action="store_true", help="fly the bundled SITL vehicle")
+    parser.add_argument("--config", metavar="FILE", help="TOML configuration (gs config)")
+    parser.add_argument("--ref", help="reference: ref1..ref4 or a way-point file")
+    parser.add_argument("--controller", choices=("fbmpc", "pwampc"), help="the MPC")
+    parser.add_argument(
+        "--set",
+        dest="constraint_set",
+        choices=("sv", "pv", "bv", "inscribed", "yaw"),
+        help="FB-MPC's set",
+    )
+    parser.add_argument("--backend", choices=("daqp", "osqp"), help="QP backend")
+    parser.add_argument(
+        "--link-backend", choices=("pymavlink", "mavsdk"), help="vehicle link implementation"
+    )
+    parser.add_argument(
+        "--no-offset-free",
+        action="store_true",
+        help="do not compensate the estimated disturbance (the paper's MPC)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="with --sitl: step the simulation frame by frame (tests, batch)",
+    )
+    parser.add_argument(
+        "--profile",
+        choices=("crazyflie", "ideal"),
+        default="crazyflie",
+        help="with --sitl: the simulated vehicle (default: crazyflie)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="with --sitl: noise seed")
+    parser.add_argument(
+        "--sitl-option",
+        action="append",
+        default=[],
+        metavar="OPT",
+        help="extra option for the SITL, e.g. --sitl-option=--mavlink-loss=0.2",
+    )
+    parser.add_argument("--log-dir", help="where the flight is recorded (default: flights)")
+    parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument(
+        "--control-socket",
+        default="auto",
+        metavar="PATH",
+        help="serve the control socket (gs tui --attach) here; 'off' for none (default: "
+        "a per-run path under $XDG_RUNTIME_DIR or /tmp, printed at start)",
+    )
+    parser.add_argument(
+        "--manual",
+        action="store_true",
+        help="fly no script: wait for the operator's commands on the control socket "
+        "(gs tui); the run ends once landed and disarmed after flying, on kill, or on Ctrl-C",
+    )
+    parser.set_defaults(handler=run)
+
+
+def _configure(args: argparse.Namespace) -> StationConfig:
+    try:
+        config = load_config(args.config)
+        if args.ref:
+            config = config.replace("reference", name=args.ref)
+        changes = {
+            "name": args.controller,
+            "set": args.constraint_set,
+            "backend": args.backend,
+            "offset_free": False if args.no_offset_free else None,
+        }
+        changes = {k: v for k, v in changes.items() if v is not None}
+        if changes:
+            config = config.replace("controller", **changes)
+        if args.link_backend:
+            config = config.replace("link", backend=args.link_backend)
+        if args.log_dir:
+            config = config.replace("log", dir=args.log_dir)
+        return dataclasses.replace(config)  # re-validates the cross-section rules
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    config = _configure(args)
+    limits = input_limits(config)
+    try:
+        input_set = None
+        if config.controller.name == "fbmpc":
+            input_set = cached_constraint_set(
+                config.controller.set, limits, SetOptions(n0=config.controller.n0)
+            ).polytope
+        factory = SegmentFactory(config, limits, input_set)
+    except (ControllersError, SegmentError) as exc:
+        raise UsageError(f"cannot fly: {exc}") from exc
+
+    script = ManualFlight() if args.manual else AutoFlight(hover_s=config.flight.hover_s)
+    interrupts = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        interrupts.append(signum)
+        if len(interrupts) > 1:
+            raise KeyboardInterrupt
+        script.abort(f"{signal.Signals(signum).name} received")
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
+    try:
+        with open_flight(config, factory, StateEstimator(), args) as flight:
+            print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
+            if flight.control is not None:
+                print(f"gs run: control socket {flight.control.path}", file=sys.stderr)
+
+            def step(snap: Snapshot) -> object:
+                if flight.control is not None:
+                    flight.control.observe(snap)
+                status.show(snap)
+                if flight.sitl is not None and not flight.sitl.alive():
+                    return Outcome(
+                        False, f"the SITL exited (code {flight.sitl.process.returncode})"
+                    )
+                return script(snap)
+
+            outcome = flight.runtime.run(step)
+            status.close()
+            if not outcome.completed and flight.sitl is not None and not flight.sitl.alive():
+                outcome = Outcome(
+                    False,
+                    f"{outcome.reason}; the SITL exited (code {flight.sitl.process.returncode})",
+                )
+            flight.finish(outcome)
+            directory = flight.recorder.directory
+    except (FlightError, SitlError, FlightLogError) as exc:
+        status.close()
+        print(f"gs run: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print_report(directory)
+    verdict = "completed" if outcome.completed else "NOT completed"
+    print(f"gs run: flight {verdict}: {outcome.reason}", file=sys.stderr)
+    return 0 if outcome.completed else 1
+
+
+def print_report(directory: Path) -> None:
+    """The flight's report (``gs report``), on standard output."""
+    from groundstation.logs.recorder import read_flight_log
+    from groundstation.logs.report import compute_report, format_report
+
+    try:
+        print(format_report(compute_report(read_flight_log(directory))))
+    except (FlightLogError, OSError, ValueError) as exc:
+        print(f"gs run: no report from {directory}: {exc}", file=sys.stderr)
+
+
+class StatusLine:
+    """A one-line live status on a terminal, redrawn a few times a second."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self._last = 0.0
+        self._drawn = False
+
+    def show(self, snap: Snapshot) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self._last < STATUS_PERIOD_S:
+            return
+        self._last = now
+        tel = snap.telemetry
+        err = snap.error_m
+        pose = "-" if snap.pose_age_s is None else f"{1e3 * snap.pose_age_s:.0f}ms"
+        line = (
+            f"t {snap.t_s:7.2f}  {snap.phase.value:<9} {tel.mode:<9} "
+            f"err {'-' if math.isnan(err) else f'{1e3 * err:6.1f}mm'}  "
+            f"solve {1e6 * snap.solve_time_median_s:5.0f}us  "
+            f"link {'ok' if tel.connected else 'LOST'}  pose {pose}  "
+            f"fb {snap.fallbacks} ref {snap.setpoints_refused}"
+        )
+        sys.stderr.write("\r" + line[:150].ljust(150))
+        sys.stderr.flush()
+        self._drawn = True
+
+    def close(self) -> None:
+        if self._drawn:
+            sys.stderr.write("\n")
+            self._drawn = False

@@ -1,0 +1,1 @@
+"""State estimation: position, velocity and a disturbance from mocap poses."""

@@ -1,0 +1,1 @@
+"""In-process closed-loop evaluation (``gs eval``): a reference, a controller, the plant."""

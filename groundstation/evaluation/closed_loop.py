@@ -1,0 +1,425 @@
+r"""In-process closed-loop evaluation: a reference, a controller and the plant (paper §IV-C).
+
+One run, :func:`run_closed_loop`, flies a controller from ``controllers`` (built by
+:mod:`groundstation.controller_factory`, as the flight runtime builds it) against the
+plant of ``sitl.dynamics`` with the same conversions as over MAVLink
+(:mod:`links.frames`), in lockstep: each control period the controller sees the state,
+its ``u = (T, roll, pitch)`` and the commanded yaw (0, as in the paper's experiments) go
+to the plant as ``SET_ATTITUDE_TARGET``'s quaternion and normalised thrust, and the
+plant is advanced by ``ts``. The controller's computation takes no simulated time.
+
+Start: the plant is placed at the reference's start point, level, at rest, with zero
+yaw. The plant's motors start at zero thrust, so the loop first flies a settling period
+of :data:`SETTLE_S` seconds on the reference's pre-start hold (every reference holds
+its start point before ``t = 0``); the run proper, and every metric, starts at ``t = 0``
+of the reference, with the vehicle hovering at its start point (offset-free: within a
+few mm of it on ``crazyflie``; without, at the sag of the thrust shortfall).
+
+The estimator of the runtime, :class:`groundstation.estimation.estimator.StateEstimator` with its
+default configuration, runs in every run: it fuses the plant's mocap poses at
+:data:`MOCAP_RATE_HZ` (the profile's noise and latency, each pose at its capture time;
+:class:`groundstation.evaluation.mocap_feed.PlantMocapFeed`), is told each step's commanded flat
+input ``v`` (``note_input``), and is asked for the estimate at the control instant.
+
+State fed to the controller, ``xi = (position, velocity)`` and yaw, z-up:
+
+* ``"true"``: the plant's true position, velocity and yaw (NED -> z-up).
+* ``"estimator"``: the estimate at the control instant, as in a flight.
+* ``"auto"`` (default): ``"true"`` on the noise-free ``ideal`` profile, else
+  ``"estimator"``.
+
+Offset-free (``offset_free``, default on, as the runtime's ``[controller].offset_free``):
+the estimate's disturbance acceleration ``d`` goes into the controller's
+``VehicleState``, which the MPCs compensate; off, ``d`` is zero, as in the paper's MPC.
+The run result says which state source and which setting were used.
+
+End: every reference stops at its end point (it holds it, at rest), and the MPC sees
+that stop one horizon ``Np ts`` ahead and brakes for it; the metrics of a run cover
+``0 <= t <= duration`` and so include that braking, as they include the start.
+:meth:`RunResult.metrics_between` gives the metrics of a window (e.g. the steady
+tracking between the start transient and the last horizon). The metrics are those of
+:mod:`groundstation.logs.metrics`, on the true position.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.constraint_sets import SET_NAMES, SetOptions, build_constraint_set
+from controllers.errors import ControllersError
+from controllers.interface import Controller, ControlResult
+from controllers.interface import VehicleState as ControllerState
+from controllers.limits import InputLimits
+from controllers.references import Reference, get_reference
+from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
+from groundstation.estimation.estimator import EstimatorCounters, StateEstimator
+from groundstation.evaluation.mocap_feed import MOCAP_RATE_HZ, PlantMocapFeed
+from groundstation.logs.metrics import (
+    BOUNDARY_REL_TOL,
+    MetricsError,
+    RunMetrics,
+    RunTrace,
+    compute_metrics,
+    on_boundary_of_u,
+)
+from links.frames import (
+    attitude_target_from_flu,
+    euler_flu_from_quaternion_ned_frd,
+    world_flu_to_ned,
+    world_ned_to_flu,
+)
+from sitl.dynamics import PROFILES, AttitudeTarget, Plant
+
+SETTLE_S = 5.0
+"""Seconds of hover on the reference's start point flown before ``t = 0`` (see above).
+On ``crazyflie`` the motors' spin-up drops the vehicle, the estimator learns ``d`` in
+about 2 s and the MPC climbs back: 2 s left FB-MPC 42 mm and PWA-MPC 153 mm below the
+start point at ``t = 0`` of Ref. 1 (offset-free), 5 s leaves 1.9 mm for both."""
+
+COMMANDED_YAW_RAD = 0.0
+"""The commanded yaw: 0, as in the paper's experiments (§IV-C)."""
+
+SET_N0 = 2
+"""``N0`` of Algorithm 1 for ``S_v``: the runtime's default (``[controller].n0``)."""
+
+STATE_SOURCES = ("auto", "true", "estimator")
+"""Where the controller's state comes from (module docstring)."""
+
+
+class EvaluationError(ValueError):
+    """A run that cannot be set up (unknown name, bad option); the message names it."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What to fly.
+
+    Attributes
+    ----------
+    reference
+        ``"ref1"``..``"ref4"`` or a way-point file.
+    controller
+        ``"fbmpc"`` or ``"pwampc"``.
+    constraint_set
+        FB-MPC's set: ``"sv"`` (default), ``"pv"``, ``"bv"``, ``"inscribed"``, ``"yaw"``.
+    profile
+        Plant profile (``sitl.dynamics.PROFILES``).
+    backend
+        QP backend (``"daqp"``, ``"osqp"``) or ``None`` for the controller's default.
+    seed
+        Seeds the plant's noise and gusts.
+    duration_s
+        Length of the run (s) or ``None`` for the reference's duration.
+    state_source
+        ``"auto"``, ``"true"`` or ``"estimator"`` (module docstring).
+    offset_free
+        Whether the estimated disturbance goes to the controller (module docstring).
+    """
+
+    reference: str
+    controller: str = "fbmpc"
+    constraint_set: str = "sv"
+    profile: str = "crazyflie"
+    backend: str | None = None
+    seed: int = 0
+    duration_s: float | None = None
+    state_source: str = "auto"
+    offset_free: bool = True
+
+    def __post_init__(self) -> None:
+        for what, value, names in (
+            ("controller", self.controller, CONTROLLER_NAMES),
+            ("constraint set", self.constraint_set, SET_NAMES),
+            ("profile", self.profile, tuple(PROFILES)),
+            ("state source", self.state_source, STATE_SOURCES),
+        ):
+            if value not in names:
+                raise EvaluationError(f"unknown {what} {value!r}: use one of {', '.join(names)}")
+        if self.duration_s is not None and not (
+            math.isfinite(self.duration_s) and self.duration_s > 0.0
+        ):
+            raise EvaluationError(f"duration_s = {self.duration_s!r} must be positive")
+
+    @property
+    def resolved_state_source(self) -> str:
+        """``"true"`` or ``"estimator"``: ``"auto"`` resolved for the profile."""
+        if self.state_source != "auto":
+            return self.state_source
+        return "true" if self.profile == "ideal" else "estimator"
+
+    @property
+    def label(self) -> str:
+        """Short name for tables and legends, e.g. ``"FB-MPC(S_v)"``, ``"PWA-MPC"``;
+        ``" w/o d"`` appended when the run is not offset-free."""
+        suffix = "" if self.offset_free else " w/o d"
+        if self.controller == "pwampc":
+            return "PWA-MPC" + suffix
+        names = {"sv": "S_v", "pv": "P_v", "bv": "B_v", "inscribed": "inscribed", "yaw": "yaw"}
+        return f"FB-MPC({names[self.constraint_set]}){suffix}"
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """One evaluated run.
+
+    Attributes
+    ----------
+    spec
+        What was flown.
+    sample_time_s, horizon
+        The controller's ``ts`` (s) and ``Np``.
+    limits
+        The input box ``U`` the run was held against.
+    state_source
+        ``"true"`` or ``"estimator"``: what the controller was given.
+    offset_free
+        Whether the estimated disturbance was given to the controller.
+    estimator
+        The estimator's pose counters at the end of the run (settling included).
+    trace
+        The per-step record of the run proper.
+    metrics
+        The metrics over the whole run proper (``t >= 0``).
+    """
+
+    spec: RunSpec
+    sample_time_s: float
+    horizon: int
+    limits: InputLimits
+    state_source: str
+    offset_free: bool
+    estimator: EstimatorCounters
+    trace: RunTrace
+    metrics: RunMetrics = field(repr=False)
+
+    @property
+    def conditions(self) -> str:
+        """The state source and the offset-free setting, e.g. ``"est+d"``, ``"true"``."""
+        short = {"true": "true", "estimator": "est"}[self.state_source]
+        return short + ("+d" if self.offset_free else "")
+
+    def metrics_between(self, from_s: float, to_s: float = math.inf) -> RunMetrics:
+        """The metrics over ``from_s <= t <= to_s`` only (e.g. after the start transient).
+
+        Raises
+        ------
+        EvaluationError
+            No control step in the window.
+        """
+        t = self.trace.t
+        try:
+            return compute_metrics(
+                self.trace, self.limits, mask=(t >= from_s) & (t <= to_s), from_s=from_s
+            )
+        except MetricsError as exc:
+            raise EvaluationError(str(exc)) from exc
+
+    def to_json(self) -> dict[str, Any]:
+        """Spec, ``ts``, ``Np``, what the controller was given and metrics, JSON-ready."""
+        return {
+            "spec": asdict(self.spec),
+            "label": self.spec.label,
+            "sample_time_s": self.sample_time_s,
+            "horizon": self.horizon,
+            "state_source": self.state_source,
+            "offset_free": self.offset_free,
+            "estimator": asdict(self.estimator),
+            "disturbance_final_m_s2": [float(c) for c in self.trace.disturbance[-1]],
+            "metrics": asdict(self.metrics),
+        }
+
+
+# ----- one run ---------------------------------------------------------------------------------
+
+
+def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResult:
+    """Fly ``spec`` in-process (module docstring) and return the trace and metrics.
+
+    Raises
+    ------
+    EvaluationError
+        A name that the reference registry or the controllers do not know.
+    """
+    limits = InputLimits() if limits is None else limits
+    try:
+        reference = get_reference(spec.reference)
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from exc
+    controller, horizon = build_controller(spec, reference, limits)
+    source = spec.resolved_state_source
+
+    ts = float(controller.sample_time_s)
+    duration = reference.duration_s if spec.duration_s is None else spec.duration_s
+    start = reference.sample(0.0).position[0]
+    plant = Plant(
+        PROFILES[spec.profile], seed=spec.seed, position_ned=world_flu_to_ned(start), yaw_rad=0.0
+    )
+    estimator = StateEstimator()
+    feed = PlantMocapFeed(plant, estimator, MOCAP_RATE_HZ)
+    controller.reset()
+
+    n_settle = int(round(SETTLE_S / ts))
+    n_run = int(math.floor(duration / ts + 1e-9)) + 1
+    rows: list[tuple[Any, ...]] = []
+    for k in range(-n_settle, n_run):
+        t = k * ts  # reference time; the plant's (and the estimator's) is t + n_settle ts
+        now = (k + n_settle) * ts
+        true = plant.state
+        position = world_ned_to_flu(true.position_ned)
+        velocity = world_ned_to_flu(true.velocity_ned)
+        est = estimator.estimate(now)
+        if source == "true":
+            yaw = float(euler_flu_from_quaternion_ned_frd(np.asarray(true.q_ned_frd))[2])
+            state_p, state_v = position, velocity
+        else:
+            yaw, state_p, state_v = est.yaw_rad, est.position, est.velocity
+        d = est.disturbance if spec.offset_free else None
+        state = ControllerState.from_parts(state_p, state_v, yaw, d)
+        tic = time.perf_counter()
+        result: ControlResult = controller.step(state, t)
+        step_time = time.perf_counter() - tic
+        thrust, roll, pitch = (float(c) for c in result.u)
+        command = attitude_target_from_flu(
+            thrust, roll, pitch, COMMANDED_YAW_RAD, thrust_max=limits.thrust_max
+        )
+        target = AttitudeTarget(tuple(float(c) for c in command.q_ned_frd), command.thrust_norm)
+        if k >= 0:
+            rows.append(
+                (
+                    t,
+                    position,
+                    velocity,
+                    reference.sample(t).position[0],
+                    est.position,
+                    est.velocity,
+                    est.disturbance,
+                    np.asarray(result.v),
+                    np.asarray(result.u),
+                    yaw,
+                    step_time,
+                    bool(result.fallback),
+                    str(result.status),
+                )
+            )
+        estimator.note_input(now, result.v)
+        if k < n_run - 1:
+            feed.advance_to(target, now + ts)
+
+    trace = _trace(rows)
+    return RunResult(
+        spec=spec,
+        sample_time_s=ts,
+        horizon=horizon,
+        limits=limits,
+        state_source=source,
+        offset_free=spec.offset_free,
+        estimator=estimator.counters,
+        trace=trace,
+        metrics=compute_metrics(trace, limits),
+    )
+
+
+def _trace(rows: list[tuple[Any, ...]]) -> RunTrace:
+    """The columns of the loop's rows (in :class:`RunTrace`'s field order) as arrays."""
+    c = [np.array(column) for column in zip(*rows, strict=True)]
+    return RunTrace(
+        t=c[0], position=c[1], velocity=c[2], position_ref=c[3], position_est=c[4],
+        velocity_est=c[5], disturbance=c[6], v=c[7], u=c[8], yaw=c[9], step_time_s=c[10],
+        fallback=c[11].astype(bool), status=c[12],
+    )  # fmt: skip
+
+
+# ----- the paper's matrix ----------------------------------------------------------------------
+
+
+def paper_matrix(
+    profile: str = "crazyflie",
+    backend: str | None = None,
+    seed: int = 0,
+    duration_s: float | None = None,
+    state_source: str = "auto",
+    offset_free: bool = True,
+) -> tuple[RunSpec, ...]:
+    """The runs of §IV-C: Ref. 1-4 with FB-MPC (S_v) and PWA-MPC, and FB-MPC with B_v on
+    Ref. 4 (the comparison with the box of Greeff 2018)."""
+    runs = [(ref, c, "sv") for ref in ("ref1", "ref2", "ref3", "ref4") for c in CONTROLLER_NAMES]
+    runs.append(("ref4", "fbmpc", "bv"))
+    return tuple(
+        RunSpec(ref, c, s, profile, backend, seed, duration_s, state_source, offset_free)
+        for ref, c, s in runs
+    )
+
+
+def format_table(results: list[RunResult]) -> str:
+    """One text table: a row per run with every metric (errors in mm, times in µs)."""
+    header = (
+        f"{'reference':<10} {'controller':<24} {'state':<6} {'ts':>5} {'Np':>3} {'rms x':>7} "
+        f"{'rms y':>7} {'rms z':>7} {'rms':>7} {'max':>7} {'sat %':>6} {'med µs':>7} "
+        f"{'p99 µs':>7} {'fallb':>5}"
+    )
+    lines = [header, "-" * len(header)]
+    for result in results:
+        m = result.metrics
+        rx, ry, rz = (1e3 * c for c in m.rms_m)
+        lines.append(
+            f"{Path(result.spec.reference).stem:<10} {result.spec.label:<24} "
+            f"{result.conditions:<6} {result.sample_time_s:>5.2f} {result.horizon:>3d} "
+            f"{rx:>7.2f} {ry:>7.2f} {rz:>7.2f} {1e3 * m.rms_total_m:>7.2f} "
+            f"{1e3 * m.max_error_m:>7.2f} {100 * m.saturation_share:>6.1f} "
+            f"{1e6 * m.step_time_median_s:>7.0f} {1e6 * m.step_time_p99_s:>7.0f} "
+            f"{m.fallbacks:>5d}"
+        )
+    lines.append(
+        "errors in mm (e_q = q_ref - q, true position, t >= 0); step times of the whole "
+        "controller step; state: true or est(imator), +d: offset-free"
+    )
+    return "\n".join(lines)
+
+
+# ----- the controllers -------------------------------------------------------------------------
+
+
+def build_controller(
+    spec: RunSpec, reference: Reference, limits: InputLimits
+) -> tuple[Controller, int]:
+    """The controller of ``spec`` with its Table III preset, built as the runtime builds
+    it (:func:`groundstation.controller_factory.make_controller`), and its ``Np``."""
+    try:
+        preset = preset_for(reference, spec.controller)
+        input_set = None
+        if spec.controller == "fbmpc":
+            options = SetOptions(n0=SET_N0)
+            input_set = build_constraint_set(spec.constraint_set, limits, options=options)
+        controller = make_controller(
+            spec.controller, reference, preset, limits=limits, input_set=input_set,
+            set_name=spec.constraint_set, backend=spec.backend, yaw_rad=COMMANDED_YAW_RAD,
+        )  # fmt: skip
+    except ControllersError as exc:  # a bad backend name, a set that cannot be built
+        raise EvaluationError(str(exc)) from exc
+    return controller, preset.horizon
+
+
+__all__ = [
+    "BOUNDARY_REL_TOL",
+    "CONTROLLER_NAMES",
+    "SETTLE_S",
+    "SET_NAMES",
+    "STATE_SOURCES",
+    "EvaluationError",
+    "RunMetrics",
+    "RunResult",
+    "RunSpec",
+    "RunTrace",
+    "build_controller",
+    "compute_metrics",
+    "format_table",
+    "on_boundary_of_u",
+    "paper_matrix",
+    "run_closed_loop",
+]

@@ -1,0 +1,1 @@
+"""The paper's figures (matplotlib, Agg backend, files only): sets, evaluations, flights."""

@@ -1,0 +1,9 @@
+"""One flight: opened by :mod:`~groundstation.flight.session`, flown by
+:mod:`~groundstation.flight.runtime` under :mod:`~groundstation.flight.supervisor`.
+
+The loop's pacing (:mod:`~groundstation.flight.timing`), the supervisor's one-off
+actions off the control thread (:mod:`~groundstation.flight.actions`), the segments'
+controllers (:mod:`~groundstation.flight.segments`), the flight scripts of ``gs run``
+(:mod:`~groundstation.flight.scripts`) and what the loop hands out
+(:mod:`~groundstation.flight.snapshot`).
+"""

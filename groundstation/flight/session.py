@@ -1,0 +1,229 @@
+"""Everything one flight needs, opened in order and always closed: SITL, log, link, mocap.
+
+:func:`open_flight` starts the SITL child when asked (free loopback ports), opens the
+flight recorder, connects the vehicle link (its ``.tlog`` in the flight directory) and
+the mocap source, all on one clock (simulation time in lockstep), and builds the
+:class:`~groundstation.flight.runtime.Runtime`. Leaving the ``with`` block closes the link and
+the mocap and stops the SITL, whatever happened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import socket
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from groundstation.config import StationConfig
+from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.logs.recorder import FlightRecorder, jsonable
+from groundstation.flight.runtime import Outcome, Runtime
+from groundstation.flight.segments import SegmentFactory
+from groundstation.flight.sitl_process import SitlProcess
+from links.clock import Clock, MonotonicClock, SettableClock
+from links.mocap.pose import PoseSource
+from links.vehicle import LinkError, SetpointLimits, VehicleLink
+from sitl.dynamics import PROFILES
+
+
+class FlightError(RuntimeError):
+    """The flight could not start (no vehicle, no mocap); the message says which."""
+
+
+@dataclass
+class Flight:
+    """An open flight: the runtime and what it owns."""
+
+    runtime: Runtime
+    recorder: FlightRecorder
+    link: VehicleLink
+    mocap: PoseSource
+    sitl: SitlProcess | None
+    control: ControlServer | None = None
+    """The control socket's server (``args.control_socket``); feed it every tick."""
+
+    def finish(self, outcome: Outcome) -> None:
+        """Record how the flight ended, the loop's timing and the estimator's pose
+        counters (accepted, rejected as non-finite or as a jump, ...)."""
+        self.recorder.event(
+            self.runtime.clock.now(),
+            "outcome",
+            completed=outcome.completed,
+            reason=outcome.reason,
+            timing=self.runtime.timing_summary(),
+            poses=dataclasses.asdict(self.runtime.estimator.counters),
+        )
+
+
+def sitl_options(args: argparse.Namespace, config: StationConfig) -> list[str]:
+    """The SITL's options for ``gs run --sitl``'s own options.
+
+    MAVSDK listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so
+    for that backend the SITL is told to send to a free local port.
+    """
+    options = ["--profile", args.profile, "--seed", str(args.seed)]
+    if args.lockstep:
+        if config.link.backend == "mavsdk":
+            raise FlightError(
+                "--lockstep needs the pymavlink link: MAVSDK stamps and "
+                "re-sends setpoints itself, so it cannot echo frame times"
+            )
+        options.append("--lockstep")
+    if config.link.backend == "mavsdk":
+        options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
+    if config.link.signing_key_file:  # the bundled vehicle shares the station's key
+        options += ["--signing-key-file", config.link.signing_key_file]
+    elif config.link.signing_passphrase:
+        options += ["--signing-passphrase", config.link.signing_passphrase]
+    return options + list(args.sitl_option)
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextlib.contextmanager
+def open_flight(
+    config: StationConfig,
+    factory: SegmentFactory,
+    estimator: StateEstimator,
+    args: argparse.Namespace,
+) -> Iterator[Flight]:
+    """Open a flight (module docstring); raises :class:`FlightError` when it cannot."""
+    lockstep = bool(getattr(args, "lockstep", False))
+    with contextlib.ExitStack() as stack:
+        sitl = None
+        if getattr(args, "sitl", False):
+            sitl = stack.enter_context(SitlProcess(sitl_options(args, config)))
+        elif lockstep:
+            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
+        yield stack.enter_context(attach_flight(
+            config, factory, estimator, sitl, lockstep=lockstep,
+            profile=getattr(args, "profile", "crazyflie"),
+            control_socket=getattr(args, "control_socket", "off"),
+        ))  # fmt: skip
+
+
+@contextlib.contextmanager
+def attach_flight(
+    config: StationConfig,
+    factory: SegmentFactory,
+    estimator: StateEstimator,
+    sitl: SitlProcess | None,
+    *,
+    lockstep: bool = False,
+    profile: str = "crazyflie",
+    control_socket: str = "off",
+) -> Iterator[Flight]:
+    """A flight on a vehicle that is already there: ``sitl`` (a running SITL, lockstep
+    or not, whose ``profile`` tells the pose latency) or, with None, the one the
+    configuration names. Opens the log, the link, the mocap and the runtime, and closes
+    them (not the SITL) on the way out. Also how a station restarted after a crash
+    meets its vehicle again (the supervisor adopts it armed)."""
+    with contextlib.ExitStack() as stack:
+        if sitl is not None:
+            ep = sitl.endpoints
+            config = config.replace("link", url=ep.mavlink_url)
+            # The SITL stamps a frame when it sends it; its profile's pose latency is
+            # the known capture-to-stamp delay the estimator must compensate.
+            latency = PROFILES[profile].pose_latency_s
+            config = config.replace(
+                "mocap", source="qualisys", host=ep.mocap_host, port=ep.mocap_port,
+                latency_s=latency,
+            )  # fmt: skip
+        clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
+        meta = {
+            "config": jsonable(dataclasses.asdict(config)),
+            "limits": jsonable(dataclasses.asdict(factory.limits)),
+            "rate_hz": 1.0 / factory.sample_time_s,
+            "controller": config.controller.name,
+            "set": config.controller.set,
+            "reference": config.reference.name,
+            "preset": factory.preset.name,
+            "tracking_lead_s": factory.tracking_lead_s,
+            "lockstep": lockstep,
+            "sitl": None if sitl is None else {**sitl.endpoints.fields, "pid": sitl.process.pid},
+        }
+        recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
+        link = _make_link(config, factory, clock, recorder)
+        stack.callback(link.close)
+        if not link.connect(config.link.connect_timeout_s):
+            raise FlightError(
+                f"no vehicle heartbeat on {config.link.url} within "
+                f"{config.link.connect_timeout_s} s"
+            )
+        if lockstep and not link.telemetry().armed:  # a fresh SITL waits at t = 0 for a
+            link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # setpoint once the mocap streams
+        mocap = _make_mocap(config, clock)
+        stack.callback(mocap.close)
+        if not mocap.connect(config.mocap.connect_timeout_s):
+            why = getattr(mocap, "last_error", None) or "no answer"
+            raise FlightError(
+                f"mocap {config.mocap.source} at {config.mocap.host}:{config.mocap.port} "
+                f"(body {config.mocap.body!r}) did not connect: {why}"
+            )
+        runtime = Runtime(config, link, mocap, clock, factory, estimator, recorder, lockstep)
+        stack.callback(runtime.close)  # its actions still waiting, before the link closes
+        control = None
+        if control_socket != "off":
+            path = default_socket_path() if control_socket == "auto" else control_socket
+            info = {"log_dir": str(recorder.directory), "preset": factory.preset.name}
+            try:
+                control = stack.enter_context(ControlServer(runtime, path, info))
+            except ControlSocketError as exc:
+                raise FlightError(str(exc)) from exc
+        yield Flight(runtime, recorder, link, mocap, sitl, control)
+
+
+def _make_link(
+    config: StationConfig, factory: SegmentFactory, clock: Clock, recorder: FlightRecorder
+) -> VehicleLink:
+    limits = factory.limits
+    setpoint_limits = SetpointLimits(limits.thrust_max, limits.roll_max_rad, limits.pitch_max_rad)
+    common = {
+        "limits": setpoint_limits,
+        "clock": clock,
+        "vehicle_thrust_max": config.vehicle.thrust_max,
+        "link_timeout_s": config.safety.link_timeout_s,
+    }
+    try:
+        if config.link.backend == "mavsdk":
+            from links.mavsdk_link import MavsdkLink
+
+            return MavsdkLink(config.link.url, **common)
+        from links.mavlink_link import MavlinkLink
+
+        tlog = recorder.tlog_path if config.link.tlog else None
+        return MavlinkLink(
+            config.link.url, tlog_path=tlog, target_system=config.vehicle.system_id,
+            signing_key=config.link.signing_key(), **common
+        )
+    except LinkError as exc:
+        raise FlightError(str(exc)) from exc
+
+
+def _make_mocap(config: StationConfig, clock: Clock) -> PoseSource:
+    m = config.mocap
+    from links.mocap.pose import MocapError
+
+    try:
+        if m.source == "qualisys":
+            from links.mocap.qualisys import QualisysSource
+
+            return QualisysSource(m.host, m.port, m.body, clock=clock)
+        if m.source == "motioncapture":
+            from links.mocap.libmotioncapture import MotionCaptureSource
+
+            return MotionCaptureSource(m.system_type, m.body, {"hostname": m.host}, clock=clock)
+        from links.mocap.replay import ReplaySource
+
+        return ReplaySource(m.replay_file, clock=clock)
+    except MocapError as exc:
+        raise FlightError(str(exc)) from exc

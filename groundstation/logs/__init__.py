@@ -1,0 +1,1 @@
+"""Flight logs: the recorder that writes them, the reader, the report, the tracking metrics."""

@@ -1,0 +1,1 @@
+"""The operator protocol: typed messages, the runtime's control socket and its client."""

@@ -1,1 +1,0 @@
-"""Figures (matplotlib, Agg backend): the paper's figures for sets, evaluations and flights."""

@@ -1,0 +1,58 @@
+"""The base of the state panels: a bordered box of text lines built from a snapshot."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.text import Text
+from textual.widgets import Static
+
+Message = dict[str, Any]
+"""A control-socket message (:mod:`groundstation.operator.protocol`)."""
+
+MISSING = "-"
+
+
+def number(value: float | None, scale: float = 1.0, digits: int = 1, unit: str = "") -> str:
+    """``value * scale`` with ``digits`` decimals and ``unit``, or ``-`` when missing."""
+    if value is None:
+        return MISSING
+    return f"{value * scale:.{digits}f}{unit}"
+
+
+class Panel(Static):
+    """A titled panel; subclasses turn a snapshot into its lines (:meth:`lines`)."""
+
+    TITLE = ""
+
+    def __init__(self, *, id: str | None = None) -> None:  # noqa: A002 (Textual's name)
+        super().__init__(id=id)
+        self.text = Text()
+        """What the panel shows."""
+
+    def on_mount(self) -> None:
+        """Title the border and show the empty state."""
+        self.border_title = self.TITLE
+        self.show(None, None)
+
+    def show(self, snapshot: Message | None, hello: Message | None) -> None:
+        """Redraw from the latest snapshot and the server's hello (``None``: not yet)."""
+        self.text = Text("\n").join(self.lines(snapshot or {}, hello or {}))
+        self.update(self.text)
+
+    def lines(self, snapshot: Message, hello: Message) -> list[Text]:
+        """The panel's text lines (one :class:`~rich.text.Text` each)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def row(*pairs: tuple[str, str] | tuple[str, str, str]) -> Text:
+        """A line of ``label value`` pairs; an optional third item is the value's style."""
+        text = Text()
+        for i, pair in enumerate(pairs):
+            label, value, *style = pair
+            if i:
+                text.append("  ")
+            if label:
+                text.append(f"{label} ", style="dim")
+            text.append(value, style=style[0] if style else "")
+        return text

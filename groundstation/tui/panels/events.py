@@ -1,0 +1,63 @@
+"""The supervisor's event log: every transition with its reason, newest first."""
+
+from __future__ import annotations
+
+from rich.text import Text
+from textual.widgets import Static
+
+from groundstation.tui.panels.base import Message
+
+KEPT = 200
+"""Events kept (the oldest are dropped)."""
+PINNED_ROWS = 4
+"""Rows assumed visible before the first layout."""
+
+
+class EventLog(Static):
+    """Supervisor events, newest first; warnings in red, the latest always in view."""
+
+    def __init__(self, *, id: str | None = None) -> None:  # noqa: A002 (Textual's name)
+        super().__init__(id=id)
+        self.events: list[Message] = []
+        """Every event received, oldest first (at most :data:`KEPT`)."""
+        self.text = Text()
+        """What the log shows."""
+
+    def on_mount(self) -> None:
+        """Title the border."""
+        self.border_title = "Events (newest first)"
+        self.update(Text("no events yet", style="dim"))
+
+    def add(self, events: list[Message]) -> None:
+        """Append new events and redraw."""
+        if not events:
+            return
+        self.events = (self.events + events)[-KEPT:]
+        self.redraw()
+
+    def redraw(self) -> None:
+        """Newest first; the latest warning, if scrolled out of view, pinned on top."""
+        newest_first = list(reversed(self.events))
+        lines = [self.line(e) for e in newest_first]
+        rows = self.content_size.height or PINNED_ROWS
+        warning = next((i for i, e in enumerate(newest_first) if e.get("warning")), None)
+        if warning is not None and warning >= rows - 1:
+            lines.insert(0, Text("! ", style="bold red") + lines[warning])
+        self.text = Text("\n").join(lines)
+        self.update(self.text)
+
+    def on_resize(self) -> None:
+        """Pin the latest warning for the new height."""
+        if self.events:
+            self.redraw()
+
+    @staticmethod
+    def line(event: Message) -> Text:
+        """One event: time, transition, reason (a warning in bold red)."""
+        t = event.get("t_s")
+        text = Text(f"{t:8.2f} " if isinstance(t, int | float) else "       - ", style="dim")
+        style = "bold red" if event.get("warning") else ""
+        src, dst = event.get("from"), event.get("to")
+        text.append(f"{src} -> {dst}" if src != dst else f"{dst}", style=style or "bold")
+        text.append(f"  {event.get('reason', '')}", style=style)
+        return text
