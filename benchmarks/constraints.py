@@ -52,8 +52,10 @@ def main() -> None:
     rows = [measure(n0, args.repeat) for n0 in (2, 10, 25)]
     print(f"{'N0':>4} {'volume':>8} {'cold (s)':>9} {'cached (ms)':>12} {'cold/cached':>12}")
     for r in rows:
-        print(f"{r['n0']:>4} {r['volume']:>8.2f} {r['cold_s']:>9.3f} "
-              f"{1e3 * r['cached_s']:>12.2f} {r['ratio']:>12.0f}")
+        print(
+            f"{r['n0']:>4} {r['volume']:>8.2f} {r['cold_s']:>9.3f} "
+            f"{1e3 * r['cached_s']:>12.2f} {r['ratio']:>12.0f}"
+        )
     out = Path(__file__).parent / "results" / "constraints.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=2))

@@ -41,12 +41,12 @@ import numpy as np
 from controllers.constraint_sets import SetOptions
 from groundstation.config import load_config
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.session import open_flight
-from groundstation.logs.recorder import read_flight_log
 from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.segments import SegmentFactory
-from groundstation.set_cache import cached_constraint_set
+from groundstation.flight.session import open_flight
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
+from groundstation.logs.recorder import read_flight_log
+from groundstation.set_cache import cached_constraint_set
 
 OUT = Path(__file__).parent / "results" / "loop.json"
 RATES_HZ = (50, 100, 200)
@@ -122,19 +122,28 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
     factory = SegmentFactory(config, limits, input_set)
     mocap_hz = max(100.0, rate_hz)
     args = argparse.Namespace(
-        sitl=True, lockstep=False, profile="crazyflie", seed=0,
+        sitl=True,
+        lockstep=False,
+        profile="crazyflie",
+        seed=0,
         sitl_option=[f"--mocap-rate={mocap_hz:g}"],
         control_socket=str(log_dir / "c.sock") if client else "off",
-    )  # fmt: skip
+    )
     script = BenchFlight(duration_s)
     watcher = None
     with open_flight(config, factory, StateEstimator(), args) as flight:
         if flight.control is not None:
             watcher = subprocess.Popen(
-                [sys.executable, "-m", "groundstation.operator.client", "--quiet",
-                 str(flight.control.path)],
-                stderr=subprocess.PIPE, text=True,
-            )  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "groundstation.operator.client",
+                    "--quiet",
+                    str(flight.control.path),
+                ],
+                stderr=subprocess.PIPE,
+                text=True,
+            )
         step = script if flight.control is None else flight.control.wrap(script)
         durations = instrument(flight.runtime)
         outcome = flight.runtime.run(step)
@@ -177,22 +186,34 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
         "step_p99_ms": pct("step_time_s", 99),
         "snapshots_read": snapshots,
         "profile_ms": {
-            name: {"calls": len(d), "p50": float(np.percentile(d, 50) * 1e3),
-                   "p99": float(np.percentile(d, 99) * 1e3), "max": float(np.max(d) * 1e3)}
-            for name, d in durations.items() if d
+            name: {
+                "calls": len(d),
+                "p50": float(np.percentile(d, 50) * 1e3),
+                "p99": float(np.percentile(d, 99) * 1e3),
+                "max": float(np.max(d) * 1e3),
+            }
+            for name, d in durations.items()
+            if d
         },  # whole flight, per call; _tick includes the others but _fuse
-    }  # fmt: skip
+    }
 
 
 COLUMNS = (
-    ("rate", "rate_hz", "{:>4.0f}"), ("client", "client", "{!s:>6}"), ("ticks", "ticks", "{:>5d}"),
-    ("late p50", "late_p50_ms", "{:>8.3f}"), ("p99", "late_p99_ms", "{:>6.3f}"),
-    ("max", "late_max_ms", "{:>6.2f}"), ("miss", "deadline_misses", "{:>4d}"),
-    ("lat p50", "latency_p50_ms", "{:>7.3f}"), ("p99", "latency_p99_ms", "{:>6.3f}"),
-    ("age p50", "pose_age_p50_ms", "{:>7.3f}"), ("p99", "pose_age_p99_ms", "{:>6.3f}"),
-    ("step p50", "step_p50_ms", "{:>8.3f}"), ("p99", "step_p99_ms", "{:>6.3f}"),
+    ("rate", "rate_hz", "{:>4.0f}"),
+    ("client", "client", "{!s:>6}"),
+    ("ticks", "ticks", "{:>5d}"),
+    ("late p50", "late_p50_ms", "{:>8.3f}"),
+    ("p99", "late_p99_ms", "{:>6.3f}"),
+    ("max", "late_max_ms", "{:>6.2f}"),
+    ("miss", "deadline_misses", "{:>4d}"),
+    ("lat p50", "latency_p50_ms", "{:>7.3f}"),
+    ("p99", "latency_p99_ms", "{:>6.3f}"),
+    ("age p50", "pose_age_p50_ms", "{:>7.3f}"),
+    ("p99", "pose_age_p99_ms", "{:>6.3f}"),
+    ("step p50", "step_p50_ms", "{:>8.3f}"),
+    ("p99", "step_p99_ms", "{:>6.3f}"),
     ("snaps", "snapshots_read", "{!s:>5}"),
-)  # fmt: skip
+)
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
@@ -218,21 +239,35 @@ def main() -> int:
             for client in (False, True):
                 started = time.monotonic()
                 rows.append(fly(rate, args.duration, client, Path(tmp) / f"{rate:g}-{client}"))
-                print(f"  {rate:g} Hz, client {client}: {time.monotonic() - started:.0f} s",
-                      file=sys.stderr)  # fmt: skip
+                print(
+                    f"  {rate:g} Hz, client {client}: {time.monotonic() - started:.0f} s",
+                    file=sys.stderr,
+                )
     print(format_table(rows))
     print("\nper call, whole flight (ms): p50 / p99 / max")
     for row in rows:
-        cells = "  ".join(f"{n.strip('_')} {v['p50']:.3f}/{v['p99']:.3f}/{v['max']:.2f}"
-                          for n, v in row["profile_ms"].items())  # fmt: skip
+        cells = "  ".join(
+            f"{n.strip('_')} {v['p50']:.3f}/{v['p99']:.3f}/{v['max']:.2f}"
+            for n, v in row["profile_ms"].items()
+        )
         print(f"{row['rate_hz']:>4.0f} {row['client']!s:>5}  {cells}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
-        "benchmark": "loop", "duration_s": args.duration,
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "processor": platform.processor() or platform.machine()},
-        "results": rows,
-    }, indent=2) + "\n")  # fmt: skip
+    args.out.write_text(
+        json.dumps(
+            {
+                "benchmark": "loop",
+                "duration_s": args.duration,
+                "machine": {
+                    "python": platform.python_version(),
+                    "platform": platform.platform(),
+                    "processor": platform.processor() or platform.machine(),
+                },
+                "results": rows,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 

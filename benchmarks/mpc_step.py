@@ -75,9 +75,13 @@ def cone_cap_set(limits: InputLimits, n_rim: int = 10) -> Polytope:
     g, tmax, eps = limits.g, limits.thrust_max, limits.tilt_max_rad
     angles = 2 * math.pi * np.arange(n_rim) / n_rim
     rim = np.stack(
-        [tmax * math.sin(eps) * np.cos(angles), tmax * math.sin(eps) * np.sin(angles),
-         np.full(n_rim, tmax * math.cos(eps) - g)], axis=1,
-    )  # fmt: skip
+        [
+            tmax * math.sin(eps) * np.cos(angles),
+            tmax * math.sin(eps) * np.sin(angles),
+            np.full(n_rim, tmax * math.cos(eps) - g),
+        ],
+        axis=1,
+    )
     return Polytope.from_vertices(np.vstack([[0, 0, -g], rim, [0, 0, tmax - g]]))
 
 
@@ -137,8 +141,14 @@ def bare_osqp(backend: OSQPBackend, params: list[tuple]) -> tuple[np.ndarray, li
         data.append((q, lo, up))
     solver = osqp.OSQP()
     # set up from the same data as the backend (OSQP's cost scaling depends on q)
-    solver.setup(backend._P, np.zeros_like(data[0][0]), backend._Acons, backend._l0,
-                 backend._u0, **backend.settings)  # fmt: skip
+    solver.setup(
+        backend._P,
+        np.zeros_like(data[0][0]),
+        backend._Acons,
+        backend._l0,
+        backend._u0,
+        **backend.settings,
+    )
 
     def solve(d):
         solver.update(q=d[0], l=d[1], u=d[2])
@@ -188,8 +198,11 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     for name in ("daqp", "osqp"):
         ctrl = FBMPC(ref, S, Q, R_V, TS, Np, backend=name)
         t, results = timed(lambda it, c=ctrl: c.step(*it), items)
-        rows[f"fbmpc-{name}"] = {**summary(t), "iterations_mean": float(
-            np.mean([r.iterations for r in results])), "fallbacks": ctrl.stats.fallbacks}
+        rows[f"fbmpc-{name}"] = {
+            **summary(t),
+            "iterations_mean": float(np.mean([r.iterations for r in results])),
+            "fallbacks": ctrl.stats.fallbacks,
+        }
         if name == "daqp":
             active = [bool(np.min(S.b - r.plan @ S.A.T) < 1e-7) for r in results]
             v0_on_boundary = [bool(S.margin(r.v) < 1e-7) for r in results]
@@ -211,8 +224,11 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     for name in ("daqp", "osqp"):
         pwa = PWAMPC(ref, Q, R_U, TS, Np, backend=name)
         t, results = timed(lambda it, c=pwa: c.step(*it), items)
-        rows[f"pwampc-{name}"] = {**summary(t), "iterations_mean": float(
-            np.mean([r.iterations for r in results])), "fallbacks": pwa.stats.fallbacks}
+        rows[f"pwampc-{name}"] = {
+            **summary(t),
+            "iterations_mean": float(np.mean([r.iterations for r in results])),
+            "fallbacks": pwa.stats.fallbacks,
+        }
         if name == "daqp":
             pwa_daqp = pwa
     # the PWA QPs of the replay, each solved bare by the hot-started model of its point
@@ -220,8 +236,9 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     for state, t in items:
         xr, _ = pwa_daqp.window.window(t)
         k = pwa_daqp.window.index(t)
-        pwa_params.append((pwa_daqp.nearest_point(state.xi), state.xi, np.array(xr),
-                           pwa_daqp._u_grid[k : k + Np]))  # fmt: skip
+        pwa_params.append(
+            (pwa_daqp.nearest_point(state.xi), state.xi, np.array(xr), pwa_daqp._u_grid[k : k + Np])
+        )
     models = {}
     import daqp
 

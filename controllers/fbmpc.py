@@ -153,9 +153,15 @@ class FBMPC:
         if frame == "yaw":
             check_yaw_invariant(Qm, Rm)
         self.problem = HorizonQP(
-            A=self.model.A, B=self.model.B, r=np.zeros(6), Q=Qm, R=Rm, horizon=horizon,
-            G=input_set.A, h=input_set.b,
-        )  # fmt: skip
+            A=self.model.A,
+            B=self.model.B,
+            r=np.zeros(6),
+            Q=Qm,
+            R=Rm,
+            horizon=horizon,
+            G=input_set.A,
+            h=input_set.b,
+        )
         self.input_set = input_set
         self.frame = frame
         self.name = name
@@ -169,9 +175,12 @@ class FBMPC:
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
         g = self.limits.g
         self._guard = InputGuard(
-            self.limits, self.sample_time_s, self.horizon,
-            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g), np.zeros(3),
-        )  # fmt: skip
+            self.limits,
+            self.sample_time_s,
+            self.horizon,
+            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g),
+            np.zeros(3),
+        )
 
     @classmethod
     def from_preset(
@@ -228,12 +237,19 @@ class FBMPC:
                         guard.count("clipped")
                     guard.remember(t, plan)
                     return ControlResult(
-                        v=plan[0].copy(), u=u, status=status, iterations=qp.iterations,
+                        v=plan[0].copy(),
+                        u=u,
+                        status=status,
+                        iterations=qp.iterations,
                         solve_time_s=qp.solve_time_s,
                         step_time_s=time.perf_counter() - start,
-                        fallback=False, fallback_kind=FallbackKind.NONE, reason="",
-                        plan=plan, plan_space="v", clipped=clipped,
-                    )  # fmt: skip
+                        fallback=False,
+                        fallback_kind=FallbackKind.NONE,
+                        reason="",
+                        plan=plan,
+                        plan_space="v",
+                        clipped=clipped,
+                    )
                 status = SolveStatus.OUTSIDE_U
                 reason = f"phi_psi(v0 = {plan[0].tolist()}) is outside U"
                 guard.count("outside_u")
@@ -241,7 +257,15 @@ class FBMPC:
             reason = f"solver status {status.value} ({self.backend.name} flag {qp.raw_status})"
         v, u, kind, fallback_plan = guard.fallback(t, yaw)
         return ControlResult(
-            v=v, u=u, status=status, iterations=qp.iterations, solve_time_s=qp.solve_time_s,
-            step_time_s=time.perf_counter() - start, fallback=True, fallback_kind=kind,
-            reason=reason, plan=fallback_plan, plan_space="v",
-        )  # fmt: skip
+            v=v,
+            u=u,
+            status=status,
+            iterations=qp.iterations,
+            solve_time_s=qp.solve_time_s,
+            step_time_s=time.perf_counter() - start,
+            fallback=True,
+            fallback_kind=kind,
+            reason=reason,
+            plan=fallback_plan,
+            plan_space="v",
+        )

@@ -80,4 +80,3 @@ def in_v_tilde_as_printed(v: ArrayLike, limits: InputLimits) -> NDArray[np.bool_
 def v_tilde_volume(limits: InputLimits) -> float:
     """Volume of the spherical sector ``V-tilde``: ``(2 pi / 3) T_max^3 (1 - cos eps)``."""
     return 2.0 * math.pi / 3.0 * limits.thrust_max**3 * (1.0 - math.cos(limits.tilt_max_rad))
-

@@ -158,9 +158,12 @@ class PWAMPC:
                 self.backends.append(backend(problem))
         self.backend = self.backends[0]
         self._guard = InputGuard(
-            lim, self.sample_time_s, self.horizon,
-            lambda w, yaw: (float(w[0]), float(w[1]), float(w[2])), np.array([g, 0.0, 0.0]),
-        )  # fmt: skip
+            lim,
+            self.sample_time_s,
+            self.horizon,
+            lambda w, yaw: (float(w[0]), float(w[1]), float(w[2])),
+            np.array([g, 0.0, 0.0]),
+        )
 
     @classmethod
     def from_preset(cls, preset: MPCPreset, reference: Reference, **kwargs: Any) -> PWAMPC:
@@ -213,11 +216,19 @@ class PWAMPC:
                     guard.count("clipped")
                 guard.remember(t, plan)
                 return ControlResult(
-                    v=h_psi_one(u, yaw, g), u=u, status=status, iterations=qp.iterations,
-                    solve_time_s=qp.solve_time_s, step_time_s=time.perf_counter() - start,
-                    fallback=False, fallback_kind=FallbackKind.NONE, reason="",
-                    plan=plan, plan_space="u", clipped=clipped,
-                )  # fmt: skip
+                    v=h_psi_one(u, yaw, g),
+                    u=u,
+                    status=status,
+                    iterations=qp.iterations,
+                    solve_time_s=qp.solve_time_s,
+                    step_time_s=time.perf_counter() - start,
+                    fallback=False,
+                    fallback_kind=FallbackKind.NONE,
+                    reason="",
+                    plan=plan,
+                    plan_space="u",
+                    clipped=clipped,
+                )
             if math.isfinite(float(plan.sum())):
                 status, reason = SolveStatus.OUTSIDE_U, f"u0 = {plan[0].tolist()} is outside U"
                 guard.count("outside_u")
@@ -228,8 +239,15 @@ class PWAMPC:
             reason = f"solver status {status.value} ({backend.name} flag {qp.raw_status})"
         _, u, kind, fallback_plan = guard.fallback(t, yaw)
         return ControlResult(
-            v=h_psi_one(u, yaw, g), u=u, status=status, iterations=qp.iterations,
-            solve_time_s=qp.solve_time_s, step_time_s=time.perf_counter() - start,
-            fallback=True, fallback_kind=kind, reason=reason, plan=fallback_plan,
+            v=h_psi_one(u, yaw, g),
+            u=u,
+            status=status,
+            iterations=qp.iterations,
+            solve_time_s=qp.solve_time_s,
+            step_time_s=time.perf_counter() - start,
+            fallback=True,
+            fallback_kind=kind,
+            reason=reason,
+            plan=fallback_plan,
             plan_space="u",
-        )  # fmt: skip
+        )

@@ -227,8 +227,10 @@ class StationConfig:
     def replace(self, section: str, **changes: Any) -> StationConfig:
         """A copy with some keys of one section changed (validated like the file)."""
         current = getattr(self, section)
-        return dataclasses.replace(self, **{section: _build(section, type(current), {
-            **dataclasses.asdict(current), **changes})})  # fmt: skip
+        return dataclasses.replace(
+            self,
+            **{section: _build(section, type(current), {**dataclasses.asdict(current), **changes})},
+        )
 
 
 def load_config(path: str | Path | None) -> StationConfig:

@@ -57,8 +57,11 @@ IGNORE_BODY_RATES = 0b0000_0111
 POLL_S = 0.05
 ACK_POLL_S = 0.005
 """How often a command waiting for its ack looks at the station's clock (s)."""
-RESULT_NAMES = {r: mavlink.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_")
-                for r in mavlink.enums["MAV_RESULT"] if r < mavlink.MAV_RESULT_ENUM_END}
+RESULT_NAMES = {
+    r: mavlink.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_")
+    for r in mavlink.enums["MAV_RESULT"]
+    if r < mavlink.MAV_RESULT_ENUM_END
+}
 
 
 class _PendingCommand:
@@ -115,11 +118,15 @@ class MavlinkLink:
     ) -> None:
         self.address = parse_address(address)
         if not (math.isfinite(vehicle_thrust_max) and vehicle_thrust_max >= limits.thrust_max):
-            raise ValueError(f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
-                             f"and >= limits.thrust_max = {limits.thrust_max!r}")
+            raise ValueError(
+                f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
+                f"and >= limits.thrust_max = {limits.thrust_max!r}"
+            )
         if not (command_timeout_s > 0.0 and command_attempts >= 1):
-            raise ValueError(f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
-                             f"command_attempts = {command_attempts!r} >= 1")
+            raise ValueError(
+                f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
+                f"command_attempts = {command_attempts!r} >= 1"
+            )
         self.limits = limits
         self.clock = clock or MonotonicClock()
         self.vehicle_thrust_max = vehicle_thrust_max
@@ -164,15 +171,28 @@ class MavlinkLink:
             if self._tlog_path is not None:
                 self._tlog = TlogWriter(self._tlog_path)
             self._stop.clear()
-            self._thread = threading.Thread(target=self._receive_loop,
-                                            name=f"mavlink-{self.address}", daemon=True)
+            self._thread = threading.Thread(
+                target=self._receive_loop, name=f"mavlink-{self.address}", daemon=True
+            )
             self._thread.start()
         while not self._vehicle_seen.is_set():
             self._send_heartbeat()
             # A nudge: a vehicle that only beats once a second answers this at once.
-            self._send(self._encoder.command_long_encode(
-                self.target_system or 0, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+            self._send(
+                self._encoder.command_long_encode(
+                    self.target_system or 0,
+                    0,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
             with self._state_lock:
                 self._commands_sent += 1
             remaining = deadline - time.monotonic()
@@ -216,15 +236,19 @@ class MavlinkLink:
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` snapshot."""
         with self._state_lock:
-            counters = LinkCounters(0, 0, self._setpoints_sent, self._setpoints_refused,
-                                    self._commands_sent)
+            counters = LinkCounters(
+                0, 0, self._setpoints_sent, self._setpoints_refused, self._commands_sent
+            )
             refusal = self._last_refusal
         return self._tracker.snapshot(counters, refusal)
 
     def rejected(self) -> dict[str, int]:
         """Refused inbound frames by reason: signing's, not our vehicle's, invalid values."""
-        return {**self._parser.rejects, "not_vehicle": self._not_vehicle,
-                "invalid_value": self._tracker.invalid}
+        return {
+            **self._parser.rejects,
+            "not_vehicle": self._not_vehicle,
+            "invalid_value": self._tracker.invalid,
+        }
 
     # -- commands ---------------------------------------------------------------------
 
@@ -238,8 +262,9 @@ class MavlinkLink:
 
     def kill(self) -> CommandResult:
         """Forced disarm (param2 = 21196): motors off at once, in the air too."""
-        return self.command_long("kill", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
-                                 float(FORCE_MAGIC), urgent=True)
+        return self.command_long(
+            "kill", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, float(FORCE_MAGIC), urgent=True
+        )
 
     def start_offboard(self) -> CommandResult:
         """DO_SET_MODE OFFBOARD; PX4 denies it unless setpoints are streaming already."""
@@ -252,17 +277,18 @@ class MavlinkLink:
     def land(self) -> CommandResult:
         """MAV_CMD_NAV_LAND here (NaN = current yaw and position)."""
         nan = math.nan
-        return self.command_long("land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, nan,
-                                 nan, nan)
+        return self.command_long(
+            "land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, nan, nan, nan
+        )
 
     def set_mode(self, mode: str, name: str | None = None) -> CommandResult:
         """DO_SET_MODE to a PX4 mode by name (``"OFFBOARD"``, ``"HOLD"``, ``"POSCTL"``...)."""
         params = set_mode_params(mode_named(mode), self._armed)
-        return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE,
-                                 *params)
+        return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE, *params)
 
-    def command_long(self, name: str, command: int, *params: float,
-                     urgent: bool = False) -> CommandResult:
+    def command_long(
+        self, name: str, command: int, *params: float, urgent: bool = False
+    ) -> CommandResult:
         """Send COMMAND_LONG ``command`` and wait for its ACK, retrying on silence.
 
         Each attempt waits ``command_timeout_s`` (on either clock: module docstring) for
@@ -286,8 +312,11 @@ class MavlinkLink:
                 for attempt in range(1, self.command_attempts + 1):
                     target_system, target_component = self._vehicle
                     deadline = self._ack_deadline()  # before the frame can be answered
-                    self._send(self._encoder.command_long_encode(
-                        target_system, target_component, command, attempt - 1, *p))
+                    self._send(
+                        self._encoder.command_long_encode(
+                            target_system, target_component, command, attempt - 1, *p
+                        )
+                    )
                     with self._state_lock:
                         self._commands_sent += 1
                     with self._ack:
@@ -296,8 +325,9 @@ class MavlinkLink:
                                 pending.result = None
                                 deadline = self._ack_deadline()
                             if pending.result is not None:
-                                result = RESULT_NAMES.get(pending.result,
-                                                          f"RESULT_{pending.result}")
+                                result = RESULT_NAMES.get(
+                                    pending.result, f"RESULT_{pending.result}"
+                                )
                                 return CommandResult(result == "ACCEPTED", result, attempt, name)
                             remaining = deadline[0] - time.monotonic()
                             if remaining <= 0.0 or self.clock.now() >= deadline[1]:
@@ -310,13 +340,21 @@ class MavlinkLink:
 
     def _ack_deadline(self) -> tuple[float, float]:
         """When an attempt ends: ``(wall clock, station clock)``, whichever comes first."""
-        return (time.monotonic() + self.command_timeout_s,
-                self.clock.now() + self.command_timeout_s)
+        return (
+            time.monotonic() + self.command_timeout_s,
+            self.clock.now() + self.command_timeout_s,
+        )
 
     # -- setpoints and mocap ----------------------------------------------------------
 
-    def send_setpoint(self, thrust_ms2: float, roll_rad: float, pitch_rad: float,
-                      yaw_rad: float, time_boot_ms: int) -> bool:
+    def send_setpoint(
+        self,
+        thrust_ms2: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        time_boot_ms: int,
+    ) -> bool:
         """Send SET_ATTITUDE_TARGET from our ``(T, roll, pitch, yaw)``, checked against ``U``.
 
         The attitude goes out as the LOCAL_NED -> BODY_FRD quaternion and the thrust as
@@ -327,16 +365,18 @@ class MavlinkLink:
         ``Telemetry.last_refusal``) and False returned.
         """
         reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
-        if reason is None and not (isinstance(time_boot_ms, int)
-                                   and 0 <= time_boot_ms <= 2**32 - 1):
+        if reason is None and not (
+            isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= 2**32 - 1
+        ):
             reason = f"time_boot_ms = {time_boot_ms!r} is not a uint32"
         if reason is None and self._vehicle is None:
             reason = "no vehicle connected"
         target = None
         if reason is None:
             try:
-                target = frames.attitude_target_from_flu(thrust_ms2, roll_rad, pitch_rad,
-                                                         yaw_rad, self.vehicle_thrust_max)
+                target = frames.attitude_target_from_flu(
+                    thrust_ms2, roll_rad, pitch_rad, yaw_rad, self.vehicle_thrust_max
+                )
             except frames.FrameError as exc:
                 reason = str(exc)
         if target is None:
@@ -346,8 +386,16 @@ class MavlinkLink:
             return False
         system, component = self._vehicle
         msg = self._encoder.set_attitude_target_encode(
-            time_boot_ms, system, component, IGNORE_BODY_RATES,
-            [float(c) for c in target.q_ned_frd], 0.0, 0.0, 0.0, target.thrust_norm)
+            time_boot_ms,
+            system,
+            component,
+            IGNORE_BODY_RATES,
+            [float(c) for c in target.q_ned_frd],
+            0.0,
+            0.0,
+            0.0,
+            target.thrust_norm,
+        )
         sent = self._send(msg)
         with self._state_lock:
             if sent:
@@ -363,13 +411,16 @@ class MavlinkLink:
             return False
         try:
             position = frames.world_flu_to_ned(pose.position_m)
-            q = frames.quaternion_ned_frd_from_flu(
-                frames.euler_from_quaternion(pose.q_wxyz))
+            q = frames.quaternion_ned_frd_from_flu(frames.euler_from_quaternion(pose.q_wxyz))
         except frames.FrameError:
             return False
         msg = self._encoder.att_pos_mocap_encode(
-            max(0, round(pose.t_s * 1e6)), [float(c) for c in q], float(position[0]),
-            float(position[1]), float(position[2]))
+            max(0, round(pose.t_s * 1e6)),
+            [float(c) for c in q],
+            float(position[0]),
+            float(position[1]),
+            float(position[2]),
+        )
         return self._send(msg)
 
     # -- internals --------------------------------------------------------------------
@@ -386,9 +437,11 @@ class MavlinkLink:
             return ok
 
     def _send_heartbeat(self) -> None:
-        self._send(self._encoder.heartbeat_encode(mavlink.MAV_TYPE_GCS,
-                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                  mavlink.MAV_STATE_ACTIVE))
+        self._send(
+            self._encoder.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
 
     def _receive_loop(self) -> None:
         transport = self._transport
@@ -437,12 +490,14 @@ class MavlinkLink:
             self._tlog.write(msg.get_msgbuf())
         if self._vehicle is None:
             if not is_vehicle_heartbeat(msg) or (
-                    self.target_system is not None and msg.get_srcSystem() != self.target_system):
+                self.target_system is not None and msg.get_srcSystem() != self.target_system
+            ):
                 return
             self._vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
         kind = msg.get_type()
         if msg.get_srcSystem() != self._vehicle[0] or (
-                kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS):
+            kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS
+        ):
             self._not_vehicle += 1
             return
         if kind == "HEARTBEAT":

@@ -22,8 +22,11 @@ LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "
 
 def is_vehicle_heartbeat(msg: mavlink.MAVLink_message) -> bool:
     """A HEARTBEAT from an autopilot (not a GCS, not a companion without autopilot)."""
-    return (msg.get_type() == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS
-            and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
+    return (
+        msg.get_type() == "HEARTBEAT"
+        and msg.type != mavlink.MAV_TYPE_GCS
+        and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+    )
 
 
 class TelemetryTracker:
@@ -39,15 +42,15 @@ class TelemetryTracker:
         How many recent STATUSTEXTs a snapshot carries.
     """
 
-    def __init__(self, clock: Clock, link_timeout_s: float,
-                 status_text_capacity: int = 16) -> None:
+    def __init__(self, clock: Clock, link_timeout_s: float, status_text_capacity: int = 16) -> None:
         if not link_timeout_s > 0.0:
             raise ValueError(f"link_timeout_s = {link_timeout_s!r} must be > 0")
         self._clock = clock
         self._timeout_s = link_timeout_s
         self._lock = threading.Lock()
         self._texts: collections.deque[tuple[int, str]] = collections.deque(
-            maxlen=status_text_capacity)
+            maxlen=status_text_capacity
+        )
         self._fields: dict[str, object] = {}
         self._heartbeat_s: float | None = None
         self._message_s: float | None = None
@@ -82,8 +85,9 @@ class TelemetryTracker:
             if kind == "HEARTBEAT":
                 self._heartbeat_s = now
             elif kind == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else msg.text.decode(
-                    "ascii", "replace")
+                text = (
+                    msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+                )
                 self._texts.append((int(msg.severity), text.rstrip("\0")))
                 self._text_count += 1
             self._fields.update(update)
@@ -95,26 +99,33 @@ class TelemetryTracker:
         update: dict[str, object] = {}
         if kind == "HEARTBEAT":
             update["armed"] = bool(msg.base_mode & MODE_FLAG_SAFETY_ARMED)
-            update["mode"] = (decode_mode(msg.base_mode, msg.custom_mode)
-                              if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4 else "UNKNOWN")
+            update["mode"] = (
+                decode_mode(msg.base_mode, msg.custom_mode)
+                if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4
+                else "UNKNOWN"
+            )
             update["system_id"] = msg.get_srcSystem()
         elif kind == "ATTITUDE":
-            update["attitude_rad"] = tuple(float(a) for a in frames.euler_ned_to_flu(
-                [msg.roll, msg.pitch, msg.yaw]))
+            update["attitude_rad"] = tuple(
+                float(a) for a in frames.euler_ned_to_flu([msg.roll, msg.pitch, msg.yaw])
+            )
             update["attitude_time_ms"] = msg.time_boot_ms
         elif kind == "LOCAL_POSITION_NED":
-            update["position_m"] = tuple(float(a) for a in frames.world_ned_to_flu(
-                [msg.x, msg.y, msg.z]))
-            update["velocity_m_s"] = tuple(float(a) for a in frames.world_ned_to_flu(
-                [msg.vx, msg.vy, msg.vz]))
+            update["position_m"] = tuple(
+                float(a) for a in frames.world_ned_to_flu([msg.x, msg.y, msg.z])
+            )
+            update["velocity_m_s"] = tuple(
+                float(a) for a in frames.world_ned_to_flu([msg.vx, msg.vy, msg.vz])
+            )
             update["position_time_ms"] = msg.time_boot_ms
         elif kind == "SYS_STATUS":
             if msg.voltage_battery != 65535:
                 remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
                 update["battery"] = Battery(msg.voltage_battery / 1000.0, remaining)
         elif kind == "EXTENDED_SYS_STATE":
-            update["landed_state"] = LANDED_STATES.get(msg.landed_state,
-                                                       f"UNKNOWN({msg.landed_state})")
+            update["landed_state"] = LANDED_STATES.get(
+                msg.landed_state, f"UNKNOWN({msg.landed_state})"
+            )
         time_ms = getattr(msg, "time_boot_ms", None)
         if time_ms is not None:
             update["vehicle_time_boot_ms"] = int(time_ms)
@@ -132,7 +143,12 @@ class TelemetryTracker:
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
                 last_refusal=last_refusal,
-                counters=LinkCounters(self._messages, self._bad, counters.setpoints_sent,
-                                      counters.setpoints_refused, counters.commands_sent),
+                counters=LinkCounters(
+                    self._messages,
+                    self._bad,
+                    counters.setpoints_sent,
+                    counters.setpoints_refused,
+                    counters.commands_sent,
+                ),
                 **self._fields,  # type: ignore[arg-type]
             )

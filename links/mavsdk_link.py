@@ -61,8 +61,13 @@ except ImportError:  # mavsdk < 4 (gRPC API) or not installed
     Mavsdk = None
 
 _MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL", "FOLLOW_ME": "FOLLOW_TARGET"}
-_LANDED = {"UNKNOWN": "UNDEFINED", "ON_GROUND": "ON_GROUND", "IN_AIR": "IN_AIR",
-           "TAKING_OFF": "TAKEOFF", "LANDING": "LANDING"}
+_LANDED = {
+    "UNKNOWN": "UNDEFINED",
+    "ON_GROUND": "ON_GROUND",
+    "IN_AIR": "IN_AIR",
+    "TAKING_OFF": "TAKEOFF",
+    "LANDING": "LANDING",
+}
 
 
 def mavsdk_url(address: str) -> str:
@@ -102,19 +107,31 @@ class MavsdkLink:
         Must be None: MAVSDK writes no tlog.
     """
 
-    def __init__(self, address: str, *, limits: SetpointLimits, clock: Clock | None = None,
-                 vehicle_thrust_max: float = frames.DEFAULT_THRUST_MAX,
-                 link_timeout_s: float = 1.5, command_timeout_s: float = 5.0,
-                 tlog_path: object = None) -> None:
+    def __init__(
+        self,
+        address: str,
+        *,
+        limits: SetpointLimits,
+        clock: Clock | None = None,
+        vehicle_thrust_max: float = frames.DEFAULT_THRUST_MAX,
+        link_timeout_s: float = 1.5,
+        command_timeout_s: float = 5.0,
+        tlog_path: object = None,
+    ) -> None:
         if Mavsdk is None:
-            raise LinkError("the MAVSDK backend needs mavsdk>=4 (mavsdk.asyncio); "
-                            "pip install 'mavsdk>=4'")
+            raise LinkError(
+                "the MAVSDK backend needs mavsdk>=4 (mavsdk.asyncio); pip install 'mavsdk>=4'"
+            )
         if tlog_path is not None:
-            raise LinkError(f"tlog_path = {tlog_path!r}: the MAVSDK backend cannot write a "
-                            "tlog; use the pymavlink backend")
+            raise LinkError(
+                f"tlog_path = {tlog_path!r}: the MAVSDK backend cannot write a "
+                "tlog; use the pymavlink backend"
+            )
         if not (math.isfinite(vehicle_thrust_max) and vehicle_thrust_max >= limits.thrust_max):
-            raise ValueError(f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
-                             f"and >= limits.thrust_max = {limits.thrust_max!r}")
+            raise ValueError(
+                f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
+                f"and >= limits.thrust_max = {limits.thrust_max!r}"
+            )
         self.url = mavsdk_url(address)
         self.limits, self.vehicle_thrust_max = limits, vehicle_thrust_max
         self.clock = clock or MonotonicClock()
@@ -139,8 +156,9 @@ class MavsdkLink:
         """Start MAVSDK on its loop thread and wait for an autopilot (at most ``timeout_s``)."""
         if self._loop is None:
             self._loop = asyncio.new_event_loop()
-            self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk",
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self._loop.run_forever, name="mavsdk", daemon=True
+            )
             self._thread.start()
         try:
             return bool(self._call(self._connect(timeout_s), timeout_s + 2.0))
@@ -170,12 +188,15 @@ class MavsdkLink:
             now = self.clock.now()
             age = None if self._message_s is None else now - self._message_s
             return Telemetry(
-                connected=age is not None and age <= self.link_timeout_s, link_age_s=age,
+                connected=age is not None and age <= self.link_timeout_s,
+                link_age_s=age,
                 heartbeat_age_s=None if self._heartbeat_s is None else now - self._heartbeat_s,
                 status_texts=tuple(self._texts),
-                status_text_count=self._text_count, last_refusal=self._last_refusal,
+                status_text_count=self._text_count,
+                last_refusal=self._last_refusal,
                 counters=LinkCounters(self._messages, None, self._sent, self._refused, None),
-                **self._fields)
+                **self._fields,
+            )
 
     # -- commands ---------------------------------------------------------------------
 
@@ -205,13 +226,19 @@ class MavsdkLink:
 
     # -- setpoints and mocap ----------------------------------------------------------
 
-    def send_setpoint(self, thrust_ms2: float, roll_rad: float, pitch_rad: float,
-                      yaw_rad: float, time_boot_ms: int) -> bool:
+    def send_setpoint(
+        self,
+        thrust_ms2: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        time_boot_ms: int,
+    ) -> bool:
         """``offboard.set_attitude`` from our frame, checked against ``U`` first.
 
         ``time_boot_ms`` is ignored (see the module docstring: no lockstep here).
         """
-        from mavsdk.plugins.offboard import Attitude  # noqa: PLC0415 -- optional backend
+        from mavsdk.plugins.offboard import Attitude  # optional backend
 
         reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and "offboard" not in self._plugins:
@@ -221,8 +248,9 @@ class MavsdkLink:
             try:
                 roll, pitch, yaw = frames.euler_flu_to_ned([roll_rad, pitch_rad, yaw_rad])
                 thrust = float(frames.thrust_to_norm(thrust_ms2, self.vehicle_thrust_max))
-                attitude = Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw),
-                                    thrust)
+                attitude = Attitude(
+                    math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust
+                )
             except frames.FrameError as exc:
                 reason = str(exc)
         if attitude is None:
@@ -231,7 +259,8 @@ class MavsdkLink:
                 self._last_refusal = reason
             return False
         future = asyncio.run_coroutine_threadsafe(
-            self._plugins["offboard"].set_attitude(attitude), self._loop)
+            self._plugins["offboard"].set_attitude(attitude), self._loop
+        )
         future.add_done_callback(self._on_setpoint_done)
         with self._lock:
             self._sent += 1
@@ -239,7 +268,7 @@ class MavsdkLink:
 
     def send_mocap(self, pose: Pose) -> bool:
         """``mocap.set_attitude_position_mocap`` (NED, FRD in NED); False when not sent."""
-        from mavsdk.plugins.mocap import (  # noqa: PLC0415
+        from mavsdk.plugins.mocap import (
             AttitudePositionMocap,
             Covariance,
             PositionBody,
@@ -254,10 +283,14 @@ class MavsdkLink:
         except frames.FrameError:
             return False
         message = AttitudePositionMocap(
-            max(0, round(pose.t_s * 1e6)), Quaternion(*(float(c) for c in q)),
-            PositionBody(float(p[0]), float(p[1]), float(p[2])), Covariance([math.nan]))
+            max(0, round(pose.t_s * 1e6)),
+            Quaternion(*(float(c) for c in q)),
+            PositionBody(float(p[0]), float(p[1]), float(p[2])),
+            Covariance([math.nan]),
+        )
         asyncio.run_coroutine_threadsafe(
-            self._plugins["mocap"].set_attitude_position_mocap(message), self._loop)
+            self._plugins["mocap"].set_attitude_position_mocap(message), self._loop
+        )
         return True
 
     # -- internals --------------------------------------------------------------------
@@ -268,15 +301,14 @@ class MavsdkLink:
             raise RuntimeError("the MAVSDK link is not connected")
         return asyncio.run_coroutine_threadsafe(coroutine, self._loop).result(timeout_s)
 
-    def _command(self, name: str, plugin: str,
-                 call: Callable[[Any], Coroutine]) -> CommandResult:
+    def _command(self, name: str, plugin: str, call: Callable[[Any], Coroutine]) -> CommandResult:
         if plugin not in self._plugins:
             return CommandResult(False, "NOT_CONNECTED", 0, name)
         try:
             self._call(call(self._plugins[plugin]), self.command_timeout_s)
         except (concurrent.futures.TimeoutError, TimeoutError):
             return CommandResult(False, "TIMEOUT", 1, name)
-        except Exception as exc:  # noqa: BLE001 -- ActionError / OffboardError carry .result
+        except Exception as exc:  # ActionError / OffboardError carry .result
             return CommandResult(False, _result_name(exc), 1, name)
         return CommandResult(True, "ACCEPTED", 1, name)
 
@@ -288,36 +320,46 @@ class MavsdkLink:
                 self._last_refusal = f"MAVSDK set_attitude failed: {future.exception()!r}"
 
     async def _connect(self, timeout_s: float) -> bool:
-        from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: PLC0415
-        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync  # noqa: PLC0415
-        from mavsdk.asyncio.plugins.mocap import MocapAsync  # noqa: PLC0415
-        from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: PLC0415
-        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: PLC0415
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.mocap import MocapAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         if "action" in self._plugins:
             return True
         if self._mavsdk is None:
-            self._mavsdk = Mavsdk(Configuration.create_with_component_type(
-                ComponentType.GROUND_STATION))
+            self._mavsdk = Mavsdk(
+                Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            )
             await self._mavsdk.add_any_connection(self.url)
         system = await self._mavsdk.first_autopilot(timeout_s=max(0.01, timeout_s))
         if system is None:
             return False
         telemetry = TelemetryAsync(system)
         direct = MavlinkDirectAsync(system)
-        self._plugins.update(action=ActionAsync(system), offboard=OffboardAsync(system),
-                             mocap=MocapAsync(system), telemetry=telemetry, direct=direct)
+        self._plugins.update(
+            action=ActionAsync(system),
+            offboard=OffboardAsync(system),
+            mocap=MocapAsync(system),
+            telemetry=telemetry,
+            direct=direct,
+        )
         with self._lock:
             self._fields["system_id"] = await system.get_system_id()
         streams = {
             "armed": (telemetry.subscribe_armed, lambda v: {"armed": bool(v)}),
-            "mode": (telemetry.subscribe_flight_mode,
-                     lambda v: {"mode": _MODE_NAMES.get(v.name, v.name)}),
+            "mode": (
+                telemetry.subscribe_flight_mode,
+                lambda v: {"mode": _MODE_NAMES.get(v.name, v.name)},
+            ),
             "attitude": (telemetry.subscribe_attitude_euler, self._attitude),
             "position": (telemetry.subscribe_position_velocity_ned, self._position),
             "battery": (telemetry.subscribe_battery, self._battery),
-            "landed": (telemetry.subscribe_landed_state,
-                       lambda v: {"landed_state": _LANDED.get(v.name, v.name)}),
+            "landed": (
+                telemetry.subscribe_landed_state,
+                lambda v: {"landed_state": _LANDED.get(v.name, v.name)},
+            ),
             "text": (telemetry.subscribe_status_text, self._status_text),
             "direct": (lambda: direct.subscribe_message(""), self._raw),
         }
@@ -335,7 +377,8 @@ class MavsdkLink:
     @staticmethod
     def _attitude(e) -> dict:
         roll, pitch, yaw = frames.euler_ned_to_flu(
-            [math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)])
+            [math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)]
+        )
         return {"attitude_rad": (float(roll), float(pitch), float(yaw))}
 
     @staticmethod
@@ -343,8 +386,10 @@ class MavsdkLink:
         p, v = pv.position, pv.velocity
         pos = frames.world_ned_to_flu([p.north_m, p.east_m, p.down_m])
         vel = frames.world_ned_to_flu([v.north_m_s, v.east_m_s, v.down_m_s])
-        return {"position_m": tuple(float(c) for c in pos),
-                "velocity_m_s": tuple(float(c) for c in vel)}
+        return {
+            "position_m": tuple(float(c) for c in pos),
+            "velocity_m_s": tuple(float(c) for c in vel),
+        }
 
     @staticmethod
     def _battery(b) -> dict | None:
@@ -388,4 +433,3 @@ class MavsdkLink:
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
-

@@ -62,15 +62,18 @@ def key_from_file(path: str | Path) -> bytes:
             pass
     if len(data) == KEY_BYTES:
         return data
-    raise SigningKeyError(f"signing key file {str(path)!r} holds {len(data)} bytes: expected "
-                          f"{2 * KEY_BYTES} hex digits or {KEY_BYTES} raw bytes")
+    raise SigningKeyError(
+        f"signing key file {str(path)!r} holds {len(data)} bytes: expected "
+        f"{2 * KEY_BYTES} hex digits or {KEY_BYTES} raw bytes"
+    )
 
 
 def load_key(key_file: str | Path | None, passphrase: str | None) -> bytes | None:
     """The key from a file or a passphrase (not both); None when neither is given."""
     if key_file and passphrase:
-        raise SigningKeyError(f"give a signing key file ({str(key_file)!r}) or a passphrase, "
-                              "not both")
+        raise SigningKeyError(
+            f"give a signing key file ({str(key_file)!r}) or a passphrase, not both"
+        )
     if key_file:
         return key_from_file(key_file)
     if passphrase is not None:
@@ -96,8 +99,9 @@ class SigningMAVLink(mavlink.MAVLink):
         The signing link id of the frames we pack.
     """
 
-    def __init__(self, key: bytes | None, src_system: int = 0, src_component: int = 0,
-                 link_id: int = 0) -> None:
+    def __init__(
+        self, key: bytes | None, src_system: int = 0, src_component: int = 0, link_id: int = 0
+    ) -> None:
         super().__init__(None, srcSystem=src_system, srcComponent=src_component)
         self.rejects = dict.fromkeys(REJECT_REASONS, 0)
         """Refused frames by reason (always zero without a key)."""
@@ -119,11 +123,12 @@ class SigningMAVLink(mavlink.MAVLink):
                 self._reject("unsigned")
             msg_id = int.from_bytes(msgbuf[7:10], "little")
             if msg_id not in mavlink.mavlink_map and not self.check_signature(
-                    msgbuf, msgbuf[5], msgbuf[6]):
+                msgbuf, msgbuf[5], msgbuf[6]
+            ):
                 raise mavlink.MAVError(f"refused message id {msg_id}: bad signature")
         return super().decode(msgbuf)
 
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
         """True for a valid signature with a newer timestamp; counts the reason otherwise."""
         key = self.signing.secret_key
         assert key is not None, "check_signature without a key"
@@ -137,8 +142,11 @@ class SigningMAVLink(mavlink.MAVLink):
         stream = (msgbuf[-13], srcSystem, srcComponent)
         last = self.signing.stream_timestamps.get(stream)
         # A new stream may start at most a minute behind us (as pymavlink and PX4 allow).
-        if (timestamp <= last) if last is not None else (
-                timestamp + 6_000_000 < self.signing.timestamp):
+        if (
+            (timestamp <= last)
+            if last is not None
+            else (timestamp + 6_000_000 < self.signing.timestamp)
+        ):
             self.rejects["replay"] += 1
             return False
         self.signing.stream_timestamps[stream] = timestamp

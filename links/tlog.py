@@ -28,7 +28,7 @@ class TlogWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 -- closed by close()
+        self._file = open(self.path, "wb")  # closed by close()
         self._lock = threading.Lock()
         self.records = 0
 

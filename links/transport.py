@@ -49,18 +49,21 @@ def parse_address(text: str) -> LinkAddress:
     """Parse a connection string; raises :class:`LinkError` naming a malformed one."""
     raw = text.strip()
     if raw.startswith("serial:"):
-        raw = raw[len("serial:"):]
+        raw = raw[len("serial:") :]
     if raw.startswith("/dev/") or raw.upper().startswith("COM"):
         device, sep, baud = raw.rpartition(":")
         if not sep or not baud.isdigit() or int(baud) <= 0:
-            raise LinkError(f"serial address {text!r}: expected DEVICE:BAUD, "
-                            "e.g. /dev/ttyACM0:57600")
+            raise LinkError(
+                f"serial address {text!r}: expected DEVICE:BAUD, e.g. /dev/ttyACM0:57600"
+            )
         return LinkAddress("serial", device=device, baud=int(baud))
     parts = raw.split(":")
     kinds = {"udp": "udpin", "udpin": "udpin", "udpout": "udpout", "tcp": "tcp"}
     if len(parts) != 3 or parts[0] not in kinds or not parts[1]:
-        raise LinkError(f"link address {text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
-                        "tcp:HOST:PORT or /dev/DEVICE:BAUD")
+        raise LinkError(
+            f"link address {text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
+            "tcp:HOST:PORT or /dev/DEVICE:BAUD"
+        )
     try:
         port = int(parts[2])
     except ValueError:
@@ -170,14 +173,14 @@ class UdpTransport(_SocketTransport):
         return True
 
 
-
 class TcpTransport(_SocketTransport):
     """A TCP client connected within ``timeout_s``."""
 
     def __init__(self, address: LinkAddress, timeout_s: float) -> None:
         try:
-            self._sock = socket.create_connection((address.host, address.port),
-                                                  timeout=max(0.01, timeout_s))
+            self._sock = socket.create_connection(
+                (address.host, address.port), timeout=max(0.01, timeout_s)
+            )
         except OSError as exc:
             raise LinkError(f"link address {address}: {exc.strerror or exc}") from exc
         self._sock.setblocking(False)
@@ -199,16 +202,16 @@ class TcpTransport(_SocketTransport):
         return True
 
 
-
 class SerialTransport(Transport):
     """A serial port through ``pyserial`` (an optional dependency)."""
 
     def __init__(self, address: LinkAddress) -> None:
         try:
-            import serial  # noqa: PLC0415 -- optional dependency, only for serial links
+            import serial  # optional dependency, only for serial links
         except ImportError:
-            raise LinkError(f"serial link {address}: pyserial is not installed "
-                            "(pip install pyserial)") from None
+            raise LinkError(
+                f"serial link {address}: pyserial is not installed (pip install pyserial)"
+            ) from None
         try:
             self._port = serial.Serial(address.device, address.baud, timeout=0)
         except (OSError, serial.SerialException) as exc:

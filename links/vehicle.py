@@ -93,9 +93,11 @@ class BoundaryCounts:
 
     def since(self, earlier: BoundaryCounts) -> BoundaryCounts:
         """The counts added after the snapshot ``earlier``."""
-        return BoundaryCounts(self.checked - earlier.checked,
-                              self.refused_non_finite - earlier.refused_non_finite,
-                              self.refused_outside_u - earlier.refused_outside_u)
+        return BoundaryCounts(
+            self.checked - earlier.checked,
+            self.refused_non_finite - earlier.refused_non_finite,
+            self.refused_outside_u - earlier.refused_outside_u,
+        )
 
 
 class BoundaryTally:
@@ -137,9 +139,14 @@ def _dump_boundary_tally() -> None:
     if not directory or counts.checked == 0:
         return
     path = Path(directory) / f"station-{os.getpid()}.json"
-    record = {"role": "station", "pid": os.getpid(), "argv": sys.argv,
-              "checked": counts.checked, "refused_non_finite": counts.refused_non_finite,
-              "refused_outside_u": counts.refused_outside_u}
+    record = {
+        "role": "station",
+        "pid": os.getpid(),
+        "argv": sys.argv,
+        "checked": counts.checked,
+        "refused_non_finite": counts.refused_non_finite,
+        "refused_outside_u": counts.refused_outside_u,
+    }
     partial = path.with_name(path.name + ".partial")
     try:  # written whole, then renamed: a reader never sees half a file
         partial.write_text(json.dumps(record))
@@ -151,8 +158,9 @@ def _dump_boundary_tally() -> None:
 atexit.register(_dump_boundary_tally)
 
 
-def check_setpoint(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
-                   pitch_rad: float, yaw_rad: float) -> str | None:
+def check_setpoint(
+    limits: SetpointLimits, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> str | None:
     """None when the setpoint may leave the station, else the reason it may not.
 
     Every call is counted in the process's boundary tally (:func:`boundary_counts`).
@@ -170,8 +178,9 @@ def check_setpoint(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
     return reason
 
 
-def _setpoint_refusal(limits: SetpointLimits, thrust_ms2: float, roll_rad: float,
-                      pitch_rad: float, yaw_rad: float) -> tuple[str | None, bool]:
+def _setpoint_refusal(
+    limits: SetpointLimits, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[str | None, bool]:
     """:func:`check_setpoint`'s reason, and whether it is a non-finite value."""
     values = {"thrust": thrust_ms2, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw_rad}
     for name, value in values.items():
@@ -365,8 +374,14 @@ class VehicleLink(Protocol):
         """MAV_CMD_NAV_LAND at the current position."""
         ...
 
-    def send_setpoint(self, thrust_ms2: float, roll_rad: float, pitch_rad: float,
-                      yaw_rad: float, time_boot_ms: int) -> bool:
+    def send_setpoint(
+        self,
+        thrust_ms2: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        time_boot_ms: int,
+    ) -> bool:
         """Send one attitude + thrust setpoint; False (and counted) when refused."""
         ...
 

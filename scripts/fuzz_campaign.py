@@ -20,11 +20,15 @@ from hypothesis import HealthCheck, Phase, given, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.fuzz_targets import QtmTarget, QualisysTarget, SitlTarget, StationTarget  # noqa: E402
-from tests.fuzzing import mavlink_datagram, qtm_client_bytes, qtm_data_payload  # noqa: E402
+from tests.fuzz_targets import QtmTarget, QualisysTarget, SitlTarget, StationTarget  # noqa: E402 -- after the sys.path set-up above
+from tests.fuzzing import mavlink_datagram, qtm_client_bytes, qtm_data_payload  # noqa: E402 -- after the sys.path set-up above
 
-TARGETS = {"station": (StationTarget, mavlink_datagram), "sitl": (SitlTarget, mavlink_datagram),
-           "qtm": (QtmTarget, qtm_client_bytes), "qualisys": (QualisysTarget, qtm_data_payload)}
+TARGETS = {
+    "station": (StationTarget, mavlink_datagram),
+    "sitl": (SitlTarget, mavlink_datagram),
+    "qtm": (QtmTarget, qtm_client_bytes),
+    "qualisys": (QualisysTarget, qtm_data_payload),
+}
 
 
 def campaign(name: str, inputs: int) -> tuple[int, collections.Counter, dict[str, bytes], float]:
@@ -36,8 +40,13 @@ def campaign(name: str, inputs: int) -> tuple[int, collections.Counter, dict[str
     examples: dict[str, bytes] = {}
     start = time.monotonic()
 
-    @settings(max_examples=inputs, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=inputs,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @given(strategy())
     def run(data: bytes) -> None:
         nonlocal tried, target
@@ -68,8 +77,10 @@ def main() -> int:
     for name in args.target or list(TARGETS):
         tried, found, examples, seconds = campaign(name, args.inputs)
         total_found += sum(found.values())
-        print(f"{TARGETS[name][0].name:28s} tried {tried:7d} inputs in {seconds:6.1f} s: "
-              f"{sum(found.values())} findings")
+        print(
+            f"{TARGETS[name][0].name:28s} tried {tried:7d} inputs in {seconds:6.1f} s: "
+            f"{sum(found.values())} findings"
+        )
         for key, count in found.most_common():
             print(f"    {count:6d} x {key}\n           e.g. {examples[key][:80]!r}")
     return 1 if total_found else 0

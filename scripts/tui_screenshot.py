@@ -54,11 +54,24 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="gs-shot-", dir="/tmp") as tmp:
         socket = Path(tmp) / "control.sock"
         runtime = subprocess.Popen(
-            [sys.executable, "-m", "groundstation", "run", "--sitl", "--manual", "--quiet",
-             "--ref", "ref3", "--log-dir", str(Path(tmp) / "flights"),
-             "--control-socket", str(socket)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "groundstation",
+                "run",
+                "--sitl",
+                "--manual",
+                "--quiet",
+                "--ref",
+                "ref3",
+                "--log-dir",
+                str(Path(tmp) / "flights"),
+                "--control-socket",
+                str(socket),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             deadline = time.monotonic() + 30.0
             while not socket.exists() and time.monotonic() < deadline:

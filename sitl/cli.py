@@ -32,7 +32,8 @@ def _window(text: str) -> tuple[float, float]:
         start, length = (float(x) for x in text.split(":"))
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"mocap dropout {text!r}: expected START:DURATION in seconds") from None
+            f"mocap dropout {text!r}: expected START:DURATION in seconds"
+        ) from None
     if start < 0 or length <= 0:
         raise argparse.ArgumentTypeError(f"mocap dropout {text!r}: needs START >= 0, DURATION > 0")
     return (start, length)
@@ -44,7 +45,8 @@ def _blackout(text: str) -> tuple[float, float]:
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
             f"MAVLink blackout {text!r}: expected START:DURATION in seconds, START >= 0, "
-            "DURATION > 0") from None
+            "DURATION > 0"
+        ) from None
 
 
 def _glitch(text: str) -> tuple[float, float, str]:
@@ -54,11 +56,13 @@ def _glitch(text: str) -> tuple[float, float, str]:
         kind = parts[2]
     except (ValueError, IndexError):
         raise argparse.ArgumentTypeError(
-            f"mocap glitch {text!r}: expected START:DURATION:KIND") from None
+            f"mocap glitch {text!r}: expected START:DURATION:KIND"
+        ) from None
     if len(parts) != 3 or start < 0 or length <= 0 or kind not in GLITCH_KINDS:
         raise argparse.ArgumentTypeError(
             f"mocap glitch {text!r}: needs START >= 0, DURATION > 0, KIND one of "
-            f"{', '.join(GLITCH_KINDS)}")
+            f"{', '.join(GLITCH_KINDS)}"
+        )
     return (start, length, kind)
 
 
@@ -78,20 +82,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--config", metavar="FILE", help="TOML configuration file (options below override it)")
     a("--profile", choices=sorted(PROFILES), help="vehicle profile (default: crazyflie)")
     a("--seed", type=int, help="seed of noise, gusts and faults (default 0)")
-    a("--lockstep", action="store_true", default=None,
-      help="advance frame by frame, waiting for the setpoint that answers each mocap frame")
-    a("--lockstep-timeout", type=float, metavar="S",
-      help="wall-clock wait for a frame's setpoint in lockstep (default 0.5 s)")
+    a(
+        "--lockstep",
+        action="store_true",
+        default=None,
+        help="advance frame by frame, waiting for the setpoint that answers each mocap frame",
+    )
+    a(
+        "--lockstep-timeout",
+        type=float,
+        metavar="S",
+        help="wall-clock wait for a frame's setpoint in lockstep (default 0.5 s)",
+    )
     a("--speed", type=float, metavar="X", help="free-running speed, x real time (default 1)")
-    a("--mavlink", action="append", metavar="URI",
-      help="udp:HOST:PORT (listen, reply to the sender; default udp:127.0.0.1:14550) or "
-           "udpout:HOST:PORT (send to a listener, e.g. MAVSDK udpin://); repeatable; port 0 = "
-           "any free port")
-    a("--signing-key-file", metavar="FILE",
-      help="MAVLink 2 signing key (64 hex digits or 32 raw bytes): sign all we send, accept "
-           "only signed frames (default: no signing)")
-    a("--signing-passphrase", metavar="TEXT",
-      help="MAVLink 2 signing key as SHA-256 of TEXT (as MAVProxy); not with --signing-key-file")
+    a(
+        "--mavlink",
+        action="append",
+        metavar="URI",
+        help="udp:HOST:PORT (listen, reply to the sender; default udp:127.0.0.1:14550) or "
+        "udpout:HOST:PORT (send to a listener, e.g. MAVSDK udpin://); repeatable; port 0 = "
+        "any free port",
+    )
+    a(
+        "--signing-key-file",
+        metavar="FILE",
+        help="MAVLink 2 signing key (64 hex digits or 32 raw bytes): sign all we send, accept "
+        "only signed frames (default: no signing)",
+    )
+    a(
+        "--signing-passphrase",
+        metavar="TEXT",
+        help="MAVLink 2 signing key as SHA-256 of TEXT (as MAVProxy); not with --signing-key-file",
+    )
     a("--mocap-port", type=int, metavar="N", help="QTM RT port (default 22223; 0 = any free)")
     a("--mocap-host", metavar="HOST", help="QTM RT bind address (default 127.0.0.1)")
     a("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (default 100)")
@@ -99,55 +121,95 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--mocap-noise", type=float, metavar="M", help="mocap position noise std, m")
     a("--mocap-rot-noise", type=float, metavar="RAD", help="mocap attitude noise std, rad")
     a("--mocap-latency", type=float, metavar="S", help="mocap pose age, s")
-    a("--mocap-dropout", action="append", type=_window, metavar="START:DURATION",
-      help="no mocap frames in this window of simulation time, s (repeatable)")
-    a("--mocap-glitch", action="append", type=_glitch, metavar="START:DURATION:KIND",
-      help="bad poses in this window of simulation time: KIND nan (an untracked body) or "
-           "jump (the position 0.5 m off, a marker swap) (repeatable)")
+    a(
+        "--mocap-dropout",
+        action="append",
+        type=_window,
+        metavar="START:DURATION",
+        help="no mocap frames in this window of simulation time, s (repeatable)",
+    )
+    a(
+        "--mocap-glitch",
+        action="append",
+        type=_glitch,
+        metavar="START:DURATION:KIND",
+        help="bad poses in this window of simulation time: KIND nan (an untracked body) or "
+        "jump (the position 0.5 m off, a marker swap) (repeatable)",
+    )
     a("--mavlink-loss", type=float, metavar="P", help="MAVLink datagram loss probability")
     a("--mavlink-latency", type=float, metavar="S", help="added one-way MAVLink latency, s")
-    a("--mavlink-blackout", action="append", type=_blackout, metavar="START:DURATION",
-      help="every MAVLink datagram lost, both ways, in this window of simulation time, s "
-           "(repeatable)")
+    a(
+        "--mavlink-blackout",
+        action="append",
+        type=_blackout,
+        metavar="START:DURATION",
+        help="every MAVLink datagram lost, both ways, in this window of simulation time, s "
+        "(repeatable)",
+    )
     a("--wind", type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
     a("--gust-std", type=float, metavar="M_S", help="gust standard deviation, m/s")
     a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
     a("--battery-capacity", type=float, metavar="MAH", help="battery capacity, mAh")
     a("--offboard-loss-timeout", type=float, metavar="S", help="COM_OF_LOSS_T, s (default 1)")
-    a("--failsafe-hold", type=float, metavar="S",
-      help="after an offboard loss, hold level this long before landing, s (default 1)")
-    a("--exit-with-parent", action="store_true",
-      help="end (as on SIGTERM) when the process that started this one is gone: for a "
-           "SITL that is another program's child, so it never outlives it")
+    a(
+        "--failsafe-hold",
+        type=float,
+        metavar="S",
+        help="after an offboard loss, hold level this long before landing, s (default 1)",
+    )
+    a(
+        "--exit-with-parent",
+        action="store_true",
+        help="end (as on SIGTERM) when the process that started this one is gone: for a "
+        "SITL that is another program's child, so it never outlives it",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
     """The configuration: the ``--config`` file (or defaults) with the options applied."""
     base = load_config(args.config) if args.config else SitlConfig()
-    top = {"profile": args.profile, "seed": args.seed, "lockstep": args.lockstep,
-           "lockstep_timeout_s": args.lockstep_timeout, "speed": args.speed,
-           "mavlink": tuple(args.mavlink) if args.mavlink else None,
-           "signing_key_file": args.signing_key_file,
-           "signing_passphrase": args.signing_passphrase}
-    mocap = {"port": args.mocap_port, "host": args.mocap_host, "rate_hz": args.mocap_rate,
-             "body_name": args.mocap_body, "noise_pos_m": args.mocap_noise,
-             "noise_rot_rad": args.mocap_rot_noise, "latency_s": args.mocap_latency,
-             "dropouts": tuple(args.mocap_dropout) if args.mocap_dropout else None,
-             "glitches": tuple(args.mocap_glitch) if args.mocap_glitch else None}
-    faults = {"mavlink_loss": args.mavlink_loss, "mavlink_latency_s": args.mavlink_latency,
-              "mavlink_blackouts": (tuple(args.mavlink_blackout) if args.mavlink_blackout
-                                    else None),
-              "wind_ned": args.wind, "gust_std": args.gust_std,
-              "battery_drain": args.battery_drain, "battery_capacity_mah": args.battery_capacity}
-    vehicle = {"offboard_loss_timeout_s": args.offboard_loss_timeout,
-               "failsafe_hold_s": args.failsafe_hold}
+    top = {
+        "profile": args.profile,
+        "seed": args.seed,
+        "lockstep": args.lockstep,
+        "lockstep_timeout_s": args.lockstep_timeout,
+        "speed": args.speed,
+        "mavlink": tuple(args.mavlink) if args.mavlink else None,
+        "signing_key_file": args.signing_key_file,
+        "signing_passphrase": args.signing_passphrase,
+    }
+    mocap = {
+        "port": args.mocap_port,
+        "host": args.mocap_host,
+        "rate_hz": args.mocap_rate,
+        "body_name": args.mocap_body,
+        "noise_pos_m": args.mocap_noise,
+        "noise_rot_rad": args.mocap_rot_noise,
+        "latency_s": args.mocap_latency,
+        "dropouts": tuple(args.mocap_dropout) if args.mocap_dropout else None,
+        "glitches": tuple(args.mocap_glitch) if args.mocap_glitch else None,
+    }
+    faults = {
+        "mavlink_loss": args.mavlink_loss,
+        "mavlink_latency_s": args.mavlink_latency,
+        "mavlink_blackouts": (tuple(args.mavlink_blackout) if args.mavlink_blackout else None),
+        "wind_ned": args.wind,
+        "gust_std": args.gust_std,
+        "battery_drain": args.battery_drain,
+        "battery_capacity_mah": args.battery_capacity,
+    }
+    vehicle = {
+        "offboard_loss_timeout_s": args.offboard_loss_timeout,
+        "failsafe_hold_s": args.failsafe_hold,
+    }
 
     def given(d: dict) -> dict:
         return {k: v for k, v in d.items() if v is not None}
 
     try:
         return dataclasses.replace(
-            base, **given(top),
+            base,
+            **given(top),
             mocap=dataclasses.replace(base.mocap, **given(mocap)),
             faults=dataclasses.replace(base.faults, **given(faults)),
             vehicle=dataclasses.replace(base.vehicle, **given(vehicle)),
@@ -197,7 +259,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m sitl",
         description="A simulated PX4-like quadcopter over MAVLink/UDP with an emulated "
-                    "Qualisys QTM RT mocap stream.")
+        "Qualisys QTM RT mocap stream.",
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

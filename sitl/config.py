@@ -86,16 +86,18 @@ class MocapConfig:
     def __post_init__(self) -> None:
         _check(0 <= self.port <= 65535, "mocap.port", self.port)
         for glitch in self.glitches:
-            _check(len(glitch) == 3 and glitch[0] >= 0 and glitch[1] > 0
-                   and glitch[2] in GLITCH_KINDS, "mocap.glitches", glitch,
-                   f"[start_s, duration_s, kind], kind one of {', '.join(GLITCH_KINDS)}")
+            _check(
+                len(glitch) == 3 and glitch[0] >= 0 and glitch[1] > 0 and glitch[2] in GLITCH_KINDS,
+                "mocap.glitches",
+                glitch,
+                f"[start_s, duration_s, kind], kind one of {', '.join(GLITCH_KINDS)}",
+            )
         _check(self.rate_hz > 0 and math.isfinite(self.rate_hz), "mocap.rate_hz", self.rate_hz)
         for name in ("noise_pos_m", "noise_rot_rad", "latency_s"):
             value = getattr(self, name)
             _check(value is None or value >= 0, f"mocap.{name}", value)
         for window in self.dropouts:
-            _check(len(window) == 2 and window[0] >= 0 and window[1] > 0, "mocap.dropouts",
-                   window)
+            _check(len(window) == 2 and window[0] >= 0 and window[1] > 0, "mocap.dropouts", window)
 
 
 @dataclass(frozen=True)
@@ -115,10 +117,16 @@ class VehicleConfig:
     def __post_init__(self) -> None:
         _check(1 <= self.system_id <= 255, "vehicle.system_id", self.system_id)
         _check(1 <= self.component_id <= 255, "vehicle.component_id", self.component_id)
-        _check(len(self.start_position_ned) == 3 and self.start_position_ned[2] <= 0,
-               "vehicle.start_position_ned", self.start_position_ned)
-        _check(self.offboard_loss_timeout_s > 0, "vehicle.offboard_loss_timeout_s",
-               self.offboard_loss_timeout_s)
+        _check(
+            len(self.start_position_ned) == 3 and self.start_position_ned[2] <= 0,
+            "vehicle.start_position_ned",
+            self.start_position_ned,
+        )
+        _check(
+            self.offboard_loss_timeout_s > 0,
+            "vehicle.offboard_loss_timeout_s",
+            self.offboard_loss_timeout_s,
+        )
 
 
 @dataclass(frozen=True)
@@ -138,15 +146,22 @@ class FaultConfig:
         _check(0.0 <= self.mavlink_loss < 1.0, "faults.mavlink_loss", self.mavlink_loss)
         _check(self.mavlink_latency_s >= 0.0, "faults.mavlink_latency_s", self.mavlink_latency_s)
         for window in self.mavlink_blackouts:
-            _check(len(window) == 2 and window[0] >= 0 and window[1] > 0,
-                   "faults.mavlink_blackouts", window)
+            _check(
+                len(window) == 2 and window[0] >= 0 and window[1] > 0,
+                "faults.mavlink_blackouts",
+                window,
+            )
         _check(self.wind_ned is None or len(self.wind_ned) == 3, "faults.wind_ned", self.wind_ned)
         _check(self.gust_std is None or self.gust_std >= 0, "faults.gust_std", self.gust_std)
         _check(self.battery_drain >= 0, "faults.battery_drain", self.battery_drain)
-        _check(self.battery_capacity_mah > 0, "faults.battery_capacity_mah",
-               self.battery_capacity_mah)
-        _check(0.0 <= self.battery_initial_fraction <= 1.0, "faults.battery_initial_fraction",
-               self.battery_initial_fraction)
+        _check(
+            self.battery_capacity_mah > 0, "faults.battery_capacity_mah", self.battery_capacity_mah
+        )
+        _check(
+            0.0 <= self.battery_initial_fraction <= 1.0,
+            "faults.battery_initial_fraction",
+            self.battery_initial_fraction,
+        )
 
 
 @dataclass(frozen=True)
@@ -166,8 +181,12 @@ class SitlConfig:
     signing_passphrase: str | None = None
 
     def __post_init__(self) -> None:
-        _check(self.profile in PROFILES, "profile", self.profile,
-               f"known profiles: {', '.join(PROFILES)}")
+        _check(
+            self.profile in PROFILES,
+            "profile",
+            self.profile,
+            f"known profiles: {', '.join(PROFILES)}",
+        )
         _check(self.lockstep_timeout_s > 0, "lockstep_timeout_s", self.lockstep_timeout_s)
         _check(self.speed > 0 and math.isfinite(self.speed), "speed", self.speed)
         _check(len(self.mavlink) >= 1, "mavlink", self.mavlink)

@@ -68,8 +68,10 @@ class AttitudeTarget:
 
     def __post_init__(self) -> None:
         if len(self.q_ned_frd) != 4 or not all(math.isfinite(c) for c in self.q_ned_frd):
-            raise ValueError(f"AttitudeTarget.q_ned_frd = {self.q_ned_frd!r} is not a finite "
-                             "(w, x, y, z) quaternion")
+            raise ValueError(
+                f"AttitudeTarget.q_ned_frd = {self.q_ned_frd!r} is not a finite "
+                "(w, x, y, z) quaternion"
+            )
         quat.normalize(self.q_ned_frd)  # raises on a zero quaternion
         if not (math.isfinite(self.thrust) and 0.0 <= self.thrust <= 1.0):
             raise ValueError(f"AttitudeTarget.thrust = {self.thrust!r} is outside [0, 1]")
@@ -177,8 +179,8 @@ class Plant:
         self._on_ground = p[2] >= 0.0
         latency_steps = round(profile.pose_latency_s / self._h)
         self._latency_steps = latency_steps
-        self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = (
-            deque(maxlen=latency_steps + 1)
+        self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
+            maxlen=latency_steps + 1
         )
         self._history.append((0.0, self._p, self._q))
 
@@ -218,8 +220,9 @@ class Plant:
     def step_to(self, target: AttitudeTarget, time_s: float) -> VehicleState:
         """Hold ``target`` until simulation time ``time_s`` (see :meth:`step`)."""
         if time_s < self._requested_s:
-            raise ValueError(f"time_s = {time_s!r} is before the plant's time "
-                             f"{self._requested_s!r}")
+            raise ValueError(
+                f"time_s = {time_s!r} is before the plant's time {self._requested_s!r}"
+            )
         self._requested_s = time_s
         n_target = math.floor(time_s / self._h + _GRID_TOLERANCE)
         q_cmd = quat.normalize(target.q_ned_frd)
@@ -229,8 +232,10 @@ class Plant:
 
     def measure_pose(self) -> PoseSample:
         """A mocap sample: the pose ``pose_latency_s`` ago, with the profile's noise."""
-        t, p, q = self._history[0] if len(self._history) <= self._latency_steps else (
-            self._history[-1 - self._latency_steps]
+        t, p, q = (
+            self._history[0]
+            if len(self._history) <= self._latency_steps
+            else (self._history[-1 - self._latency_steps])
         )
         prof = self._profile
         if prof.pose_noise_pos_m > 0.0:
@@ -251,8 +256,11 @@ class Plant:
             phi = math.exp(-h / prof.gust_time_constant_s)
             kick = self._gust_rng.standard_normal(3) * (prof.gust_std * math.sqrt(1 - phi * phi))
             g = self._gust
-            self._gust = (g[0] * phi + float(kick[0]), g[1] * phi + float(kick[1]),
-                          g[2] * phi + float(kick[2]))
+            self._gust = (
+                g[0] * phi + float(kick[0]),
+                g[1] * phi + float(kick[1]),
+                g[2] * phi + float(kick[2]),
+            )
         air = (
             prof.wind_ned[0] + self._gust[0],
             prof.wind_ned[1] + self._gust[1],

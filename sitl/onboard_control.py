@@ -30,9 +30,7 @@ def heading_rad(q_ned_frd: quat.Quaternion) -> float:
     return quat.to_euler(q_ned_frd)[2]
 
 
-def _level_target(yaw_rad: float, down_accel: float, g: float, thrust_max: float) -> (
-    AttitudeTarget
-):
+def _level_target(yaw_rad: float, down_accel: float, g: float, thrust_max: float) -> AttitudeTarget:
     thrust = (g - down_accel) / thrust_max
     return AttitudeTarget(quat.from_euler(0.0, 0.0, yaw_rad), min(1.0, max(0.0, thrust)))
 

@@ -107,8 +107,9 @@ class VehicleProfile:
                     "is out of range"
                 )
         if len(self.wind_ned) != 3:
-            raise ValueError(f"VehicleProfile {self.name!r}: wind_ned = {self.wind_ned!r} "
-                             "needs 3 components")
+            raise ValueError(
+                f"VehicleProfile {self.name!r}: wind_ned = {self.wind_ned!r} needs 3 components"
+            )
 
     @property
     def hover_thrust_norm(self) -> float:

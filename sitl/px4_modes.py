@@ -119,8 +119,13 @@ class CommanderParams:
     g: float = 9.81  # m/s^2
 
     def __post_init__(self) -> None:
-        for name in ("offboard_loss_timeout_s", "offboard_stream_max_age_s", "land_speed_m_s",
-                     "thrust_max", "g"):
+        for name in (
+            "offboard_loss_timeout_s",
+            "offboard_stream_max_age_s",
+            "land_speed_m_s",
+            "thrust_max",
+            "g",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"CommanderParams.{name} = {getattr(self, name)!r} must be > 0")
         for name in ("failsafe_hold_s", "disarm_land_s", "disarm_preflight_s"):
@@ -215,8 +220,10 @@ class Commander:
         """Handle a COMMAND_LONG; None when it is not a flight command (not ours)."""
         if command == CMD_COMPONENT_ARM_DISARM:
             forced = param_int(params[1]) == FORCE_MAGIC
-            return self._arm(now_s, state, forced) if param_int(params[0]) == 1 else (
-                self._disarm(state, forced)
+            return (
+                self._arm(now_s, state, forced)
+                if param_int(params[0]) == 1
+                else (self._disarm(state, forced))
             )
         if command == CMD_DO_SET_MODE:
             if not param_int(params[0]) & MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -231,9 +238,9 @@ class Commander:
 
     # -- the decision ---------------------------------------------------------------
 
-    def update(self, now_s: float, state: VehicleState, battery_fraction: float = 1.0) -> (
-        AttitudeTarget
-    ):
+    def update(
+        self, now_s: float, state: VehicleState, battery_fraction: float = 1.0
+    ) -> AttitudeTarget:
         """Run the timers and failsafes at ``now_s`` and return what the motors get."""
         m, p = self._m, self.params
         dt = 0.0 if m.last_update_s is None else max(0.0, now_s - m.last_update_s)
@@ -288,8 +295,9 @@ class Commander:
             if m.battery_critical:
                 self._say(Severity.CRITICAL, "Arming denied: battery critical")
                 return MavResult.DENIED
-            if m.mode == OFFBOARD and not self._streaming(now_s, self.params.
-                                                          offboard_stream_max_age_s):
+            if m.mode == OFFBOARD and not self._streaming(
+                now_s, self.params.offboard_stream_max_age_s
+            ):
                 self._say(Severity.CRITICAL, "Arming denied: no offboard signal")
                 return MavResult.DENIED
         m.armed, m.armed_at_s = True, now_s
@@ -317,8 +325,9 @@ class Commander:
     def _switch(self, now_s: float, mode: FlightMode, state: VehicleState) -> MavResult:
         m = self._m
         if mode not in _ACCEPTED_MODES:
-            self._say(Severity.WARNING, f"Mode change denied: mode {mode.main}.{mode.sub} "
-                                        "not supported")
+            self._say(
+                Severity.WARNING, f"Mode change denied: mode {mode.main}.{mode.sub} not supported"
+            )
             return MavResult.DENIED
         if mode == m.mode and m.failsafe_land_at_s is None:
             return MavResult.ACCEPTED  # idempotent under re-sends
@@ -362,8 +371,11 @@ class Commander:
         if m.airborne_since_arm and grounded_s >= p.disarm_land_s:
             m.armed = False
             self._say(Severity.INFO, "Landing detected: disarmed")
-        elif (not m.airborne_since_arm and p.disarm_preflight_s > 0.0
-              and now_s - m.armed_at_s >= p.disarm_preflight_s):
+        elif (
+            not m.airborne_since_arm
+            and p.disarm_preflight_s > 0.0
+            and now_s - m.armed_at_s >= p.disarm_preflight_s
+        ):
             m.armed = False
             self._say(Severity.INFO, "Disarmed: no takeoff after arming")
 

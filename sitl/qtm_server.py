@@ -83,9 +83,11 @@ def pack_6d_frame(timestamp_us: int, frame_number: int, bodies: list[PoseSample]
     """A data packet with one 6D component holding ``bodies``."""
     body_bytes = b"".join(SIXD_BODY.pack(*pos, *rot) for pos, rot in map(world_pose, bodies))
     component = SIXD_HEADER.pack(len(bodies), 0, 0) + body_bytes
-    payload = (DATA_HEADER.pack(timestamp_us, frame_number & 0xFFFFFFFF, 1)
-               + COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(component), COMPONENT_6D)
-               + component)
+    payload = (
+        DATA_HEADER.pack(timestamp_us, frame_number & 0xFFFFFFFF, 1)
+        + COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(component), COMPONENT_6D)
+        + component
+    )
     return pack_packet(PACKET_DATA, payload)
 
 
@@ -111,8 +113,13 @@ class QtmServer:
         The capture rate: what ``allframes`` delivers and ``General/Frequency`` says.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 22223, body_name: str = "cf1",
-                 rate_hz: float = 100.0) -> None:
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 22223,
+        body_name: str = "cf1",
+        rate_hz: float = 100.0,
+    ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"mocap rate_hz = {rate_hz!r} must be > 0")
         if not body_name or "<" in body_name or "&" in body_name:
@@ -158,8 +165,9 @@ class QtmServer:
 
     def wants(self, frame_number: int) -> bool:
         """True when some streaming client will be sent frame ``frame_number``."""
-        return any(c.divisor is not None and frame_number % c.divisor == 0
-                   for c in self._clients.values())
+        return any(
+            c.divisor is not None and frame_number % c.divisor == 0 for c in self._clients.values()
+        )
 
     def close(self) -> None:
         """Close the listener and every client (idempotent)."""
@@ -204,7 +212,7 @@ class QtmServer:
                 return
             if len(client.inbuf) < size:
                 break
-            payload, client.inbuf = client.inbuf[HEADER.size:size], client.inbuf[size:]
+            payload, client.inbuf = client.inbuf[HEADER.size : size], client.inbuf[size:]
             if ptype == PACKET_COMMAND:
                 self._command(client, payload.rstrip(b"\0").decode("ascii", "replace"))
             else:
@@ -305,8 +313,9 @@ class QtmServer:
     def _components_ok(self, client: _Client, components: list[str]) -> bool:
         if [c.lower() for c in components] == ["6d"]:
             return True
-        self._reject(client, f"Unsupported components "
-                             f"{' '.join(components)[:MAX_ECHO_CHARS]!r}: only 6d")
+        self._reject(
+            client, f"Unsupported components {' '.join(components)[:MAX_ECHO_CHARS]!r}: only 6d"
+        )
         return False
 
     def _divisor(self, spec: str) -> int | None:

@@ -114,17 +114,31 @@ class Simulation:
         self.config = config
         self.profile = effective_profile(config)
         v = config.vehicle
-        self.plant = Plant(self.profile, seed=config.seed, position_ned=v.start_position_ned,
-                           yaw_rad=v.start_yaw_rad)
-        self.commander = Commander(CommanderParams(
-            offboard_loss_timeout_s=v.offboard_loss_timeout_s,
-            failsafe_hold_s=v.failsafe_hold_s, land_speed_m_s=v.land_speed_m_s,
-            disarm_land_s=v.disarm_land_s, disarm_preflight_s=v.disarm_preflight_s,
-            thrust_max=self.profile.thrust_max, g=self.profile.g))
+        self.plant = Plant(
+            self.profile,
+            seed=config.seed,
+            position_ned=v.start_position_ned,
+            yaw_rad=v.start_yaw_rad,
+        )
+        self.commander = Commander(
+            CommanderParams(
+                offboard_loss_timeout_s=v.offboard_loss_timeout_s,
+                failsafe_hold_s=v.failsafe_hold_s,
+                land_speed_m_s=v.land_speed_m_s,
+                disarm_land_s=v.disarm_land_s,
+                disarm_preflight_s=v.disarm_preflight_s,
+                thrust_max=self.profile.thrust_max,
+                g=self.profile.g,
+            )
+        )
         f = config.faults
-        self.battery = Battery(BatteryParams(capacity_mah=f.battery_capacity_mah,
-                                             drain_factor=f.battery_drain,
-                                             initial_fraction=f.battery_initial_fraction))
+        self.battery = Battery(
+            BatteryParams(
+                capacity_mah=f.battery_capacity_mah,
+                drain_factor=f.battery_drain,
+                initial_fraction=f.battery_initial_fraction,
+            )
+        )
         self.stats = SimulationStats()
         self.trajectory: list[TrajectoryPoint] | None = [] if record_trajectory else None
         self._schedule = telemetry.TelemetrySchedule()
@@ -142,13 +156,19 @@ class Simulation:
         self.link: MavlinkEndpoint | None = None
         self.mocap: QtmServer | None = None
         try:
-            self.link = MavlinkEndpoint([parse_uri(u) for u in config.mavlink],
-                                        system_id=v.system_id, component_id=v.component_id,
-                                        loss=f.mavlink_loss, latency_s=f.mavlink_latency_s,
-                                        seed=config.seed, blackouts=f.mavlink_blackouts,
-                                        signing_key=config.signing_key())
-            self.mocap = QtmServer(config.mocap.host, config.mocap.port, config.mocap.body_name,
-                                   config.mocap.rate_hz)
+            self.link = MavlinkEndpoint(
+                [parse_uri(u) for u in config.mavlink],
+                system_id=v.system_id,
+                component_id=v.component_id,
+                loss=f.mavlink_loss,
+                latency_s=f.mavlink_latency_s,
+                seed=config.seed,
+                blackouts=f.mavlink_blackouts,
+                signing_key=config.signing_key(),
+            )
+            self.mocap = QtmServer(
+                config.mocap.host, config.mocap.port, config.mocap.body_name, config.mocap.rate_hz
+            )
         except OSError:
             self.close()
             raise
@@ -170,8 +190,10 @@ class Simulation:
         """``SITL READY mavlink=URI[,URI] mocap=HOST:PORT profile=NAME clock=MODE seed=N``."""
         host, port = self.mocap.address
         clock = "lockstep" if self.config.lockstep else f"realtime:{self.config.speed:g}"
-        return (f"SITL READY mavlink={','.join(self.link.bound_uris())} mocap={host}:{port} "
-                f"profile={self.profile.name} clock={clock} seed={self.config.seed}")
+        return (
+            f"SITL READY mavlink={','.join(self.link.bound_uris())} mocap={host}:{port} "
+            f"profile={self.profile.name} clock={clock} seed={self.config.seed}"
+        )
 
     def stop(self) -> None:
         """Ask :meth:`run` to return (safe from another thread or a signal handler)."""
@@ -294,8 +316,9 @@ class Simulation:
         state = state or self.plant.state
         self._target = self.commander.update(self._now_us * 1e-6, state, self.battery.fraction)
         for severity, text in self.commander.drain_events():
-            self.link.send(telemetry.statustext(self.link.encoder, severity, text),
-                           self._now_us * 1e-6)
+            self.link.send(
+                telemetry.statustext(self.link.encoder, severity, text), self._now_us * 1e-6
+            )
 
     def _frame(self) -> None:
         number = self._frame_number
@@ -311,17 +334,25 @@ class Simulation:
             self.stats.frames_published += 1
             if self.trajectory is not None:
                 s = self.plant.state
-                self.trajectory.append(TrajectoryPoint(
-                    number, self._now_us, tuple(s.position_ned.tolist()),
-                    tuple(s.velocity_ned.tolist()), s.q_ned_frd))
+                self.trajectory.append(
+                    TrajectoryPoint(
+                        number,
+                        self._now_us,
+                        tuple(s.position_ned.tolist()),
+                        tuple(s.velocity_ned.tolist()),
+                        s.q_ned_frd,
+                    )
+                )
             if self.config.lockstep:
                 self._awaiting_ms = self._now_us // 1000
                 self._released = False
 
     def _glitch(self, t_s: float, sample: PoseSample) -> PoseSample:
         """``sample`` spoiled as a glitch window at ``t_s`` says (``--mocap-glitch``)."""
-        kind = next((k for start, length, k in self.config.mocap.glitches
-                     if start <= t_s < start + length), None)
+        kind = next(
+            (k for start, length, k in self.config.mocap.glitches if start <= t_s < start + length),
+            None,
+        )
         if kind is None:
             return sample
         self.stats.frames_glitched += 1
@@ -331,9 +362,14 @@ class Simulation:
         return dataclasses.replace(sample, position_ned=position)
 
     def _send_message(self, message_id: int) -> None:
-        report = telemetry.VehicleReport(self._now_us, self.plant.state, self.commander,
-                                         self.battery, self.link.stats.bad_frames,
-                                         self.link.stats.frames_in)
+        report = telemetry.VehicleReport(
+            self._now_us,
+            self.plant.state,
+            self.commander,
+            self.battery,
+            self.link.stats.bad_frames,
+            self.link.stats.frames_in,
+        )
         self.link.send(telemetry.build(message_id, report, self.link.encoder), self._now_us * 1e-6)
 
     # -- sockets -----------------------------------------------------------------------
@@ -381,8 +417,12 @@ class Simulation:
         return target in (0, self.config.vehicle.system_id)
 
     def _check_release(self, msg: mavlink.MAVLink_message) -> None:
-        if (self._awaiting_ms is not None and msg.get_type() == "SET_ATTITUDE_TARGET"
-                and self._for_us(msg) and msg.time_boot_ms >= self._awaiting_ms):
+        if (
+            self._awaiting_ms is not None
+            and msg.get_type() == "SET_ATTITUDE_TARGET"
+            and self._for_us(msg)
+            and msg.time_boot_ms >= self._awaiting_ms
+        ):
             self._released = True
 
     def _deliver_due(self, everything: bool = False) -> None:
@@ -409,17 +449,22 @@ class Simulation:
         elif kind == "COMMAND_LONG" and self._for_us(msg):
             self.stats.commands += 1
             result = self._command(msg)
-            ack = self.link.encoder.command_ack_encode(msg.command, int(result), 0, 0,
-                                                       msg.get_srcSystem(),
-                                                       msg.get_srcComponent())
+            ack = self.link.encoder.command_ack_encode(
+                msg.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
             self.link.send(ack, self._now_us * 1e-6)
             self._after_command(msg, result)
             self._decide()
         elif kind == "COMMAND_INT" and self._for_us(msg):
             self.stats.commands += 1
-            ack = self.link.encoder.command_ack_encode(msg.command, int(MavResult.UNSUPPORTED),
-                                                       0, 0, msg.get_srcSystem(),
-                                                       msg.get_srcComponent())
+            ack = self.link.encoder.command_ack_encode(
+                msg.command,
+                int(MavResult.UNSUPPORTED),
+                0,
+                0,
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+            )
             self.link.send(ack, self._now_us * 1e-6)
         elif kind in ("SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_INT"):
             self.stats.messages_not_for_us += 1
@@ -430,8 +475,7 @@ class Simulation:
     def _setpoint(msg: mavlink.MAVLink_message) -> Setpoint | None:
         mask = msg.type_mask
         q = None if mask & IGNORE_ATTITUDE else tuple(float(c) for c in msg.q)
-        if q is not None and (not all(math.isfinite(c) for c in q)
-                              or sum(c * c for c in q) < 1e-6):
+        if q is not None and (not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 1e-6):
             return None
         rates = None
         if q is None and (mask & IGNORE_RATES) != IGNORE_RATES:
@@ -445,8 +489,15 @@ class Simulation:
         return Setpoint(q, rates, thrust)
 
     def _command(self, msg: mavlink.MAVLink_message) -> MavResult:
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-                  msg.param7)
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
         if msg.command == CMD_SET_MESSAGE_INTERVAL:
             return self._schedule.set_interval(param_int(params[0]), params[1], self._now_us)
         if msg.command == CMD_REQUEST_MESSAGE:
@@ -454,8 +505,9 @@ class Simulation:
             return MavResult.ACCEPTED if ok else MavResult.UNSUPPORTED
         if msg.command == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return MavResult.ACCEPTED
-        result = self.commander.on_command(self._now_us * 1e-6, msg.command, params,
-                                           self.plant.state)
+        result = self.commander.on_command(
+            self._now_us * 1e-6, msg.command, params, self.plant.state
+        )
         return MavResult.UNSUPPORTED if result is None else result
 
     def _after_command(self, msg: mavlink.MAVLink_message, result: MavResult) -> None:

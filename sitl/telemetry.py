@@ -108,28 +108,50 @@ def build(message_id: int, report: VehicleReport, mav: mavlink.MAVLink) -> mavli
         if c.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_ACTIVE if c.armed else mavlink.MAV_STATE_STANDBY
-        return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                    base, c.mode.custom_mode, status)
+        return mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, c.mode.custom_mode, status
+        )
     if message_id == SYS_STATUS:
-        sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
+        sensors = (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        )
         total = report.frames_in + report.bad_frames
         drop = min(10000, (10000 * report.bad_frames) // total) if total else 0
         return mav.sys_status_encode(
-            sensors, sensors, sensors, 100,
-            int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.fraction * 100)),
-            drop, min(65535, report.bad_frames), 0, 0, 0, 0,
+            sensors,
+            sensors,
+            sensors,
+            100,
+            int(b.voltage_v * 1000),
+            int(b.current_a * 100),
+            int(round(b.fraction * 100)),
+            drop,
+            min(65535, report.bad_frames),
+            0,
+            0,
+            0,
+            0,
         )
     if message_id == BATTERY_STATUS:
         cells = [65535] * 10
         cells[0] = min(65534, int(b.voltage_v * 1000))
         return mav.battery_status_encode(
-            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-            int(b.current_a * 100), int(b.consumed_mah), -1, int(round(b.fraction * 100)),
+            0,
+            mavlink.MAV_BATTERY_FUNCTION_ALL,
+            mavlink.MAV_BATTERY_TYPE_LIPO,
+            32767,
+            cells,
+            int(b.current_a * 100),
+            int(b.consumed_mah),
+            -1,
+            int(round(b.fraction * 100)),
         )
     if message_id == EXTENDED_SYS_STATE:
-        return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
-                                             int(c.landed_state(s)))
+        return mav.extended_sys_state_encode(
+            mavlink.MAV_VTOL_STATE_UNDEFINED, int(c.landed_state(s))
+        )
     if message_id == ATTITUDE:
         roll, pitch, yaw = quat.to_euler(s.q_ned_frd)
         return mav.attitude_encode(time_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
@@ -138,13 +160,17 @@ def build(message_id: int, report: VehicleReport, mav: mavlink.MAVLink) -> mavli
         return mav.attitude_quaternion_encode(time_ms, w, x, y, z, 0.0, 0.0, 0.0)
     if message_id == LOCAL_POSITION_NED:
         p, v = s.position_ned, s.velocity_ned
-        return mav.local_position_ned_encode(time_ms, float(p[0]), float(p[1]), float(p[2]),
-                                             float(v[0]), float(v[1]), float(v[2]))
+        return mav.local_position_ned_encode(
+            time_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
+        )
     if message_id == AUTOPILOT_VERSION:
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
-        return mav.autopilot_version_encode(caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
-                                            [0] * 8, 0, 0, 1)
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        )
+        return mav.autopilot_version_encode(
+            caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
+        )
     raise ValueError(f"message id {message_id!r} is not one the vehicle can build")
 
 

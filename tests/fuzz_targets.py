@@ -42,11 +42,15 @@ class StationTarget:
     name = "station MAVLink receive"
 
     def __init__(self, signing_key: bytes | None = None) -> None:
-        self.link = MavlinkLink("udpout:127.0.0.1:9", limits=SetpointLimits(19.0, 0.3, 0.3),
-                                target_system=1, signing_key=signing_key)
+        self.link = MavlinkLink(
+            "udpout:127.0.0.1:9",
+            limits=SetpointLimits(19.0, 0.3, 0.3),
+            target_system=1,
+            signing_key=signing_key,
+        )
         self.vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         if signing_key is not None:
-            from links.signing import SigningMAVLink  # noqa: PLC0415 -- only when signed
+            from links.signing import SigningMAVLink  # only when signed
 
             self.vehicle = SigningMAVLink(signing_key, 1, 1)
         self.good_ms = 0
@@ -85,25 +89,30 @@ class SitlTarget:
     def __init__(self, signing_key_passphrase: str | None = None) -> None:
         # The vehicle sits armed on the floor at hover thrust for as long as the inputs
         # last; PX4's pre-flight auto-disarm (10 s) would end that mid-campaign.
-        config = dataclasses.replace(SitlConfig(mavlink=("udp:127.0.0.1:0",),
-                                                mocap=MocapConfig(port=0), profile="ideal",
-                                                vehicle=VehicleConfig(disarm_preflight_s=0.0)),
-                                     signing_passphrase=signing_key_passphrase)
+        config = dataclasses.replace(
+            SitlConfig(
+                mavlink=("udp:127.0.0.1:0",),
+                mocap=MocapConfig(port=0),
+                profile="ideal",
+                vehicle=VehicleConfig(disarm_preflight_s=0.0),
+            ),
+            signing_passphrase=signing_key_passphrase,
+        )
         self.sim = Simulation(config)
         self.gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         if signing_key_passphrase is not None:
-            from sitl.signing import SigningMAVLink, key_from_passphrase  # noqa: PLC0415
+            from sitl.signing import SigningMAVLink, key_from_passphrase
 
             self.gcs = SigningMAVLink(key_from_passphrase(signing_key_passphrase), 255, 190)
         self._step(self._good_setpoint())
         self._step(self.gcs.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(self.gcs))
-        self._step(self.gcs.command_long_encode(1, 1, 176, 0, 129, 6, 0, 0, 0, 0, 0)
-                   .pack(self.gcs))
+        self._step(self.gcs.command_long_encode(1, 1, 176, 0, 129, 6, 0, 0, 0, 0, 0).pack(self.gcs))
         assert self.sim.commander.armed
 
     def _good_setpoint(self) -> bytes:
-        return bytes(self.gcs.set_attitude_target_encode(0, 1, 1, 7, LEVEL, 0, 0, 0, 0.5)
-                     .pack(self.gcs))
+        return bytes(
+            self.gcs.set_attitude_target_encode(0, 1, 1, 7, LEVEL, 0, 0, 0, 0.5).pack(self.gcs)
+        )
 
     def _step(self, data: bytes) -> None:
         sim = self.sim

@@ -27,19 +27,33 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 HOSTILE_FLOATS = st.one_of(
-    st.sampled_from([math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4e38, -0.0, 0.0, 1.0,
-                     1e-45]),
-    st.floats(width=32, allow_nan=True, allow_infinity=True))
-MESSAGES = [mavlink.MAVLink_set_attitude_target_message, mavlink.MAVLink_command_long_message,
-            mavlink.MAVLink_command_int_message, mavlink.MAVLink_attitude_message,
-            mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_heartbeat_message,
-            mavlink.MAVLink_sys_status_message, mavlink.MAVLink_extended_sys_state_message,
-            mavlink.MAVLink_statustext_message, mavlink.MAVLink_command_ack_message,
-            mavlink.MAVLink_set_mode_message, mavlink.MAVLink_att_pos_mocap_message]
-INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 1),
-              "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1),
-              "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
-              "uint64_t": (0, 2**64 - 1)}
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4e38, -0.0, 0.0, 1.0, 1e-45]),
+    st.floats(width=32, allow_nan=True, allow_infinity=True),
+)
+MESSAGES = [
+    mavlink.MAVLink_set_attitude_target_message,
+    mavlink.MAVLink_command_long_message,
+    mavlink.MAVLink_command_int_message,
+    mavlink.MAVLink_attitude_message,
+    mavlink.MAVLink_local_position_ned_message,
+    mavlink.MAVLink_heartbeat_message,
+    mavlink.MAVLink_sys_status_message,
+    mavlink.MAVLink_extended_sys_state_message,
+    mavlink.MAVLink_statustext_message,
+    mavlink.MAVLink_command_ack_message,
+    mavlink.MAVLink_set_mode_message,
+    mavlink.MAVLink_att_pos_mocap_message,
+]
+INT_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 
 
 def _field(kind: str, length: int) -> st.SearchStrategy:
@@ -54,8 +68,10 @@ def hostile_message(draw: st.DrawFn) -> mavlink.MAVLink_message:
     """A known message with every field hostile (and any target ids)."""
     cls = draw(st.sampled_from(MESSAGES))
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
-    values = [draw(_field(kind, lengths[name]))
-              for name, kind in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
+    values = [
+        draw(_field(kind, lengths[name]))
+        for name, kind in zip(cls.fieldnames, cls.fieldtypes, strict=True)
+    ]
     return cls(*values)
 
 
@@ -68,8 +84,9 @@ def hostile_frame(draw: st.DrawFn) -> bytes:
     if draw(st.integers(0, 9)) == 0:  # an id no dialect here knows
         msg_id = draw(st.integers(50_000, 2**24 - 1))
         payload = draw(st.binary(max_size=64))
-        header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, mav.seq, src, 1,
-                             msg_id & 0xFFFF, msg_id >> 16)
+        header = struct.pack(
+            "<BBBBBBBHB", 0xFD, len(payload), 0, 0, mav.seq, src, 1, msg_id & 0xFFFF, msg_id >> 16
+        )
         return header + payload + draw(st.binary(min_size=2, max_size=2))
     return bytes(draw(hostile_message()).pack(mav, force_mavlink1=draw(st.booleans())))
 
@@ -77,8 +94,9 @@ def hostile_frame(draw: st.DrawFn) -> bytes:
 @st.composite
 def mavlink_datagram(draw: st.DrawFn) -> bytes:
     """What arrives in one UDP datagram: random, hostile frames, mangled frames, floods."""
-    kind = draw(st.sampled_from(["random", "frame", "frame", "truncated", "badcrc",
-                                 "flood", "magic"]))
+    kind = draw(
+        st.sampled_from(["random", "frame", "frame", "truncated", "badcrc", "flood", "magic"])
+    )
     if kind == "random":
         return draw(st.binary(min_size=1, max_size=300))
     if kind == "magic":  # the pitfall: a v2 magic byte, then too little
@@ -87,10 +105,10 @@ def mavlink_datagram(draw: st.DrawFn) -> bytes:
         return b"".join(draw(st.lists(hostile_frame(), min_size=2, max_size=20)))
     frame = draw(hostile_frame())
     if kind == "truncated":
-        return frame[:draw(st.integers(1, max(1, len(frame) - 1)))]
+        return frame[: draw(st.integers(1, max(1, len(frame) - 1)))]
     if kind == "badcrc":
         i = draw(st.integers(0, len(frame) - 1))
-        return frame[:i] + bytes([frame[i] ^ draw(st.integers(1, 255))]) + frame[i + 1:]
+        return frame[:i] + bytes([frame[i] ^ draw(st.integers(1, 255))]) + frame[i + 1 :]
     return frame
 
 
@@ -103,17 +121,39 @@ def finite(values) -> bool:
 
 # -- QTM RT --------------------------------------------------------------------------
 
-QTM_WORDS = ["version", "1.25", "getparameters", "6d", "all", "streamframes", "allframes",
-             "frequency:", "frequencydivisor:", "stop", "getcurrentframe", "getstate",
-             "takecontrol", "qtmversion", "byteorder", "nan", "inf", "-1", "0", "1e-320",
-             "1e308", "<x>", "&", "\0", "\xff"]
+QTM_WORDS = [
+    "version",
+    "1.25",
+    "getparameters",
+    "6d",
+    "all",
+    "streamframes",
+    "allframes",
+    "frequency:",
+    "frequencydivisor:",
+    "stop",
+    "getcurrentframe",
+    "getstate",
+    "takecontrol",
+    "qtmversion",
+    "byteorder",
+    "nan",
+    "inf",
+    "-1",
+    "0",
+    "1e-320",
+    "1e308",
+    "<x>",
+    "&",
+    "\0",
+    "\xff",
+]
 
 
 @st.composite
 def qtm_client_bytes(draw: st.DrawFn) -> bytes:
     """A QTM RT client's bytes: commands from its words, random packets, bad sizes."""
-    kind = draw(st.sampled_from(["command", "command", "random", "badsize", "oversized",
-                                 "type"]))
+    kind = draw(st.sampled_from(["command", "command", "random", "badsize", "oversized", "type"]))
     if kind == "random":
         return draw(st.binary(min_size=1, max_size=200))
     words = draw(st.lists(st.sampled_from(QTM_WORDS), max_size=5))
@@ -130,19 +170,24 @@ def qtm_client_bytes(draw: st.DrawFn) -> bytes:
 def qtm_data_payload(draw: st.DrawFn) -> bytes:
     """A QTM data packet's payload (after the 8-byte header) with hostile 6D bodies."""
     bodies = draw(st.integers(0, 3))
-    body_bytes = b"".join(struct.pack("<12f", *draw(st.lists(HOSTILE_FLOATS, min_size=12,
-                                                             max_size=12)))
-                          for _ in range(bodies))
+    body_bytes = b"".join(
+        struct.pack("<12f", *draw(st.lists(HOSTILE_FLOATS, min_size=12, max_size=12)))
+        for _ in range(bodies)
+    )
     declared = draw(st.sampled_from([bodies, bodies, 0, 5, -1, 2**31 - 1]))
     component = struct.pack("<ihh", declared, 0, 0) + body_bytes
     size = draw(st.sampled_from([8 + len(component)] * 3 + [0, 7, 9, 2**32 - 1]))
     ctype = draw(st.sampled_from([5, 5, 5, 1, 99, 0]))
     count = draw(st.sampled_from([1, 1, 0, 2, 2**32 - 1]))
-    payload = (struct.pack("<qII", draw(st.integers(-2**63, 2**63 - 1)),
-                           draw(st.integers(0, 2**32 - 1)), count)
-               + struct.pack("<II", size, ctype) + component)
+    payload = (
+        struct.pack(
+            "<qII", draw(st.integers(-(2**63), 2**63 - 1)), draw(st.integers(0, 2**32 - 1)), count
+        )
+        + struct.pack("<II", size, ctype)
+        + component
+    )
     if draw(st.booleans()):
-        payload = payload[:draw(st.integers(0, len(payload)))]
+        payload = payload[: draw(st.integers(0, len(payload)))]
     return payload
 
 
@@ -156,13 +201,19 @@ def drain(sock: socket.socket) -> None:
             return
 
 
-FUZZ = settings(max_examples=200, deadline=None, database=None, phases=[Phase.generate],
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=200,
+    deadline=None,
+    database=None,
+    phases=[Phase.generate],
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 """The suite's bound: 200 examples, no shrinking (a hang must show as a hang)."""
 
 
-def fuzz(target: Any, inputs: st.SearchStrategy, prop: Callable[[Any, Any], None] | None = None
-         ) -> None:
+def fuzz(
+    target: Any, inputs: st.SearchStrategy, prop: Callable[[Any, Any], None] | None = None
+) -> None:
     """Check ``prop(target, x)`` (default: ``target.feed(x)``) for :data:`FUZZ` examples of
     ``inputs``, then close ``target`` whatever happened."""
     check = prop or (lambda t, x: t.feed(x))

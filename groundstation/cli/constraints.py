@@ -22,8 +22,8 @@ from controllers.errors import ControllersError
 from controllers.flatness import GRAVITY
 from controllers.input_sets import v_tilde_volume
 from controllers.limits import InputLimits
-from groundstation.errors import UsageError
 from groundstation.cli.progress import ProgressBar
+from groundstation.errors import UsageError
 from groundstation.set_cache import CachedSet, cached_constraint_set
 
 PAPER_TABLE_II = {

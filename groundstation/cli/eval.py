@@ -44,30 +44,40 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--controller", choices=CONTROLLER_NAMES, default="fbmpc")
     parser.add_argument(
-        "--set", dest="constraint_set", choices=SET_NAMES, default="sv",
+        "--set",
+        dest="constraint_set",
+        choices=SET_NAMES,
+        default="sv",
         help="FB-MPC's flat input constraint set (default: sv, the paper's S_v)",
-    )  # fmt: skip
+    )
     parser.add_argument("--profile", choices=tuple(PROFILES), default="crazyflie")
     parser.add_argument(
         "--backend", choices=BACKENDS, default=None, help="QP backend (default: the faster, daqp)"
     )
     parser.add_argument(
-        "--state", choices=("true", "estimator"), default=None,
+        "--state",
+        choices=("true", "estimator"),
+        default=None,
         help="the controller's state: the plant's true one, or the runtime's estimator fed "
         "with the plant's mocap poses (default: true on ideal, estimator otherwise)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--offset-free", action=argparse.BooleanOptionalAction, default=True,
+        "--offset-free",
+        action=argparse.BooleanOptionalAction,
+        default=True,
         help="feed the estimated disturbance acceleration to the controller (default: on; "
         "the paper's MPC is without)",
-    )  # fmt: skip
+    )
     parser.add_argument("--plot", metavar="DIR", help="write the paper's figures into DIR")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant's noise")
     parser.add_argument(
-        "--duration", type=float, default=None, metavar="S",
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
         help="fly only the first S seconds of the reference (default: all of it)",
-    )  # fmt: skip
+    )
     parser.set_defaults(handler=run)
 
 

@@ -34,17 +34,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--plot", metavar="DIR", help="write the paper's figures into DIR")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.add_argument(
-        "--phase", default="tracking",
+        "--phase",
+        default="tracking",
         help=f"the supervisor phase to evaluate (default: tracking; {ALL_PHASES}: every tick)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--from", dest="from_s", type=float, default=None, metavar="S",
+        "--from",
+        dest="from_s",
+        type=float,
+        default=None,
+        metavar="S",
         help="start S seconds after the window's first tick",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--to", dest="to_s", type=float, default=None, metavar="S",
+        "--to",
+        dest="to_s",
+        type=float,
+        default=None,
+        metavar="S",
         help="end S seconds after the window's first tick",
-    )  # fmt: skip
+    )
     parser.set_defaults(handler=run)
 
 

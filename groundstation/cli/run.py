@@ -12,16 +12,16 @@ from pathlib import Path
 
 from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
-from groundstation.flight.scripts import AutoFlight, ManualFlight
 from groundstation.config import ConfigError, StationConfig, load_config
 from groundstation.errors import UsageError
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.session import FlightError, open_flight
-from groundstation.logs.recorder import FlightLogError
 from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.scripts import AutoFlight, ManualFlight
 from groundstation.flight.segments import SegmentError, SegmentFactory
-from groundstation.set_cache import cached_constraint_set
+from groundstation.flight.session import FlightError, open_flight
 from groundstation.flight.sitl_process import SitlError
+from groundstation.logs.recorder import FlightLogError
+from groundstation.set_cache import cached_constraint_set
 
 STATUS_PERIOD_S = 0.25
 

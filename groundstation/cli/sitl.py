@@ -11,7 +11,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     from sitl import cli  # the SITL's entry point; the station imports nothing else of it
 
     parser = sub.add_parser(
-        "sitl", help="run the simulated PX4-like vehicle (MAVLink/UDP + emulated Qualisys)")
+        "sitl", help="run the simulated PX4-like vehicle (MAVLink/UDP + emulated Qualisys)"
+    )
     cli.add_arguments(parser)
     parser.set_defaults(handler=run)
 

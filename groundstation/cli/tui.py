@@ -27,17 +27,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--ref", help="with --sitl: reference, ref1..ref4 or a way-point file")
     parser.add_argument("--log-dir", help="with --sitl: where the flight is recorded")
     parser.add_argument(
-        "--sitl-option", action="append", default=[], metavar="OPT",
+        "--sitl-option",
+        action="append",
+        default=[],
+        metavar="OPT",
         help="with --sitl: extra option for the SITL (as gs run's)",
-    )  # fmt: skip
+    )
     parser.set_defaults(handler=run)
 
 
 def runtime_options(args: argparse.Namespace) -> list[str]:
     """The ``gs run`` options of the runtime child for ``gs tui --sitl``'s own."""
     options = ["--lockstep"] if args.lockstep else []
-    for flag, value in (("--config", args.config), ("--ref", args.ref),
-                        ("--log-dir", args.log_dir)):  # fmt: skip
+    for flag, value in (
+        ("--config", args.config),
+        ("--ref", args.ref),
+        ("--log-dir", args.log_dir),
+    ):
         if value:
             options += [flag, value]
     return options + [f"--sitl-option={o}" for o in args.sitl_option]
@@ -46,8 +52,9 @@ def runtime_options(args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     if args.sitl == bool(args.attach):
         raise UsageError("give one of --sitl (start a runtime) or --attach PATH")
-    if args.attach and (args.lockstep or args.config or args.ref or args.log_dir
-                        or args.sitl_option):  # fmt: skip
+    if args.attach and (
+        args.lockstep or args.config or args.ref or args.log_dir or args.sitl_option
+    ):
         raise UsageError("--lockstep, --config, --ref, --log-dir, --sitl-option: --sitl only")
     from groundstation.tui.app import GroundStationApp
 

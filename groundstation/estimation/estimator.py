@@ -309,8 +309,10 @@ class StateEstimator:
         """
         a = np.array(accel, dtype=float)
         if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
-            raise ValueError(f"note_input(t_s={t_s!r}, accel={a.tolist()!r}): need a finite "
-                             "time and a finite (3,) acceleration")  # fmt: skip
+            raise ValueError(
+                f"note_input(t_s={t_s!r}, accel={a.tolist()!r}): need a finite "
+                "time and a finite (3,) acceleration"
+            )
         while self._inputs and self._inputs[-1][0] >= t_s:
             self._inputs.pop()
         if len(self._inputs) >= INPUT_HISTORY:
@@ -326,8 +328,10 @@ class StateEstimator:
         q = np.asarray(quaternion, dtype=float).reshape(-1)
         if z.shape != (3,) or q.shape != (4,) or not math.isfinite(t_s):
             self._counts["non_finite"] += 1
-            return PoseVerdict(False, f"non-finite: t_s={t_s!r}, position shape {z.shape}, "
-                                      f"quaternion shape {q.shape}")  # fmt: skip
+            return PoseVerdict(
+                False,
+                f"non-finite: t_s={t_s!r}, position shape {z.shape}, quaternion shape {q.shape}",
+            )
         try:
             yaw = float(euler_from_quaternion(q)[2])
         except FrameError as exc:
@@ -355,8 +359,10 @@ class StateEstimator:
             if self._jump_streak >= c.reinit_after:
                 self._initialise(t_s, z, yaw)
                 self._counts["reinitialised"] += 1
-                return PoseVerdict(True, f"reinitialised after {c.reinit_after} consecutive "
-                                         f"jumps, at {z.tolist()!r}")  # fmt: skip
+                return PoseVerdict(
+                    True,
+                    f"reinitialised after {c.reinit_after} consecutive jumps, at {z.tolist()!r}",
+                )
             return PoseVerdict(False, f"jump: innovation {size:.4g} m > gate {gate:.4g} m")
         self._jump_streak = 0
 

@@ -329,10 +329,20 @@ def _trace(rows: list[tuple[Any, ...]]) -> RunTrace:
     """The columns of the loop's rows (in :class:`RunTrace`'s field order) as arrays."""
     c = [np.array(column) for column in zip(*rows, strict=True)]
     return RunTrace(
-        t=c[0], position=c[1], velocity=c[2], position_ref=c[3], position_est=c[4],
-        velocity_est=c[5], disturbance=c[6], v=c[7], u=c[8], yaw=c[9], step_time_s=c[10],
-        fallback=c[11].astype(bool), status=c[12],
-    )  # fmt: skip
+        t=c[0],
+        position=c[1],
+        velocity=c[2],
+        position_ref=c[3],
+        position_est=c[4],
+        velocity_est=c[5],
+        disturbance=c[6],
+        v=c[7],
+        u=c[8],
+        yaw=c[9],
+        step_time_s=c[10],
+        fallback=c[11].astype(bool),
+        status=c[12],
+    )
 
 
 # ----- the paper's matrix ----------------------------------------------------------------------
@@ -397,9 +407,15 @@ def build_controller(
             options = SetOptions(n0=SET_N0)
             input_set = build_constraint_set(spec.constraint_set, limits, options=options)
         controller = make_controller(
-            spec.controller, reference, preset, limits=limits, input_set=input_set,
-            set_name=spec.constraint_set, backend=spec.backend, yaw_rad=COMMANDED_YAW_RAD,
-        )  # fmt: skip
+            spec.controller,
+            reference,
+            preset,
+            limits=limits,
+            input_set=input_set,
+            set_name=spec.constraint_set,
+            backend=spec.backend,
+            yaw_rad=COMMANDED_YAW_RAD,
+        )
     except ControllersError as exc:  # a bad backend name, a set that cannot be built
         raise EvaluationError(str(exc)) from exc
     return controller, preset.horizon

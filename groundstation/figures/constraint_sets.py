@@ -8,13 +8,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-from scipy.spatial import ConvexHull  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402 -- after matplotlib.use("Agg")
+import numpy as np  # noqa: E402 -- after matplotlib.use("Agg")
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402 -- after matplotlib.use("Agg")
+from scipy.spatial import ConvexHull  # noqa: E402 -- after matplotlib.use("Agg")
 
-from controllers.limits import InputLimits  # noqa: E402
-from controllers.polytope import Polytope  # noqa: E402
+from controllers.limits import InputLimits  # noqa: E402 -- after matplotlib.use("Agg")
+from controllers.polytope import Polytope  # noqa: E402 -- after matplotlib.use("Agg")
 
 _STYLE = {
     "sv": ("tab:blue", 0.35, "$S_v$ (Algorithm 1)"),

@@ -26,13 +26,13 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only; never a window, whatever the environment says
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402 -- after matplotlib.use("Agg")
+import numpy as np  # noqa: E402 -- after matplotlib.use("Agg")
+from matplotlib.figure import Figure  # noqa: E402 -- after matplotlib.use("Agg")
+from numpy.typing import NDArray  # noqa: E402 -- after matplotlib.use("Agg")
 
-from controllers.limits import InputLimits  # noqa: E402
-from groundstation.evaluation.closed_loop import RunResult  # noqa: E402
+from controllers.limits import InputLimits  # noqa: E402 -- after matplotlib.use("Agg")
+from groundstation.evaluation.closed_loop import RunResult  # noqa: E402 -- after matplotlib.use("Agg")
 
 AXES = ("x", "y", "z")
 
@@ -113,8 +113,13 @@ def tracking_error_figure(
     for col, curves in enumerate(panels.values()):
         for row in range(3):
             for c in curves:
-                axes[row, col].plot(c.t, 1e3 * np.asarray(c.error)[:, row], label=c.label,
-                                    color=colour[c.label], lw=1.0)  # fmt: skip
+                axes[row, col].plot(
+                    c.t,
+                    1e3 * np.asarray(c.error)[:, row],
+                    label=c.label,
+                    color=colour[c.label],
+                    lw=1.0,
+                )
     return _finish(fig, axes, list(panels), [f"$e_{axis}$ (mm)" for axis in AXES], title)
 
 
@@ -145,8 +150,13 @@ def inputs_figure(
             ax = axes[row, col]
             for c in curves:
                 values = np.asarray(c.u)[:, row]
-                ax.plot(c.t, values if row == 0 else np.degrees(values),
-                        label=c.label, color=colour[c.label], lw=1.0)  # fmt: skip
+                ax.plot(
+                    c.t,
+                    values if row == 0 else np.degrees(values),
+                    label=c.label,
+                    color=colour[c.label],
+                    lw=1.0,
+                )
             for bound in bounds[row]:
                 ax.axhline(bound, color="black", ls="--", lw=1.0)
     labels = ["T (m/s$^2$)", r"$\phi$ (deg)", r"$\theta$ (deg)"]
@@ -196,16 +206,31 @@ def plot_rms_and_time(results: Sequence[RunResult]) -> Figure:
             seen.add(label)
             for a, axis in enumerate(AXES):
                 x = g - 0.4 + width * (3 * i + a + 0.5)
-                ax_rms.bar(x, 1e3 * run.metrics.rms_m[a], width,
-                           color=f"C{i}", alpha=(1.0, 0.7, 0.4)[a],
-                           label=f"{label}$_e$ {axis}" if first else None)  # fmt: skip
+                ax_rms.bar(
+                    x,
+                    1e3 * run.metrics.rms_m[a],
+                    width,
+                    color=f"C{i}",
+                    alpha=(1.0, 0.7, 0.4)[a],
+                    label=f"{label}$_e$ {axis}" if first else None,
+                )
             x = g - 0.4 + (0.8 / len(labels)) * (i + 0.5)
             m = run.metrics
-            ax_time.bar(x, 1e6 * m.step_time_median_s, 0.8 / len(labels), color=f"C{i}",
-                        label=f"{label}$_t$" if first else None)  # fmt: skip
-            ax_time.errorbar(x, 1e6 * m.step_time_median_s,
-                             yerr=[[0.0], [1e6 * (m.step_time_p99_s - m.step_time_median_s)]],
-                             color="black", capsize=3, lw=1.0)  # fmt: skip
+            ax_time.bar(
+                x,
+                1e6 * m.step_time_median_s,
+                0.8 / len(labels),
+                color=f"C{i}",
+                label=f"{label}$_t$" if first else None,
+            )
+            ax_time.errorbar(
+                x,
+                1e6 * m.step_time_median_s,
+                yerr=[[0.0], [1e6 * (m.step_time_p99_s - m.step_time_median_s)]],
+                color="black",
+                capsize=3,
+                lw=1.0,
+            )
     for ax in (ax_rms, ax_time):
         ax.set_xticks(range(len(groups)), list(groups))
         ax.grid(True, axis="y", alpha=0.3)

@@ -119,7 +119,7 @@ class ActionRunner:
     def _run(self, action: Action) -> None:
         try:
             result = self._calls[action]()
-        except Exception as exc:  # noqa: BLE001 -- a backend bug must not end the worker
+        except Exception as exc:  # a backend bug must not end the worker
             result = CommandResult(False, f"ERROR {type(exc).__name__}: {exc}", 0, action.value)
         with self._cond:
             self._running.remove(action)

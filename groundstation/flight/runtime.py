@@ -34,12 +34,11 @@ import numpy as np
 
 from controllers.interface import ControlResult, VehicleState
 from controllers.limits import InputLimits
-from groundstation.flight.actions import ActionRunner
 from groundstation.config import StationConfig
 from groundstation.estimation.estimator import Estimate, StateEstimator
-from groundstation.flight.snapshot import CommandTicket, Outcome, Snapshot
-from groundstation.logs.recorder import FlightRecorder, TickRecord
+from groundstation.flight.actions import ActionRunner
 from groundstation.flight.segments import Segment, SegmentFactory
+from groundstation.flight.snapshot import CommandTicket, Outcome, Snapshot
 from groundstation.flight.supervisor import (
     AIRBORNE,
     Action,
@@ -52,6 +51,7 @@ from groundstation.flight.supervisor import (
 )
 from groundstation.flight.supervisor import Limits as SupervisorLimits
 from groundstation.flight.timing import RollingStats, SourceTime
+from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.clock import Clock, SettableClock
 from links.mocap.pose import Pose, PoseSource
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
@@ -108,12 +108,17 @@ class Runtime:
         self.limits = factory.limits
         self.ts = factory.sample_time_s
         s = config.safety
-        self.supervisor = Supervisor(SupervisorLimits(
-            link_timeout_s=s.link_timeout_s, pose_timeout_s=s.pose_timeout_s,
-            invalid_pose_streak=s.invalid_pose_streak, fallback_streak=s.fallback_streak,
-            refused_streak=s.refused_streak, geofence_min_m=s.geofence_min_m,
-            geofence_max_m=s.geofence_max_m,
-        ))  # fmt: skip
+        self.supervisor = Supervisor(
+            SupervisorLimits(
+                link_timeout_s=s.link_timeout_s,
+                pose_timeout_s=s.pose_timeout_s,
+                invalid_pose_streak=s.invalid_pose_streak,
+                fallback_streak=s.fallback_streak,
+                refused_streak=s.refused_streak,
+                geofence_min_m=s.geofence_min_m,
+                geofence_max_m=s.geofence_max_m,
+            )
+        )
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
         self._segment: Segment | None = None
@@ -415,40 +420,65 @@ class Runtime:
         v = tuple(est.velocity) if est is not None else nan3
         d = tuple(est.disturbance) if est is not None else nan3
         flat = tuple(result.v) if result is not None else nan3
-        self.recorder.record(TickRecord(
-            now, decision.phase.value, *ref_p, *ref_v, *p, *v, *d,
-            est.yaw_rad if est is not None else math.nan,
-            pose.t_s if pose is not None else math.nan, *pose_p, *pose_q,
-            math.nan if pose_age is None else pose_age,
-            *flat, *u, self.yaw_cmd_rad, u[0] / self.config.vehicle.thrust_max,
-            result.solve_time_s if result else math.nan,
-            result.step_time_s if result else math.nan,
-            result.status.value if result else "",
-            result.iterations if result else 0,
-            bool(result.fallback) if result else False,
-            sent, self._last_refused, late, latency,
-        ))  # fmt: skip
+        self.recorder.record(
+            TickRecord(
+                now,
+                decision.phase.value,
+                *ref_p,
+                *ref_v,
+                *p,
+                *v,
+                *d,
+                est.yaw_rad if est is not None else math.nan,
+                pose.t_s if pose is not None else math.nan,
+                *pose_p,
+                *pose_q,
+                math.nan if pose_age is None else pose_age,
+                *flat,
+                *u,
+                self.yaw_cmd_rad,
+                u[0] / self.config.vehicle.thrust_max,
+                result.solve_time_s if result else math.nan,
+                result.step_time_s if result else math.nan,
+                result.status.value if result else "",
+                result.iterations if result else 0,
+                bool(result.fallback) if result else False,
+                sent,
+                self._last_refused,
+                late,
+                latency,
+            )
+        )
 
     def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
         seg = self._segment
         solve_median, solve_p99, step_p99, late_p99 = self._statistics(time.monotonic())
         ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
         snap = Snapshot(
-            t_s=now, phase=decision.phase, telemetry=tel, estimate=est,
-            reference_position=ref, segment=seg.name if seg else None,
+            t_s=now,
+            phase=decision.phase,
+            telemetry=tel,
+            estimate=est,
+            reference_position=ref,
+            segment=seg.name if seg else None,
             segment_time_s=seg.local_time(now) if seg else 0.0,
             segment_finished=seg.finished(now) if seg else False,
             last_result=self._last_result,
-            solve_time_median_s=solve_median, solve_time_p99_s=solve_p99,
-            step_time_p99_s=step_p99, tick_late_p99_s=late_p99,
+            solve_time_median_s=solve_median,
+            solve_time_p99_s=solve_p99,
+            step_time_p99_s=step_p99,
+            tick_late_p99_s=late_p99,
             deadline_misses=self._misses,
             fallbacks=self._fallbacks,
-            setpoints_refused=tel.counters.setpoints_refused, pose_age_s=pose_age,
+            setpoints_refused=tel.counters.setpoints_refused,
+            pose_age_s=pose_age,
             poses_rejected=self._poses_rejected,
             vehicle_in_control=self.supervisor.vehicle_in_control,
-            events=tuple(self._events[-20:]), ticks=self._ticks, last_reply=self._last_reply,
+            events=tuple(self._events[-20:]),
+            ticks=self._ticks,
+            last_reply=self._last_reply,
             script_reply=self._script_reply(),
-        )  # fmt: skip
+        )
         with self._snapshot_lock:
             self._snapshot = snap
         return snap

@@ -150,10 +150,15 @@ class SegmentFactory:
         cfg = self.config.controller
         try:
             controller = make_controller(
-                cfg.name, reference, self.preset, limits=self.limits, input_set=self.input_set,
-                set_name=cfg.set, backend=cfg.backend,
+                cfg.name,
+                reference,
+                self.preset,
+                limits=self.limits,
+                input_set=self.input_set,
+                set_name=cfg.set,
+                backend=cfg.backend,
                 yaw_rad=float(np.radians(self.config.reference.yaw_deg)),
-            )  # fmt: skip
+            )
         except ControllersError as exc:
             raise SegmentError(f"{name} segment: {exc}") from exc
         return Segment(name, controller, reference, start_s)

@@ -18,12 +18,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from groundstation.config import StationConfig
-from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.logs.recorder import FlightRecorder, jsonable
 from groundstation.flight.runtime import Outcome, Runtime
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.sitl_process import SitlProcess
+from groundstation.logs.recorder import FlightRecorder, jsonable
+from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import PoseSource
 from links.vehicle import LinkError, SetpointLimits, VehicleLink
@@ -104,11 +104,17 @@ def open_flight(
             sitl = stack.enter_context(SitlProcess(sitl_options(args, config)))
         elif lockstep:
             raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
-        yield stack.enter_context(attach_flight(
-            config, factory, estimator, sitl, lockstep=lockstep,
-            profile=getattr(args, "profile", "crazyflie"),
-            control_socket=getattr(args, "control_socket", "off"),
-        ))  # fmt: skip
+        yield stack.enter_context(
+            attach_flight(
+                config,
+                factory,
+                estimator,
+                sitl,
+                lockstep=lockstep,
+                profile=getattr(args, "profile", "crazyflie"),
+                control_socket=getattr(args, "control_socket", "off"),
+            )
+        )
 
 
 @contextlib.contextmanager
@@ -135,9 +141,12 @@ def attach_flight(
             # the known capture-to-stamp delay the estimator must compensate.
             latency = PROFILES[profile].pose_latency_s
             config = config.replace(
-                "mocap", source="qualisys", host=ep.mocap_host, port=ep.mocap_port,
+                "mocap",
+                source="qualisys",
+                host=ep.mocap_host,
+                port=ep.mocap_port,
                 latency_s=latency,
-            )  # fmt: skip
+            )
         clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
         meta = {
             "config": jsonable(dataclasses.asdict(config)),
@@ -202,8 +211,11 @@ def _make_link(
 
         tlog = recorder.tlog_path if config.link.tlog else None
         return MavlinkLink(
-            config.link.url, tlog_path=tlog, target_system=config.vehicle.system_id,
-            signing_key=config.link.signing_key(), **common
+            config.link.url,
+            tlog_path=tlog,
+            target_system=config.vehicle.system_id,
+            signing_key=config.link.signing_key(),
+            **common,
         )
     except LinkError as exc:
         raise FlightError(str(exc)) from exc

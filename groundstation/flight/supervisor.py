@@ -352,7 +352,8 @@ class Supervisor:
             return Action.LAND_VEHICLE, (True, "landing: the vehicle lands itself")
         if self.vehicle_in_control and cmd not in (Command.DISARM,):
             return Action.NONE, (
-                False, "the vehicle is in control (its own mode); only land, disarm or kill"
+                False,
+                "the vehicle is in control (its own mode); only land, disarm or kill",
             )
         if cmd is Command.ARM:
             if p is not Phase.IDLE and p is not Phase.LANDED:

@@ -466,8 +466,9 @@ def read_flight_log(path: str | Path) -> FlightLog:
         events = _read_events(directory, warnings)
     except (OSError, UnicodeDecodeError) as exc:
         raise FlightLogError(f"{path}: cannot read the flight log: {exc}") from exc
-    return FlightLog(directory, _parse_ticks(ticks_path, text, warnings), events, meta,
-                     tuple(warnings))  # fmt: skip
+    return FlightLog(
+        directory, _parse_ticks(ticks_path, text, warnings), events, meta, tuple(warnings)
+    )
 
 
 def _parse_ticks(path: Path, text: str, warnings: list[str]) -> dict[str, NDArray[Any]]:

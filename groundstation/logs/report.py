@@ -388,8 +388,12 @@ def write_report_figures(
     mask = window_mask(log, phase, from_s, to_s)
     t = _column(log, "t", mask)
     label = str(log.meta.get("controller", "flight"))
-    curve = Curve(label, t - (t[0] if t.size else 0.0), tracking_error(log, mask),
-                  _xyz(log, ("thrust", "roll", "pitch"), mask))  # fmt: skip
+    curve = Curve(
+        label,
+        t - (t[0] if t.size else 0.0),
+        tracking_error(log, mask),
+        _xyz(log, ("thrust", "roll", "pitch"), mask),
+    )
     name = f"{log.directory.name} ({phase})"
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -89,8 +89,10 @@ class ControlClient:
         self._reader = threading.Thread(target=self._read, name="control-client", daemon=True)
         self._reader.start()
         with self._cond:
-            self._cond.wait_for(lambda: self._hello is not None or self.closed,
-                                max(0.0, deadline - time.monotonic()) + 1.0)  # fmt: skip
+            self._cond.wait_for(
+                lambda: self._hello is not None or self.closed,
+                max(0.0, deadline - time.monotonic()) + 1.0,
+            )
             if self._hello is None:
                 raise ControlClientError(f"{self.path}: no hello from the server")
             return self._hello
@@ -225,9 +227,14 @@ class ControlClient:
                 self.snapshot_count += 1
                 s = message.get("samples") or {}
                 self._samples.extend(
-                    zip(s.get("t_s", ()), s.get("position_m", ()), s.get("reference_m", ()),
-                        s.get("u", ()), strict=False)
-                )  # fmt: skip
+                    zip(
+                        s.get("t_s", ()),
+                        s.get("position_m", ()),
+                        s.get("reference_m", ()),
+                        s.get("u", ()),
+                        strict=False,
+                    )
+                )
             elif kind == "reply":
                 self._replies[message.get("id")] = message
             elif kind == "hello":
@@ -266,8 +273,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(snap), flush=True)
             if args.count and n >= args.count:
                 break
-        print(f"{client.snapshot_count} snapshots; {client.bye or 'connection closed'}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"{client.snapshot_count} snapshots; {client.bye or 'connection closed'}",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -72,9 +72,12 @@ def _vector(values: Iterable[float] | None) -> list[float | None] | None:
 def event_fields(e: Event) -> dict[str, Any]:
     """One supervisor event as sent: ``{"t_s", "from", "to", "reason", "warning"}``."""
     return {
-        "t_s": e.time_s, "from": e.phase_from.value, "to": e.phase_to.value,
-        "reason": e.reason, "warning": e.warning,
-    }  # fmt: skip
+        "t_s": e.time_s,
+        "from": e.phase_from.value,
+        "to": e.phase_to.value,
+        "reason": e.reason,
+        "warning": e.warning,
+    }
 
 
 def snapshot_fields(snap: Snapshot, controller: dict[str, Any]) -> dict[str, Any]:
@@ -119,7 +122,9 @@ def snapshot_fields(snap: Snapshot, controller: dict[str, Any]) -> dict[str, Any
             "pose_age_s": finite_or_none(snap.pose_age_s),
             "poses_rejected": snap.poses_rejected,
         },
-        "estimate": None if est is None else {
+        "estimate": None
+        if est is None
+        else {
             "position_m": _vector(est.position),
             "velocity_m_s": _vector(est.velocity),
             "yaw_rad": finite_or_none(est.yaw_rad),
@@ -137,12 +142,14 @@ def snapshot_fields(snap: Snapshot, controller: dict[str, Any]) -> dict[str, Any
             "last_status": None if res is None else res.status.value,
             "u": None if res is None else _vector(res.u),
         },
-        "last_reply": None if snap.last_reply is None else {
+        "last_reply": None
+        if snap.last_reply is None
+        else {
             "command": snap.last_reply[0].value,
             "accepted": snap.last_reply[1],
             "reason": snap.last_reply[2],
         },
-    }  # fmt: skip
+    }
 
 
 def sample_of(snap: Snapshot) -> Sample:

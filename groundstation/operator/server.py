@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from groundstation.flight.runtime import Runtime, Snapshot
+from groundstation.flight.supervisor import Command, Event, Phase
 from groundstation.operator.protocol import (
     COMMANDS,
     PROTOCOL_VERSION,
@@ -42,8 +44,6 @@ from groundstation.operator.protocol import (
     sample_of,
     snapshot_fields,
 )
-from groundstation.flight.runtime import Runtime, Snapshot
-from groundstation.flight.supervisor import Command, Event, Phase
 
 DEFAULT_RATE_HZ = 5.0
 """Snapshots per second to each client."""
@@ -136,9 +136,10 @@ class ControlServer:
         cfg = runtime.config
         lim = runtime.limits
         self._controller = {
-            "name": cfg.controller.name, "set": cfg.controller.set,
+            "name": cfg.controller.name,
+            "set": cfg.controller.set,
             "rate_hz": 1.0 / runtime.ts,
-        }  # fmt: skip
+        }
         self.info: dict[str, Any] = {
             "type": "hello",
             "version": PROTOCOL_VERSION,
@@ -286,8 +287,11 @@ class ControlServer:
         except OSError:
             return
         sock.setblocking(False)
-        client = _Client(sock, next_sample=self._sample_seq - len(self._samples),
-                         next_event=self._event_seq - len(self._events))  # fmt: skip
+        client = _Client(
+            sock,
+            next_sample=self._sample_seq - len(self._samples),
+            next_event=self._event_seq - len(self._events),
+        )
         self._clients[id(client)] = client
         self._selector.register(sock, selectors.EVENT_READ, client)
         self._queue(client, self.info)
@@ -427,11 +431,14 @@ class ControlServer:
         events = list(self._events)[start - first_event :]
         client.next_event = self._event_seq
         message = {
-            "type": "snapshot", "seq": self._snapshot_seq, **base,
-            "events": events, "event_seq": start,
+            "type": "snapshot",
+            "seq": self._snapshot_seq,
+            **base,
+            "events": events,
+            "event_seq": start,
             "samples": sample_columns(first, samples),
             "snapshots_dropped": client.dropped,
-        }  # fmt: skip
+        }
         return message
 
     def _queue(self, client: _Client, message: dict[str, Any]) -> None:

@@ -23,14 +23,14 @@ from textual.widgets import Footer, Static
 
 from groundstation.operator.client import ControlClient, ControlClientError
 from groundstation.tui.choice import ChoiceScreen
+from groundstation.tui.panels.base import Message, Panel
 from groundstation.tui.panels.controller import ControllerPanel
-from groundstation.tui.plots.error import ErrorPlot
 from groundstation.tui.panels.events import EventLog
-from groundstation.tui.panels.phase import FlightPanel
-from groundstation.tui.plots.inputs import InputsPlot
 from groundstation.tui.panels.link import LinkPanel
 from groundstation.tui.panels.mocap import MocapPanel
-from groundstation.tui.panels.base import Message, Panel
+from groundstation.tui.panels.phase import FlightPanel
+from groundstation.tui.plots.error import ErrorPlot
+from groundstation.tui.plots.inputs import InputsPlot
 from groundstation.tui.plots.position import PositionPlot
 from groundstation.tui.runtime_process import RuntimeProcess
 
@@ -270,8 +270,9 @@ class GroundStationApp(App[None]):
             else:
                 self.message = "cancelled"
 
-        self.push_screen(ChoiceScreen(question, [("y", yes, "yes"), ("n", "no", "no")], "no"),
-                         answered)  # fmt: skip
+        self.push_screen(
+            ChoiceScreen(question, [("y", yes, "yes"), ("n", "no", "no")], "no"), answered
+        )
 
     def action_arm(self) -> None:
         """Arm the vehicle (asks first)."""
@@ -336,7 +337,9 @@ class GroundStationApp(App[None]):
         if self.runtime is None:
             return ""
         if (self.leave_flying or not self.quit_cleanly) and self.runtime.alive():
-            return (f"gs tui: the runtime flies on (pid {self.runtime.process.pid}); "
-                    f"attach with gs tui --attach {self.runtime.socket_path}")  # fmt: skip
+            return (
+                f"gs tui: the runtime flies on (pid {self.runtime.process.pid}); "
+                f"attach with gs tui --attach {self.runtime.socket_path}"
+            )
         code = self.runtime.stop(grace_s=5.0 if self.on_the_floor() else 0.0)
         return f"gs tui: runtime exited ({code}); its log: {self.runtime.log_path}"

@@ -30,14 +30,25 @@ class RuntimeProcess:
         self.socket_path = self.directory / "control.sock"
         self.log_path = self.directory / "runtime.log"
         command = [
-            sys.executable, "-m", "groundstation", "run", "--sitl", "--manual", "--quiet",
-            "--control-socket", str(self.socket_path), *options,
-        ]  # fmt: skip
+            sys.executable,
+            "-m",
+            "groundstation",
+            "run",
+            "--sitl",
+            "--manual",
+            "--quiet",
+            "--control-socket",
+            str(self.socket_path),
+            *options,
+        ]
         with open(self.log_path, "w") as log:
             self.process = subprocess.Popen(
-                command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                command,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
                 start_new_session=True,
-            )  # fmt: skip
+            )
 
     def alive(self) -> bool:
         """Whether the runtime still runs."""

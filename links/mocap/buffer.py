@@ -78,5 +78,4 @@ class PoseBuffer:
     def stats(self) -> PoseSourceStats:
         """The counters, as a snapshot."""
         with self._cond:
-            return PoseSourceStats(self._frames, self._invalid, self._dropped,
-                                   self._last_receive_s)
+            return PoseSourceStats(self._frames, self._invalid, self._dropped, self._last_receive_s)

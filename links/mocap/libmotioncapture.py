@@ -38,8 +38,10 @@ def load_motioncapture():
     try:
         return importlib.import_module("motioncapture")
     except ImportError:
-        raise MocapError("the libmotioncapture adapter needs the optional 'motioncapture' "
-                         "package: pip install motioncapture") from None
+        raise MocapError(
+            "the libmotioncapture adapter needs the optional 'motioncapture' "
+            "package: pip install motioncapture"
+        ) from None
 
 
 class MotionCaptureSource:
@@ -58,8 +60,14 @@ class MotionCaptureSource:
         Stamps each pose (``t_s``) and ``last_receive_s``.
     """
 
-    def __init__(self, system_type: str, body: str, options: Mapping[str, str] | None = None,
-                 *, clock: Clock | None = None) -> None:
+    def __init__(
+        self,
+        system_type: str,
+        body: str,
+        options: Mapping[str, str] | None = None,
+        *,
+        clock: Clock | None = None,
+    ) -> None:
         self._module = load_motioncapture()
         self.system_type, self.body = system_type, body
         self.options = {str(k): str(v) for k, v in (options or {}).items()}
@@ -78,13 +86,15 @@ class MotionCaptureSource:
         self._stop.clear()
         self._connected.clear()
         self.last_error = None
-        self._thread = threading.Thread(target=self._run, name=f"mocap-{self.system_type}",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, name=f"mocap-{self.system_type}", daemon=True
+        )
         self._thread.start()
         if not self._connected.wait(max(0.0, timeout_s)) or self.last_error is not None:
             if self.last_error is None:
-                self.last_error = (f"{self.system_type} {self.options!r}: no connection "
-                                   f"within {timeout_s} s")
+                self.last_error = (
+                    f"{self.system_type} {self.options!r}: no connection within {timeout_s} s"
+                )
             self._stop.set()
             return False
         return True
@@ -112,7 +122,7 @@ class MotionCaptureSource:
     def _run(self) -> None:
         try:
             mocap = self._module.connect(self.system_type, self.options)
-        except Exception as exc:  # noqa: BLE001 -- the binding raises bare RuntimeErrors
+        except Exception as exc:  # the binding raises bare RuntimeErrors
             self.last_error = f"{self.system_type} {self.options!r}: {exc}"
             self._connected.set()
             return
@@ -122,7 +132,7 @@ class MotionCaptureSource:
             try:
                 mocap.waitForNextFrame()
                 bodies = mocap.rigidBodies
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 self.last_error = f"{self.system_type}: {exc}"
                 self._buffer.close()
                 return
@@ -135,8 +145,9 @@ class MotionCaptureSource:
             return Pose(t_s, frame, _NAN3, _NAN4, False)
         r = body.rotation
         try:
-            position, q = frames.mocap_pose_to_world(np.asarray(body.position, dtype=float),
-                                                     [r.w, r.x, r.y, r.z])
+            position, q = frames.mocap_pose_to_world(
+                np.asarray(body.position, dtype=float), [r.w, r.x, r.y, r.z]
+            )
         except frames.FrameError:
             return Pose(t_s, frame, _NAN3, _NAN4, False)
         return Pose(t_s, frame, position, q, True)

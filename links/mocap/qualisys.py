@@ -61,12 +61,15 @@ def pose_from_qtm(t_s: float, frame: int, position_mm, matrix_col_major) -> Pose
     """A :class:`Pose` from QTM's 6D body: mm and a column-major matrix; NaN is invalid."""
     try:
         R = np.asarray(matrix_col_major, dtype=float).reshape(3, 3).T
-        if not (np.all(np.isfinite(R))
-                and np.max(np.abs(R.T @ R - np.eye(3))) <= ROTATION_TOLERANCE
-                and abs(np.linalg.det(R) - 1.0) <= ROTATION_TOLERANCE):
+        if not (
+            np.all(np.isfinite(R))
+            and np.max(np.abs(R.T @ R - np.eye(3))) <= ROTATION_TOLERANCE
+            and abs(np.linalg.det(R) - 1.0) <= ROTATION_TOLERANCE
+        ):
             raise ValueError(f"matrix {R.tolist()!r} is not a rotation")
-        position, q = frames.mocap_pose_to_world(np.asarray(position_mm, dtype=float) * 1e-3,
-                                                 quaternion_from_matrix(R))
+        position, q = frames.mocap_pose_to_world(
+            np.asarray(position_mm, dtype=float) * 1e-3, quaternion_from_matrix(R)
+        )
     except (ValueError, frames.FrameError):
         return Pose(t_s, frame, _NAN3, _NAN4, False)
     return Pose(t_s, frame, position, q, True)
@@ -89,9 +92,16 @@ class QualisysSource:
         The QTM RT protocol version to ask for.
     """
 
-    def __init__(self, host: str, port: int = 22223, body: str = "cf1", *,
-                 clock: Clock | None = None, frames_spec: str = "allframes",
-                 version: str = "1.25") -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int = 22223,
+        body: str = "cf1",
+        *,
+        clock: Clock | None = None,
+        frames_spec: str = "allframes",
+        version: str = "1.25",
+    ) -> None:
         if qtm_rt is None:
             raise MocapError("the Qualisys adapter needs qtm-rt (pip install qtm-rt)")
         self.host, self.port, self.body = host, int(port), body
@@ -192,8 +202,9 @@ class QualisysSource:
             if self.body not in names:
                 raise MocapError(f"QTM has no 6DOF body {self.body!r}; it has {names!r}")
             self._index = names.index(self.body)
-            await connection.stream_frames(frames=self.frames_spec, components=["6d"],
-                                           on_packet=self._on_packet)
+            await connection.stream_frames(
+                frames=self.frames_spec, components=["6d"], on_packet=self._on_packet
+            )
 
     async def _stop(self) -> None:
         connection, self._connection = self._connection, None

@@ -60,8 +60,10 @@ def read_poses(path: str | Path) -> list[Pose]:
                 if not math.isfinite(t_s):
                     continue  # a tick before the first pose
                 if poses and t_s < poses[-1].t_s:
-                    raise MocapError(f"flight log {path} line {line}: pose_t = {t_s!r} goes "
-                                     f"back from {poses[-1].t_s!r}")
+                    raise MocapError(
+                        f"flight log {path} line {line}: pose_t = {t_s!r} goes "
+                        f"back from {poses[-1].t_s!r}"
+                    )
                 if poses and t_s == poses[-1].t_s:
                     continue
                 position, q = np.array(values[1:4]), np.array(values[4:8])

@@ -68,9 +68,13 @@ def yaw_frame_polytope(limits: InputLimits, n: int = 5) -> Polytope:
     s = np.linspace(-1.0, 1.0, n)
     s1, s2 = np.meshgrid(s, s)
     d = np.stack(
-        [s1.ravel() * math.tan(limits.pitch_max_rad), s2.ravel() * math.tan(limits.roll_max_rad),
-         np.ones(n * n)], axis=1,
-    )  # fmt: skip
+        [
+            s1.ravel() * math.tan(limits.pitch_max_rad),
+            s2.ravel() * math.tan(limits.roll_max_rad),
+            np.ones(n * n),
+        ],
+        axis=1,
+    )
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     points = np.vstack([[0.0, 0.0, -g], np.array([0.0, 0.0, -g]) + limits.thrust_max * d])
     return Polytope.from_vertices(points)
@@ -81,11 +85,21 @@ def cone_cap_polytope(limits: InputLimits, n_rim: int = 10) -> Polytope:
     g, tmax, eps = limits.g, limits.thrust_max, limits.tilt_max_rad
     angles = 2 * math.pi * np.arange(n_rim) / n_rim
     rim = np.stack(
-        [tmax * math.sin(eps) * np.cos(angles), tmax * math.sin(eps) * np.sin(angles),
-         np.full(n_rim, tmax * math.cos(eps) - g)], axis=1,
-    )  # fmt: skip
+        [
+            tmax * math.sin(eps) * np.cos(angles),
+            tmax * math.sin(eps) * np.sin(angles),
+            np.full(n_rim, tmax * math.cos(eps) - g),
+        ],
+        axis=1,
+    )
     return Polytope.from_vertices(np.vstack([[0, 0, -g], rim, [0, 0, tmax - g]]))
 
 
-__all__ = ["B_V", "GRAVITY", "HoverReference", "SinusoidReference", "cone_cap_polytope",
-           "yaw_frame_polytope"]
+__all__ = [
+    "B_V",
+    "GRAVITY",
+    "HoverReference",
+    "SinusoidReference",
+    "cone_cap_polytope",
+    "yaw_frame_polytope",
+]

@@ -68,10 +68,16 @@ def test_a_known_disturbance_is_compensated_offset_free(frame) -> None:
     # The crazyflie profile's 3.3 % thrust shortfall is about -0.32 m/s^2 in z.
     d = (0.05, -0.05, -0.32)
     sets = {"world": B_V, "yaw": YAW_SET}
-    make = lambda: FBMPC(SinusoidReference(), sets[frame], Q_REF1, R_REF1, 0.1, 20, frame=frame)  # noqa: E731
+
+    def make() -> FBMPC:
+        return FBMPC(SinusoidReference(), sets[frame], Q_REF1, R_REF1, 0.1, 20, frame=frame)
+
     blind, _ = fly(make(), [0.3, -0.2, 1.4, 0, 0, 0], 150, yaw=0.4, d=d)
     told, results = fly(make(), [0.3, -0.2, 1.4, 0, 0, 0], 150, yaw=0.4, d=d, known=True)
-    rms = lambda e: math.sqrt(np.mean(np.sum(e[60:] ** 2, axis=1)))  # noqa: E731
+
+    def rms(e: np.ndarray) -> float:
+        return math.sqrt(np.mean(np.sum(e[60:] ** 2, axis=1)))
+
     assert rms(blind) > 5e-3  # the paper's MPC has no integral action: it sags
     assert rms(told) < 1e-3
     assert all(in_U(r.u) for r in results)
@@ -100,10 +106,16 @@ def test_yaw_frame_equals_world_frame_with_the_rotated_set(yaw, offset) -> None:
 
 def _check_yaw_set_sound(polytope: Polytope, data) -> None:
     yaw = data.draw(st.floats(-math.pi, math.pi))
-    weights = np.array(
-        data.draw(st.lists(st.floats(0, 1), min_size=polytope.n_vertices,
-                           max_size=polytope.n_vertices))
-    ) ** 4  # fmt: skip
+    weights = (
+        np.array(
+            data.draw(
+                st.lists(
+                    st.floats(0, 1), min_size=polytope.n_vertices, max_size=polytope.n_vertices
+                )
+            )
+        )
+        ** 4
+    )
     if weights.sum() == 0:
         weights[0] = 1.0
     a = (weights / weights.sum()) @ polytope.vertices
@@ -153,9 +165,13 @@ def test_off_grid_time_samples_the_reference() -> None:
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"frame": "body"}, "frame"), ({"input_set": Polytope.box([1, 1, 1], [2, 2, 2])}, "v = 0"),
-     ({"Q": [1, 2]}, "Q has shape"), ({"ts": -1}, "ts")],
-)  # fmt: skip
+    [
+        ({"frame": "body"}, "frame"),
+        ({"input_set": Polytope.box([1, 1, 1], [2, 2, 2])}, "v = 0"),
+        ({"Q": [1, 2]}, "Q has shape"),
+        ({"ts": -1}, "ts"),
+    ],
+)
 def test_bad_parameters_are_named(kwargs, match) -> None:
     args = dict(reference=HoverReference(), input_set=B_V, Q=Q_REF1, R=R_REF1, ts=0.1, horizon=5)
     args.update(kwargs)
@@ -210,9 +226,12 @@ def test_failure_on_the_first_step_hovers() -> None:
 
 @pytest.mark.parametrize(
     ("mode", "status"),
-    [("max_iter", SolveStatus.MAX_ITER), ("nan", SolveStatus.NON_FINITE),
-     ("outside", SolveStatus.OUTSIDE_U)],
-)  # fmt: skip
+    [
+        ("max_iter", SolveStatus.MAX_ITER),
+        ("nan", SolveStatus.NON_FINITE),
+        ("outside", SolveStatus.OUTSIDE_U),
+    ],
+)
 def test_failures_use_the_shifted_plan_then_hover(mode, status) -> None:
     controller, backend = switchable_controller()
     state = VehicleState(np.array([0.4, 0.0, 1.3, 0.0, 0.0, 0.0]))

@@ -56,9 +56,12 @@ def test_controller_honours_the_interface(controller) -> None:
 
 @pytest.mark.parametrize(
     ("xi", "yaw", "match"),
-    [(np.zeros(5), 0.0, "shape"), ([np.nan] + [0.0] * 5, 0.0, "not finite"),
-     (np.zeros(6), float("inf"), "yaw_rad")],
-)  # fmt: skip
+    [
+        (np.zeros(5), 0.0, "shape"),
+        ([np.nan] + [0.0] * 5, 0.0, "not finite"),
+        (np.zeros(6), float("inf"), "yaw_rad"),
+    ],
+)
 def test_vehicle_state_is_validated(xi, yaw, match) -> None:
     with pytest.raises(ParameterError, match=match):
         VehicleState(xi, yaw)

@@ -111,9 +111,14 @@ def test_failing_solver_falls_back_to_the_plan_then_hover() -> None:
 
     backends = []
     controller = PWAMPC(
-        SinusoidReference(), Q, R, 0.1, 3, n_points=4,
+        SinusoidReference(),
+        Q,
+        R,
+        0.1,
+        3,
+        n_points=4,
         backend=lambda p: backends.append(Failing(p)) or backends[-1],
-    )  # fmt: skip
+    )
     state = VehicleState(np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
     good = controller.step(state, 0.0)
     for b in backends:

@@ -20,9 +20,15 @@ SET = cone_cap_polytope(LIMITS)
 def fb_problem(Np: int = 10, ts: float = 0.1) -> HorizonQP:
     A, B = double_integrator(ts)
     return HorizonQP(
-        A=A, B=B, r=np.zeros(6), Q=np.diag([35, 35, 50, 5, 5, 5.0]), R=np.eye(3),
-        horizon=Np, G=SET.A, h=SET.b,
-    )  # fmt: skip
+        A=A,
+        B=B,
+        r=np.zeros(6),
+        Q=np.diag([35, 35, 50, 5, 5, 5.0]),
+        R=np.eye(3),
+        horizon=Np,
+        G=SET.A,
+        h=SET.b,
+    )
 
 
 def pwa_problem(Np: int = 10, ts: float = 0.1) -> HorizonQP:
@@ -30,11 +36,15 @@ def pwa_problem(Np: int = 10, ts: float = 0.1) -> HorizonQP:
     u_j = np.array([10.5, 0.05, -0.08])
     J = h_psi_jacobian(u_j)
     return HorizonQP(
-        A=A, B=B @ J, r=B @ (h_psi(u_j) - J @ u_j), Q=np.diag([35, 35, 50, 5, 5, 5.0]),
-        R=np.diag([5, 75, 75.0]), horizon=Np,
+        A=A,
+        B=B @ J,
+        r=B @ (h_psi(u_j) - J @ u_j),
+        Q=np.diag([35, 35, 50, 5, 5, 5.0]),
+        R=np.diag([5, 75, 75.0]),
+        horizon=Np,
         lower=np.array([0.0, -LIMITS.roll_max_rad, -LIMITS.pitch_max_rad]),
         upper=np.array([LIMITS.thrust_max, LIMITS.roll_max_rad, LIMITS.pitch_max_rad]),
-    )  # fmt: skip
+    )
 
 
 def random_case(rng, problem, scale):
@@ -115,9 +125,15 @@ def test_daqp_hot_start_reuses_the_working_set() -> None:
 def test_infeasible_problem_reports_a_status_and_does_not_raise(name) -> None:
     A, B = double_integrator(0.1)
     problem = HorizonQP(
-        A=A, B=B, r=np.zeros(6), Q=np.eye(6), R=np.eye(3), horizon=3,
-        G=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), h=np.array([-1.0, -1.0]),
-    )  # fmt: skip
+        A=A,
+        B=B,
+        r=np.zeros(6),
+        Q=np.eye(6),
+        R=np.eye(3),
+        horizon=3,
+        G=np.array([[1.0, 0, 0], [-1.0, 0, 0]]),
+        h=np.array([-1.0, -1.0]),
+    )
     result = make_backend(name, problem).solve(np.zeros(6), np.zeros((3, 6)), np.zeros((3, 3)))
     assert result.status is not SolveStatus.SOLVED
     assert not result.found
@@ -130,9 +146,13 @@ def test_unknown_backend_is_named() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value", "match"),
-    [("Q", -np.eye(6), "semi-definite"), ("R", np.zeros((3, 3)), "positive definite"),
-     ("horizon", 0, "horizon"), ("A", np.eye(5), "shape")],
-)  # fmt: skip
+    [
+        ("Q", -np.eye(6), "semi-definite"),
+        ("R", np.zeros((3, 3)), "positive definite"),
+        ("horizon", 0, "horizon"),
+        ("A", np.eye(5), "shape"),
+    ],
+)
 def test_bad_problem_data_is_named(field, value, match) -> None:
     A, B = double_integrator(0.1)
     data = dict(A=A, B=B, r=np.zeros(6), Q=np.eye(6), R=np.eye(3), horizon=3)

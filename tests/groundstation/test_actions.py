@@ -18,8 +18,9 @@ class GatedLink:
     """A link whose commands wait until the test opens their gate."""
 
     def __init__(self) -> None:
-        self.gates = {name: threading.Event() for name in
-                      ("arm", "start_offboard", "land", "disarm", "kill")}  # fmt: skip
+        self.gates = {
+            name: threading.Event() for name in ("arm", "start_offboard", "land", "disarm", "kill")
+        }
         self.started: list[str] = []
         self.cond = threading.Condition()
         self.fail: set[str] = set()

@@ -75,9 +75,20 @@ def test_table_output_and_plot(tmp_path, capsys):
 )
 def test_bad_parameters_give_one_line_and_exit_code_2(tmp_path, args, named):
     proc = subprocess.run(
-        [sys.executable, "-m", "groundstation", "constraints", "--set", "sv",
-         "--cache-dir", str(tmp_path), *args],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "constraints",
+            "--set",
+            "sv",
+            "--cache-dir",
+            str(tmp_path),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

@@ -37,9 +37,20 @@ def socket_dir() -> Iterator[Path]:
 
 def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> subprocess.Popen[str]:
     command = [
-        sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--quiet",
-        "--ref", ref, "--log-dir", str(log_dir), "--control-socket", str(path),
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--lockstep",
+        "--quiet",
+        "--ref",
+        ref,
+        "--log-dir",
+        str(log_dir),
+        "--control-socket",
+        str(path),
+    ]
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -118,8 +129,9 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     assert tracking["mocap"]["frames"] > 0 and tracking["mocap"]["dropped"] == 0
     doomed = subprocess.Popen(
         [sys.executable, "-m", "groundstation.operator.client", str(path)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+    )
     readable, _, _ = select.select([doomed.stdout], [], [], CONNECT_TIMEOUT_S)
     assert readable and b'"hello"' in doomed.stdout.readline()
     doomed.kill()

@@ -192,8 +192,11 @@ def _fly_fbmpc_with_the_estimator(duration_s: float, settle_s: float = 2.0):
     reference = get_reference("ref1")
     controller, _ = build_controller(RunSpec("ref1"), reference, InputLimits())
     ts = controller.sample_time_s
-    plant = Plant(PROFILES["crazyflie"], seed=3,
-                  position_ned=world_flu_to_ned(reference.sample(0.0).position[0]))  # fmt: skip
+    plant = Plant(
+        PROFILES["crazyflie"],
+        seed=3,
+        position_ned=world_flu_to_ned(reference.sample(0.0).position[0]),
+    )
     est = StateEstimator()
     period = 0.01
 

@@ -218,9 +218,8 @@ def test_state_source_and_offset_free_are_recorded() -> None:
     assert auto_ideal.resolved_state_source == "true"
     assert RunSpec("ref1").resolved_state_source == "estimator"
     result = run_closed_loop(
-        RunSpec("ref3", profile="crazyflie", duration_s=1.0, state_source="true",
-                offset_free=False)
-    )  # fmt: skip
+        RunSpec("ref3", profile="crazyflie", duration_s=1.0, state_source="true", offset_free=False)
+    )
     assert (result.state_source, result.offset_free, result.conditions) == ("true", False, "true")
     # the estimator runs all the same (settling included), so d is in the trace
     assert result.estimator.accepted == pytest.approx(100 * (1.0 + SETTLE_S), abs=1)
@@ -283,9 +282,15 @@ def test_saturation_is_counted_on_the_boundary() -> None:
     limits = InputLimits()
     r, p = limits.roll_max_rad, limits.pitch_max_rad
     u = np.array(
-        [[9.81, 0, 0], [limits.thrust_max, 0, 0], [9.81, r, 0], [9.81, 0, -p], [0, 0, 0],
-         [9.81, 0.9 * r, 0]]
-    )  # fmt: skip
+        [
+            [9.81, 0, 0],
+            [limits.thrust_max, 0, 0],
+            [9.81, r, 0],
+            [9.81, 0, -p],
+            [0, 0, 0],
+            [9.81, 0.9 * r, 0],
+        ]
+    )
     assert on_boundary_of_u(u, limits).tolist() == [False, True, True, True, True, False]
 
 
@@ -335,16 +340,37 @@ def test_gs_eval_prints_the_table(capsys) -> None:
 
 
 def test_gs_eval_json_and_plots(tmp_path: Path, capsys) -> None:
-    argv = ["eval", "--ref", "ref3", "--controller", "pwampc", "--profile", "ideal",
-            "--duration", "2", "--state", "estimator", "--no-offset-free", "--json",
-            "--plot", str(tmp_path)]  # fmt: skip
+    argv = [
+        "eval",
+        "--ref",
+        "ref3",
+        "--controller",
+        "pwampc",
+        "--profile",
+        "ideal",
+        "--duration",
+        "2",
+        "--state",
+        "estimator",
+        "--no-offset-free",
+        "--json",
+        "--plot",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     assert data[0]["label"] == "PWA-MPC w/o d" and data[0]["horizon"] == 10
     assert data[0]["state_source"] == "estimator" and data[0]["offset_free"] is False
     assert data[0]["spec"]["state_source"] == "estimator"
-    expected = {"rms_m", "rms_total_m", "max_error_m", "saturation_share", "step_time_median_s",
-                "step_time_p99_s", "fallbacks"}  # fmt: skip
+    expected = {
+        "rms_m",
+        "rms_total_m",
+        "max_error_m",
+        "saturation_share",
+        "step_time_median_s",
+        "step_time_p99_s",
+        "fallbacks",
+    }
     assert set(data[0]["metrics"]) >= expected
     for name in ("tracking_error.png", "inputs.png", "rms_and_time.png"):
         assert (tmp_path / name).stat().st_size > 10_000

@@ -105,8 +105,19 @@ def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, contr
 
 def start_tracking_flight(log_dir: Path) -> tuple[subprocess.Popen, Path]:
     """A lockstep flight of Ref. 1 in a subprocess, returned once it is tracking."""
-    cmd = [sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--quiet",
-           "--ref", "ref1", "--log-dir", str(log_dir)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--lockstep",
+        "--quiet",
+        "--ref",
+        "ref1",
+        "--log-dir",
+        str(log_dir),
+    ]
     station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline:
@@ -150,8 +161,11 @@ def test_ctrl_c_in_the_air_lands_first_then_exits(tmp_path):
             station.kill()
     assert station.returncode == 1, err
     events = read_events(flight)
-    phases = [e["phase_to"] for e in events
-              if e["kind"] == "supervisor" and e["phase_from"] != e["phase_to"]]  # fmt: skip
+    phases = [
+        e["phase_to"]
+        for e in events
+        if e["kind"] == "supervisor" and e["phase_from"] != e["phase_to"]
+    ]
     assert phases[-3:] == ["tracking", "landing", "landed"]
     assert "SIGINT" in events[-1]["reason"]
     assert_nothing_left(flight)

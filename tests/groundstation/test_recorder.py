@@ -43,27 +43,39 @@ def test_columns_are_the_agreed_ones_in_order() -> None:
 def _tick(k: int) -> TickRecord:
     rng = np.random.default_rng(k)
     values = {name: float(rng.normal()) for name in TICK_COLUMNS}
-    values.update(t=0.01 * k, phase="tracking" if k % 3 else "hover", status="solved",
-                  iterations=k % 7, fallback=k % 5 == 0, sent=True, refused=k % 11 == 0,
-                  pose_x=math.nan if k == 4 else 1.0 / 3.0)  # fmt: skip
+    values.update(
+        t=0.01 * k,
+        phase="tracking" if k % 3 else "hover",
+        status="solved",
+        iterations=k % 7,
+        fallback=k % 5 == 0,
+        sent=True,
+        refused=k % 11 == 0,
+        pose_x=math.nan if k == 4 else 1.0 / 3.0,
+    )
     return TickRecord(**values)
 
 
 def test_round_trip_is_exact_and_the_layout_is_the_documented_one(tmp_path: Path) -> None:
     start = datetime(2024, 5, 17, 14, 3, 9)
     ticks = [_tick(k) for k in range(50)]
-    with FlightRecorder.open(tmp_path, {"rate_hz": 100.0, "limits": {"thrust_max": 19.62}},
-                             now=start) as rec:  # fmt: skip
+    with FlightRecorder.open(
+        tmp_path, {"rate_hz": 100.0, "limits": {"thrust_max": 19.62}}, now=start
+    ) as rec:
         for tick in ticks:
             rec.record(tick)
         rec.event(0.25, "transition", phase_from="hover", phase_to="tracking", reason="track")
-        rec.event(0.30, "estimator", reason="reinitialised", position=np.array([1.0, 2.0, 3.0]),
-                  std=math.nan)  # fmt: skip
+        rec.event(
+            0.30,
+            "estimator",
+            reason="reinitialised",
+            position=np.array([1.0, 2.0, 3.0]),
+            std=math.nan,
+        )
         assert rec.tlog_path == rec.directory / "flight.tlog"
     directory = tmp_path / "flight-20240517-140309"
     assert rec.directory == directory
-    assert sorted(p.name for p in directory.iterdir()) == ["events.jsonl", "meta.json",
-                                                           "ticks.csv"]  # fmt: skip
+    assert sorted(p.name for p in directory.iterdir()) == ["events.jsonl", "meta.json", "ticks.csv"]
     for path in (directory, directory / "ticks.csv"):
         log = read_flight_log(path)
         assert log.n_ticks == 50 and log.warnings == ()
@@ -74,8 +86,13 @@ def test_round_trip_is_exact_and_the_layout_is_the_documented_one(tmp_path: Path
             else:
                 assert log[name].tolist() == expected, name
     assert log["fallback"].dtype == bool and log["iterations"].dtype.kind == "i"
-    assert log.events[0] == {"t": 0.25, "kind": "transition", "phase_from": "hover",
-                             "phase_to": "tracking", "reason": "track"}  # fmt: skip
+    assert log.events[0] == {
+        "t": 0.25,
+        "kind": "transition",
+        "phase_from": "hover",
+        "phase_to": "tracking",
+        "reason": "track",
+    }
     assert log.events[1]["position"] == [1.0, 2.0, 3.0] and log.events[1]["std"] is None
     assert log.meta["rate_hz"] == 100.0 and log.meta["ticks"] == 50 and "closed" in log.meta
     assert log.meta["columns"] == EXPECTED_COLUMNS and "numpy" in log.meta["versions"]
@@ -94,8 +111,11 @@ def test_two_flights_in_one_second_get_their_own_directories(tmp_path: Path) -> 
     for _ in range(3):
         with FlightRecorder.open(tmp_path / "logs", {}, now=start) as rec:
             names.append(rec.directory.name)
-    assert names == ["flight-20240517-140309", "flight-20240517-140309-2",
-                     "flight-20240517-140309-3"]  # fmt: skip
+    assert names == [
+        "flight-20240517-140309",
+        "flight-20240517-140309-2",
+        "flight-20240517-140309-3",
+    ]
 
 
 def test_errors_name_the_problem(tmp_path: Path) -> None:
@@ -146,8 +166,9 @@ CHILD = textwrap.dedent(
 
 def test_a_sigkill_loses_at_most_the_last_flush_interval(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], env=env,
-                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(tmp_path)], env=env, stdout=subprocess.PIPE, text=True
+    )
     try:
         directory = Path(child.stdout.readline().strip())
         deadline = time.monotonic() + 0.6

@@ -33,31 +33,61 @@ def _rows():
         roll = TILT_MAX if k % 10 == 0 else 0.5 * TILT_MAX * math.sin(t)
         rows.append(
             TickRecord(
-                t=t, phase=phase, ref_x=ref[0], ref_y=ref[1], ref_z=ref[2],
-                pose_t=t - 0.004, pose_x=pose[0], pose_y=pose[1], pose_z=pose[2],
-                pose_qw=1.0, pose_qx=0.0, pose_qy=0.0, pose_qz=0.0, pose_age=0.004,
-                thrust=9.81 + 0.1 * math.sin(t), roll=roll, pitch=0.0,
-                step_time_s=1e-4 * (1 + k % 13), solve_time_s=5e-5 * (1 + k % 7),
-                status="solved", iterations=3, fallback=k % 17 == 0, sent=k % 29 != 0,
-                refused=k % 29 == 0, tick_late_s=0.02 if k % 50 == 3 else 1e-5 * (k % 9),
+                t=t,
+                phase=phase,
+                ref_x=ref[0],
+                ref_y=ref[1],
+                ref_z=ref[2],
+                pose_t=t - 0.004,
+                pose_x=pose[0],
+                pose_y=pose[1],
+                pose_z=pose[2],
+                pose_qw=1.0,
+                pose_qx=0.0,
+                pose_qy=0.0,
+                pose_qz=0.0,
+                pose_age=0.004,
+                thrust=9.81 + 0.1 * math.sin(t),
+                roll=roll,
+                pitch=0.0,
+                step_time_s=1e-4 * (1 + k % 13),
+                solve_time_s=5e-5 * (1 + k % 7),
+                status="solved",
+                iterations=3,
+                fallback=k % 17 == 0,
+                sent=k % 29 != 0,
+                refused=k % 29 == 0,
+                tick_late_s=0.02 if k % 50 == 3 else 1e-5 * (k % 9),
                 latency_s=1e-3 + 1e-5 * (k % 11),
             )
-        )  # fmt: skip
+        )
     return rows
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory) -> Path:
     log_dir = tmp_path_factory.mktemp("logs")
-    meta = {"rate_hz": RATE_HZ, "controller": "fbmpc",
-            "limits": {"thrust_max": THRUST_MAX, "roll_max_rad": TILT_MAX,
-                       "pitch_max_rad": TILT_MAX, "g": 9.81}}  # fmt: skip
+    meta = {
+        "rate_hz": RATE_HZ,
+        "controller": "fbmpc",
+        "limits": {
+            "thrust_max": THRUST_MAX,
+            "roll_max_rad": TILT_MAX,
+            "pitch_max_rad": TILT_MAX,
+            "g": 9.81,
+        },
+    }
     with FlightRecorder.open(log_dir, meta) as rec:
         for k, row in enumerate(_rows()):
             rec.record(row)
             if k == 50:
-                rec.event(row.t, "supervisor", phase_from="hover", phase_to="tracking",
-                          reason="operator track")  # fmt: skip
+                rec.event(
+                    row.t,
+                    "supervisor",
+                    phase_from="hover",
+                    phase_to="tracking",
+                    reason="operator track",
+                )
         rec.event(14.0, "supervisor", phase_from="tracking", phase_to="landing", reason="land")
     return rec.directory
 
@@ -100,7 +130,10 @@ def test_metrics_equal_the_values_computed_independently(flight: Path) -> None:
     assert report.saturation_share == pytest.approx(want["saturated"])
     assert report.outside_u == 0
     assert (report.fallbacks, report.refused, report.sent) == (
-        want["fallbacks"], want["refused"], want["sent"])  # fmt: skip
+        want["fallbacks"],
+        want["refused"],
+        want["sent"],
+    )
     assert report.deadline_misses == want["misses"] == 6
     assert report.step_time_s.p50 == pytest.approx(want["step_median"])
     assert report.tick_late_s.max == want["late_max"]

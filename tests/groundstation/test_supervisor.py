@@ -301,6 +301,7 @@ def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
     for command in (Command.TAKEOFF, Command.TRACK, Command.ARM):
         reply = f.tick(command=command).reply
         assert reply == (
-            False, "the vehicle is in control (its own mode); only land, disarm or kill"
+            False,
+            "the vehicle is in control (its own mode); only land, disarm or kill",
         )
     assert f.tick(command=Command.KILL).action is Action.KILL

@@ -25,8 +25,8 @@ from textual.pilot import Pilot
 
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.choice import ChoiceScreen
-from groundstation.tui.panels.events import EventLog
 from groundstation.tui.panels.base import Panel
+from groundstation.tui.panels.events import EventLog
 
 WAIT_S = 20.0
 """Bound of every wait on the flight."""
@@ -59,10 +59,20 @@ def runtime(
     """A ``gs run --manual`` in lockstep, waiting for commands; stopped at the end."""
     path = socket_dir / "control.sock"
     command = [
-        sys.executable, "-m", "groundstation", "run", "--sitl", "--lockstep", "--manual",
-        "--quiet", "--log-dir", str(tmp_path / "flights"), "--control-socket", str(path),
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--lockstep",
+        "--manual",
+        "--quiet",
+        "--log-dir",
+        str(tmp_path / "flights"),
+        "--control-socket",
+        str(path),
         sitl_option,
-    ]  # fmt: skip
+    ]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         yield path, proc
@@ -227,19 +237,38 @@ async def quit_while_flying_lands_first(runtime) -> None:
 
 
 BUSY_SNAPSHOT = {
-    "t_s": 1234.5, "phase": "disconnected", "segment": "tracking", "segment_time_s": 123.4,
-    "segment_finished": True, "error_m": 1.234,
-    "link": {"connected": False, "heartbeat_age_s": 123.45, "mode": "POSITION_CONTROL",
-             "armed": False, "landed_state": "UNDEFINED",
-             "battery": {"voltage_v": 16.8, "remaining": 1.0},
-             "messages_received": 1234567, "bad_frames": 12345, "setpoints_sent": 123456,
-             "setpoints_refused": 12345, "commands_sent": 123},
+    "t_s": 1234.5,
+    "phase": "disconnected",
+    "segment": "tracking",
+    "segment_time_s": 123.4,
+    "segment_finished": True,
+    "error_m": 1.234,
+    "link": {
+        "connected": False,
+        "heartbeat_age_s": 123.45,
+        "mode": "POSITION_CONTROL",
+        "armed": False,
+        "landed_state": "UNDEFINED",
+        "battery": {"voltage_v": 16.8, "remaining": 1.0},
+        "messages_received": 1234567,
+        "bad_frames": 12345,
+        "setpoints_sent": 123456,
+        "setpoints_refused": 12345,
+        "commands_sent": 123,
+    },
     "mocap": {"pose_age_s": 12.345, "poses_rejected": 123456},
     "estimate": {"position_m": [-9.99, -9.99, -9.99], "yaw_rad": -3.14},
-    "controller": {"name": "pwampc", "set": "inscribed", "rate_hz": 100.0,
-                   "solve_time_median_s": 0.012345, "solve_time_p99_s": 0.123456,
-                   "deadline_misses": 123456, "fallbacks": 123456, "last_status": "max_iter"},
-}  # fmt: skip
+    "controller": {
+        "name": "pwampc",
+        "set": "inscribed",
+        "rate_hz": 100.0,
+        "solve_time_median_s": 0.012345,
+        "solve_time_p99_s": 0.123456,
+        "deadline_misses": 123456,
+        "fallbacks": 123456,
+        "last_status": "max_iter",
+    },
+}
 """Wide values in every field, to see that nothing is cut off."""
 HELLO = {"reference": "ref4", "pid": 12345, "limits": {}}
 
@@ -297,10 +326,23 @@ async def latest_warning_stays_in_view() -> None:
     app = GroundStationApp()
     async with app.run_test(size=(80, 24)) as pilot:
         log = app.query_one(EventLog)
-        warning = {"t_s": 1.0, "from": "hover", "to": "landing", "reason": "mocap lost",
-                   "warning": True}  # fmt: skip
-        calm = [{"t_s": 2.0 + i, "from": "landed", "to": "landed", "reason": f"note {i}",
-                 "warning": False} for i in range(20)]  # fmt: skip
+        warning = {
+            "t_s": 1.0,
+            "from": "hover",
+            "to": "landing",
+            "reason": "mocap lost",
+            "warning": True,
+        }
+        calm = [
+            {
+                "t_s": 2.0 + i,
+                "from": "landed",
+                "to": "landed",
+                "reason": f"note {i}",
+                "warning": False,
+            }
+            for i in range(20)
+        ]
         log.add([warning, *calm])
         await pilot.pause()
         first = log.text.split("\n")[0]
@@ -358,12 +400,14 @@ def test_in_a_real_terminal_under_tmux(tmp_path, sitl_option) -> None:
         f"--log-dir {log_dir} {sitl_option}"
     )
     tmux = [TMUX, "-L", session]  # a tmux server of its own
-    subprocess.run([*tmux, "new-session", "-d", "-s", session, "-x", "120", "-y", "40",
-                    command], check=True)  # fmt: skip
+    subprocess.run(
+        [*tmux, "new-session", "-d", "-s", session, "-x", "120", "-y", "40", command], check=True
+    )
 
     def pane() -> str:
-        out = subprocess.run([*tmux, "capture-pane", "-p", "-t", session],
-                             capture_output=True, text=True)  # fmt: skip
+        out = subprocess.run(
+            [*tmux, "capture-pane", "-p", "-t", session], capture_output=True, text=True
+        )
         return out.stdout
 
     def wait_for(text: str) -> str:
@@ -396,8 +440,10 @@ def test_in_a_real_terminal_under_tmux(tmp_path, sitl_option) -> None:
         wait_for("The vehicle is flying.")
         keys("l")  # land, then quit
         deadline = time.monotonic() + WAIT_S
-        while subprocess.run([*tmux, "has-session", "-t", session],
-                             capture_output=True).returncode == 0:  # fmt: skip
+        while (
+            subprocess.run([*tmux, "has-session", "-t", session], capture_output=True).returncode
+            == 0
+        ):
             if time.monotonic() > deadline:
                 pytest.fail(f"gs tui did not quit after landing:\n{pane()}")
             time.sleep(0.1)

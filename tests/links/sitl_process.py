@@ -18,8 +18,9 @@ from links.vehicle import SetpointLimits, echo_time_boot_ms
 
 WAIT_S = 10.0
 G = 9.81
-LIMITS = SetpointLimits(thrust_max=2 * G, roll_max_rad=math.radians(10),
-                        pitch_max_rad=math.radians(10))
+LIMITS = SetpointLimits(
+    thrust_max=2 * G, roll_max_rad=math.radians(10), pitch_max_rad=math.radians(10)
+)
 
 
 def start_sitl(*args: str) -> SitlProcess:
@@ -41,8 +42,9 @@ class LockstepRun:
     positions_by_ms: dict[int, tuple[float, float, float]]
 
 
-def fly_lockstep(link: MavlinkLink, mocap: QualisysSource, clock: SettableClock, plan: Plan,
-                 duration_s: float) -> LockstepRun:
+def fly_lockstep(
+    link: MavlinkLink, mocap: QualisysSource, clock: SettableClock, plan: Plan, duration_s: float
+) -> LockstepRun:
     """Answer every mocap frame with ``plan(t)`` until ``duration_s`` of simulation time.
 
     The station's lockstep loop in miniature: wait for the next frame, set the clock
@@ -60,7 +62,8 @@ def fly_lockstep(link: MavlinkLink, mocap: QualisysSource, clock: SettableClock,
         tel = link.telemetry()
         if tel.position_m is not None:
             positions[tel.position_time_ms] = tel.position_m
-        assert link.send_setpoint(*plan(pose.t_s), echo_time_boot_ms(pose.t_s)), \
+        assert link.send_setpoint(*plan(pose.t_s), echo_time_boot_ms(pose.t_s)), (
             link.telemetry().last_refusal
+        )
         if pose.t_s >= duration_s:
             return LockstepRun(poses, positions)

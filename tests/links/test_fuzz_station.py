@@ -28,8 +28,11 @@ def test_signed_station_counts_and_refuses_every_unsigned_datagram():
         # only the good (signed) ATTITUDE after each datagram got in
         assert target.link.telemetry().counters.messages_received == received + len(datagrams)
 
-    fuzz(StationTarget(signing_key=key_from_passphrase("fuzz")),
-         st.lists(mavlink_datagram(), min_size=1, max_size=5), only_the_signed_frames_get_in)
+    fuzz(
+        StationTarget(signing_key=key_from_passphrase("fuzz")),
+        st.lists(mavlink_datagram(), min_size=1, max_size=5),
+        only_the_signed_frames_get_in,
+    )
 
 
 def test_qualisys_adapter_survives_hostile_packets():

@@ -37,12 +37,12 @@ def plan(t_s: float) -> tuple[float, float, float, float]:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    s = start_sitl("--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
-                   "--mocap-port", "0")
+    s = start_sitl(
+        "--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0", "--mocap-port", "0"
+    )
     clock = SettableClock()
     tlog = tmp_path_factory.mktemp("flight") / "flight.tlog"
-    link = MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS, clock=clock,
-                       tlog_path=tlog)
+    link = MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS, clock=clock, tlog_path=tlog)
     mocap = QualisysSource("127.0.0.1", s.endpoints.mocap_port, "cf1", clock=clock)
     try:
         assert link.connect(WAIT_S)
@@ -113,8 +113,9 @@ def test_attitude_telemetry_in_our_frame(flight):
     assert (roll, pitch, yaw) == pytest.approx((0.0, TILT, 0.0), abs=1e-4)
     pose = run.poses[-1]
     # the mocap quaternion of a pure pitch: (cos, 0, sin, 0) of half the angle
-    np.testing.assert_allclose(pose.q_wxyz, [math.cos(TILT / 2), 0, math.sin(TILT / 2), 0],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        pose.q_wxyz, [math.cos(TILT / 2), 0, math.sin(TILT / 2), 0], atol=1e-4
+    )
 
 
 def test_flight_tlog_has_every_setpoint(flight):

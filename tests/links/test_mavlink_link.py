@@ -21,8 +21,15 @@ from links.transport import LinkAddress, parse_address
 from links.vehicle import LinkError, VehicleLink
 from tests.links.sitl_process import LIMITS, WAIT_S
 
-SITL_ARGS = ("--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
-             "--mocap-port", "0")
+SITL_ARGS = (
+    "--lockstep",
+    "--profile",
+    "ideal",
+    "--mavlink",
+    "udp:127.0.0.1:0",
+    "--mocap-port",
+    "0",
+)
 G = 9.81
 
 
@@ -53,8 +60,13 @@ class FakeVehicle:
         self.sock.close()
 
     def heartbeat_bytes(self) -> bytes:
-        msg = self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                        1, Px4Mode(4, 3).custom_mode, mavlink.MAV_STATE_STANDBY)
+        msg = self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR,
+            mavlink.MAV_AUTOPILOT_PX4,
+            1,
+            Px4Mode(4, 3).custom_mode,
+            mavlink.MAV_STATE_STANDBY,
+        )
         return msg.pack(self.mav)
 
     def receive(self, timeout_s: float = WAIT_S) -> list[mavlink.MAVLink_message]:
@@ -114,8 +126,7 @@ def test_every_command_acknowledged_including_denied(sitl, closing):
     assert (denied.accepted, denied.result, denied.attempts) == (False, "DENIED", 1)
     assert link.arm().accepted
     assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
-    for command in (link.start_offboard, link.hold, link.disarm, link.arm, link.land,
-                    link.kill):
+    for command in (link.start_offboard, link.hold, link.disarm, link.arm, link.land, link.kill):
         result = command()
         assert (result.accepted, result.result, result.attempts) == (True, "ACCEPTED", 1), result
     assert link.command_long("bogus", 31999).result == "UNSUPPORTED"
@@ -125,27 +136,45 @@ def test_every_command_acknowledged_including_denied(sitl, closing):
 
 
 def test_command_timeout_retries_idempotently(fake, closing):
-    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS,
-                               command_timeout_s=0.05, command_attempts=3))
+    link = closing(
+        MavlinkLink(
+            f"udpout:127.0.0.1:{fake.port}",
+            limits=LIMITS,
+            command_timeout_s=0.05,
+            command_attempts=3,
+        )
+    )
     fake.answer_heartbeat(link)
     result = link.arm()
     assert (result.accepted, result.result, result.attempts) == (False, "TIMEOUT", 3)
-    sent = [m for m in fake.receive() if m.get_type() == "COMMAND_LONG"
-            and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    sent = [
+        m
+        for m in fake.receive()
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    ]
     assert [m.confirmation for m in sent] == [0, 1, 2]
     assert all(m.param1 == 1.0 and m.target_system == 1 for m in sent)
 
 
 def _commands(fake: FakeVehicle) -> list[mavlink.MAVLink_message]:
     """The arm/disarm COMMAND_LONGs received (not the link's HEARTBEAT request)."""
-    return [m for m in fake.receive() if m.get_type() == "COMMAND_LONG"
-            and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    return [
+        m
+        for m in fake.receive()
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    ]
 
 
 def test_a_kill_goes_out_while_another_command_waits_for_its_ack(fake, closing):
     """The kill does not queue behind a command waiting (here for ever) for its ack."""
-    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS,
-                               command_timeout_s=WAIT_S, command_attempts=1))
+    link = closing(
+        MavlinkLink(
+            f"udpout:127.0.0.1:{fake.port}",
+            limits=LIMITS,
+            command_timeout_s=WAIT_S,
+            command_attempts=1,
+        )
+    )
     fake.answer_heartbeat(link)
     arm = threading.Thread(target=link.arm, daemon=True)
     arm.start()
@@ -155,8 +184,9 @@ def test_a_kill_goes_out_while_another_command_waits_for_its_ack(fake, closing):
     [forced] = _until(lambda: _commands(fake))
     assert (forced.param1, forced.param2) == (0.0, 21196.0)
     assert arm.is_alive(), "the kill went out only after the arm's wait ended"
-    ack = fake.mav.command_ack_encode(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                      mavlink.MAV_RESULT_ACCEPTED)
+    ack = fake.mav.command_ack_encode(
+        mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED
+    )
     fake.sock.sendto(ack.pack(fake.mav), fake.peer)  # ends the arm's wait
     arm.join(WAIT_S)
     [again] = _until(lambda: _commands(fake))  # the kill's own acknowledged attempt
@@ -170,8 +200,15 @@ def test_in_lockstep_a_command_attempt_ends_on_the_stations_clock(fake, closing)
     """Simulated time runs faster than the wall in lockstep: a lost command is re-sent
     after command_timeout_s of simulated time, as it would be in real time."""
     clock = SettableClock()
-    link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS, clock=clock,
-                               command_timeout_s=60.0, command_attempts=2))
+    link = closing(
+        MavlinkLink(
+            f"udpout:127.0.0.1:{fake.port}",
+            limits=LIMITS,
+            clock=clock,
+            command_timeout_s=60.0,
+            command_attempts=2,
+        )
+    )
     fake.answer_heartbeat(link)
     result: list = []
     arm = threading.Thread(target=lambda: result.append(link.arm()), daemon=True)
@@ -185,16 +222,19 @@ def test_in_lockstep_a_command_attempt_ends_on_the_stations_clock(fake, closing)
 
 
 @pytest.mark.bad_setpoints("offers non-finite and out-of-U setpoints to check they are refused")
-@pytest.mark.parametrize("setpoint,reason", [
-    ((math.nan, 0.0, 0.0, 0.0), "thrust"),
-    ((G, math.inf, 0.0, 0.0), "roll"),
-    ((G, 0.0, -math.inf, 0.0), "pitch"),
-    ((G, 0.0, 0.0, math.nan), "yaw"),
-    ((2.5 * G, 0.0, 0.0, 0.0), "thrust"),
-    ((-0.1, 0.0, 0.0, 0.0), "thrust"),
-    ((G, math.radians(10.5), 0.0, 0.0), "roll"),
-    ((G, 0.0, -math.radians(11), 0.0), "pitch"),
-])
+@pytest.mark.parametrize(
+    "setpoint,reason",
+    [
+        ((math.nan, 0.0, 0.0, 0.0), "thrust"),
+        ((G, math.inf, 0.0, 0.0), "roll"),
+        ((G, 0.0, -math.inf, 0.0), "pitch"),
+        ((G, 0.0, 0.0, math.nan), "yaw"),
+        ((2.5 * G, 0.0, 0.0, 0.0), "thrust"),
+        ((-0.1, 0.0, 0.0, 0.0), "thrust"),
+        ((G, math.radians(10.5), 0.0, 0.0), "roll"),
+        ((G, 0.0, -math.radians(11), 0.0), "pitch"),
+    ],
+)
 def test_setpoints_outside_u_are_refused_and_counted(fake, closing, setpoint, reason):
     link = closing(MavlinkLink(f"udpout:127.0.0.1:{fake.port}", limits=LIMITS))
     fake.answer_heartbeat(link)
@@ -210,7 +250,8 @@ def test_setpoints_outside_u_are_refused_and_counted(fake, closing, setpoint, re
     assert (m.time_boot_ms, m.type_mask, m.target_system) == (1234, 7, 1)
     assert m.thrust == pytest.approx(0.5)
     T, roll, pitch, yaw = frames.attitude_target_to_flu(
-        frames.MavlinkAttitudeTarget(np.array(m.q), m.thrust))
+        frames.MavlinkAttitudeTarget(np.array(m.q), m.thrust)
+    )
     assert (roll, pitch, yaw) == pytest.approx((math.radians(5), math.radians(-3), 0.5), abs=1e-6)
 
 
@@ -252,8 +293,9 @@ def test_connection_strings():
     assert parse_address("udp:0.0.0.0:14550") == LinkAddress("udpin", "0.0.0.0", 14550)
     assert parse_address("udpout:10.0.0.2:14555") == LinkAddress("udpout", "10.0.0.2", 14555)
     assert parse_address("tcp:127.0.0.1:5760") == LinkAddress("tcp", "127.0.0.1", 5760)
-    assert parse_address("/dev/ttyACM0:57600") == LinkAddress("serial", device="/dev/ttyACM0",
-                                                              baud=57600)
+    assert parse_address("/dev/ttyACM0:57600") == LinkAddress(
+        "serial", device="/dev/ttyACM0", baud=57600
+    )
     for bad in ("udp:host", "ftp:a:1", "udpout:h:0", "tcp:h:x", "/dev/ttyUSB0", "udp:h:70000"):
         with pytest.raises(LinkError, match=bad.split(":")[0]):
             parse_address(bad)

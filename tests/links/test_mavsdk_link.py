@@ -15,9 +15,9 @@ import pytest
 
 pytest.importorskip("mavsdk.asyncio", reason="the MAVSDK backend needs mavsdk>=4")
 
-from links.mavsdk_link import MavsdkLink, mavsdk_url  # noqa: E402
-from links.vehicle import VehicleLink  # noqa: E402
-from tests.links.sitl_process import LIMITS, WAIT_S  # noqa: E402
+from links.mavsdk_link import MavsdkLink, mavsdk_url  # noqa: E402 -- after pytest.importorskip
+from links.vehicle import VehicleLink  # noqa: E402 -- after pytest.importorskip
+from tests.links.sitl_process import LIMITS, WAIT_S  # noqa: E402 -- after pytest.importorskip
 
 G = 9.81
 
@@ -56,8 +56,16 @@ def test_mavsdk_link_refuses_a_setpoint_outside_u_and_counts_it():
 
 def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
     port = _free_udp_port()
-    sitl("--profile", "ideal", "--speed", "2", "--mavlink", f"udpout:127.0.0.1:{port}",
-         "--mocap-port", "0")
+    sitl(
+        "--profile",
+        "ideal",
+        "--speed",
+        "2",
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--mocap-port",
+        "0",
+    )
     link = closing(MavsdkLink(f"udpin:127.0.0.1:{port}", limits=LIMITS))
     assert isinstance(link, VehicleLink)
     assert link.connect(WAIT_S)

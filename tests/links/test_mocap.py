@@ -17,8 +17,17 @@ from links.mocap.replay import COLUMNS, ReplaySource
 from links.mocap.rotation import quaternion_from_matrix
 from tests.links.sitl_process import WAIT_S
 
-SITL_ARGS = ("--lockstep", "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
-             "--mocap-port", "0", "--mocap-body", "drone7")
+SITL_ARGS = (
+    "--lockstep",
+    "--profile",
+    "ideal",
+    "--mavlink",
+    "udp:127.0.0.1:0",
+    "--mocap-port",
+    "0",
+    "--mocap-body",
+    "drone7",
+)
 
 
 def test_adapters_honour_the_interface(tmp_path):
@@ -69,8 +78,10 @@ def test_qtm_body_conversion_and_untracked_bodies():
     np.testing.assert_allclose(frames.euler_from_quaternion(pose.q_wxyz), euler, atol=1e-12)
     lost = pose_from_qtm(1.6, 151, (math.nan,) * 3, (math.nan,) * 9)
     assert not lost.valid
-    xml = "<QTM_Parameters_Ver_1.25><The_6D><Body><Name>a</Name></Body><Body><Name>b</Name>" \
-          "</Body></The_6D></QTM_Parameters_Ver_1.25>"
+    xml = (
+        "<QTM_Parameters_Ver_1.25><The_6D><Body><Name>a</Name></Body><Body><Name>b</Name>"
+        "</Body></The_6D></QTM_Parameters_Ver_1.25>"
+    )
     assert body_names(xml) == ["a", "b"]
 
 
@@ -105,13 +116,16 @@ def _write_log(path, rows):
 
 def test_replay_consumer_paced(tmp_path):
     path = tmp_path / "flight.csv"
-    _write_log(path, [
-        (0.000, 9, "", "", "", "", "", "", "", ""),  # a tick before the first pose
-        (0.005, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),
-        (0.010, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),  # that pose again (no new frame)
-        (0.015, 9, 0.015, 0.01, 0.0, 1.0, 2, 0, 0, 0),  # not normalised in the file
-        (0.020, 9, 0.020, "nan", 0.0, 1.0, 1, 0, 0, 0),
-    ])
+    _write_log(
+        path,
+        [
+            (0.000, 9, "", "", "", "", "", "", "", ""),  # a tick before the first pose
+            (0.005, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),
+            (0.010, 9, 0.005, 0.00, 0.0, 1.0, 1, 0, 0, 0),  # that pose again (no new frame)
+            (0.015, 9, 0.015, 0.01, 0.0, 1.0, 2, 0, 0, 0),  # not normalised in the file
+            (0.020, 9, 0.020, "nan", 0.0, 1.0, 1, 0, 0, 0),
+        ],
+    )
     source = ReplaySource(path)
     assert source.connect(1.0) and source.latest() is None
     poses = []
@@ -146,12 +160,15 @@ def test_replay_clock_paced_and_bad_logs(tmp_path):
 
 
 def test_libmotioncapture_mock_backend():
-    pytest.importorskip("motioncapture", reason="the optional 'motioncapture' extra is not "
-                        "installed (pip install motioncapture)")
+    pytest.importorskip(
+        "motioncapture",
+        reason="the optional 'motioncapture' extra is not installed (pip install motioncapture)",
+    )
     from links.mocap.libmotioncapture import MotionCaptureSource
 
-    source = MotionCaptureSource("mock", "cf1", {"rate": "100",
-                                                 "rigid_bodies": "cf1(1,2,3,1,0,0,0)"})
+    source = MotionCaptureSource(
+        "mock", "cf1", {"rate": "100", "rigid_bodies": "cf1(1,2,3,1,0,0,0)"}
+    )
     other = MotionCaptureSource("mock", "cf9", {"rigid_bodies": "cf1(1,2,3,1,0,0,0)"})
     try:
         assert isinstance(source, PoseSource)

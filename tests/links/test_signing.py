@@ -60,8 +60,7 @@ class Intruder:
             self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        self.sock.sendto(msg.pack(self.mav, force_mavlink1=self.how == "mavlink1"),
-                         self.vehicle)
+        self.sock.sendto(msg.pack(self.mav, force_mavlink1=self.how == "mavlink1"), self.vehicle)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.sent += 1
 
@@ -77,8 +76,9 @@ class Intruder:
         self.send(m.command_long_encode(1, 1, LAND, 0, 0, 0, 0, 0, 0, 0, 0))
         self.send(m.command_int_encode(1, 1, 0, SET_MODE, 0, 0, 129, 4, 6, 0, 0, 0, 0))
         self.send(m.set_mode_encode(1, 129, 4 << 16 | 3 << 24))
-        self.send(m.set_attitude_target_encode(0, 1, 1, 7, [0.9, 0.43, 0.0, 0.0], 0, 0, 0,
-                                                0.0))  # tilt 50 deg, motors off
+        self.send(
+            m.set_attitude_target_encode(0, 1, 1, 7, [0.9, 0.43, 0.0, 0.0], 0, 0, 0, 0.0)
+        )  # tilt 50 deg, motors off
         self.send(m.heartbeat_encode(6, 8, 0, 0, 4))  # a GCS heartbeat: steals the replies?
 
     def close(self) -> None:
@@ -87,15 +87,21 @@ class Intruder:
 
 @pytest.fixture
 def signed_sim():
-    running = RunningSim(dataclasses.replace(free_config(profile="ideal"),
-                                             signing_passphrase=PASSPHRASE))
+    running = RunningSim(
+        dataclasses.replace(free_config(profile="ideal"), signing_passphrase=PASSPHRASE)
+    )
     yield running
     running.close()
 
 
 def _station(port: int, key: bytes | None) -> MavlinkLink:
-    return MavlinkLink(f"udpout:127.0.0.1:{port}", limits=LIMITS, target_system=1,
-                       signing_key=key, command_timeout_s=0.3)
+    return MavlinkLink(
+        f"udpout:127.0.0.1:{port}",
+        limits=LIMITS,
+        target_system=1,
+        signing_key=key,
+        command_timeout_s=0.3,
+    )
 
 
 class Streamer:
@@ -207,8 +213,14 @@ def test_station_refuses_unsigned_vehicle_frames():
         link._on_bytes(frame, True)
     t = link.telemetry()
     assert t.counters.messages_received == 1 and t.counters.bad_frames == 4
-    assert link.rejected() == {"unsigned": 1, "mavlink1": 1, "bad_signature": 1,
-                                    "replay": 1, "not_vehicle": 0, "invalid_value": 0}
+    assert link.rejected() == {
+        "unsigned": 1,
+        "mavlink1": 1,
+        "bad_signature": 1,
+        "replay": 1,
+        "not_vehicle": 0,
+        "invalid_value": 0,
+    }
 
 
 def test_keys_from_files_and_passphrases(tmp_path):

@@ -35,20 +35,44 @@ def fleet_specs(root: Path) -> dict[str, FlightRun]:
         # the default configuration: the link is judged by every message, not the 1 Hz
         # HEARTBEAT, and commands do not block the loop, so loss needs no special setting
         FlightRun("clean", ["--ref", ref8, "--config", short, FAST_LOCKSTEP], root),
-        FlightRun("lossy", ["--ref", ref8, "--config", short, *LOSS_OPTIONS, FAST_LOCKSTEP],
-                  root),  # fmt: skip
-        FlightRun("bad_poses", ["--ref", ref4, "--config", short,
-                                f"--sitl-option=--mocap-glitch={t0}:0.045:nan",
-                                f"--sitl-option=--mocap-glitch={t0 + 1.0}:0.045:jump"], root),
-        FlightRun("blackout", ["--ref", ref4, "--config", short, FAST_LOCKSTEP,
-                               f"--sitl-option=--mavlink-blackout={t0}:2"], root),
-        FlightRun("dropout_short", ["--ref", ref8, "--config", short,
-                                    f"--sitl-option=--mocap-dropout={t0}:0.3"], root,
-                  lockstep=False),
-        FlightRun("dropout_long", ["--ref", ref8, "--config", short,
-                                   f"--sitl-option=--mocap-dropout={t0}:2"], root,
-                  lockstep=False),
-    ]  # fmt: skip
+        FlightRun("lossy", ["--ref", ref8, "--config", short, *LOSS_OPTIONS, FAST_LOCKSTEP], root),
+        FlightRun(
+            "bad_poses",
+            [
+                "--ref",
+                ref4,
+                "--config",
+                short,
+                f"--sitl-option=--mocap-glitch={t0}:0.045:nan",
+                f"--sitl-option=--mocap-glitch={t0 + 1.0}:0.045:jump",
+            ],
+            root,
+        ),
+        FlightRun(
+            "blackout",
+            [
+                "--ref",
+                ref4,
+                "--config",
+                short,
+                FAST_LOCKSTEP,
+                f"--sitl-option=--mavlink-blackout={t0}:2",
+            ],
+            root,
+        ),
+        FlightRun(
+            "dropout_short",
+            ["--ref", ref8, "--config", short, f"--sitl-option=--mocap-dropout={t0}:0.3"],
+            root,
+            lockstep=False,
+        ),
+        FlightRun(
+            "dropout_long",
+            ["--ref", ref8, "--config", short, f"--sitl-option=--mocap-dropout={t0}:2"],
+            root,
+            lockstep=False,
+        ),
+    ]
     return {run.name: run for run in runs}
 
 

@@ -45,8 +45,10 @@ def waypoints_4s(directory: Path) -> Path:
 
 def waypoints_8s(directory: Path) -> Path:
     """An 8 s way-point reference (flown at 10 Hz with a 2 s lead-in hover)."""
-    return write(directory / "ref8.csv",
-                 "t,x,y,z\n0,0,0,0.4\n2,0.3,0,0.5\n4,0.3,0.3,0.4\n6,0,0.3,0.5\n8,0,0,0.4\n")
+    return write(
+        directory / "ref8.csv",
+        "t,x,y,z\n0,0,0,0.4\n2,0.3,0,0.5\n4,0.3,0.3,0.4\n6,0,0.3,0.5\n8,0,0,0.4\n",
+    )
 
 
 @dataclass
@@ -82,8 +84,19 @@ class FlightRun:
 
     def command(self) -> list[str]:
         """The command line."""
-        cmd = [sys.executable, "-m", "groundstation", "run", "--sitl", "--quiet",
-               "--log-dir", str(self.log_dir), "--control-socket", "off", *self.args]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "run",
+            "--sitl",
+            "--quiet",
+            "--log-dir",
+            str(self.log_dir),
+            "--control-socket",
+            "off",
+            *self.args,
+        ]
         return cmd + (["--lockstep"] if self.lockstep else [])
 
     def start(self) -> FlightRun:

@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from controllers.constraint_sets import SetOptions
-from groundstation.flight.scripts import AutoFlight
 from groundstation.config import load_config
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.session import attach_flight, open_flight
-from groundstation.logs.recorder import read_flight_log
 from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.segments import SegmentFactory
-from groundstation.set_cache import cached_constraint_set
+from groundstation.flight.session import attach_flight, open_flight
 from groundstation.flight.supervisor import Phase
+from groundstation.logs.recorder import read_flight_log
+from groundstation.set_cache import cached_constraint_set
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s
 
 WALL_LIMIT_S = 60.0
@@ -64,8 +64,9 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
     ).polytope
     factory = SegmentFactory(first_config, limits, input_set)
-    args = argparse.Namespace(sitl=True, lockstep=True, profile="crazyflie", seed=0,
-                              sitl_option=[], control_socket="off")  # fmt: skip
+    args = argparse.Namespace(
+        sitl=True, lockstep=True, profile="crazyflie", seed=0, sitl_option=[], control_socket="off"
+    )
     deadline = time.monotonic() + WALL_LIMIT_S
     auto = AutoFlight(hover_s=0.5)
 
@@ -89,8 +90,9 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
                 return None  # the operator watches it hover a moment, then the script runs
             return auto_second(snap)
 
-        with attach_flight(second_config, second_factory, StateEstimator(), first.sitl,
-                           lockstep=True) as second:  # fmt: skip
+        with attach_flight(
+            second_config, second_factory, StateEstimator(), first.sitl, lockstep=True
+        ) as second:
             outcome = second.runtime.run(bounded(second_script, deadline))
             second.finish(outcome)
             directory = second.recorder.directory
@@ -104,7 +106,7 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
     assert outcome.reason.startswith("landed after abort: the vehicle was armed (hover)")
     phases = list(dict.fromkeys(e["phase_to"] for e in supervisor))
     assert phases == ["hover", "landing", "landed"], phases  # no reference flown
-    assert ("operator land" in [e["reason"] for e in supervisor])
+    assert "operator land" in [e["reason"] for e in supervisor]
     actions = [(e["action"], e["result"]) for e in log.events if e["kind"] == "action"]
     assert actions == [("disarm", "ACCEPTED")], actions
 
@@ -121,7 +123,9 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
     assert wander <= HOLD_TOLERANCE_M, wander
     assert off[-1] <= 0.7 * wander, off  # coming back, not drifting away
     assert est[-1, 2] < 0.05 and assert_setpoints_safe(log)["ticks_sent"] > 0
-    print(f"\nstation died {TRACKED_S} s into tracking at t = {died_at.t_s:.2f} s; the new "
-          f"station adopted the vehicle in OFFBOARD at t = {adoption['t']:.2f} s, hovered it "
-          f"at ({', '.join(f'{c:.3f}' for c in held)}) m for {int(hover.sum())} ticks "
-          f"(at most {1e3 * wander:.1f} mm off), landed and disarmed it: {outcome.reason}")
+    print(
+        f"\nstation died {TRACKED_S} s into tracking at t = {died_at.t_s:.2f} s; the new "
+        f"station adopted the vehicle in OFFBOARD at t = {adoption['t']:.2f} s, hovered it "
+        f"at ({', '.join(f'{c:.3f}' for c in held)}) m for {int(hover.sum())} ticks "
+        f"(at most {1e3 * wander:.1f} mm off), landed and disarmed it: {outcome.reason}"
+    )

@@ -20,16 +20,27 @@ def parse(*argv: str) -> SitlConfig:
 
 
 def test_the_knobs_reach_the_configuration() -> None:
-    config = parse("--mocap-glitch", "9:0.045:nan", "--mocap-glitch", "10:0.05:jump",
-                   "--mavlink-blackout", "9:2")  # fmt: skip
+    config = parse(
+        "--mocap-glitch",
+        "9:0.045:nan",
+        "--mocap-glitch",
+        "10:0.05:jump",
+        "--mavlink-blackout",
+        "9:2",
+    )
     assert config.mocap.glitches == ((9.0, 0.045, "nan"), (10.0, 0.05, "jump"))
     assert config.faults.mavlink_blackouts == ((9.0, 2.0),)
 
 
 @pytest.mark.parametrize(
-    "argv", [("--mocap-glitch", "9:0.1:smoke"), ("--mocap-glitch", "9:0.1"),
-             ("--mavlink-blackout", "9"), ("--mavlink-blackout", "3:0")],
-)  # fmt: skip
+    "argv",
+    [
+        ("--mocap-glitch", "9:0.1:smoke"),
+        ("--mocap-glitch", "9:0.1"),
+        ("--mavlink-blackout", "9"),
+        ("--mavlink-blackout", "3:0"),
+    ],
+)
 def test_a_bad_knob_is_a_usage_error(argv, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         parse(*argv)
@@ -37,8 +48,9 @@ def test_a_bad_knob_is_a_usage_error(argv, capsys) -> None:
 
 
 def test_the_toml_keys_are_validated() -> None:
-    ok = config_from_mapping({"mocap": {"glitches": [[1.0, 0.1, "jump"]]},
-                              "faults": {"mavlink_blackouts": [[2.0, 1.0]]}})  # fmt: skip
+    ok = config_from_mapping(
+        {"mocap": {"glitches": [[1.0, 0.1, "jump"]]}, "faults": {"mavlink_blackouts": [[2.0, 1.0]]}}
+    )
     assert ok.mocap.glitches == ((1.0, 0.1, "jump"),)
     with pytest.raises(SitlConfigError, match="mocap.glitches"):
         config_from_mapping({"mocap": {"glitches": [[1.0, 0.1, "smoke"]]}})
@@ -62,8 +74,11 @@ def test_a_delayed_datagram_is_due_at_its_whole_microsecond() -> None:
     below ``due``; the datagram must still go (it used to spin the SITL for ever)."""
     link = MavlinkEndpoint([parse_uri("udp:127.0.0.1:0")], latency_s=0.05)
     try:
-        now = next(i * 1e-4 for i in range(10_000)
-                   if math.ceil((i * 1e-4 + 0.05) * 1e6) * 1e-6 < i * 1e-4 + 0.05)  # fmt: skip
+        now = next(
+            i * 1e-4
+            for i in range(10_000)
+            if math.ceil((i * 1e-4 + 0.05) * 1e6) * 1e-6 < i * 1e-4 + 0.05
+        )
         link.send(link.encoder.heartbeat_encode(2, 12, 0, 0, 0), now)
         due = link.next_due_s()
         assert due is not None

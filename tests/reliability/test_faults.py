@@ -93,8 +93,10 @@ def test_a_long_mocap_dropout_makes_the_supervisor_land_the_vehicle(fleet):
     assert phases[-1][2] == "landed" and phases[-1][3] == "vehicle reports disarmed"
     final_z = run.column("pose_z")[-1]
     assert final_z < 0.05  # the mocap is back: the vehicle is on the floor
-    print(f"\ndropout 2 s: LAND_VEHICLE {to_failsafe:.2f} s after the dropout began "
-          f"(pose timeout 1.0 s); final height {1e3 * final_z:.0f} mm, disarmed")
+    print(
+        f"\ndropout 2 s: LAND_VEHICLE {to_failsafe:.2f} s after the dropout began "
+        f"(pose timeout 1.0 s); final height {1e3 * final_z:.0f} mm, disarmed"
+    )
     assert_nothing_left(run.flight)
 
 
@@ -113,11 +115,13 @@ def test_poses_with_nan_or_a_jump_are_rejected_and_counted(fleet):
     # The estimate at a jump tick stays with the vehicle, not with the bad pose.
     assert np.all(error_m(run, "est")[jump_ticks] < 0.05)
     assert not [w for w in warnings_of(run) if "pose" in w]
-    print(f"\nbad poses: {counters['non_finite']} non-finite and {counters['jumps']} jumps "
-          f"rejected ({counters['accepted']} accepted); in the flight log "
-          f"{int(nan_ticks.sum())} tick(s) with a NaN pose, {int(jump_ticks.sum())} with a "
-          f"0.5 m jump, the estimate within "
-          f"{1e3 * error_m(run, 'est')[jump_ticks].max():.1f} mm of the reference there")
+    print(
+        f"\nbad poses: {counters['non_finite']} non-finite and {counters['jumps']} jumps "
+        f"rejected ({counters['accepted']} accepted); in the flight log "
+        f"{int(nan_ticks.sum())} tick(s) with a NaN pose, {int(jump_ticks.sum())} with a "
+        f"0.5 m jump, the estimate within "
+        f"{1e3 * error_m(run, 'est')[jump_ticks].max():.1f} mm of the reference there"
+    )
     assert_nothing_left(run.flight)
 
 
@@ -145,11 +149,13 @@ def test_a_link_blackout_stops_tracking_and_the_vehicle_fails_safe(fleet):
     window = (t >= t0) & (t < t1)
     assert sent[window].all(), "the station stopped sending during the blackout"
     mode = left[3].split("(")[1].split(")")[0]
-    print(f"\nblackout 2 s at t = {t0}: loss recorded after {lost[0] - t0:.2f} s (tracking -> "
-          f"hover), {int(sent[window].sum())} tick setpoints sent into it, link back after "
-          f"{back[0] - t0:.2f} s, vehicle in its own failsafe ({mode}) "
-          f"seen after {left[0] - t0:.2f} s, landed and disarmed at t = {events[-1][0]:.1f} s; "
-          "no tracking resumed")
+    print(
+        f"\nblackout 2 s at t = {t0}: loss recorded after {lost[0] - t0:.2f} s (tracking -> "
+        f"hover), {int(sent[window].sum())} tick setpoints sent into it, link back after "
+        f"{back[0] - t0:.2f} s, vehicle in its own failsafe ({mode}) "
+        f"seen after {left[0] - t0:.2f} s, landed and disarmed at t = {events[-1][0]:.1f} s; "
+        "no tracking resumed"
+    )
     assert_nothing_left(run.flight)
 
 
@@ -163,14 +169,18 @@ def test_loss_and_latency_the_flight_completes_near_the_clean_rms(fleet):
     rms_lossy = compute_report(lossy.log).tracking.rms_total_m
     received, missing = downlink_loss(lossy.log)
     share = missing / (received + missing)
-    print(f"\nloss 20 % + latency 50 ms: RMS {1e3 * rms_lossy:.2f} mm against "
-          f"{1e3 * rms_clean:.2f} mm clean (8 s way-points, seed 0); downlink {missing} of "
-          f"{received + missing} vehicle messages lost ({100 * share:.1f} %)")
+    print(
+        f"\nloss 20 % + latency 50 ms: RMS {1e3 * rms_lossy:.2f} mm against "
+        f"{1e3 * rms_clean:.2f} mm clean (8 s way-points, seed 0); downlink {missing} of "
+        f"{received + missing} vehicle messages lost ({100 * share:.1f} %)"
+    )
     actions = [e for e in lossy.events if e["kind"] == "action"]
     gaps = np.diff(lossy.column("t"))
     ts = 1.0 / lossy.log.meta["rate_hz"]
-    print(f"commands: {[(e['action'], e['result'], e['attempts']) for e in actions]}; "
-          f"longest gap between ticks {1e3 * gaps.max():.0f} ms at {1e3 * ts:.0f} ms a tick")
+    print(
+        f"commands: {[(e['action'], e['result'], e['attempts']) for e in actions]}; "
+        f"longest gap between ticks {1e3 * gaps.max():.0f} ms at {1e3 * ts:.0f} ms a tick"
+    )
     assert 0.15 <= share <= 0.25
     assert rms_lossy <= 2.0 * rms_clean + 0.005
     assert not [w for w in warnings_of(lossy) if "link lost" in w]

@@ -37,8 +37,10 @@ def test_sigterm_in_the_air_lands_first_then_exits(tmp_path: Path) -> None:
     assert phases[-1]["reason"] in ("touched down", "vehicle reports disarmed")
     assert "SIGTERM" in events[-1]["reason"] and "landed after abort" in events[-1]["reason"]
     assert_setpoints_safe(read_flight_log(flight))
-    print(f"\nSIGTERM at t = {phases[-2]['t']:.1f} s: landed at t = {phases[-1]['t']:.1f} s, "
-          f"then exit 1 ({events[-1]['reason']})")
+    print(
+        f"\nSIGTERM at t = {phases[-2]['t']:.1f} s: landed at t = {phases[-1]['t']:.1f} s, "
+        f"then exit 1 ({events[-1]['reason']})"
+    )
     assert_nothing_left(flight)
 
 
@@ -64,8 +66,19 @@ BAD_REFERENCES = {
 
 def gs_run_in_process(tmp_path: Path, *args: str, capsys: pytest.CaptureFixture) -> tuple[int, str]:
     """``gs run --sitl --lockstep ARGS`` through the entry point: (exit code, stderr)."""
-    code = main(["run", "--sitl", "--lockstep", "--quiet", "--control-socket", "off",
-                 "--log-dir", str(tmp_path / "logs"), *args])  # fmt: skip
+    code = main(
+        [
+            "run",
+            "--sitl",
+            "--lockstep",
+            "--quiet",
+            "--control-socket",
+            "off",
+            "--log-dir",
+            str(tmp_path / "logs"),
+            *args,
+        ]
+    )
     return code, capsys.readouterr().err
 
 
@@ -81,8 +94,7 @@ def test_a_bad_configuration_is_refused_naming_the_problem(tmp_path, capsys, cas
 
 
 def test_a_missing_configuration_file_is_refused(tmp_path, capsys) -> None:
-    code, err = gs_run_in_process(tmp_path, "--config", str(tmp_path / "nope.toml"),
-                                  capsys=capsys)  # fmt: skip
+    code, err = gs_run_in_process(tmp_path, "--config", str(tmp_path / "nope.toml"), capsys=capsys)
     assert code == 2 and "nope.toml" in err and "No such file" in err
     assert not (tmp_path / "logs").exists()
 

@@ -163,9 +163,20 @@ def test_a_station_and_its_sitl_bind_every_inet_socket_to_loopback(socket_dir, t
         pytest.importorskip("mavsdk.asyncio", reason="the MAVSDK backend needs mavsdk>=4")
     path = socket_dir / "c.sock"
     command = [
-        sys.executable, "-m", "groundstation", "run", "--sitl", "--manual", "--quiet",
-        "--link-backend", backend, "--log-dir", str(tmp_path), "--control-socket", str(path),
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "groundstation",
+        "run",
+        "--sitl",
+        "--manual",
+        "--quiet",
+        "--link-backend",
+        backend,
+        "--log-dir",
+        str(tmp_path),
+        "--control-socket",
+        str(path),
+    ]
     station = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     client = ControlClient(path)
     sitls: dict[int, bytes | None] = {}

@@ -20,14 +20,14 @@ from numpy.typing import NDArray
 from controllers.constraint_sets import SetOptions
 from controllers.input_sets import in_u
 from controllers.qp import QPBackend, QPResult, SolveStatus, make_backend
-from groundstation.flight.scripts import AutoFlight
 from groundstation.config import load_config
 from groundstation.controller_factory import make_controller
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.runtime import Outcome, Snapshot, input_limits
+from groundstation.flight.scripts import AutoFlight
+from groundstation.flight.segments import Segment, SegmentFactory
 from groundstation.flight.session import open_flight
 from groundstation.logs.recorder import read_flight_log
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
-from groundstation.flight.segments import Segment, SegmentFactory
 from groundstation.set_cache import cached_constraint_set
 from tests.groundstation.test_gs_run import assert_nothing_left
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s
@@ -67,10 +67,14 @@ class FailingTrackingFactory(SegmentFactory):
     def tracking(self, start_s: float) -> Segment:
         cfg = self.config.controller
         controller = make_controller(
-            cfg.name, self.reference, self.preset, limits=self.limits,
-            input_set=self.input_set, set_name=cfg.set,
+            cfg.name,
+            self.reference,
+            self.preset,
+            limits=self.limits,
+            input_set=self.input_set,
+            set_name=cfg.set,
             backend=lambda problem: FailingBackend(problem, failing_solve),
-        )  # fmt: skip
+        )
         return Segment("tracking", controller, self.reference, start_s)
 
 
@@ -89,9 +93,13 @@ def test_solver_failures_fall_back_inside_u_and_a_streak_lands(tmp_path: Path) -
     ).polytope
     factory = FailingTrackingFactory(config, limits, input_set)
     args = argparse.Namespace(
-        sitl=True, lockstep=True, profile="crazyflie", seed=0, sitl_option=[],
+        sitl=True,
+        lockstep=True,
+        profile="crazyflie",
+        seed=0,
+        sitl_option=[],
         control_socket="off",
-    )  # fmt: skip
+    )
     script = AutoFlight(hover_s=0.5)
     deadline = time.monotonic() + WALL_LIMIT_S
 
@@ -129,8 +137,10 @@ def test_solver_failures_fall_back_inside_u_and_a_streak_lands(tmp_path: Path) -
     u = np.column_stack([np.asarray(log[c], dtype=float) for c in ("thrust", "roll", "pitch")])
     assert np.all(in_u(u[fallback], limits, tol=1e-9)), "a fallback u outside U"
     counts = assert_setpoints_safe(log)
-    print(f"\nsolver failures: {int(fallback.sum())} fallback ticks ({len(TRANSIENT)} transient, "
-          f"then a streak), every fallback u in U; LAND_VEHICLE at t = {trigger['t']:.2f} s, "
-          f"{streak_s:.2f} s after the streak began; "
-          f"{counts}")
+    print(
+        f"\nsolver failures: {int(fallback.sum())} fallback ticks ({len(TRANSIENT)} transient, "
+        f"then a streak), every fallback u in U; LAND_VEHICLE at t = {trigger['t']:.2f} s, "
+        f"{streak_s:.2f} s after the streak began; "
+        f"{counts}"
+    )
     assert_nothing_left(directory)

@@ -22,12 +22,12 @@ from pathlib import Path
 from controllers.limits import InputLimits
 from groundstation.config import load_config
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.session import open_flight
-from groundstation.logs.recorder import read_flight_log
 from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.segments import SegmentFactory
+from groundstation.flight.session import open_flight
 from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.supervisor import Command, Event, Phase
+from groundstation.logs.recorder import read_flight_log
 from links.mavlink_link import MavlinkLink
 from links.vehicle import SetpointLimits
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s, write
@@ -87,15 +87,30 @@ def test_a_sigkilled_station_leaves_a_vehicle_that_lands_and_a_new_station_contr
     with SitlProcess(["--seed", "0", "--failsafe-hold", str(FAILSAFE_HOLD_S)]) as sitl:
         ep = sitl.endpoints
         assert ep is not None
-        config_file = write(tmp_path / "station.toml", (
-            f'[link]\nurl = "{ep.mavlink_url}"\n'
-            f'[mocap]\nhost = "{ep.mocap_host}"\nport = {ep.mocap_port}\nlatency_s = 0.004\n'
-            "[flight]\nhover_s = 0.5\n"
-        ))  # fmt: skip
+        config_file = write(
+            tmp_path / "station.toml",
+            (
+                f'[link]\nurl = "{ep.mavlink_url}"\n'
+                f'[mocap]\nhost = "{ep.mocap_host}"\nport = {ep.mocap_port}\nlatency_s = 0.004\n'
+                "[flight]\nhover_s = 0.5\n"
+            ),
+        )
         logs = tmp_path / "logs"
-        cmd = [sys.executable, "-m", "groundstation", "run", "--config", str(config_file),
-               "--ref", str(waypoints_8s(tmp_path)), "--quiet", "--control-socket", "off",
-               "--log-dir", str(logs)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "run",
+            "--config",
+            str(config_file),
+            "--ref",
+            str(waypoints_8s(tmp_path)),
+            "--quiet",
+            "--control-socket",
+            "off",
+            "--log-dir",
+            str(logs),
+        ]
         station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             flight = wait_for_tracking(logs, station)
@@ -138,11 +153,13 @@ def test_a_sigkilled_station_leaves_a_vehicle_that_lands_and_a_new_station_contr
     # the failsafe holds for FAILSAFE_HOLD_S: the LAND is the new station's doing
     assert list(dict.fromkeys(modes[first_failsafe:]))[:2] == ["HOLD", "LAND"], script.timeline
     assert landed < FAILSAFE_HOLD_S
-    print(f"\nstation SIGKILLed while tracking: {dead.n_ticks} ticks read back; the vehicle "
-          f"in its failsafe ({modes[first_failsafe]}) {failsafe_s:.1f} s after the kill; the "
-          f"restarted station: {adoption.reason!r}, then modes "
-          f"{' -> '.join(dict.fromkeys(modes))}; down and disarmed {landed:.1f} s after the "
-          f"kill; replies {replies}")
+    print(
+        f"\nstation SIGKILLed while tracking: {dead.n_ticks} ticks read back; the vehicle "
+        f"in its failsafe ({modes[first_failsafe]}) {failsafe_s:.1f} s after the kill; the "
+        f"restarted station: {adoption.reason!r}, then modes "
+        f"{' -> '.join(dict.fromkeys(modes))}; down and disarmed {landed:.1f} s after the "
+        f"kill; replies {replies}"
+    )
 
 
 def wait_for_failsafe(url: str, limits: InputLimits) -> None:

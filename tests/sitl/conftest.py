@@ -41,8 +41,9 @@ class RawGcs:
         self.sock.sendto(data, self.vehicle)
 
     def heartbeat(self) -> None:
-        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                            0, 0, 0))
+        self.send(
+            self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        )
 
     def recv(self, timeout_s: float) -> list[mavlink.MAVLink_message]:
         self.sock.settimeout(timeout_s)
@@ -56,8 +57,12 @@ class RawGcs:
         self.received.extend(msgs)
         return msgs
 
-    def wait_for(self, kind: str, predicate: Callable[[mavlink.MAVLink_message], bool] = (
-            lambda m: True), timeout_s: float = WAIT_S, poke: Callable[[], None] | None = None
+    def wait_for(
+        self,
+        kind: str,
+        predicate: Callable[[mavlink.MAVLink_message], bool] = (lambda m: True),
+        timeout_s: float = WAIT_S,
+        poke: Callable[[], None] | None = None,
     ) -> mavlink.MAVLink_message:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -74,18 +79,27 @@ class RawGcs:
         ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
         return ack.result
 
-    def attitude(self, q: tuple[float, float, float, float], thrust: float,
-                 time_boot_ms: int = 0, type_mask: int = 7) -> None:
-        self.send(self.mav.set_attitude_target_encode(time_boot_ms, 1, 1, type_mask, list(q),
-                                                      0.0, 0.0, 0.0, thrust))
+    def attitude(
+        self,
+        q: tuple[float, float, float, float],
+        thrust: float,
+        time_boot_ms: int = 0,
+        type_mask: int = 7,
+    ) -> None:
+        self.send(
+            self.mav.set_attitude_target_encode(
+                time_boot_ms, 1, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust
+            )
+        )
 
 
 def free_config(**changes) -> SitlConfig:
     """A config on free loopback ports (mavlink and mocap port 0)."""
     mocap = changes.pop("mocap", MocapConfig(port=0))
     vehicle = changes.pop("vehicle", VehicleConfig())
-    return dataclasses.replace(SitlConfig(mavlink=("udp:127.0.0.1:0",), mocap=mocap,
-                                          vehicle=vehicle), **changes)
+    return dataclasses.replace(
+        SitlConfig(mavlink=("udp:127.0.0.1:0",), mocap=mocap, vehicle=vehicle), **changes
+    )
 
 
 class RunningSim:

@@ -31,8 +31,9 @@ def _closed_form(roll: float, pitch: float, yaw: float, thrust_norm: float) -> n
     return thrust_norm * 2 * 9.81 * R @ np.array([0.0, 0.0, -1.0]) + np.array([0.0, 0.0, 9.81])
 
 
-def _measured_accel(roll: float, pitch: float, yaw: float, thrust: float,
-                    t: float = 0.5) -> np.ndarray:
+def _measured_accel(
+    roll: float, pitch: float, yaw: float, thrust: float, t: float = 0.5
+) -> np.ndarray:
     plant = Plant(IDEAL, position_ned=(0.0, 0.0, -10.0))
     p0 = plant.state.position_ned.copy()
     s = plant.step(AttitudeTarget.from_euler(roll, pitch, yaw, thrust), t)
@@ -54,13 +55,21 @@ def test_positive_roll_accelerates_east_and_positive_pitch_backwards():
     assert a_pitch[0] < -1.0 and abs(a_pitch[1]) < 1e-9
 
 
-@pytest.mark.parametrize("roll,pitch,yaw,thrust", [
-    (0.0, 0.0, 0.0, 0.7), (0.3, 0.0, 0.0, 0.5), (0.0, -0.25, 0.0, 0.6),
-    (0.2, 0.3, 1.0, 0.55), (-0.4, 0.1, -2.5, 0.8), (0.1, 0.1, math.pi, 0.2),
-])
+@pytest.mark.parametrize(
+    "roll,pitch,yaw,thrust",
+    [
+        (0.0, 0.0, 0.0, 0.7),
+        (0.3, 0.0, 0.0, 0.5),
+        (0.0, -0.25, 0.0, 0.6),
+        (0.2, 0.3, 1.0, 0.55),
+        (-0.4, 0.1, -2.5, 0.8),
+        (0.1, 0.1, math.pi, 0.2),
+    ],
+)
 def test_acceleration_equals_the_closed_form(roll, pitch, yaw, thrust):
-    np.testing.assert_allclose(_measured_accel(roll, pitch, yaw, thrust),
-                               _closed_form(roll, pitch, yaw, thrust), atol=1e-9)
+    np.testing.assert_allclose(
+        _measured_accel(roll, pitch, yaw, thrust), _closed_form(roll, pitch, yaw, thrust), atol=1e-9
+    )
 
 
 def test_floor_holds_the_vehicle_and_it_never_falls_through():

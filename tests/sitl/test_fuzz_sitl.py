@@ -27,8 +27,11 @@ def test_signed_sitl_refuses_every_unsigned_datagram():
             target.feed(data)
         assert (sim.commander.armed, sim.commander.mode, sim.stats.commands) == before
 
-    fuzz(SitlTarget(signing_key_passphrase="fuzz"),
-         st.lists(mavlink_datagram(), min_size=1, max_size=5), nothing_changes)
+    fuzz(
+        SitlTarget(signing_key_passphrase="fuzz"),
+        st.lists(mavlink_datagram(), min_size=1, max_size=5),
+        nothing_changes,
+    )
 
 
 def test_qtm_server_survives_hostile_clients():

@@ -18,14 +18,17 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_sitl_imports_no_controllers_links_or_groundstation():
-    code = ("import sys, pkgutil, importlib, sitl\n"
-            "for m in pkgutil.iter_modules(sitl.__path__):\n"
-            "    if m.name != '__main__': importlib.import_module('sitl.' + m.name)\n"
-            "bad = [n for n in sys.modules if n.split('.')[0] in "
-            "('controllers', 'links', 'groundstation')]\n"
-            "print(bad); sys.exit(1 if bad else 0)\n")
-    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                            text=True, timeout=60)
+    code = (
+        "import sys, pkgutil, importlib, sitl\n"
+        "for m in pkgutil.iter_modules(sitl.__path__):\n"
+        "    if m.name != '__main__': importlib.import_module('sitl.' + m.name)\n"
+        "bad = [n for n in sys.modules if n.split('.')[0] in "
+        "('controllers', 'links', 'groundstation')]\n"
+        "print(bad); sys.exit(1 if bad else 0)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stdout + result.stderr
 
 

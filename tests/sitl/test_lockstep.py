@@ -54,9 +54,13 @@ async def _fly(sim: RunningSim, gcs: RawGcs, flight_s: float) -> list[tuple[int,
 
 
 def _run(seed: int, flight_s: float = FLIGHT_S, gust_std: float = 0.0):
-    config = free_config(profile="crazyflie", lockstep=True, seed=seed,
-                         mocap=MocapConfig(port=0, dropouts=((10.0, 0.25),)),
-                         faults=FaultConfig(gust_std=gust_std))
+    config = free_config(
+        profile="crazyflie",
+        lockstep=True,
+        seed=seed,
+        mocap=MocapConfig(port=0, dropouts=((10.0, 0.25),)),
+        faults=FaultConfig(gust_std=gust_std),
+    )
     sim = RunningSim(config, record_trajectory=True)
     gcs = RawGcs(sim.mavlink_port)
     try:

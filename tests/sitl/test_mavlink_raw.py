@@ -43,8 +43,13 @@ def test_every_command_is_acked(start_sim, gcs_factory):
     assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
     assert hb.custom_mode == HOLD.custom_mode and not hb.base_mode & 128
     # telemetry streams
-    for kind in ("SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-                 "EXTENDED_SYS_STATE"):
+    for kind in (
+        "SYS_STATUS",
+        "ATTITUDE",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "EXTENDED_SYS_STATE",
+    ):
         gcs.wait_for(kind)
     assert gcs.wait_for("EXTENDED_SYS_STATE").landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
     assert gcs.command(512, 148) == ACCEPTED  # REQUEST_MESSAGE AUTOPILOT_VERSION
@@ -91,8 +96,9 @@ def test_offboard_loss_triggers_failsafe_hold_then_land_then_disarm(start_sim, g
     gcs.wait_for("STATUSTEXT", lambda m: m.text == "Failsafe: landing")
     gcs.wait_for("HEARTBEAT", _mode_is(LAND))
     gcs.wait_for("EXTENDED_SYS_STATE", lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_LANDING)
-    gcs.wait_for("HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-                 timeout_s=20.0)
+    gcs.wait_for(
+        "HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=20.0
+    )
     assert sim.sim.state.on_ground
 
 
@@ -159,5 +165,6 @@ def test_garbage_and_truncated_datagrams_do_not_hide_good_frames(start_sim, gcs_
 @pytest.mark.parametrize("uri", ["tcp:1.2.3.4:5", "udp:localhost", "udpout:127.0.0.1:0"])
 def test_bad_uris_are_named(uri):
     from sitl.mavlink_endpoint import parse_uri
+
     with pytest.raises(ValueError, match="MAVLink URI"):
         parse_uri(uri)

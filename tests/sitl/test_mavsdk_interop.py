@@ -16,14 +16,14 @@ import pytest
 from sitl.config import SitlConfig
 
 mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio", reason="mavsdk>=4 not installed")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-from mavsdk.plugins.offboard import Attitude  # noqa: E402
-from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402 -- after pytest.importorskip
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402 -- after pytest.importorskip
+from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402 -- after pytest.importorskip
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402 -- after pytest.importorskip
+from mavsdk.plugins.offboard import Attitude  # noqa: E402 -- after pytest.importorskip
+from mavsdk.plugins.telemetry import FlightMode  # noqa: E402 -- after pytest.importorskip
 
-from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402
+from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402 -- after pytest.importorskip
 
 
 def _free_udp_port() -> int:
@@ -54,27 +54,33 @@ async def _fly(port: int) -> dict:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         system = await mavsdk.first_autopilot(timeout_s=WAIT_S)
         assert system is not None, "MAVSDK found no autopilot"
-        telemetry, action, offboard = (TelemetryAsync(system), ActionAsync(system),
-                                       OffboardAsync(system))
+        telemetry, action, offboard = (
+            TelemetryAsync(system),
+            ActionAsync(system),
+            OffboardAsync(system),
+        )
         out["mode_before"] = await _until(telemetry.flight_mode)
         await action.arm()
         await _until(telemetry.armed)
         # take off in offboard, then let the vehicle's Hold settle it at rest
         await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
         await offboard.start()
-        out["mode_offboard"] = await _until(
-            lambda: _mode_is(telemetry, FlightMode.OFFBOARD))
+        out["mode_offboard"] = await _until(lambda: _mode_is(telemetry, FlightMode.OFFBOARD))
 
         async def high():
             return (await _pv(telemetry)).position.down_m < -0.5
+
         await _until(high)
         await offboard.stop()
         await _until(lambda: _mode_is(telemetry, FlightMode.HOLD))
 
         async def settled():
             pv = await _pv(telemetry)
-            return abs(pv.velocity.down_m_s) < 0.005 and abs(pv.position.down_m
-                                                             - out.setdefault("z", 0)) < 1e9
+            return (
+                abs(pv.velocity.down_m_s) < 0.005
+                and abs(pv.position.down_m - out.setdefault("z", 0)) < 1e9
+            )
+
         await _until(settled)
         # level, thrust 0.5: altitude held
         await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
@@ -102,6 +108,7 @@ async def _fly(port: int) -> dict:
 
         async def disarmed():
             return not await telemetry.armed()
+
         await _until(disarmed, timeout_s=20.0)
         out["landed_down_m"] = (await _pv(telemetry)).position.down_m
     finally:

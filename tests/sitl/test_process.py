@@ -18,9 +18,14 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return subprocess.Popen(
+        [sys.executable, "-m", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
 
 
 def _ready(proc: subprocess.Popen) -> dict[str, str]:
@@ -29,13 +34,24 @@ def _ready(proc: subprocess.Popen) -> dict[str, str]:
     return dict(field.split("=", 1) for field in line.split()[2:])
 
 
-@pytest.mark.parametrize("entry,signum", [
-    (("sitl",), signal.SIGTERM),
-    (("groundstation", "sitl"), signal.SIGINT),
-])
+@pytest.mark.parametrize(
+    "entry,signum",
+    [
+        (("sitl",), signal.SIGTERM),
+        (("groundstation", "sitl"), signal.SIGINT),
+    ],
+)
 def test_ready_line_then_clean_exit_on_signal(entry, signum):
-    proc = _start(*entry, "--profile", "ideal", "--mavlink", "udp:127.0.0.1:0",
-                  "--mocap-port", "0", "--lockstep")
+    proc = _start(
+        *entry,
+        "--profile",
+        "ideal",
+        "--mavlink",
+        "udp:127.0.0.1:0",
+        "--mocap-port",
+        "0",
+        "--lockstep",
+    )
     try:
         fields = _ready(proc)
         kind, host, port = fields["mavlink"].split(":")
@@ -69,13 +85,17 @@ def test_config_file_loads_and_unknown_keys_are_named(tmp_path):
     good.write_text(
         "profile = 'ideal'\nlockstep = true\nmavlink = ['udp:127.0.0.1:0']\n"
         "[mocap]\nport = 0\ndropouts = [[1.0, 0.5]]\n"
-        "[faults]\nmavlink_loss = 0.1\nwind_ned = [1, 0, 0]\n")
+        "[faults]\nmavlink_loss = 0.1\nwind_ned = [1, 0, 0]\n"
+    )
     config = load_config(good)
     assert config.profile == "ideal" and config.mocap.dropouts == ((1.0, 0.5),)
     assert config.faults.wind_ned == (1.0, 0.0, 0.0)
-    for text, key in [("speed = 'fast'\n", "speed"), ("[wind]\nx = 1\n", "wind"),
-                      ("[faults]\nmavlink_loss = 2.0\n", "faults.mavlink_loss"),
-                      ("profile = 'hexa'\n", "profile")]:
+    for text, key in [
+        ("speed = 'fast'\n", "speed"),
+        ("[wind]\nx = 1\n", "wind"),
+        ("[faults]\nmavlink_loss = 2.0\n", "faults.mavlink_loss"),
+        ("profile = 'hexa'\n", "profile"),
+    ]:
         path = tmp_path / "bad.toml"
         path.write_text(text)
         with pytest.raises(SitlConfigError, match=key):

@@ -40,8 +40,11 @@ async def _read(port: int, frames: str, count: int) -> tuple[str, list]:
 
 def test_qtm_rt_client_reads_parameters_and_frames(start_sim):
     config = free_config(
-        profile="ideal", mocap=MocapConfig(port=0, rate_hz=200.0, body_name="cf7"),
-        vehicle=VehicleConfig(start_position_ned=(1.0, 2.0, 0.0), start_yaw_rad=0.5), speed=4.0)
+        profile="ideal",
+        mocap=MocapConfig(port=0, rate_hz=200.0, body_name="cf7"),
+        vehicle=VehicleConfig(start_position_ned=(1.0, 2.0, 0.0), start_yaw_rad=0.5),
+        speed=4.0,
+    )
     sim = start_sim(config)
     xml, packets = asyncio.run(_read(sim.mocap_port, "allframes", 20))
     names = [e.text for e in ET.fromstring(xml).findall("*/Body/Name")]
@@ -58,8 +61,9 @@ def test_qtm_rt_client_reads_parameters_and_frames(start_sim):
     r = rotation.matrix
     R = np.array([[r[0], r[3], r[6]], [r[1], r[4], r[7]], [r[2], r[5], r[8]]])
     # yaw +0.5 rad in NED (towards east) is yaw -0.5 rad in the z-up world
-    expected = np.array([[math.cos(0.5), math.sin(0.5), 0], [-math.sin(0.5), math.cos(0.5), 0],
-                         [0, 0, 1]])
+    expected = np.array(
+        [[math.cos(0.5), math.sin(0.5), 0], [-math.sin(0.5), math.cos(0.5), 0], [0, 0, 1]]
+    )
     np.testing.assert_allclose(R, expected, atol=1e-6)
 
 

@@ -25,7 +25,7 @@ class Panel(Static):
 
     TITLE = ""
 
-    def __init__(self, *, id: str | None = None) -> None:  # noqa: A002 (Textual's name)
+    def __init__(self, *, id: str | None = None) -> None:  # `id` is Textual's own keyword
         super().__init__(id=id)
         self.text = Text()
         """What the panel shows."""

@@ -29,13 +29,13 @@ class ControllerPanel(Panel):
             ),
             self.row(
                 ("misses", str(misses if misses is not None else "-"), "bold red" if misses else "")
-            ),  # fmt: skip
+            ),
             self.row(
                 (
                     "fallbacks",
                     str(fallbacks if fallbacks is not None else "-"),
                     "bold red" if fallbacks else "",
                 )
-            ),  # fmt: skip
+            ),
             self.row(("status", str(status))),
         ]

@@ -16,7 +16,7 @@ PINNED_ROWS = 4
 class EventLog(Static):
     """Supervisor events, newest first; warnings in red, the latest always in view."""
 
-    def __init__(self, *, id: str | None = None) -> None:  # noqa: A002 (Textual's name)
+    def __init__(self, *, id: str | None = None) -> None:  # `id` is Textual's own keyword
         super().__init__(id=id)
         self.events: list[Message] = []
         """Every event received, oldest first (at most :data:`KEPT`)."""

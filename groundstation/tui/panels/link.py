@@ -27,7 +27,7 @@ class LinkPanel(Panel):
                     "green" if up else "bold red",
                 ),
                 ("hb", number(link.get("heartbeat_age_s"), 1.0, 2, " s")),
-            ),  # fmt: skip
+            ),
             self.row(("mode", str(link.get("mode") or "-"))),
             self.row(
                 ("", "ARMED" if armed else "disarmed", "bold yellow" if armed else "green"),

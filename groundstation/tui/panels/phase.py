@@ -7,10 +7,16 @@ from rich.text import Text
 from groundstation.tui.panels.base import Message, Panel, number
 
 PHASE_STYLES = {
-    "disconnected": "bold red", "idle": "", "armed": "bold yellow", "takeoff": "bold cyan",
-    "hover": "bold cyan", "tracking": "bold green", "landing": "bold cyan",
-    "landed": "green", "killed": "bold white on red",
-}  # fmt: skip
+    "disconnected": "bold red",
+    "idle": "",
+    "armed": "bold yellow",
+    "takeoff": "bold cyan",
+    "hover": "bold cyan",
+    "tracking": "bold green",
+    "landing": "bold cyan",
+    "landed": "green",
+    "killed": "bold white on red",
+}
 
 
 class FlightPanel(Panel):
