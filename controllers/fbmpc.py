@@ -195,9 +195,15 @@ class FBMPC:
             A, B = lagged_double_integrator(self.model.ts, self.lag_s)
             Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
         self.problem = HorizonQP(
-            A=A, B=B, r=np.zeros(A.shape[0]), Q=Qm, R=Rm, horizon=horizon,
-            G=input_set.A, h=input_set.b,
-        )  # fmt: skip
+            A=A,
+            B=B,
+            r=np.zeros(A.shape[0]),
+            Q=Qm,
+            R=Rm,
+            horizon=horizon,
+            G=input_set.A,
+            h=input_set.b,
+        )
         self.input_set = input_set
         self.frame = frame
         self.name = name
@@ -218,9 +224,12 @@ class FBMPC:
         self._lag_v = np.zeros(3)
         g = self.limits.g
         self._guard = InputGuard(
-            self.limits, self.sample_time_s, self.horizon,
-            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g), np.zeros(3),
-        )  # fmt: skip
+            self.limits,
+            self.sample_time_s,
+            self.horizon,
+            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g),
+            np.zeros(3),
+        )
 
     @classmethod
     def from_preset(
@@ -312,13 +321,20 @@ class FBMPC:
                         self._remember_command(t, a_now, plan[0])
                         predicted = mean_lagged(a_now, plan[0], self.sample_time_s, self.lag_s)
                     return ControlResult(
-                        v=plan[0].copy(), u=u, status=status, iterations=qp.iterations,
+                        v=plan[0].copy(),
+                        u=u,
+                        status=status,
+                        iterations=qp.iterations,
                         solve_time_s=qp.solve_time_s,
                         step_time_s=time.perf_counter() - start,
-                        fallback=False, fallback_kind=FallbackKind.NONE, reason="",
-                        plan=plan, plan_space="v", clipped=clipped,
+                        fallback=False,
+                        fallback_kind=FallbackKind.NONE,
+                        reason="",
+                        plan=plan,
+                        plan_space="v",
+                        clipped=clipped,
                         predicted_acceleration=predicted,
-                    )  # fmt: skip
+                    )
                 status = SolveStatus.OUTSIDE_U
                 reason = f"phi_psi(v0 = {plan[0].tolist()}) is outside U"
                 guard.count("outside_u")
@@ -330,7 +346,16 @@ class FBMPC:
             self._remember_command(t, a_now, v)
             predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
         return ControlResult(
-            v=v, u=u, status=status, iterations=qp.iterations, solve_time_s=qp.solve_time_s,
-            step_time_s=time.perf_counter() - start, fallback=True, fallback_kind=kind,
-            reason=reason, plan=fallback_plan, plan_space="v", predicted_acceleration=predicted,
-        )  # fmt: skip
+            v=v,
+            u=u,
+            status=status,
+            iterations=qp.iterations,
+            solve_time_s=qp.solve_time_s,
+            step_time_s=time.perf_counter() - start,
+            fallback=True,
+            fallback_kind=kind,
+            reason=reason,
+            plan=fallback_plan,
+            plan_space="v",
+            predicted_acceleration=predicted,
+        )

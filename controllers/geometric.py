@@ -183,9 +183,12 @@ class GeometricController:
         self._f = np.zeros(3)
         g = self.limits.g
         self._guard = InputGuard(
-            self.limits, ts, 1, lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g),
+            self.limits,
+            ts,
+            1,
+            lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g),
             np.zeros(3),
-        )  # fmt: skip
+        )
         self.reset()
 
     @property
@@ -251,11 +254,19 @@ class GeometricController:
                 plan = v[None, :].copy()
                 guard.remember(t, plan)
                 return ControlResult(
-                    v=v.copy(), u=u, status=SolveStatus.SOLVED, iterations=iterations,
-                    solve_time_s=solve_time, step_time_s=time.perf_counter() - start,
-                    fallback=False, fallback_kind=FallbackKind.NONE, reason="", plan=plan,
-                    plan_space="v", clipped=clipped,
-                )  # fmt: skip
+                    v=v.copy(),
+                    u=u,
+                    status=SolveStatus.SOLVED,
+                    iterations=iterations,
+                    solve_time_s=solve_time,
+                    step_time_s=time.perf_counter() - start,
+                    fallback=False,
+                    fallback_kind=FallbackKind.NONE,
+                    reason="",
+                    plan=plan,
+                    plan_space="v",
+                    clipped=clipped,
+                )
             status, reason = SolveStatus.OUTSIDE_U, f"phi_psi({v.tolist()}) is outside U"
             guard.count("outside_u")
         else:
@@ -263,7 +274,15 @@ class GeometricController:
             reason = f"projection onto S failed (DAQP flag {exitflag})"
         v, u, kind, plan = guard.fallback(t, yaw)
         return ControlResult(
-            v=v, u=u, status=status, iterations=iterations, solve_time_s=solve_time,
-            step_time_s=time.perf_counter() - start, fallback=True, fallback_kind=kind,
-            reason=reason, plan=plan, plan_space="v",
-        )  # fmt: skip
+            v=v,
+            u=u,
+            status=status,
+            iterations=iterations,
+            solve_time_s=solve_time,
+            step_time_s=time.perf_counter() - start,
+            fallback=True,
+            fallback_kind=kind,
+            reason=reason,
+            plan=plan,
+            plan_space="v",
+        )

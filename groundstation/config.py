@@ -170,7 +170,7 @@ class FlightConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """The supervisor's thresholds (groundstation.supervisor.Limits)."""
+    """The supervisor's thresholds (groundstation.flight.supervisor.Limits)."""
 
     link_timeout_s: float = 1.5  # age of the vehicle's last message, any type
     pose_timeout_s: float = 1.0  # shorter dropouts are ridden out on the estimator
@@ -227,8 +227,10 @@ class StationConfig:
     def replace(self, section: str, **changes: Any) -> StationConfig:
         """A copy with some keys of one section changed (validated like the file)."""
         current = getattr(self, section)
-        return dataclasses.replace(self, **{section: _build(section, type(current), {
-            **dataclasses.asdict(current), **changes})})  # fmt: skip
+        return dataclasses.replace(
+            self,
+            **{section: _build(section, type(current), {**dataclasses.asdict(current), **changes})},
+        )
 
 
 def load_config(path: str | Path | None) -> StationConfig:

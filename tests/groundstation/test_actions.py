@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from groundstation.actions import ActionRunner
-from groundstation.supervisor import Action
+from groundstation.flight.actions import ActionRunner
+from groundstation.flight.supervisor import Action
 from links.vehicle import CommandResult
 
 BOUND_S = 5.0
@@ -18,8 +18,9 @@ class GatedLink:
     """A link whose commands wait until the test opens their gate."""
 
     def __init__(self) -> None:
-        self.gates = {name: threading.Event() for name in
-                      ("arm", "start_offboard", "land", "disarm", "kill")}  # fmt: skip
+        self.gates = {
+            name: threading.Event() for name in ("arm", "start_offboard", "land", "disarm", "kill")
+        }
         self.started: list[str] = []
         self.cond = threading.Condition()
         self.fail: set[str] = set()

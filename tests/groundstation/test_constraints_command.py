@@ -8,7 +8,7 @@ import pytest
 
 from controllers.constraint_sets import SetOptions
 from controllers.limits import InputLimits
-from groundstation.cli import main
+from groundstation.cli.main import main
 from groundstation.set_cache import cache_key, cached_constraint_set
 
 
@@ -75,9 +75,20 @@ def test_table_output_and_plot(tmp_path, capsys):
 )
 def test_bad_parameters_give_one_line_and_exit_code_2(tmp_path, args, named):
     proc = subprocess.run(
-        [sys.executable, "-m", "groundstation", "constraints", "--set", "sv",
-         "--cache-dir", str(tmp_path), *args],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "constraints",
+            "--set",
+            "sv",
+            "--cache-dir",
+            str(tmp_path),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from controllers.interface import VehicleState
 from controllers.limits import InputLimits
 from controllers.references import get_reference
-from groundstation.estimator import EstimatorConfig, StateEstimator
-from groundstation.evaluation import RunSpec, build_controller
+from groundstation.estimation.estimator import EstimatorConfig, StateEstimator
+from groundstation.evaluation.closed_loop import RunSpec, build_controller
 from links.frames import (
     attitude_target_from_flu,
     euler_flu_from_quaternion_ned_frd,
@@ -192,8 +192,11 @@ def _fly_fbmpc_with_the_estimator(duration_s: float, settle_s: float = 2.0):
     reference = get_reference("ref1")
     controller, _ = build_controller(RunSpec("ref1"), reference, InputLimits())
     ts = controller.sample_time_s
-    plant = Plant(PROFILES["crazyflie"], seed=3,
-                  position_ned=world_flu_to_ned(reference.sample(0.0).position[0]))  # fmt: skip
+    plant = Plant(
+        PROFILES["crazyflie"],
+        seed=3,
+        position_ned=world_flu_to_ned(reference.sample(0.0).position[0]),
+    )
     est = StateEstimator()
     period = 0.01
 
