@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from sitl.config import GLITCH_KINDS, SitlConfig, SitlConfigError, load_config
+from sitl.dynamics import PlantUnavailableError
 from sitl.profiles import PROFILES
 from sitl.simulation import Simulation
 
@@ -76,7 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the SITL's options to ``parser`` (shared by ``python -m sitl`` and ``gs sitl``)."""
     a = parser.add_argument
     a("--config", metavar="FILE", help="TOML configuration file (options below override it)")
-    a("--profile", choices=sorted(PROFILES), help="vehicle profile (default: crazyflie)")
+    a("--profile", choices=sorted(PROFILES),
+      help="vehicle profile (default: crazyflie; rotorpy needs the optional rotorpy package)")
     a("--seed", type=int, help="seed of noise, gusts and faults (default 0)")
     a("--lockstep", action="store_true", default=None,
       help="advance frame by frame, waiting for the setpoint that answers each mocap frame")
@@ -163,7 +165,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     try:
         sim = Simulation(config)
-    except OSError as exc:
+    except (OSError, PlantUnavailableError) as exc:
         raise SitlConfigError(str(exc)) from None
     previous = {}
     try:

@@ -27,8 +27,12 @@ Derived numbers (so a reader can check them):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from types import MappingProxyType
+
+PLANT_KINDS = ("native", "rotorpy")
+"""The models a profile can be simulated by (``VehicleProfile.plant``)."""
 
 STANDARD_GRAVITY = 9.81
 """m/s^2, the value the paper and the station use (not 9.80665), so ``ideal`` matches."""
@@ -47,7 +51,12 @@ class VehicleProfile:
     g : float
         m/s^2: gravity, along +z of NED.
     attitude_time_constant_s : float
-        s: first-order response of the attitude to the commanded attitude; 0 = at once.
+        s: first-order response of the attitude (roll, pitch, yaw alike) to the commanded
+        attitude, after ``attitude_delay_s``; 0 = at once. With ``attitude_delay_s`` this
+        is the lag from commanded to achieved roll/pitch, and so to the horizontal
+        acceleration, that a lag-aware controller models.
+    attitude_delay_s : float
+        s: dead time of the attitude response (rounded to whole internal steps); 0 = none.
     thrust_time_constant_s : float
         s: first-order motor lag of the collective thrust; 0 = at once.
     drag_per_s : float
@@ -68,12 +77,18 @@ class VehicleProfile:
         s: age of a mocap pose when it is measured.
     internal_step_s : float
         s: the fixed RK4 step of the plant, independent of any caller's period.
+    plant : str
+        Which model simulates the profile: ``"native"`` (:class:`sitl.dynamics.Plant`,
+        every field above) or ``"rotorpy"`` (:class:`sitl.rotorpy_plant.RotorpyPlant`:
+        rotorpy's multirotor, whose own parameters replace the attitude, thrust, drag and
+        gain fields; those then hold the identified equivalent, for a controller to read).
     """
 
     name: str
     thrust_max: float = 2.0 * STANDARD_GRAVITY
     g: float = STANDARD_GRAVITY
     attitude_time_constant_s: float = 0.0
+    attitude_delay_s: float = 0.0
     thrust_time_constant_s: float = 0.0
     drag_per_s: float = 0.0
     thrust_gain: float = 1.0
@@ -84,12 +99,14 @@ class VehicleProfile:
     pose_noise_rot_rad: float = 0.0
     pose_latency_s: float = 0.0
     internal_step_s: float = 0.002
+    plant: str = "native"
 
     def __post_init__(self) -> None:
         checks = {
             "thrust_max": self.thrust_max > 0.0,
             "g": self.g > 0.0,
             "attitude_time_constant_s": self.attitude_time_constant_s >= 0.0,
+            "attitude_delay_s": self.attitude_delay_s >= 0.0,
             "thrust_time_constant_s": self.thrust_time_constant_s >= 0.0,
             "drag_per_s": self.drag_per_s >= 0.0,
             "thrust_gain": self.thrust_gain > 0.0,
@@ -99,6 +116,7 @@ class VehicleProfile:
             "pose_noise_rot_rad": self.pose_noise_rot_rad >= 0.0,
             "pose_latency_s": self.pose_latency_s >= 0.0,
             "internal_step_s": 0.0 < self.internal_step_s <= 0.02,
+            "plant": self.plant in PLANT_KINDS,
         }
         for field, ok in checks.items():
             if not ok:
@@ -140,7 +158,9 @@ CRAZYFLIE = VehicleProfile(
     internal_step_s=0.002,  # s, 25x below the fastest time constant (0.05 s)
 )
 
+ROTORPY = dataclasses.replace(CRAZYFLIE, name="rotorpy", plant="rotorpy")
+
 PROFILES: MappingProxyType[str, VehicleProfile] = MappingProxyType(
-    {"ideal": IDEAL, "crazyflie": CRAZYFLIE}
+    {"ideal": IDEAL, "crazyflie": CRAZYFLIE, "rotorpy": ROTORPY}
 )
 """The bundled profiles by name (a read-only mapping of frozen profiles)."""

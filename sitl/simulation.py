@@ -30,7 +30,7 @@ from sitl import telemetry
 from sitl.battery import Battery, BatteryParams
 from sitl.clock import PacedClock
 from sitl.config import SitlConfig
-from sitl.dynamics import AttitudeTarget, Plant, PoseSample, VehicleProfile, VehicleState
+from sitl.dynamics import AttitudeTarget, PoseSample, VehicleProfile, VehicleState, make_plant
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.profiles import PROFILES
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
@@ -114,8 +114,8 @@ class Simulation:
         self.config = config
         self.profile = effective_profile(config)
         v = config.vehicle
-        self.plant = Plant(self.profile, seed=config.seed, position_ned=v.start_position_ned,
-                           yaw_rad=v.start_yaw_rad)
+        self.plant = make_plant(self.profile, seed=config.seed,
+                                position_ned=v.start_position_ned, yaw_rad=v.start_yaw_rad)
         self.commander = Commander(CommanderParams(
             offboard_loss_timeout_s=v.offboard_loss_timeout_s,
             failsafe_hold_s=v.failsafe_hold_s, land_speed_m_s=v.land_speed_m_s,
