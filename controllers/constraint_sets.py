@@ -35,6 +35,11 @@ from controllers.polytope import Polytope
 SET_NAMES = ("sv", "pv", "bv", "inscribed", "yaw")
 YAW_FRAME_SETS = frozenset({"yaw"})
 
+DEFAULT_SET = "yaw"
+"""The set flown when none is named: the yaw-frame set, the largest sound one and the
+best tracking on the aggressive suite (README, "Aggressive references"); the paper's
+``S_v`` is ``"sv"``."""
+
 DEFAULT_ENDS: EndHandling = "margin"
 DEFAULT_MARGIN = 0.01
 """The end points of ``eq:N0`` are moved inward by 1 % of ``T_max`` (0.196 m/s^2 for

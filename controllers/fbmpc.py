@@ -70,7 +70,13 @@ from controllers.errors import ParameterError
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
 from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
-from controllers.lag import lagged_double_integrator, mean_lagged, propagate_lag, validate_lag
+from controllers.lag import (
+    drag_disturbance_response,
+    lag_drag_model,
+    mean_lagged,
+    propagate_lag,
+    validate_lag,
+)
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.presets import MPCPreset
@@ -148,6 +154,9 @@ class FBMPC:
         frame needs equal x and y values.
     lag_weight
         Weight of the achieved acceleration's error in the cost ((m/s^2)^-2); 0 default.
+    drag_per_s
+        Linear drag ``k`` (1/s) of the lag-aware model, ``sigma'' = a - k sigma'``
+        (:func:`controllers.lag.lag_drag_model`); 0 default. Only with ``lag_s``.
     name
         Name for logs.
     """
@@ -167,6 +176,7 @@ class FBMPC:
         frame: str = "world",
         lag_s: float | ArrayLike = 0.0,
         lag_weight: float = 0.0,
+        drag_per_s: float = 0.0,
         name: str = "fbmpc",
     ) -> None:
         if frame not in FRAMES:
@@ -192,7 +202,7 @@ class FBMPC:
                 )
             if not (math.isfinite(lag_weight) and lag_weight >= 0.0):
                 raise ParameterError(f"lag_weight = {lag_weight!r} must be >= 0")
-            A, B = lagged_double_integrator(self.model.ts, self.lag_s)
+            A, B = lag_drag_model(self.model.ts, self.lag_s, drag_per_s)
             Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
         self.problem = HorizonQP(
             A=A,
@@ -215,8 +225,14 @@ class FBMPC:
             self.backend = backend(self.problem)
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
+        self.drag_per_s = float(drag_per_s) if self.lagged else 0.0
         if self.lagged:  # input reference led by the lag; achieved-acceleration reference
-            acc = self.window.acceleration
+            self._disturbance_response = drag_disturbance_response(
+                self.sample_time_s, self.horizon, self.drag_per_s
+            )
+            acc = self.window.acceleration  # interval means; + k * the interval's mean speed
+            mean_v = np.diff(self.window.xi[:, :3], axis=0, append=self.window.xi[-1:, :3])
+            acc = acc + self.drag_per_s * mean_v / self.sample_time_s
             self._lead = acc + self.lag_s * np.gradient(acc, self.sample_time_s, axis=0)
             self._a_point = np.vstack([acc[:1], 0.5 * (acc[1:] + acc[:-1])])
         self._lag_t: float | None = None
@@ -265,6 +281,9 @@ class FBMPC:
         Np = self.horizon
         if k is not None:
             return self._lead[k : k + Np], self._a_point[k + 1 : k + 1 + Np]
+        if self.drag_per_s:
+            sample = self.window.reference.sample(t + self.sample_time_s * np.arange(Np))
+            v_ref = v_ref + self.drag_per_s * np.asarray(sample.velocity)
         slope = np.gradient(v_ref, self.sample_time_s, axis=0) if Np > 1 else 0.0 * v_ref
         return v_ref + self.lag_s * slope, v_ref
 
@@ -320,6 +339,7 @@ class FBMPC:
                     if a_now is not None:
                         self._remember_command(t, a_now, plan[0])
                         predicted = mean_lagged(a_now, plan[0], self.sample_time_s, self.lag_s)
+                        predicted = predicted - self.drag_per_s * state.velocity
                     return ControlResult(
                         v=plan[0].copy(),
                         u=u,
@@ -345,6 +365,7 @@ class FBMPC:
         if a_now is not None:
             self._remember_command(t, a_now, v)
             predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
+            predicted = predicted - self.drag_per_s * state.velocity
         return ControlResult(
             v=v,
             u=u,

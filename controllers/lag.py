@@ -23,6 +23,17 @@ With ``v`` held over a sample :math:`t_s` (zero-order hold) and
 exponential in the tests). As :math:`\tau \to 0` the ``a`` column vanishes and the
 ``v`` column becomes ``eq:discrete``'s :math:`(t_s^2/2, t_s)`: the paper's model.
 
+Drag (optional, ``drag_per_s`` = :math:`k`): the vehicle's linear drag
+:math:`\ddot\sigma = a - k\dot\sigma` (rotor drag, proportional to the velocity; the
+``crazyflie`` profile's 0.24 1/s) is linear too, so it joins the model exactly:
+:func:`lag_drag_model` discretises :math:`(\sigma, \dot\sigma, a)` with the matrix
+exponential of the augmented system (C. Van Loan, "Computing integrals involving the
+matrix exponential", IEEE TAC 1978). A constant disturbance ``d`` on top then shifts
+the predictions by :func:`drag_disturbance_response`. Unmodelled, the drag is a
+velocity-proportional acceleration that the estimator's slowly varying ``d`` follows
+late: on the ``crazyflie`` figure-eight at 95 % of the tilt limit it cost the lag-aware
+MPC 35.7 mm RMS against 7.4 mm without drag in the plant.
+
 State order of the lag-aware model: :math:`\xi = (\sigma, \dot\sigma, a) \in
 \mathbb{R}^9` (positions, velocities, achieved accelerations, each ``(x, y, z)``).
 
@@ -95,6 +106,56 @@ def lagged_double_integrator(
         B[v, i] = vv
         B[a, i] = 1.0 - alpha
     return A, B
+
+
+def lag_drag_model(
+    ts: float, lag_s: float | ArrayLike, drag_per_s: float = 0.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(A, B)``, ``(9, 9)`` and ``(9, 3)``: the lag-aware model with linear drag ``k``
+    (1/s), exact for a held input; equal to :func:`lagged_double_integrator` for ``k = 0``."""
+    from scipy.linalg import expm
+
+    ts = validate_sample_time(ts)
+    taus = validate_lag(lag_s)
+    k = float(drag_per_s)
+    if not (math.isfinite(k) and 0.0 <= k <= 10.0):
+        raise ParameterError(f"drag_per_s = {drag_per_s!r} 1/s must lie in [0, 10]")
+    if k == 0.0:
+        return lagged_double_integrator(ts, taus)
+    A = np.zeros((9, 9))
+    B = np.zeros((9, 3))
+    for i, tau in enumerate(taus):
+        rows = [i, 3 + i, 6 + i]
+        M = np.zeros((4, 4))  # (p, v, a | u): continuous system augmented with the input
+        M[0, 1] = 1.0
+        M[1, 1] = -k
+        if tau > 0.0:
+            M[1, 2] = 1.0
+            M[2, 2] = -1.0 / tau
+            M[2, 3] = 1.0 / tau
+        else:  # no lag: the input acts on the velocity at once, a only remembers it
+            M[1, 3] = 1.0
+        E = expm(M * ts)
+        A[np.ix_(rows, rows)] = E[:3, :3]
+        B[rows, i] = E[:3, 3]
+        if tau <= 0.0:
+            A[6 + i, :] = 0.0
+            B[6 + i, i] = 1.0
+    return A, B
+
+
+def drag_disturbance_response(ts: float, horizon: int, drag_per_s: float) -> NDArray[np.float64]:
+    r"""``(Np, 2)``: the shift of position and velocity by a constant acceleration ``d``
+    at the states ``i = 1..Np`` under drag ``k``: :math:`v = d (1 - e^{-kt}) / k`,
+    :math:`p = d (t - (1 - e^{-kt}) / k) / k` at :math:`t = i t_s` (``t^2/2``, ``t`` for
+    ``k = 0``)."""
+    ts = validate_sample_time(ts)
+    t = ts * np.arange(1, int(horizon) + 1)
+    k = float(drag_per_s)
+    if k == 0.0:
+        return np.stack([0.5 * t**2, t], axis=1)
+    one = -np.expm1(-k * t)
+    return np.stack([(t - one / k) / k, one / k], axis=1)
 
 
 def propagate_lag(

@@ -114,22 +114,35 @@ class MocapConfig:
 class ControllerConfig:
     """Which controller flies, on which constraint set and QP backend."""
 
-    name: str = "fbmpc"  # "fbmpc" or "pwampc"
-    set: str = "sv"  # "sv", "pv", "bv", "inscribed" or "yaw" (FB-MPC only)
+    name: str = "fbmpc"  # "fbmpc", "pwampc" or "geometric" (the cascaded PID baseline)
+    set: str = "yaw"  # "yaw" (best sound set), "sv" (the paper's S_v), "pv", "bv", "inscribed"
     backend: str = "daqp"  # "daqp" or "osqp"
     preset: str = ""  # a Table III preset such as "ref2-fbmpc"; "" = the reference's own
     offset_free: bool = True  # compensate the estimator's disturbance acceleration
     n0: int = 2  # N0 of Algorithm 1 for the set "sv"
     rate_hz: float = 0.0  # control rate; 0 = the preset's 1/ts (Table III: 4 to 10 Hz)
+    horizon_s: float = 0.0  # s, preview Np ts: Np = round(horizon_s / ts); 0 = the preset's Np
+    lag_s: float = 0.0  # s, FB-MPC's lag from commanded to achieved tilt (x, y); 0 = none
+    lag_z_s: float = 0.0  # s, the same for the thrust (z)
+    drag_per_s: float = 0.0  # 1/s, the lag-aware model's linear drag (Crazyflie: 0.24)
 
     def __post_init__(self) -> None:
-        _choice("controller", "name", self.name, ("fbmpc", "pwampc"))
+        _choice("controller", "name", self.name, ("fbmpc", "pwampc", "geometric"))
         _choice("controller", "set", self.set, ("sv", "pv", "bv", "inscribed", "yaw"))
         _choice("controller", "backend", self.backend, ("daqp", "osqp"))
         if self.n0 < 1:
             raise ConfigError(f"[controller].n0 = {self.n0!r}: must be >= 1")
         if not (math.isfinite(self.rate_hz) and 0.0 <= self.rate_hz <= 1000.0):
             raise ConfigError(f"[controller].rate_hz = {self.rate_hz!r}: must lie in [0, 1000]")
+        for key, top in (
+            ("horizon_s", 60.0),
+            ("lag_s", 2.0),
+            ("lag_z_s", 2.0),
+            ("drag_per_s", 10.0),
+        ):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and 0.0 <= value <= top):
+                raise ConfigError(f"[controller].{key} = {value!r}: must lie in [0, {top}]")
 
 
 @dataclass(frozen=True)
@@ -219,10 +232,6 @@ class StationConfig:
     flight: FlightConfig = field(default_factory=FlightConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     log: LogConfig = field(default_factory=LogConfig)
-
-    def __post_init__(self) -> None:
-        if self.controller.set == "yaw" and self.controller.name != "fbmpc":
-            raise ConfigError("[controller].set = 'yaw' needs [controller].name = 'fbmpc'")
 
     def replace(self, section: str, **changes: Any) -> StationConfig:
         """A copy with some keys of one section changed (validated like the file)."""

@@ -55,6 +55,7 @@ def make_controller(
     backend: str | None = None,
     yaw_rad: float = 0.0,
     lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    drag_per_s: float = 0.0,
 ) -> Controller:
     """The controller ``controller`` flying ``reference`` with ``preset``.
 
@@ -80,6 +81,8 @@ def make_controller(
     lag_s
         FB-MPC's lag from commanded to achieved acceleration per axis (s); zeros: the
         paper's model (:mod:`controllers.lag`).
+    drag_per_s
+        The lag-aware model's linear drag (1/s); used only with ``lag_s``.
 
     Raises
     ------
@@ -95,7 +98,9 @@ def make_controller(
         if input_set is None:
             raise ParameterError("FB-MPC needs a constraint set (input_set is None)")
         frame = "yaw" if set_name in YAW_FRAME_SETS else "world"
-        return FBMPC.from_preset(preset, reference, input_set, frame=frame, lag_s=lag_s, **options)
+        return FBMPC.from_preset(
+            preset, reference, input_set, frame=frame, lag_s=lag_s, drag_per_s=drag_per_s, **options
+        )
     if controller == "geometric":
         if input_set is None:
             raise ParameterError("the geometric controller needs a constraint set to saturate into")

@@ -83,6 +83,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the same for the vertical axis (default: --lag-s)",
     )
     parser.add_argument(
+        "--drag-per-s",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="with --lag-s: the model's linear drag (1/s), e.g. 0.24 for a Crazyflie",
+    )
+    parser.add_argument(
         "--rate-hz",
         type=float,
         default=None,
@@ -148,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
                 state_source=state,
                 offset_free=args.offset_free,
                 lag_s=(args.lag_s, args.lag_s, lag_z),
+                drag_per_s=args.drag_per_s,
                 rate_hz=args.rate_hz,
                 horizon_s=args.horizon_s,
             )
@@ -164,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
                     state_source=state,
                     offset_free=args.offset_free,
                     lag_s=(args.lag_s, args.lag_s, lag_z),
+                    drag_per_s=args.drag_per_s,
                     rate_hz=args.rate_hz,
                     horizon_s=args.horizon_s,
                 ),

@@ -42,12 +42,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--sitl", action="store_true", help="fly the bundled SITL vehicle")
     parser.add_argument("--config", metavar="FILE", help="TOML configuration (gs config)")
     parser.add_argument("--ref", help="reference: ref1..ref4 or a way-point file")
-    parser.add_argument("--controller", choices=("fbmpc", "pwampc"), help="the MPC")
+    parser.add_argument(
+        "--controller",
+        choices=("fbmpc", "pwampc", "geometric"),
+        help="the controller: fbmpc, pwampc, or geometric (the cascaded PID baseline)",
+    )
     parser.add_argument(
         "--set",
         dest="constraint_set",
         choices=("sv", "pv", "bv", "inscribed", "yaw"),
-        help="FB-MPC's set",
+        help="FB-MPC's set (default: yaw, the best sound set; sv is the paper's S_v)",
     )
     parser.add_argument("--backend", choices=("daqp", "osqp"), help="QP backend")
     parser.add_argument(
@@ -123,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     limits = input_limits(config)
     try:
         input_set = None
-        if config.controller.name == "fbmpc":
+        if config.controller.name in ("fbmpc", "geometric"):  # both fly in the set
             input_set = cached_constraint_set(
                 config.controller.set, limits, SetOptions(n0=config.controller.n0)
             ).polytope

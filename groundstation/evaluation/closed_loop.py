@@ -127,6 +127,8 @@ class RunSpec:
     lag_s
         FB-MPC's lag from commanded to achieved acceleration (s), ``(x, y, z)``; zeros
         (default): the paper's model.
+    drag_per_s
+        The lag-aware model's linear drag (1/s); only with ``lag_s``.
     rate_hz, horizon_s
         Fly the preset at another rate (Hz) and with a preview (s)
         (:func:`controllers.presets.retimed`); ``None``: the preset's.
@@ -142,6 +144,7 @@ class RunSpec:
     state_source: str = "auto"
     offset_free: bool = True
     lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    drag_per_s: float = 0.0
     rate_hz: float | None = None
     horizon_s: float | None = None
 
@@ -452,6 +455,7 @@ def build_controller(
             backend=spec.backend,
             yaw_rad=COMMANDED_YAW_RAD,
             lag_s=spec.lag_s,
+            drag_per_s=spec.drag_per_s,
         )
     except ControllersError as exc:  # a bad backend name, a set that cannot be built
         raise EvaluationError(str(exc)) from exc

@@ -381,7 +381,8 @@ class Runtime:
         self._solve.add(result.solve_time_s)
         self._step.add(result.step_time_s)
         T, roll, pitch = (float(x) for x in result.u)
-        return result, (T, roll, pitch), np.asarray(result.v, dtype=float)
+        # the estimator's known input: v, or what a lag-aware model expects the vehicle to reach
+        return result, (T, roll, pitch), np.asarray(result.acceleration, dtype=float)
 
     def _send(self, thrust: float, roll: float, pitch: float, now: float) -> bool:
         ok = self.link.send_setpoint(thrust, roll, pitch, self.yaw_cmd_rad, echo_time_boot_ms(now))

@@ -9,7 +9,6 @@ starts at the tick that starts it, so its MPC steps on its precomputed grid.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +18,7 @@ from controllers.errors import ControllersError
 from controllers.interface import Controller, ControlResult, VehicleState
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
-from controllers.presets import MPCPreset, get_preset
+from controllers.presets import MPCPreset, get_preset, retimed
 from controllers.references import Reference, get_reference
 from controllers.references.transfer import hold, transfer
 from groundstation.config import StationConfig
@@ -109,9 +108,8 @@ class SegmentFactory:
                 )
         else:
             preset = preset_for(self.reference, cfg.name)
-        if cfg.rate_hz > 0.0:  # the preset's Q, R and Np at another rate
-            preset = dataclasses.replace(preset, ts=1.0 / cfg.rate_hz)
-        return preset
+        # the preset's Q and R at another rate, with its Np or a preview of horizon_s
+        return retimed(preset, cfg.rate_hz or None, cfg.horizon_s or None)
 
     def start_point(self) -> NDArray[np.float64]:
         """Where the tracking reference starts (m)."""
@@ -158,6 +156,8 @@ class SegmentFactory:
                 set_name=cfg.set,
                 backend=cfg.backend,
                 yaw_rad=float(np.radians(self.config.reference.yaw_deg)),
+                lag_s=(cfg.lag_s, cfg.lag_s, cfg.lag_z_s),
+                drag_per_s=cfg.drag_per_s,
             )
         except ControllersError as exc:
             raise SegmentError(f"{name} segment: {exc}") from exc

@@ -81,3 +81,28 @@ def test_the_yaw_set_uses_each_limit_separately():
 def test_unknown_set_is_an_error_naming_it():
     with pytest.raises(ParameterError, match="'nope'"):
         build_constraint_set("nope", LIMITS)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), yaw=st.floats(-math.pi, math.pi))
+def test_the_default_set_is_sound_at_every_yaw(seed, yaw):
+    """The set flown by default (gs eval, gs run, RunSpec): every sampled point, rotated
+    into the world by the measured yaw as FB-MPC does, maps into U."""
+    from controllers.constraint_sets import DEFAULT_SET, YAW_FRAME_SETS
+    from controllers.fbmpc import rotation_z
+
+    poly = constraint_set(DEFAULT_SET)
+    points = _sample(poly, 500, np.random.default_rng(seed))
+    if DEFAULT_SET in YAW_FRAME_SETS:
+        points = points @ rotation_z(yaw).T  # v = Rz(psi) a
+    assert np.all(in_u(phi_psi(points, yaw), LIMITS, tol=1e-9))
+
+
+def test_the_default_set_is_the_one_every_entry_point_flies():
+    from controllers.constraint_sets import DEFAULT_SET
+    from groundstation.config import ControllerConfig
+    from groundstation.evaluation.closed_loop import RunSpec
+
+    assert DEFAULT_SET == "yaw"
+    assert ControllerConfig().set == DEFAULT_SET
+    assert RunSpec("ref1").constraint_set == DEFAULT_SET

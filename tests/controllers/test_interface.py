@@ -1,4 +1,5 @@
-"""Every controller honours the Controller interface (as rotorpy checks its controllers)."""
+"""Every controller honours the Controller interface (as rotorpy checks its controllers),
+and none ever returns a u outside U, whatever the state."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 
 from controllers.errors import ParameterError
 from controllers.fbmpc import FBMPC
+from controllers.geometric import GeometricController
 from controllers.interface import Controller, ControlResult, FallbackKind, VehicleState
 from controllers.limits import InputLimits
 from controllers.pwampc import PWAMPC
@@ -21,6 +23,24 @@ BUILDERS = {
     "fbmpc-yaw": lambda ref: FBMPC(ref, yaw_frame_polytope(LIMITS), Q, R_V, 0.1, 10, frame="yaw"),
     "pwampc-daqp": lambda ref: PWAMPC(ref, Q, R_U, 0.1, 10, n_points=10),
     "pwampc-osqp": lambda ref: PWAMPC(ref, Q, R_U, 0.1, 10, n_points=10, backend="osqp"),
+    "fbmpc-lag": lambda ref: FBMPC(
+        ref,
+        yaw_frame_polytope(LIMITS),
+        Q,
+        R_V,
+        0.1,
+        10,
+        frame="yaw",
+        lag_s=(0.18, 0.18, 0.07),
+        drag_per_s=0.24,
+    ),
+    "fbmpc-lag-osqp": lambda ref: FBMPC(
+        ref, B_V, Q, R_V, 0.1, 10, backend="osqp", lag_s=(0.18, 0.18, 0.07)
+    ),
+    "geometric-world": lambda ref: GeometricController(ref, B_V, 0.1),
+    "geometric-yaw": lambda ref: GeometricController(
+        ref, yaw_frame_polytope(LIMITS), 0.1, frame="yaw"
+    ),
 }
 
 
@@ -44,7 +64,7 @@ def test_controller_honours_the_interface(controller) -> None:
         assert abs(result.u[2]) <= LIMITS.pitch_max_rad
         assert result.status is SolveStatus.SOLVED and not result.fallback
         assert result.fallback_kind is FallbackKind.NONE and result.reason == ""
-        assert result.plan.shape == (10, 3) and result.plan_space in ("v", "u")
+        assert result.plan.shape == (controller.horizon, 3) and result.plan_space in ("v", "u")
         assert result.iterations >= 0 and 0.0 < result.solve_time_s <= result.step_time_s
     assert controller.stats.steps == 5
     controller.reset()
@@ -52,6 +72,18 @@ def test_controller_honours_the_interface(controller) -> None:
     again = [controller.step(s, 0.1 * k) for k, s in enumerate(states)]
     for a, b in zip(first, again, strict=True):  # deterministic after reset
         np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+
+
+def test_no_controller_ever_leaves_u(controller) -> None:
+    """States far off the reference (metres, metres per second, large disturbances)."""
+    rng = np.random.default_rng(7)
+    for k in range(60):
+        xi = np.concatenate([rng.normal(0, 3.0, 3), rng.normal(0, 4.0, 3)])
+        state = VehicleState(xi, rng.uniform(-np.pi, np.pi), rng.normal(0, 3.0, 3))
+        u = controller.step(state, 0.1 * k).u
+        assert np.all(np.isfinite(u))
+        assert 0.0 <= u[0] <= LIMITS.thrust_max
+        assert abs(u[1]) <= LIMITS.roll_max_rad and abs(u[2]) <= LIMITS.pitch_max_rad
 
 
 @pytest.mark.parametrize(

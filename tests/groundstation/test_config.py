@@ -27,7 +27,8 @@ def test_the_commented_default_file_loads_back_to_the_defaults(tmp_path, capsys)
         ({"controller": {"offset_free": "yes"}}, "must be true or false"),
         ({"safety": {"geofence_min_m": [0, 0]}}, "must have 3 entries"),
         ({"safety": {"geofence_min_m": [3, 0, 0]}}, "is not below"),
-        ({"controller": {"name": "pwampc", "set": "yaw"}}, "needs [controller].name"),
+        ({"controller": {"lag_s": -0.1}}, "[controller].lag_s = -0.1"),
+        ({"controller": {"horizon_s": 100}}, "[controller].horizon_s = 100.0"),
         ({"controller": {"rate_hz": -1}}, "[controller].rate_hz = -1.0"),
     ],
 )
