@@ -84,6 +84,16 @@ from controllers.qp import DEFAULT_BACKEND, HorizonQP, QPBackend, SolveStatus, m
 from controllers.reference_window import ReferenceWindow
 from controllers.references.base import Reference
 
+LEAD_MAX_M_S2 = 1.5
+"""Cap (m/s^2, per axis) of the lag-aware input reference's lead ``tau * jerk``. On a
+smooth reference the lead is what the lag needs (of the aggressive suite, the fastest
+figure-eight asks for 0.57 m/s^2 at 0.177 s, the bounce for 1.27 m/s^2 at 0.073 s in
+z); where the reference's velocity jumps (Ref. 3 and 4 start moving at ``t = 0``) the
+central difference spikes and an uncapped lead kicks the vehicle. On ``crazyflie`` at
+25 Hz: Ref. 4 5.4 mm RMS uncapped, 3.6 mm capped at 0.75 or 1.5; the bounce 18.9 mm
+capped at 0.75, 13.0 mm at 1.5; the figure-eight 20.2 mm without any lead, 3.7 mm
+with it."""
+
 FRAMES = ("world", "yaw")
 """Coordinates the input set is given in."""
 
@@ -157,6 +167,9 @@ class FBMPC:
     drag_per_s
         Linear drag ``k`` (1/s) of the lag-aware model, ``sigma'' = a - k sigma'``
         (:func:`controllers.lag.lag_drag_model`); 0 default. Only with ``lag_s``.
+    lead_max_m_s2
+        Cap (m/s^2, per axis) of the input reference's lead ``tau * jerk``
+        (:data:`LEAD_MAX_M_S2`).
     name
         Name for logs.
     """
@@ -177,6 +190,7 @@ class FBMPC:
         lag_s: float | ArrayLike = 0.0,
         lag_weight: float = 0.0,
         drag_per_s: float = 0.0,
+        lead_max_m_s2: float = LEAD_MAX_M_S2,
         name: str = "fbmpc",
     ) -> None:
         if frame not in FRAMES:
@@ -226,6 +240,9 @@ class FBMPC:
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
         self.drag_per_s = float(drag_per_s) if self.lagged else 0.0
+        if not (math.isfinite(lead_max_m_s2) and lead_max_m_s2 >= 0.0):
+            raise ParameterError(f"lead_max_m_s2 = {lead_max_m_s2!r} must be >= 0")
+        self.lead_max_m_s2 = float(lead_max_m_s2)
         if self.lagged:  # input reference led by the lag; achieved-acceleration reference
             self._disturbance_response = drag_disturbance_response(
                 self.sample_time_s, self.horizon, self.drag_per_s
@@ -233,7 +250,7 @@ class FBMPC:
             acc = self.window.acceleration  # interval means; + k * the interval's mean speed
             mean_v = np.diff(self.window.xi[:, :3], axis=0, append=self.window.xi[-1:, :3])
             acc = acc + self.drag_per_s * mean_v / self.sample_time_s
-            self._lead = acc + self.lag_s * np.gradient(acc, self.sample_time_s, axis=0)
+            self._lead = acc + self._lead_term(acc)
             self._a_point = np.vstack([acc[:1], 0.5 * (acc[1:] + acc[:-1])])
         self._lag_t: float | None = None
         self._lag_a = np.zeros(3)
@@ -284,8 +301,12 @@ class FBMPC:
         if self.drag_per_s:
             sample = self.window.reference.sample(t + self.sample_time_s * np.arange(Np))
             v_ref = v_ref + self.drag_per_s * np.asarray(sample.velocity)
-        slope = np.gradient(v_ref, self.sample_time_s, axis=0) if Np > 1 else 0.0 * v_ref
-        return v_ref + self.lag_s * slope, v_ref
+        return v_ref + (self._lead_term(v_ref) if Np > 1 else 0.0), v_ref
+
+    def _lead_term(self, acc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``tau * d/dt acc`` from central differences, capped at ``lead_max_m_s2``."""
+        lead = self.lag_s * np.gradient(acc, self.sample_time_s, axis=0)
+        return np.clip(lead, -self.lead_max_m_s2, self.lead_max_m_s2)
 
     def _remember_command(self, t: float, a: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         self._lag_t, self._lag_a, self._lag_v = float(t), a, np.array(v, dtype=float)
