@@ -14,7 +14,11 @@ sequence (same QPs, in order, so hot and warm starts work as in flight):
 * ``cvxpy``: the same QP built as a cvxpy problem and solved, rebuilt every step (on
   the first :data:`CVXPY_STEPS` steps only; it is slow);
 * ``pwampc-daqp``, ``pwampc-osqp``, ``pwa-bare-daqp``: the PWA-MPC step and its QP
-  solved bare, on the same states.
+  solved bare, on the same states;
+* ``fbmpc-lag-daqp``, ``fbmpc-lag-osqp``: the lag-aware FB-MPC step (9 states: the lag
+  filter's achieved acceleration joins position and velocity; the same ``Np`` inputs and
+  constraints, a denser condensed Hessian), on the same states. Its ratio to
+  ``fbmpc-<backend>`` is printed as ``x fbmpc``.
 
 The input set is the hull of the apex, 10 rim points and the top of V-tilde (20 facets,
 sound). Prints median and p99 in microseconds and the ratios to ``bare-daqp``; writes
@@ -50,6 +54,7 @@ KICK_EVERY = 15
 TS = 0.1
 Q, R_V, R_U = [35, 35, 50, 5, 5, 5], [1, 1, 1], [5, 75, 75]  # Table III, Ref. 1
 OUT = Path(__file__).parent / "results" / "mpc_step.json"
+LAG_S, DRAG = (0.177, 0.177, 0.073), 0.24  # the crazyflie profile's identified lag and drag
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,14 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
             v0_gap = max(
                 float(np.max(np.abs(a.v - b.v))) for a, b in zip(daqp_results, results, strict=True)
             )
+    for name in ("daqp", "osqp"):  # the lag-aware step: 9 states, the same Np inputs
+        lagged = FBMPC(ref, S, Q, R_V, TS, Np, backend=name, lag_s=LAG_S, drag_per_s=DRAG)
+        t, results = timed(lambda it, c=lagged: c.step(*it), items)
+        rows[f"fbmpc-lag-{name}"] = {
+            **summary(t),
+            "iterations_mean": float(np.mean([r.iterations for r in results])),
+            "fallbacks": lagged.stats.fallbacks,
+        }
     for state, t in items:
         xr, vr = daqp_ctrl.window.window(t)
         fb_params.append((state.xi, np.array(xr), np.array(vr)))
@@ -298,6 +311,17 @@ def main() -> int:
             print(
                 f"{Np:>3} {name:<15} {row['median_us']:>9.1f} {row['p99_us']:>9.1f} "
                 f"{row['ratio_median_to_bare_daqp']:>10.2f} {row['ratio_p99_to_bare_daqp']:>10.2f}"
+            )
+        for backend in ("daqp", "osqp"):  # the lag-aware step against today's, same run
+            lag, today = (
+                result["methods"][f"fbmpc-lag-{backend}"],
+                result["methods"][f"fbmpc-{backend}"],
+            )
+            lag["ratio_median_to_fbmpc"] = lag["median_us"] / today["median_us"]
+            lag["ratio_p99_to_fbmpc"] = lag["p99_us"] / today["p99_us"]
+            print(
+                f"{Np:>3} fbmpc-lag-{backend} x fbmpc-{backend}: median "
+                f"{lag['ratio_median_to_fbmpc']:.2f}, p99 {lag['ratio_p99_to_fbmpc']:.2f}"
             )
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(report, indent=2))

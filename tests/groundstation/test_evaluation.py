@@ -335,8 +335,35 @@ def test_bad_names_are_evaluation_errors() -> None:
 def test_gs_eval_prints_the_table(capsys) -> None:
     assert main(["eval", "--ref", "ref1", "--profile", "ideal", "--duration", "2"]) == 0
     out = capsys.readouterr().out
-    assert "ref1" in out and "FB-MPC(S_v)" in out and "rms" in out
+    assert "ref1" in out and "FB-MPC(yaw)" in out and "rms" in out  # the default set
     assert "state true, offset-free on" in out and " true+d " in out
+    assert (
+        main(["eval", "--ref", "ref1", "--set", "sv", "--profile", "ideal", "--duration", "1"]) == 0
+    )
+    assert "FB-MPC(S_v)" in capsys.readouterr().out  # the paper's set, one flag away
+
+
+def test_gs_eval_flies_the_aggressive_suite_with_any_controller(capsys) -> None:
+    argv = ["eval", "--suite", "aggressive", "--profile", "ideal", "--duration", "1", "--json"]
+    assert main([*argv, "--controller", "geometric"]) == 0
+    runs = json.loads(capsys.readouterr().out)
+    names = [r["spec"]["reference"] for r in runs]
+    assert names == ["fig8-slow", "fig8-medium", "fig8-fast", "circle-fast", "zigzag", "bounce"]
+    assert all(r["label"] == "geometric(yaw)" and r["sample_time_s"] == 0.02 for r in runs)
+    assert all(r["metrics"]["fallbacks"] == 0 for r in runs)
+
+
+def test_gs_eval_horizon_in_seconds_keeps_the_preview(capsys) -> None:
+    argv = ["eval", "--ref", "ref3", "--profile", "ideal", "--duration", "1", "--json"]
+    assert main([*argv, "--rate-hz", "25"]) == 0
+    shrunk = json.loads(capsys.readouterr().out)[0]
+    assert main([*argv, "--rate-hz", "25", "--horizon-s", "2.0"]) == 0
+    kept = json.loads(capsys.readouterr().out)[0]
+    assert (shrunk["sample_time_s"], shrunk["horizon"]) == (0.04, 10)  # Np kept: 0.4 s
+    assert (kept["sample_time_s"], kept["horizon"]) == (0.04, 50)  # Table III's 2 s
+    assert main([*argv, "--lag-s", "0.18", "--lag-z-s", "0.07", "--drag-per-s", "0.24"]) == 0
+    lagged = json.loads(capsys.readouterr().out)[0]
+    assert lagged["label"] == "FB-MPC(yaw)+lag" and lagged["spec"]["lag_s"] == [0.18, 0.18, 0.07]
 
 
 def test_gs_eval_json_and_plots(tmp_path: Path, capsys) -> None:

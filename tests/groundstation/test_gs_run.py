@@ -88,7 +88,7 @@ def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, contr
     assert "flight completed" in proc.stderr
     log = read_flight_log(flight)
     report = compute_report(log)
-    in_process = run_closed_loop(RunSpec(ref, controller, "sv", "crazyflie"))
+    in_process = run_closed_loop(RunSpec(ref, controller, profile="crazyflie"))  # default set
     bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
     print(
         f"{ref} {controller}: network {1e3 * report.tracking.rms_total_m:.2f} mm, "
