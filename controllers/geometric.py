@@ -210,19 +210,16 @@ class GeometricController:
 
     def desired_acceleration(self, state: VehicleState, t: float) -> NDArray[np.float64]:
         """``a_des`` of the module docstring at ``t`` (s), before saturation; integrates."""
-        sample = self.reference.sample(t)
-        e_p = sample.position[0] - state.position
-        e_v = sample.velocity[0] - state.velocity
+        sample = self.reference.sample(np.array([t]))  # (1, 3) rows, whatever the class
+        e_p = np.reshape(sample.position, (-1, 3))[0] - state.position
+        e_v = np.reshape(sample.velocity, (-1, 3))[0] - state.velocity
+        a_ref = np.reshape(sample.acceleration, (-1, 3))[0]
         if self._t_last is not None and t > self._t_last and not self._saturated:
             dt = min(t - self._t_last, 1.0)
             self._integral = np.clip(self._integral + e_p * dt, -self._i_range, self._i_range)
         self._t_last = t
         return (
-            sample.acceleration[0]
-            + self._kp * e_p
-            + self._kd * e_v
-            + self._ki * self._integral
-            - state.disturbance
+            a_ref + self._kp * e_p + self._kd * e_v + self._ki * self._integral - state.disturbance
         )
 
     def step(self, state: VehicleState, t: float) -> ControlResult:

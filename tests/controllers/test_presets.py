@@ -53,3 +53,19 @@ def test_controllers_build_from_presets() -> None:
         FBMPC.from_preset(get_preset("ref3-pwampc"), ref, B_V)
     with pytest.raises(ParameterError, match="not a PWA-MPC preset"):
         PWAMPC.from_preset(get_preset("ref3-fbmpc"), ref)
+
+
+def test_retimed_keeps_the_preview_when_asked() -> None:
+    from controllers.presets import retimed
+
+    p = get_preset("ref3-fbmpc")  # ts 0.2 s, Np 10: a 2 s preview
+    assert retimed(p) == p
+    faster = retimed(p, rate_hz=25.0)
+    assert (faster.ts, faster.horizon) == (0.04, 10)  # rate_hz alone: 0.4 s of preview
+    kept = retimed(p, rate_hz=25.0, horizon_s=p.ts * p.horizon)
+    assert (kept.ts, kept.horizon, kept.Q_diag, kept.R_diag) == (0.04, 50, p.Q_diag, p.R_diag)
+    assert retimed(p, horizon_s=1.0).horizon == 5
+    with pytest.raises(ParameterError, match="horizon_s"):
+        retimed(p, horizon_s=-1.0)
+    with pytest.raises(ParameterError, match="Np = 2500"):
+        retimed(p, rate_hz=500.0, horizon_s=5.0)

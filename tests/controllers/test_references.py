@@ -22,6 +22,7 @@ from controllers.references import (
     nominal_inputs,
     reference_names,
     reference_within_limits,
+    suite_names,
     within_limits,
 )
 from controllers.references.paper import (
@@ -327,3 +328,39 @@ def test_within_limits_checks_each_bound() -> None:
         ]
     )
     assert within_limits(u, limits).tolist() == [True, False, False, False, False]
+
+
+# ----- the aggressive suite -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["fig8-slow", "fig8-medium", "fig8-fast", "circle-fast", "zigzag"])
+def test_aggressive_references_peak_at_their_share_of_the_tilt_limit(name) -> None:
+    from controllers.references.aggressive import FIG8_SHARES, TILT_ACCEL_M_S2
+
+    ref = get_reference(name)
+    s = ref.sample(np.linspace(0.0, ref.duration_s, 20001))
+    peak = float(np.max(np.linalg.norm(s.acceleration[:, :2], axis=1)))
+    share = FIG8_SHARES.get(name, 0.95)
+    assert peak == pytest.approx(share * TILT_ACCEL_M_S2, rel=0.01)
+    assert TILT_ACCEL_M_S2 == pytest.approx(1.7298, abs=1e-4)
+
+
+@pytest.mark.parametrize("name", suite_names("aggressive"))
+def test_aggressive_references_start_and_end_in_a_smooth_hover(name) -> None:
+    ref = get_reference(name)
+    t = np.arange(-0.5, ref.duration_s + 0.5, 0.001)
+    s = ref.sample(t)
+    for end in (0, -1):
+        assert np.allclose(s.velocity[end], 0.0) and np.allclose(s.acceleration[end], 0.0)
+    # derivatives are those of the position (no jumps anywhere: the ramps are smooth)
+    np.testing.assert_allclose(np.gradient(s.position, t, axis=0), s.velocity, atol=2e-3)
+    np.testing.assert_allclose(np.gradient(s.velocity, t, axis=0), s.acceleration, atol=2e-2)
+    assert np.max(np.abs(np.diff(s.acceleration, axis=0))) < 0.03  # per ms: jerk < 30 m/s^3
+    assert np.all(s.position[:, 2] >= 0.5) and np.all(np.abs(s.position[:, :2]) <= 1.5)
+
+
+def test_the_suites_are_named() -> None:
+    assert suite_names("paper") == ("ref1", "ref2", "ref3", "ref4")
+    assert suite_names("aggressive")[0] == "fig8-slow"
+    with pytest.raises(UnknownReferenceError, match="suite"):
+        suite_names("acrobatic")
