@@ -20,6 +20,11 @@ sweep of a mis-set lag (the lag-aware model's lag scaled by 0 .. 3) on two refer
 Usage::
 
     .venv/bin/python scripts/aggressive_table.py [--workers 2] [--plants crazyflie,rotorpy]
+        [--rotorpy-columns all] [--rotorpy-duration S]
+
+rotorpy is about ten times slower to simulate than our plant; ``--rotorpy-columns`` and
+``--rotorpy-duration`` (the first ``S`` seconds of each reference) keep its part of the
+table affordable on a shared machine, and the table says which were used.
 
 Prints the Markdown tables and the goals' verdicts; writes
 ``benchmarks/results/aggressive_table.json`` and ``docs/aggressive_table.md``.
@@ -73,6 +78,10 @@ def columns(profile: str) -> dict[str, dict]:
         "PWA-MPC": {"controller": "pwampc"},
         "geometric": {"controller": "geometric", "constraint_set": "yaw"},
     }
+
+
+KEY_COLUMNS = ("FB-MPC(S_v)", "FB-MPC(yaw)", "FB-MPC(yaw)+lag", "geometric")
+"""The columns the goals are about (``--rotorpy-columns key``)."""
 
 
 def fly(job: tuple[str, str, str, dict]) -> dict:
@@ -153,23 +162,55 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--plants", default="crazyflie,rotorpy")
     parser.add_argument("--no-sweep", action="store_true")
+    parser.add_argument("--rotorpy-columns", choices=("all", "key"), default="all")
+    parser.add_argument("--rotorpy-duration", type=float, default=None, metavar="S")
+    parser.add_argument("--sweep-plants", default="crazyflie,rotorpy")
     args = parser.parse_args()
     plants = tuple(args.plants.split(","))
     aggressive, paper = suite_names("aggressive"), suite_names("paper")
     refs = aggressive + paper
-    jobs = [(p, ref, col, kw) for p in plants for ref in refs for col, kw in columns(p).items()]
+
+    def keep(p: str, col: str) -> bool:
+        return p != "rotorpy" or args.rotorpy_columns == "all" or col in KEY_COLUMNS
+
+    def capped(p: str, kw: dict) -> dict:
+        if p == "rotorpy" and args.rotorpy_duration:
+            return {**kw, "duration_s": args.rotorpy_duration}
+        return kw
+
+    jobs = [
+        (p, ref, col, capped(p, kw))
+        for p in plants
+        for ref in refs
+        for col, kw in columns(p).items()
+        if keep(p, col)
+    ]
     sweep_jobs = []
     if not args.no_sweep:
-        for p in plants:
+        for p in [p for p in args.sweep_plants.split(",") if p in plants]:
             lag, drag = profile_lag(p)
             for ref in SWEEP_REFS:
                 for s in SWEEP_SCALES:
-                    kw = {"controller": "fbmpc", "constraint_set": "yaw", "rate_hz": LAG_RATE_HZ,
-                          "horizon_s": LAG_HORIZON_S, "lag_s": tuple(s * c for c in lag),
-                          "drag_per_s": drag}  # fmt: skip
-                    sweep_jobs.append((p, ref, f"lag x {s:g}", kw))
+                    kw = {
+                        "controller": "fbmpc",
+                        "constraint_set": "yaw",
+                        "rate_hz": LAG_RATE_HZ,
+                        "horizon_s": LAG_HORIZON_S,
+                        "lag_s": tuple(s * c for c in lag),
+                        "drag_per_s": drag,
+                    }
+                    sweep_jobs.append((p, ref, f"lag x {s:g}", capped(p, kw)))
+    rows = []
     with ProcessPoolExecutor(args.workers) as pool:
-        rows = list(pool.map(fly, jobs + sweep_jobs))
+        for row in pool.map(fly, jobs + sweep_jobs):
+            rows.append(row)
+            print(
+                f"[{len(rows)}/{len(jobs) + len(sweep_jobs)}] {row['profile']} {row['reference']} "
+                f"{row['column']}: {row['rms_mm']:.1f} mm ({row['wall_s']:.0f} s)",
+                flush=True,
+            )
+            JSON_OUT.parent.mkdir(parents=True, exist_ok=True)
+            JSON_OUT.write_text(json.dumps({"partial": rows}, indent=2) + "\n")
     table_rows = rows[: len(jobs)]
     sweep_rows = rows[len(jobs) :]
     cols = list(columns(plants[0]))
@@ -181,7 +222,10 @@ def main() -> int:
         "",
     ]
     for p in plants:
-        text += [markdown(table_rows, p, refs, cols), ""]
+        note = ""
+        if p == "rotorpy" and args.rotorpy_duration:
+            note = f"(rotorpy: the first {args.rotorpy_duration:g} s of each reference)"
+        text += [markdown(table_rows, p, refs, cols), note, ""]
     if sweep_rows:
         text += ["Mis-set lag (lag-aware FB-MPC(yaw), the profile's lag scaled): RMS (mm)", ""]
         scales = [f"lag x {s:g}" for s in SWEEP_SCALES]

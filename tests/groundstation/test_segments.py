@@ -22,6 +22,15 @@ def test_the_reference_preset_sets_the_rate_unless_configured():
     assert factory.tracking_lead_s == pytest.approx(20 * 0.02)
 
 
+def test_horizon_s_keeps_the_preview_at_another_rate_and_lag_reaches_the_mpc():
+    config = CONFIG.replace("controller", rate_hz=50.0, horizon_s=2.0, lag_s=0.18, lag_z_s=0.07)
+    factory = SegmentFactory(config, LIMITS, SET)
+    assert factory.preset.horizon == 100  # Ref. 1's 2 s of preview at 50 Hz
+    assert factory.tracking_lead_s == pytest.approx(2.0)
+    controller = factory.tracking(0.0).controller
+    assert controller.lagged and controller.lag_s.tolist() == [0.18, 0.18, 0.07]
+
+
 def test_takeoff_reaches_the_start_and_landing_the_floor():
     factory = SegmentFactory(CONFIG, LIMITS, SET)
     ground = np.array([0.1, -0.1, 0.0])
