@@ -29,8 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run a reference with FB-MPC, PWA-MPC or the geometric baseline against the "
         "simulated plant (in-process)",
         description=(
-            "Closed loop in-process: the reference (ref1..ref4 or a way-point .csv/.toml "
-            "file), the controller with its Table III preset, the plant of the SITL. Prints "
+            "Closed loop in-process: the reference (ref1..ref4, an aggressive one such as "
+            "fig8-fast, or a way-point .csv/.toml file), the controller with its Table III "
+            "preset (Ref. 1's for the others), the plant of the SITL. Prints "
             "RMS tracking error per axis and in total, the maximum error, the share of "
             "steps with u on the boundary of U, the controller step time and fallbacks. "
             "The controller is built as in a flight and, off the ideal profile, given the "
@@ -38,7 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--ref", metavar="REF", help="ref1, ref2, ref3, ref4 or a way-point file")
+    what.add_argument(
+        "--ref",
+        metavar="REF",
+        help="ref1..ref4, fig8-slow, fig8-medium, fig8-fast, circle-fast, zigzag, bounce, or a "
+        "way-point file",
+    )
     what.add_argument(
         "--all",
         action="store_true",
