@@ -40,10 +40,11 @@ import numpy as np
 
 from controllers.constraint_sets import SetOptions
 from groundstation.config import load_config
+from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.segments import SegmentFactory
-from groundstation.flight.session import open_flight
+from groundstation.flight.session import SitlRequest, open_flight
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
 from groundstation.logs.recorder import read_flight_log
 from groundstation.set_cache import cached_constraint_set
@@ -51,8 +52,8 @@ from groundstation.set_cache import cached_constraint_set
 OUT = Path(__file__).parent / "results" / "loop.json"
 RATES_HZ = (50, 100, 200)
 MEASURED = ("takeoff", "hover", "tracking")
-PROFILED = ("_tick", "_control", "_record", "_publish", "_send", "_fuse")
-"""Runtime methods timed per call (instance attributes wrap them; the class is untouched)."""
+PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse")
+"""Vehicle-session methods timed per call (instance attributes wrap them)."""
 
 
 def instrument(runtime: object) -> dict[str, list[float]]:
@@ -121,17 +122,13 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
     ).polytope
     factory = SegmentFactory(config, limits, input_set)
     mocap_hz = max(100.0, rate_hz)
-    args = argparse.Namespace(
-        sitl=True,
-        lockstep=False,
-        profile="crazyflie",
-        seed=0,
-        sitl_option=[f"--mocap-rate={mocap_hz:g}"],
-        control_socket=str(log_dir / "c.sock") if client else "off",
-    )
+    sitl = SitlRequest(extra_options=(f"--mocap-rate={mocap_hz:g}",))
+    control_socket = str(log_dir / "c.sock") if client else "off"
     script = BenchFlight(duration_s)
     watcher = None
-    with open_flight(config, factory, StateEstimator(), args) as flight:
+    with open_flight(
+        config, factory, StateEstimator(), sitl, control_socket=control_socket
+    ) as flight:
         if flight.control is not None:
             watcher = subprocess.Popen(
                 [
@@ -145,10 +142,10 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
                 text=True,
             )
         step = script if flight.control is None else flight.control.wrap(script)
-        durations = instrument(flight.runtime)
+        durations = instrument(flight.session)
         outcome = flight.runtime.run(step)
         flight.finish(outcome)
-        summary = flight.runtime.timing_summary()
+        summary = flight.session.timing_summary()
         directory = flight.recorder.directory
     snapshots = None
     if watcher is not None:

@@ -17,6 +17,8 @@ into their own errors (``SegmentError``, ``EvaluationError``).
 
 from __future__ import annotations
 
+import math
+
 from controllers.constraint_sets import YAW_FRAME_SETS
 from controllers.errors import ParameterError
 from controllers.fbmpc import FBMPC
@@ -26,6 +28,7 @@ from controllers.polytope import Polytope
 from controllers.presets import MPCPreset, get_preset
 from controllers.pwampc import PWAMPC
 from controllers.references import Reference, reference_names
+from groundstation.config import StationConfig
 
 CONTROLLER_NAMES = ("fbmpc", "pwampc")
 """Controllers :func:`make_controller` builds."""
@@ -94,3 +97,9 @@ def make_controller(
 
 
 __all__ = ["CONTROLLER_NAMES", "make_controller", "preset_for"]
+
+
+def input_limits(config: StationConfig) -> InputLimits:
+    """The box ``U`` of the configured vehicle."""
+    v = config.vehicle
+    return InputLimits(v.thrust_max, math.radians(v.roll_max_deg), math.radians(v.pitch_max_deg))

@@ -13,13 +13,14 @@ from pathlib import Path
 from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
+from groundstation.controller_factory import input_limits
 from groundstation.errors import UsageError
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.scripts import AutoFlight, ManualFlight
 from groundstation.flight.segments import SegmentError, SegmentFactory
-from groundstation.flight.session import FlightError, open_flight
+from groundstation.flight.session import FlightError, SitlRequest, open_flight
 from groundstation.flight.sitl_process import SitlError
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
 from groundstation.set_cache import cached_constraint_set
 
@@ -118,6 +119,14 @@ def _configure(args: argparse.Namespace) -> StationConfig:
         raise UsageError(str(exc)) from exc
 
 
+def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
+    if not args.sitl:
+        if args.lockstep:
+            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
+        return None
+    return SitlRequest(args.profile, args.seed, args.lockstep, tuple(args.sitl_option))
+
+
 def run(args: argparse.Namespace) -> int:
     config = _configure(args)
     limits = input_limits(config)
@@ -143,7 +152,13 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
     try:
-        with open_flight(config, factory, StateEstimator(), args) as flight:
+        with open_flight(
+            config,
+            factory,
+            StateEstimator(),
+            _sitl_request(args),
+            control_socket=args.control_socket,
+        ) as flight:
             print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
             if flight.control is not None:
                 print(f"gs run: control socket {flight.control.path}", file=sys.stderr)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from groundstation.flight.runtime import Outcome, Snapshot
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
 
 
@@ -44,20 +44,37 @@ class AutoFlight:
         """Land now and end the run (Ctrl-C, SIGTERM)."""
         self.aborted = reason
 
-    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
-        if snap.phase is not self._phase:
-            adopted = snap.phase in AIRBORNE or snap.phase is Phase.LANDED
-            if self._phase in (None, Phase.DISCONNECTED) and adopted:
-                # an armed vehicle adopted on connecting (a restarted station): a headless
-                # run does not fly a reference from wherever it is; it lands it
-                self.abort(f"the vehicle was armed ({snap.phase.value}) when the station came")
+    def _observe(self, snap: Snapshot) -> Phase | None:
+        """Note the phase (and since when) and the first vehicle failsafe's reason;
+        returns the phase before this snapshot."""
+        previous = self._phase
+        if snap.phase is not previous:
             self._phase, self._since = snap.phase, snap.t_s
-        in_phase = snap.t_s - self._since
-        phase = snap.phase
         if snap.vehicle_in_control and self._failsafe is None:
             self._failsafe = next(
                 (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
             )
+        return previous
+
+    def _wind_down(self, phase: Phase, ended: str) -> Command | Outcome | None:
+        """After :meth:`abort`: end before take-off, disarm when armed, else land."""
+        if phase in (Phase.DISCONNECTED, Phase.IDLE):
+            return Outcome(False, f"{ended} before take-off: {self.aborted}")
+        if phase is Phase.ARMED:
+            return self._once(phase, Command.DISARM)
+        if phase in AIRBORNE and phase is not Phase.LANDING:
+            return self._once(phase, Command.LAND)
+        return None
+
+    def __call__(self, snap: Snapshot) -> Command | Outcome | None:
+        previous = self._observe(snap)
+        adopted = snap.phase in AIRBORNE or snap.phase is Phase.LANDED
+        if previous in (None, Phase.DISCONNECTED) and snap.phase is not previous and adopted:
+            # an armed vehicle adopted on connecting (a restarted station): a headless
+            # run does not fly a reference from wherever it is; it lands it
+            self.abort(f"the vehicle was armed ({snap.phase.value}) when the station came")
+        in_phase = snap.t_s - self._since
+        phase = snap.phase
         if phase is Phase.KILLED:
             return Outcome(False, "killed")
         if phase is Phase.LANDED and not snap.telemetry.armed:
@@ -70,12 +87,9 @@ class AutoFlight:
             return Outcome(True, "flight completed")
         command: Command | None = None  # the next command of the sequence, if any
         if self.aborted:
-            if phase in (Phase.DISCONNECTED, Phase.IDLE):
-                return Outcome(False, f"aborted before take-off: {self.aborted}")
-            if phase is Phase.ARMED:
-                return self._once(phase, Command.DISARM)
-            if phase in AIRBORNE and phase is not Phase.LANDING:
-                return self._once(phase, Command.LAND)
+            step = self._wind_down(phase, "aborted")
+            if step is not None:
+                return step
         elif phase is Phase.DISCONNECTED and snap.t_s - self._since > self.connect_timeout_s:
             return Outcome(False, f"no vehicle heartbeat within {self.connect_timeout_s} s")
         elif phase is Phase.IDLE and not self.tracked:
@@ -130,13 +144,8 @@ class ManualFlight(AutoFlight):
 
     def __call__(self, snap: Snapshot) -> Command | Outcome | None:
         phase, tel = snap.phase, snap.telemetry
-        if phase is not self._phase:
-            self._phase, self._since = phase, snap.t_s
+        self._observe(snap)
         self.tracked = self.tracked or phase in AIRBORNE
-        if snap.vehicle_in_control and self._failsafe is None:
-            self._failsafe = next(
-                (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
-            )
         if phase is Phase.KILLED:
             down = not tel.armed and tel.landed_state == "ON_GROUND"
             if down or snap.t_s - self._since > self.KILL_SETTLE_S:
@@ -145,10 +154,5 @@ class ManualFlight(AutoFlight):
             why = self.aborted or (self._failsafe and f"failsafe: {self._failsafe}")
             return Outcome(not why, f"landed and disarmed{f' after {why}' if why else ''}")
         elif self.aborted:
-            if phase in (Phase.DISCONNECTED, Phase.IDLE):
-                return Outcome(False, f"quit before take-off: {self.aborted}")
-            if phase is Phase.ARMED:
-                return self._once(phase, Command.DISARM)
-            if phase in AIRBORNE and phase is not Phase.LANDING:
-                return self._once(phase, Command.LAND)
+            return self._wind_down(phase, "quit")
         return None

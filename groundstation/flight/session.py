@@ -9,7 +9,6 @@ the mocap and stops the SITL, whatever happened.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import socket
@@ -19,9 +18,12 @@ from dataclasses import dataclass
 
 from groundstation.config import StationConfig
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Runtime
+from groundstation.flight.pacing import LockstepPacer, RealTimePacer
+from groundstation.flight.runtime import Runtime
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.sitl_process import SitlProcess
+from groundstation.flight.snapshot import Outcome
+from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder, jsonable
 from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
 from links.clock import Clock, MonotonicClock, SettableClock
@@ -36,37 +38,52 @@ class FlightError(RuntimeError):
 
 @dataclass
 class Flight:
-    """An open flight: the runtime and what it owns."""
+    """An open flight: the vehicle session, the loop that ticks it, and what they own."""
 
+    session: VehicleSession
     runtime: Runtime
     recorder: FlightRecorder
     link: VehicleLink
     mocap: PoseSource
     sitl: SitlProcess | None
     control: ControlServer | None = None
-    """The control socket's server (``args.control_socket``); feed it every tick."""
+    """The control socket's server (``control_socket``); feed it every tick."""
 
     def finish(self, outcome: Outcome) -> None:
         """Record how the flight ended, the loop's timing and the estimator's pose
         counters (accepted, rejected as non-finite or as a jump, ...)."""
         self.recorder.event(
-            self.runtime.clock.now(),
+            self.session.clock.now(),
             "outcome",
             completed=outcome.completed,
             reason=outcome.reason,
-            timing=self.runtime.timing_summary(),
-            poses=dataclasses.asdict(self.runtime.estimator.counters),
+            timing=self.session.timing_summary(),
+            poses=dataclasses.asdict(self.session.estimator.counters),
         )
 
 
-def sitl_options(args: argparse.Namespace, config: StationConfig) -> list[str]:
-    """The SITL's options for ``gs run --sitl``'s own options.
+@dataclass(frozen=True)
+class SitlRequest:
+    """The bundled SITL a flight starts (``gs run --sitl``'s options)."""
+
+    profile: str = "crazyflie"
+    """The simulated vehicle's profile (``sitl.dynamics.PROFILES``)."""
+    seed: int = 0
+    """The simulation's noise seed."""
+    lockstep: bool = False
+    """Step the simulation with the station (deterministic; tests and batch)."""
+    extra_options: tuple[str, ...] = ()
+    """More SITL options, as on its command line (``--mavlink-loss=0.2``)."""
+
+
+def sitl_options(request: SitlRequest, config: StationConfig) -> list[str]:
+    """The SITL's command-line options for ``request``.
 
     MAVSDK listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so
     for that backend the SITL is told to send to a free local port.
     """
-    options = ["--profile", args.profile, "--seed", str(args.seed)]
-    if args.lockstep:
+    options = ["--profile", request.profile, "--seed", str(request.seed)]
+    if request.lockstep:
         if config.link.backend == "mavsdk":
             raise FlightError(
                 "--lockstep needs the pymavlink link: MAVSDK stamps and "
@@ -79,7 +96,7 @@ def sitl_options(args: argparse.Namespace, config: StationConfig) -> list[str]:
         options += ["--signing-key-file", config.link.signing_key_file]
     elif config.link.signing_passphrase:
         options += ["--signing-passphrase", config.link.signing_passphrase]
-    return options + list(args.sitl_option)
+    return options + list(request.extra_options)
 
 
 def free_udp_port() -> int:
@@ -94,25 +111,26 @@ def open_flight(
     config: StationConfig,
     factory: SegmentFactory,
     estimator: StateEstimator,
-    args: argparse.Namespace,
+    sitl: SitlRequest | None = None,
+    *,
+    control_socket: str = "off",
 ) -> Iterator[Flight]:
-    """Open a flight (module docstring); raises :class:`FlightError` when it cannot."""
-    lockstep = bool(getattr(args, "lockstep", False))
+    """Open a flight (module docstring): on a SITL started for it (``sitl``) or, with
+    ``None``, on the vehicle the configuration names. Raises :class:`FlightError`
+    when it cannot."""
     with contextlib.ExitStack() as stack:
-        sitl = None
-        if getattr(args, "sitl", False):
-            sitl = stack.enter_context(SitlProcess(sitl_options(args, config)))
-        elif lockstep:
-            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
+        process = None
+        if sitl is not None:
+            process = stack.enter_context(SitlProcess(sitl_options(sitl, config)))
         yield stack.enter_context(
             attach_flight(
                 config,
                 factory,
                 estimator,
-                sitl,
-                lockstep=lockstep,
-                profile=getattr(args, "profile", "crazyflie"),
-                control_socket=getattr(args, "control_socket", "off"),
+                process,
+                lockstep=sitl is not None and sitl.lockstep,
+                profile=sitl.profile if sitl is not None else "crazyflie",
+                control_socket=control_socket,
             )
         )
 
@@ -178,17 +196,22 @@ def attach_flight(
                 f"mocap {config.mocap.source} at {config.mocap.host}:{config.mocap.port} "
                 f"(body {config.mocap.body!r}) did not connect: {why}"
             )
-        runtime = Runtime(config, link, mocap, clock, factory, estimator, recorder, lockstep)
-        stack.callback(runtime.close)  # its actions still waiting, before the link closes
+        pacer = (
+            LockstepPacer(clock, factory.sample_time_s)
+            if lockstep
+            else RealTimePacer(clock, factory.sample_time_s)
+        )
+        session = VehicleSession(config, link, mocap, pacer, factory, estimator, recorder)
+        stack.callback(session.close)  # its actions still waiting, before the link closes
         control = None
         if control_socket != "off":
             path = default_socket_path() if control_socket == "auto" else control_socket
             info = {"log_dir": str(recorder.directory), "preset": factory.preset.name}
             try:
-                control = stack.enter_context(ControlServer(runtime, path, info))
+                control = stack.enter_context(ControlServer(session, path, info))
             except ControlSocketError as exc:
                 raise FlightError(str(exc)) from exc
-        yield Flight(runtime, recorder, link, mocap, sitl, control)
+        yield Flight(session, Runtime(session), recorder, link, mocap, sitl, control)
 
 
 def _make_link(

@@ -46,7 +46,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from groundstation.flight.runtime import Snapshot
+from groundstation.flight.snapshot import Snapshot
 from groundstation.flight.supervisor import Command, Event
 
 PROTOCOL_VERSION = 1

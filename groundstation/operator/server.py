@@ -1,6 +1,6 @@
 """The runtime's control socket: state snapshots out, operator commands in.
 
-The operator UI (``gs tui``) and scripts are processes of their own (DESIGN.md,
+The operator UI (``gs tui``) and scripts are processes of their own (docs/architecture.md,
 Processes); they talk to the runtime over a local Unix domain socket (file mode 0600,
 in a directory only the user can enter) served by one thread of the runtime process,
 :class:`ControlServer`. The protocol (newline-delimited JSON: hello, snapshots at a few
@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from groundstation.flight.runtime import Runtime, Snapshot
+from groundstation.flight.snapshot import Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
+from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.operator.protocol import (
     COMMANDS,
     PROTOCOL_VERSION,
@@ -95,7 +96,7 @@ class _Pending:
 
 
 class ControlServer:
-    """Serves the control socket of one :class:`~groundstation.flight.runtime.Runtime`.
+    """Serves the control socket of one vehicle session (its ``submit``, ``snapshot``).
 
     Parameters
     ----------
@@ -115,7 +116,7 @@ class ControlServer:
 
     def __init__(
         self,
-        runtime: Runtime,
+        runtime: VehicleSession,
         path: str | os.PathLike[str],
         info: dict[str, Any] | None = None,
         rate_hz: float = DEFAULT_RATE_HZ,

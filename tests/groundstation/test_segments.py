@@ -5,7 +5,7 @@ import pytest
 
 from controllers.constraint_sets import build_constraint_set
 from groundstation.config import StationConfig
-from groundstation.flight.runtime import input_limits
+from groundstation.controller_factory import input_limits
 from groundstation.flight.segments import SegmentError, SegmentFactory
 
 CONFIG = StationConfig()

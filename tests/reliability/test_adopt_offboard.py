@@ -13,7 +13,6 @@ disarms it.
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -21,11 +20,12 @@ import numpy as np
 
 from controllers.constraint_sets import SetOptions
 from groundstation.config import load_config
+from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.segments import SegmentFactory
-from groundstation.flight.session import attach_flight, open_flight
+from groundstation.flight.session import SitlRequest, attach_flight, open_flight
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Phase
 from groundstation.logs.recorder import read_flight_log
 from groundstation.set_cache import cached_constraint_set
@@ -64,9 +64,7 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
     ).polytope
     factory = SegmentFactory(first_config, limits, input_set)
-    args = argparse.Namespace(
-        sitl=True, lockstep=True, profile="crazyflie", seed=0, sitl_option=[], control_socket="off"
-    )
+    sitl = SitlRequest(lockstep=True)
     deadline = time.monotonic() + WALL_LIMIT_S
     auto = AutoFlight(hover_s=0.5)
 
@@ -75,11 +73,11 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
             return Outcome(False, "test: the station dies")
         return auto(snap)
 
-    with open_flight(first_config, factory, StateEstimator(), args) as first:
+    with open_flight(first_config, factory, StateEstimator(), sitl) as first:
         died = first.runtime.run(bounded(die_while_tracking, deadline))
         assert died.reason == "test: the station dies", died
-        died_at = first.runtime.snapshot()
-        first.runtime.close()
+        died_at = first.session.snapshot()
+        first.session.close()
         first.mocap.close()
         first.link.close()  # dead: no landing, no more setpoints
         second_factory = SegmentFactory(second_config, limits, input_set)

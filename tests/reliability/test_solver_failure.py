@@ -9,7 +9,6 @@ whose tracking controller solves on a backend that answers ``MAX_ITER`` on chose
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -21,12 +20,12 @@ from controllers.constraint_sets import SetOptions
 from controllers.input_sets import in_u
 from controllers.qp import QPBackend, QPResult, SolveStatus, make_backend
 from groundstation.config import load_config
-from groundstation.controller_factory import make_controller
+from groundstation.controller_factory import input_limits, make_controller
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.segments import Segment, SegmentFactory
-from groundstation.flight.session import open_flight
+from groundstation.flight.session import SitlRequest, open_flight
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import read_flight_log
 from groundstation.set_cache import cached_constraint_set
 from tests.groundstation.test_gs_run import assert_nothing_left
@@ -92,14 +91,6 @@ def test_solver_failures_fall_back_inside_u_and_a_streak_lands(tmp_path: Path) -
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
     ).polytope
     factory = FailingTrackingFactory(config, limits, input_set)
-    args = argparse.Namespace(
-        sitl=True,
-        lockstep=True,
-        profile="crazyflie",
-        seed=0,
-        sitl_option=[],
-        control_socket="off",
-    )
     script = AutoFlight(hover_s=0.5)
     deadline = time.monotonic() + WALL_LIMIT_S
 
@@ -108,7 +99,7 @@ def test_solver_failures_fall_back_inside_u_and_a_streak_lands(tmp_path: Path) -
             return Outcome(False, f"test: no end within {WALL_LIMIT_S} s of wall clock")
         return script(snap)
 
-    with open_flight(config, factory, StateEstimator(), args) as flight:
+    with open_flight(config, factory, StateEstimator(), SitlRequest(lockstep=True)) as flight:
         outcome = flight.runtime.run(bounded)
         flight.finish(outcome)
         directory = flight.recorder.directory

@@ -12,7 +12,6 @@ and disarm it again once it is down.
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import time
@@ -21,11 +20,12 @@ from pathlib import Path
 
 from controllers.limits import InputLimits
 from groundstation.config import load_config
+from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.session import open_flight
 from groundstation.flight.sitl_process import SitlProcess
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
 from groundstation.logs.recorder import read_flight_log
 from links.mavlink_link import MavlinkLink
@@ -132,9 +132,8 @@ def test_a_sigkilled_station_leaves_a_vehicle_that_lands_and_a_new_station_contr
         # station back within COM_OF_LOSS_T would find it still in OFFBOARD and hover
         # it: tests/reliability/test_adopt_offboard.py).
         wait_for_failsafe(ep.mavlink_url, factory.limits)
-        args = argparse.Namespace(sitl=False, lockstep=False, control_socket="off")
         script = TakeOver(killed_at, killed_at + WALL_LIMIT_S)
-        with open_flight(config, factory, StateEstimator(), args) as second:
+        with open_flight(config, factory, StateEstimator()) as second:
             outcome = second.runtime.run(script)
             second.finish(outcome)
         assert sitl.alive()

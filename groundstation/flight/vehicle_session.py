@@ -1,0 +1,474 @@
+"""One vehicle's part of a flight: link, pose source, estimator, controller, supervisor,
+recorder, and its tick.
+
+A :class:`VehicleSession` holds no globals, so a process can hold several (a fleet, or
+the test that flies two side by side). It does not decide *when* it ticks: its pacer
+(:mod:`groundstation.flight.pacing`) does, and the loop
+(:class:`~groundstation.flight.runtime.Runtime`) ticks it.
+
+Per tick: telemetry and the estimate at the control instant, the supervisor's decision
+(:mod:`groundstation.flight.supervisor`), the one-off action it asks for (arm,
+offboard, land, disarm, kill; handed to :mod:`groundstation.flight.actions`, so a
+command waiting for its ack never stalls the loop, and answered on a later tick), the
+segment's controller step, the setpoint out through the link (checked against ``U``
+there), one record to the flight log. Operator commands come from :meth:`submit`
+(thread-safe: the control socket, ``gs run``'s own flight script) and are answered
+accepted or refused with the supervisor's reason.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+
+import numpy as np
+
+from controllers.interface import ControlResult, VehicleState
+from groundstation.config import StationConfig
+from groundstation.estimation.estimator import Estimate, StateEstimator
+from groundstation.flight.actions import ActionRunner
+from groundstation.flight.pacing import Pacer
+from groundstation.flight.segments import Segment, SegmentFactory
+from groundstation.flight.snapshot import CommandTicket, Snapshot
+from groundstation.flight.supervisor import (
+    AIRBORNE,
+    Action,
+    Command,
+    Decision,
+    Event,
+    Observations,
+    Phase,
+    Supervisor,
+)
+from groundstation.flight.supervisor import Limits as SupervisorLimits
+from groundstation.flight.timing import RollingStats, SourceTime
+from groundstation.logs.recorder import FlightRecorder, TickRecord
+from links.mocap.pose import Pose, PoseSource
+from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
+
+STATS_PERIOD_S = 0.2
+"""Wall seconds between recomputations of the snapshot's timing percentiles."""
+
+NAN3 = (math.nan, math.nan, math.nan)
+
+
+class VehicleSession:
+    """One vehicle's flight; see the module docstring.
+
+    Parameters
+    ----------
+    config
+        The station configuration.
+    link, mocap
+        A connected vehicle link and pose source.
+    pacer
+        The session's time base (its clock is the one the link and the mocap read).
+    factory
+        Builds each segment's controller.
+    estimator
+        The state estimator.
+    recorder
+        The flight recorder (or ``None``).
+    """
+
+    def __init__(
+        self,
+        config: StationConfig,
+        link: VehicleLink,
+        mocap: PoseSource,
+        pacer: Pacer,
+        factory: SegmentFactory,
+        estimator: StateEstimator,
+        recorder: FlightRecorder | None = None,
+    ) -> None:
+        self.config = config
+        self.link, self.mocap, self.pacer, self.clock = link, mocap, pacer, pacer.clock
+        self.factory, self.estimator, self.recorder = factory, estimator, recorder
+        self.limits = factory.limits
+        self.ts = factory.sample_time_s
+        s = config.safety
+        self.supervisor = Supervisor(
+            SupervisorLimits(
+                link_timeout_s=s.link_timeout_s,
+                pose_timeout_s=s.pose_timeout_s,
+                invalid_pose_streak=s.invalid_pose_streak,
+                fallback_streak=s.fallback_streak,
+                refused_streak=s.refused_streak,
+                geofence_min_m=s.geofence_min_m,
+                geofence_max_m=s.geofence_max_m,
+            )
+        )
+        self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
+        self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
+        self._segment: Segment | None = None
+        self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) answering frames between ticks
+        self._last_frame = -1
+        self._last_pose: Pose | None = None
+        self._pose_wall_s = math.nan
+        self._source_time = SourceTime()
+        self._pose_valid = True
+        self._last_result: ControlResult | None = None
+        self._last_refused = False
+        self._failed_action: tuple[Action, str] | None = None
+        self._actions = ActionRunner(link)
+        self._solve = RollingStats(500)
+        self._step = RollingStats(500)
+        self._late = RollingStats(2000)
+        self._fallbacks = 0
+        self._ticks = 0
+        self._poses_rejected = 0
+        self._events: list[Event] = []
+        self.stop_reason: str | None = None
+        """Set by :meth:`stop`: the loop ends the flight with it."""
+        self._last_reply: tuple[Command, bool, str] | None = None
+        self._script_ticket: CommandTicket | None = None
+        self._snapshot_lock = threading.Lock()
+        self._stats_wall_s = -math.inf
+        self._stats = (math.nan,) * 4
+        self._snapshot: Snapshot | None = None
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether the vehicle steps with the station (the SITL's ``--lockstep``)."""
+        return self.pacer.lockstep
+
+    # --- the thread-safe face -----------------------------------------------------------
+
+    def submit(self, command: Command) -> CommandTicket:
+        """Queue an operator command; the next tick answers it."""
+        ticket = CommandTicket(command)
+        self._commands.put(ticket)
+        return ticket
+
+    def submit_script(self, command: Command) -> None:
+        """Queue a command of the flight script; its answer is the snapshot's ``script_reply``."""
+        self._script_ticket = self.submit(command)
+
+    def snapshot(self) -> Snapshot | None:
+        """The state after the latest tick (``None`` before the first)."""
+        with self._snapshot_lock:
+            return self._snapshot
+
+    def stop(self, reason: str) -> None:
+        """Ask the loop to end after the current tick (used on fatal errors)."""
+        self.stop_reason = reason
+
+    def close(self) -> None:
+        """Let the actions still waiting run out (bounded), before the link closes."""
+        self._actions.close()
+        self._take_actions()
+
+    # --- what the pacer calls -----------------------------------------------------------
+
+    def next_pose(self, timeout_s: float) -> Pose | None:
+        """The next mocap pose after the last one fused, or ``None`` after ``timeout_s``."""
+        return self.mocap.wait_next(self._last_frame, timeout_s)
+
+    def fuse(self, pose: Pose) -> None:
+        """Fuse one pose into the estimator, at its capture time."""
+        self._last_frame = max(self._last_frame, pose.frame)
+        receive = self.clock.now()
+        self._pose_wall_s = time.perf_counter()
+        if not self.lockstep:  # in lockstep both clocks are the simulation's
+            self._source_time.observe(pose.t_s, receive)
+        stamp = pose.t_s - self.config.mocap.latency_s  # the capture time
+        self._last_pose = pose
+        verdict = self.estimator.update(stamp, pose.position_m, pose.q_wxyz)
+        self._pose_valid = verdict.accepted
+        if not verdict.accepted:
+            self._poses_rejected += 1
+
+    def answer_frame(self, now: float) -> None:
+        """Between ticks in lockstep: answer the frame with the held setpoint, once the
+        vehicle is known (an armed one, met by a restarted station, must not get idle
+        thrust before it is adopted)."""
+        if self.supervisor.phase is not Phase.DISCONNECTED:
+            self._send(*self._held, now)
+
+    # --- pieces of a tick ---------------------------------------------------------------
+
+    def _source_now(self, now: float) -> float:
+        if self.lockstep or not self._source_time.known:
+            return now
+        return self._source_time.to_source(now)
+
+    def tick(self, now: float, late: float) -> Snapshot:
+        """One control tick at ``now``, ``late`` seconds after its deadline."""
+        self._ticks += 1
+        self._late.add(late)
+        self._take_actions()
+        tel = self.link.telemetry()
+        src_now = self._source_now(now)
+        est = self.estimator.estimate(src_now)
+        estimate = est if est.initialised else None
+        pose_age = (src_now - est.pose_t_s) if estimate is not None else None
+        ticket = self._take_command()
+        obs = Observations(
+            link_age_s=tel.link_age_s,
+            armed=tel.armed,
+            mode=tel.mode,
+            pose_age_s=pose_age,
+            pose_valid=self._pose_valid,
+            position_m=tuple(est.position) if estimate is not None else None,
+            fallback=self._last_result is not None and self._last_result.fallback,
+            setpoint_refused=self._last_refused,
+            landed=tel.landed_state == "ON_GROUND",
+            in_air=tel.landed_state in ("IN_AIR", "TAKEOFF", "LANDING"),
+            command=ticket.command if ticket else None,
+            takeoff_done=self._takeoff_done(now, estimate),
+            landing_done=self._landing_done(now, estimate, tel),
+            failed_action=self._failed_action,
+        )
+        self._failed_action = None
+        previous = self.supervisor.phase
+        decision = self.supervisor.update(now, obs)
+        if ticket is not None:
+            reply = decision.reply or (False, "no answer")
+            ticket.resolve(reply)
+            self._last_reply = (ticket.command, *reply)
+            self._event("command", command=ticket.command.value, accepted=reply[0], reason=reply[1])
+        self._log_events(decision)
+        if decision.phase is not previous:
+            self._enter(decision.phase, now, estimate)
+        self._act(decision)
+
+        result, thrust_roll_pitch, v_applied = self._control(decision, now, estimate)
+        sent = False
+        # In lockstep every frame is answered, but not before the vehicle is known: an
+        # armed one (a restarted station) must not get idle thrust before it is adopted.
+        if decision.stream or (self.lockstep and decision.phase is not Phase.DISCONNECTED):
+            sent = self._send(*thrust_roll_pitch, now)
+        self._held = thrust_roll_pitch
+        self.estimator.note_input(src_now, v_applied)
+        latency = time.perf_counter() - self._pose_wall_s if sent else math.nan
+        self._record(
+            now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age
+        )
+        return self._publish(now, decision, tel, estimate, pose_age)
+
+    def _take_command(self) -> CommandTicket | None:
+        try:
+            return self._commands.get_nowait()
+        except queue.Empty:
+            return None
+
+    def _takeoff_done(self, now: float, est: Estimate | None) -> bool:
+        seg = self._segment
+        if seg is None or seg.name != "takeoff" or est is None or not seg.finished(now):
+            return False
+        target = self.factory.start_point()
+        return bool(np.linalg.norm(est.position - target) <= self.config.flight.settle_tolerance_m)
+
+    def _landing_done(self, now: float, est: Estimate | None, tel: Telemetry) -> bool:
+        seg = self._segment
+        if seg is None or seg.name != "landing" or est is None:
+            return False
+        if tel.landed_state != "UNDEFINED":  # the vehicle's land detector decides: it
+            return tel.landed_state == "ON_GROUND"  # refuses a disarm before it agrees
+        low = est.position[2] <= self.config.flight.touchdown_height_m
+        return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
+
+    def _enter(self, phase: Phase, now: float, est: Estimate | None) -> None:
+        """Build the segment of a new phase (a few ms: one tick may run late)."""
+        position = est.position if est is not None else np.zeros(3)
+        f = self.factory
+        if self.supervisor.vehicle_in_control or phase not in AIRBORNE:
+            self._segment = None
+        elif phase is Phase.TAKEOFF:
+            self._segment = None  # built when the vehicle accepts offboard (_take_actions)
+        elif phase is Phase.HOVER:
+            came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
+            self._segment = f.hover(f.start_point() if came_from_takeoff else position, now)
+        elif phase is Phase.TRACKING:
+            self._segment = f.tracking(now + f.tracking_lead_s)
+        elif phase is Phase.LANDING:
+            self._segment = f.landing(position, now)
+
+    def _act(self, decision: Decision) -> None:
+        if decision.action is not Action.NONE:
+            queued = self._actions.submit(decision.action)
+            self._event("action_asked", action=decision.action.value, queued=queued)
+
+    def _take_actions(self) -> None:
+        """The answers of actions that ended: recorded, a refusal told to the supervisor.
+
+        The take-off's reference starts when the vehicle accepts offboard, not when it
+        was asked: on a lossy link the ack may take a second, and the vehicle ignores
+        setpoints until then (it sits on the floor with the idle ones of ``armed``).
+        """
+        for done in self._actions.take_done():
+            r = done.result
+            self._event("action", action=done.action.value, result=r.result, attempts=r.attempts)
+            if not r.accepted:
+                self._failed_action = (done.action, f"{r.command}: {r.result}")
+            elif done.action is Action.START_OFFBOARD and self.supervisor.phase is Phase.TAKEOFF:
+                est = self.estimator.estimate(self._source_now(self.clock.now()))
+                start = est.position if est.initialised else np.zeros(3)
+                self._segment = self.factory.takeoff(start, self.clock.now())
+
+    def _control(
+        self, decision: Decision, now: float, est: Estimate | None
+    ) -> tuple[ControlResult | None, tuple[float, float, float], np.ndarray]:
+        """The controller's step in a flown phase; idle thrust on the ground; level hover
+        thrust while the vehicle flies itself (it ignores offboard setpoints then)."""
+        seg = self._segment
+        if seg is None or est is None or decision.phase not in AIRBORNE:
+            self._last_result = None
+            return None, (0.0, 0.0, 0.0), np.zeros(3)
+        if self.supervisor.vehicle_in_control:
+            self._last_result = None
+            return None, (self.limits.g, 0.0, 0.0), np.zeros(3)
+        d = est.disturbance if self.config.controller.offset_free else None
+        state = VehicleState.from_parts(est.position, est.velocity, est.yaw_rad, d)
+        result = seg.step(state, now)
+        self._last_result = result
+        self._fallbacks += int(result.fallback)
+        self._solve.add(result.solve_time_s)
+        self._step.add(result.step_time_s)
+        T, roll, pitch = (float(x) for x in result.u)
+        return result, (T, roll, pitch), np.asarray(result.v, dtype=float)
+
+    def _send(self, thrust: float, roll: float, pitch: float, now: float) -> bool:
+        ok = self.link.send_setpoint(thrust, roll, pitch, self.yaw_cmd_rad, echo_time_boot_ms(now))
+        self._last_refused = not ok
+        return ok
+
+    # --- bookkeeping --------------------------------------------------------------------
+
+    def _event(self, kind: str, **fields: object) -> None:
+        if self.recorder is not None:
+            self.recorder.event(self.clock.now(), kind, **fields)
+
+    def _log_events(self, decision: Decision) -> None:
+        for e in decision.events:
+            self._events.append(e)
+            self._event(
+                "supervisor",
+                phase_from=e.phase_from.value,
+                phase_to=e.phase_to.value,
+                reason=e.reason,
+                warning=e.warning,
+            )
+        del self._events[:-50]
+
+    def _record(
+        self,
+        now: float,
+        late: float,
+        decision: Decision,
+        est: Estimate | None,
+        result: ControlResult | None,
+        u: tuple[float, float, float],
+        sent: bool,
+        latency: float,
+        pose_age: float | None,
+    ) -> None:
+        if self.recorder is None:
+            return
+        fields: dict[str, object] = {
+            "t": now,
+            "phase": decision.phase.value,
+            "thrust": u[0],
+            "roll": u[1],
+            "pitch": u[2],
+            "yaw_cmd": self.yaw_cmd_rad,
+            "thrust_norm": u[0] / self.config.vehicle.thrust_max,
+            "sent": sent,
+            "refused": self._last_refused,
+            "tick_late_s": late,
+            "latency_s": latency,
+        }
+        if self._segment is not None:
+            ref_p, ref_v = self._segment.reference_at(now)
+            fields |= _named(("ref_x", "ref_y", "ref_z"), ref_p)
+            fields |= _named(("ref_vx", "ref_vy", "ref_vz"), ref_v)
+        if est is not None:
+            fields |= _named(("est_x", "est_y", "est_z"), est.position)
+            fields |= _named(("est_vx", "est_vy", "est_vz"), est.velocity)
+            fields |= _named(("est_dx", "est_dy", "est_dz"), est.disturbance)
+            fields["yaw"] = est.yaw_rad
+        pose = self._last_pose
+        if pose is not None:
+            fields["pose_t"] = pose.t_s
+            fields |= _named(("pose_x", "pose_y", "pose_z"), pose.position_m)
+            fields |= _named(("pose_qw", "pose_qx", "pose_qy", "pose_qz"), pose.q_wxyz)
+        if pose_age is not None:
+            fields["pose_age"] = pose_age
+        if result is not None:
+            fields |= _named(("v1", "v2", "v3"), result.v)
+            fields |= {
+                "solve_time_s": result.solve_time_s,
+                "step_time_s": result.step_time_s,
+                "status": result.status.value,
+                "iterations": result.iterations,
+                "fallback": bool(result.fallback),
+            }
+        self.recorder.record(TickRecord(**fields))  # type: ignore[arg-type]
+
+    def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
+        seg = self._segment
+        solve_median, solve_p99, step_p99, late_p99 = self._statistics(time.monotonic())
+        ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
+        snap = Snapshot(
+            t_s=now,
+            phase=decision.phase,
+            telemetry=tel,
+            estimate=est,
+            reference_position=ref,
+            segment=seg.name if seg else None,
+            segment_time_s=seg.local_time(now) if seg else 0.0,
+            segment_finished=seg.finished(now) if seg else False,
+            last_result=self._last_result,
+            solve_time_median_s=solve_median,
+            solve_time_p99_s=solve_p99,
+            step_time_p99_s=step_p99,
+            tick_late_p99_s=late_p99,
+            deadline_misses=self.pacer.deadline_misses,
+            fallbacks=self._fallbacks,
+            setpoints_refused=tel.counters.setpoints_refused,
+            pose_age_s=pose_age,
+            poses_rejected=self._poses_rejected,
+            vehicle_in_control=self.supervisor.vehicle_in_control,
+            events=tuple(self._events[-20:]),
+            ticks=self._ticks,
+            last_reply=self._last_reply,
+            script_reply=self._script_reply(),
+        )
+        with self._snapshot_lock:
+            self._snapshot = snap
+        return snap
+
+    def _script_reply(self) -> tuple[Command, bool, str] | None:
+        ticket = self._script_ticket
+        if ticket is None or ticket.reply is None:
+            return None
+        return (ticket.command, *ticket.reply)
+
+    def _statistics(self, wall_s: float) -> tuple[float, float, float, float]:
+        """Solve median and p99, step p99, lateness p99: recomputed at most every
+        :data:`STATS_PERIOD_S` of wall time (percentiles cost 0.1 ms each; a 200 Hz
+        loop cannot pay that every tick for numbers read at a few Hz)."""
+        if wall_s - self._stats_wall_s >= STATS_PERIOD_S:
+            self._stats_wall_s = wall_s
+            self._stats = (self._solve.median, self._solve.p99, self._step.p99, self._late.p99)
+        return self._stats
+
+    def timing_summary(self) -> dict[str, float]:
+        """Loop timing over the flight so far (seconds)."""
+        return {
+            "ticks": self._ticks,
+            "tick_late_p50_s": self._late.median,
+            "tick_late_p99_s": self._late.p99,
+            "deadline_misses": self.pacer.deadline_misses,
+            "solve_time_median_s": self._solve.median,
+            "solve_time_p99_s": self._solve.p99,
+            "step_time_median_s": self._step.median,
+            "step_time_p99_s": self._step.p99,
+        }
+
+
+def _named(names: tuple[str, ...], values: object) -> dict[str, float]:
+    """``{name: value}`` for the columns of one vector (position, quaternion, ...)."""
+    return {name: float(x) for name, x in zip(names, values, strict=True)}  # type: ignore[call-overload]
