@@ -1,6 +1,6 @@
 """The clock a link or pose source measures ages on: ``now() -> float`` seconds.
 
-The station owns the clock (DESIGN.md, Timing): wall-clock monotonic in real time,
+The station owns the clock (docs/architecture.md, Timing): wall-clock monotonic in real time,
 simulation time in lockstep, where it derives time from mocap frames. The links only
 read it; :class:`SettableClock` is the lockstep kind, set from each pose's timestamp.
 """

@@ -1,4 +1,6 @@
-r"""The one place the station converts between its frames and MAVLink's (DESIGN.md Conventions).
+r"""The one place the station converts between its frames and MAVLink's.
+
+``docs/architecture.md`` (Conventions) states the frames.
 
 Ours (the paper's and the mocap's): world FLU, z up, x forward, y left; body FLU;
 Euler angles ZYX :math:`(\phi, \theta, \psi)` with
@@ -36,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-STANDARD_GRAVITY = 9.81
+GRAVITY = 9.81
 """m/s^2, the value of the paper's Table I (the station's ``controllers.flatness.GRAVITY``)."""
 
-DEFAULT_THRUST_MAX = 2.0 * STANDARD_GRAVITY
+DEFAULT_THRUST_MAX = 2.0 * GRAVITY
 """m/s^2: the vehicle's ``T_max`` when none is configured (2 g: normalised 0.5 hovers)."""
 
 THRUST_NORM_TOL = 1e-9
@@ -273,7 +275,7 @@ def mocap_pose_to_world(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A z-up mocap pose (x forward, y left) in our world frame: the identity, checked.
 
-    The mocap's world frame is ours by definition (DESIGN.md); this exists so that the
+    The mocap's world frame is ours by definition (docs/architecture.md); this exists so that the
     one place of frame conversions says so, and rejects non-finite poses.
     """
     return _finite(position_m, "mocap position"), normalize_quaternion(q_world_body)

@@ -43,9 +43,9 @@ from links.transport import Transport, open_transport, parse_address
 from links.vehicle import (
     CommandResult,
     LinkCounters,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 FORCE_MAGIC = 21196
@@ -146,8 +146,8 @@ class MavlinkLink:
         self._pending: _PendingCommand | None = None
         self._vehicle: tuple[int, int] | None = None
         self._vehicle_seen = threading.Event()
-        self._setpoints_sent = self._setpoints_refused = self._commands_sent = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
+        self._commands_sent = 0
         self._transport: Transport | None = None
         self._tlog: TlogWriter | None = None
         self._thread: threading.Thread | None = None
@@ -235,12 +235,10 @@ class MavlinkLink:
 
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` snapshot."""
+        book = self._setpoints
         with self._state_lock:
-            counters = LinkCounters(
-                0, 0, self._setpoints_sent, self._setpoints_refused, self._commands_sent
-            )
-            refusal = self._last_refusal
-        return self._tracker.snapshot(counters, refusal)
+            counters = LinkCounters(0, 0, book.sent, book.refused, self._commands_sent)
+        return self._tracker.snapshot(counters, book.last_refusal)
 
     def rejected(self) -> dict[str, int]:
         """Refused inbound frames by reason: signing's, not our vehicle's, invalid values."""
@@ -364,7 +362,7 @@ class MavlinkLink:
         counted (``Telemetry.counters.setpoints_refused``, reason in
         ``Telemetry.last_refusal``) and False returned.
         """
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= 2**32 - 1
         ):
@@ -380,10 +378,7 @@ class MavlinkLink:
             except frames.FrameError as exc:
                 reason = str(exc)
         if target is None:
-            with self._state_lock:
-                self._setpoints_refused += 1
-                self._last_refusal = reason
-            return False
+            return self._setpoints.refuse(str(reason))
         system, component = self._vehicle
         msg = self._encoder.set_attitude_target_encode(
             time_boot_ms,
@@ -396,14 +391,9 @@ class MavlinkLink:
             0.0,
             target.thrust_norm,
         )
-        sent = self._send(msg)
-        with self._state_lock:
-            if sent:
-                self._setpoints_sent += 1
-            else:
-                self._setpoints_refused += 1
-                self._last_refusal = "the transport could not send"
-        return sent
+        if self._send(msg):
+            return self._setpoints.accept()
+        return self._setpoints.refuse("the transport could not send")
 
     def send_mocap(self, pose: Pose) -> bool:
         """Forward a valid pose as ATT_POS_MOCAP (NED, FRD in NED); False when not sent."""

@@ -50,9 +50,9 @@ from links.vehicle import (
     CommandResult,
     LinkCounters,
     LinkError,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 try:
@@ -142,8 +142,7 @@ class MavsdkLink:
         self._text_count = self._messages = 0
         self._heartbeat_s: float | None = None
         self._message_s: float | None = None
-        self._sent = self._refused = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._mavsdk = None
@@ -193,8 +192,10 @@ class MavsdkLink:
                 heartbeat_age_s=None if self._heartbeat_s is None else now - self._heartbeat_s,
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
-                last_refusal=self._last_refusal,
-                counters=LinkCounters(self._messages, None, self._sent, self._refused, None),
+                last_refusal=self._setpoints.last_refusal,
+                counters=LinkCounters(
+                    self._messages, None, self._setpoints.sent, self._setpoints.refused, None
+                ),
                 **self._fields,
             )
 
@@ -240,7 +241,7 @@ class MavsdkLink:
         """
         from mavsdk.plugins.offboard import Attitude  # optional backend
 
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and "offboard" not in self._plugins:
             reason = "no vehicle connected"
         attitude = None
@@ -254,17 +255,12 @@ class MavsdkLink:
             except frames.FrameError as exc:
                 reason = str(exc)
         if attitude is None:
-            with self._lock:
-                self._refused += 1
-                self._last_refusal = reason
-            return False
+            return self._setpoints.refuse(str(reason))
         future = asyncio.run_coroutine_threadsafe(
             self._plugins["offboard"].set_attitude(attitude), self._loop
         )
         future.add_done_callback(self._on_setpoint_done)
-        with self._lock:
-            self._sent += 1
-        return True
+        return self._setpoints.accept()
 
     def send_mocap(self, pose: Pose) -> bool:
         """``mocap.set_attitude_position_mocap`` (NED, FRD in NED); False when not sent."""
@@ -314,10 +310,7 @@ class MavsdkLink:
 
     def _on_setpoint_done(self, future: concurrent.futures.Future) -> None:
         if future.cancelled() or future.exception() is not None:
-            with self._lock:
-                self._sent -= 1
-                self._refused += 1
-                self._last_refusal = f"MAVSDK set_attitude failed: {future.exception()!r}"
+            self._setpoints.unsend(f"MAVSDK set_attitude failed: {future.exception()!r}")
 
     async def _connect(self, timeout_s: float) -> bool:
         from mavsdk.asyncio.plugins.action import ActionAsync

@@ -1,7 +1,8 @@
 """PX4's flight modes as the HEARTBEAT carries them, and how to ask for one.
 
 PX4 packs its mode into ``HEARTBEAT.custom_mode`` as ``main << 16 | sub << 24``
-(``mavlink-facts.md``), valid when ``base_mode`` has ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``.
+(PX4 ``src/modules/commander/px4_custom_mode.h``), valid when ``base_mode`` has
+``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``.
 Names follow PX4's and MAVSDK's: AUTO.LOITER is ``"HOLD"``, AUTO.TAKEOFF ``"TAKEOFF"``.
 """
 

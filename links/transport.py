@@ -15,7 +15,8 @@ Connection strings (pymavlink's spelling):
 
 UDP keeps datagram boundaries (:attr:`Transport.datagrams` is True): the link resets
 its parser at each one, so a junk datagram cannot swallow the good ones after it
-(``mavlink-facts.md``). TCP and serial are byte streams.
+(one that starts with 0xFD would leave pymavlink's parser waiting for the length
+its header declares). TCP and serial are byte streams.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Everything here is in our frames and units (z-up FLU world, FLU body, ZYX Euler
 angles, mass-normalised thrust in m/s^2); the conversion to MAVLink's NED/FRD and
 normalised thrust happens inside the backends, through :mod:`links.frames` only.
 
-The setpoint boundary (DESIGN.md Safety): :func:`check_setpoint` is the one test a
+The setpoint boundary (docs/architecture.md Safety): :func:`check_setpoint` is the one test a
 setpoint passes before it leaves the process -- every value finite, the thrust in
 ``[0, thrust_max]``, roll and pitch within their bounds. A setpoint that fails is not
 sent; the backend counts it and returns False.
@@ -197,6 +197,46 @@ def _setpoint_refusal(
     if abs(pitch_rad) > limits.pitch_max_rad:
         return f"pitch = {pitch_rad!r} rad is outside +-{limits.pitch_max_rad!r}", False
     return None, False
+
+
+class SetpointBook:
+    """A link's setpoint bookkeeping: the boundary check, and what was sent and refused.
+
+    Every backend keeps one, so the counts in ``Telemetry.counters`` and the reason in
+    ``Telemetry.last_refusal`` mean the same for all of them. Thread-safe: a backend may
+    learn of a failed send on another thread (:meth:`unsend`).
+    """
+
+    def __init__(self, limits: SetpointLimits) -> None:
+        self.limits = limits
+        self._lock = threading.Lock()
+        self.sent = self.refused = 0
+        self.last_refusal: str | None = None
+
+    def check(
+        self, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+    ) -> str | None:
+        """:func:`check_setpoint` against this link's ``U`` (counted in the tally)."""
+        return check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+
+    def refuse(self, reason: str) -> bool:
+        """Count a setpoint that was not sent, with why; returns False for the caller."""
+        with self._lock:
+            self.refused += 1
+            self.last_refusal = reason
+        return False
+
+    def accept(self) -> bool:
+        """Count a setpoint that was sent; returns True for the caller."""
+        with self._lock:
+            self.sent += 1
+        return True
+
+    def unsend(self, reason: str) -> None:
+        """A setpoint counted as sent failed later (an asynchronous send): refused."""
+        with self._lock:
+            self.sent -= 1
+        self.refuse(reason)
 
 
 def echo_time_boot_ms(t_s: float) -> int:

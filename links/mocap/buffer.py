@@ -79,3 +79,25 @@ class PoseBuffer:
         """The counters, as a snapshot."""
         with self._cond:
             return PoseSourceStats(self._frames, self._invalid, self._dropped, self._last_receive_s)
+
+
+class BufferedSource:
+    """The reading half of a pose source whose receiver publishes into ``self._buffer``.
+
+    A source that receives on a thread of its own (Qualisys, libmotioncapture) inherits
+    its readers from here and implements ``connect`` and ``close``.
+    """
+
+    _buffer: PoseBuffer
+
+    def latest(self) -> Pose | None:
+        """The newest pose, or None."""
+        return self._buffer.latest()
+
+    def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
+        return self._buffer.wait_next(after_frame, timeout_s)
+
+    def stats(self) -> PoseSourceStats:
+        """Frames, invalid and dropped counts, last receive time."""
+        return self._buffer.stats()

@@ -26,8 +26,8 @@ import numpy as np
 
 from links import frames
 from links.clock import Clock, MonotonicClock
-from links.mocap.buffer import PoseBuffer
-from links.mocap.pose import MocapError, Pose, PoseSourceStats
+from links.mocap.buffer import BufferedSource, PoseBuffer
+from links.mocap.pose import MocapError, Pose
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
@@ -44,7 +44,7 @@ def load_motioncapture():
         ) from None
 
 
-class MotionCaptureSource:
+class MotionCaptureSource(BufferedSource):
     """A :class:`links.mocap.pose.PoseSource` over libmotioncapture.
 
     Parameters
@@ -106,18 +106,6 @@ class MotionCaptureSource:
         if thread is not None:
             thread.join(timeout=1.0)
         self._buffer.close()
-
-    def latest(self) -> Pose | None:
-        """The newest pose, or None."""
-        return self._buffer.latest()
-
-    def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
-        """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
-        return self._buffer.wait_next(after_frame, timeout_s)
-
-    def stats(self) -> PoseSourceStats:
-        """Frames, invalid and dropped counts, last receive time."""
-        return self._buffer.stats()
 
     def _run(self) -> None:
         try:

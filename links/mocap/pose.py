@@ -1,7 +1,7 @@
 """The one mocap interface: :class:`Pose` samples from a :class:`PoseSource`.
 
 A pose is the position and orientation of one named rigid body in our z-up world
-(x forward, y left; DESIGN.md Conventions), in SI units, stamped with the source's
+(x forward, y left; docs/architecture.md Conventions), in SI units, stamped with the source's
 own time. Every adapter (:mod:`links.mocap.qualisys`, :mod:`links.mocap.libmotioncapture`,
 :mod:`links.mocap.replay`) honours :class:`PoseSource`.
 """

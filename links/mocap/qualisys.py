@@ -3,7 +3,7 @@
 The body is chosen by name from ``get_parameters(["6d"])``; each 6D frame gives its
 position in mm (converted to m here) and its rotation as a column-major 3x3 matrix
 ``R_world_body`` (converted to a quaternion). QTM's world is z-up and is ours by
-definition (DESIGN.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
+definition (docs/architecture.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
 QTM does not track comes as NaN: the pose is published with ``valid=False``; so is a
 matrix that is not a rotation.
 
@@ -33,8 +33,8 @@ import numpy as np
 
 from links import frames
 from links.clock import Clock, MonotonicClock
-from links.mocap.buffer import PoseBuffer
-from links.mocap.pose import MocapError, Pose, PoseSourceStats
+from links.mocap.buffer import BufferedSource, PoseBuffer
+from links.mocap.pose import MocapError, Pose
 from links.mocap.rotation import quaternion_from_matrix
 
 try:
@@ -75,7 +75,7 @@ def pose_from_qtm(t_s: float, frame: int, position_mm, matrix_col_major) -> Pose
     return Pose(t_s, frame, position, q, True)
 
 
-class QualisysSource:
+class QualisysSource(BufferedSource):
     """A :class:`links.mocap.pose.PoseSource` reading one body from QTM (or the SITL).
 
     Parameters
@@ -164,18 +164,6 @@ class QualisysSource:
             loop.close()
         self._connection = None
         self._buffer.close()
-
-    def latest(self) -> Pose | None:
-        """The newest pose, or None."""
-        return self._buffer.latest()
-
-    def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
-        """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
-        return self._buffer.wait_next(after_frame, timeout_s)
-
-    def stats(self) -> PoseSourceStats:
-        """Frames, invalid and dropped counts, last receive time."""
-        return self._buffer.stats()
 
     def make_protocol(self, loop: asyncio.AbstractEventLoop) -> qtm_guard.GuardedProtocol:
         """The guarded qtm-rt protocol a connection of this source reads through: its
