@@ -17,7 +17,7 @@ Inverse, ``eq:linearization``: the inputs that realise a flat input
     \phi = \arcsin\frac{v_1 \sin\psi - v_2 \cos\psi}{T},\quad
     \theta = \arctan\frac{v_1 \cos\psi + v_2 \sin\psi}{v_3 + g}.
 
-Frames are the paper's (z up, x forward, y left; ZYX Euler angles), see DESIGN.md.
+Frames are the paper's (z up, x forward, y left; ZYX Euler angles), see docs/architecture.md.
 
 Domain of the inverse (defined behaviour, never NaN):
 

@@ -2,8 +2,8 @@
 
 Defaults are Table I of the paper: ``g = 9.81 m/s^2``, ``T_max = 2 g = 19.62 m/s^2``,
 ``theta_max = phi_max = 10 deg``. The paper prints ``0.1745 rad``; we use ``10 deg``
-exactly, which is what reproduces Table II's boxes in the third decimal
-(``../shared/notes/paper-facts.md``).
+exactly, which is what reproduces Table II's boxes in the third decimal (0.1745 rad
+instead would show in the third decimal).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The simulated world: a PX4-like quadcopter over MAVLink and an emulated Qualisys stream.
 
-Independent of ``controllers``, ``links`` and ``groundstation`` on purpose (DESIGN.md).
+Independent of ``controllers``, ``links`` and ``groundstation`` on purpose (docs/architecture.md).
 
 Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process),
 :mod:`sitl.profiles`, :mod:`sitl.px4_modes` (arming, modes, failsafes),

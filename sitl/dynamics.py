@@ -24,7 +24,7 @@ zero, friction holds it horizontally) as long as the net vertical force does not
 it; touching down removes its velocity.
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
-the independent check of the controller's model (``DESIGN.md``).
+the independent check of the controller's model (``docs/architecture.md``).
 """
 
 from __future__ import annotations

@@ -18,8 +18,10 @@ Several URIs may be given; everything the vehicle sends goes to every known peer
 
 Parsing: each datagram is parsed by itself with the parser's buffer reset at the
 datagram boundary, so a truncated or garbage datagram (even one that starts with the
-v2 magic byte 0xFD) can never swallow the frames after it (the pymavlink pitfall in
-``mavlink-facts.md``). Bad or incomplete frames are counted in :attr:`stats`.
+v2 magic byte 0xFD) can never swallow the frames after it (a junk datagram that
+starts with 0xFD leaves a stream parser waiting for the length its header declares, and
+the good datagrams after it are swallowed; seen with pymavlink). Bad or incomplete
+frames are counted in :attr:`stats`.
 
 Signing (:mod:`sitl.signing`): with a key every frame sent is signed and only
 properly signed frames are accepted; the refused ones are counted by reason in

@@ -7,7 +7,7 @@ Each value carries its unit and where it comes from, as rotorpy's
            (values from J. Förster, "System Identification of the Crazyflie 2.0
            Nano Quadrocopter", ETH Zürich, 2015, and Bitcraze's thrust measurements
            https://wiki.bitcraze.io/misc:investigations:thrust).
-[design]   ``DESIGN.md`` of this project: normalised thrust 1.0 = ``T_max`` = 2 g, so
+[design]   ``docs/architecture.md``: normalised thrust 1.0 = ``T_max`` = 2 g, so
            0.5 hovers; the ground station's model uses these numbers.
 [assumed]  An order-of-magnitude engineering estimate, not a measurement: change it
            when a measurement of the real set-up exists.
@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from types import MappingProxyType
 
-STANDARD_GRAVITY = 9.81
+GRAVITY = 9.81
 """m/s^2, the value the paper and the station use (not 9.80665), so ``ideal`` matches."""
 
 
@@ -71,8 +71,8 @@ class VehicleProfile:
     """
 
     name: str
-    thrust_max: float = 2.0 * STANDARD_GRAVITY
-    g: float = STANDARD_GRAVITY
+    thrust_max: float = 2.0 * GRAVITY
+    g: float = GRAVITY
     attitude_time_constant_s: float = 0.0
     thrust_time_constant_s: float = 0.0
     drag_per_s: float = 0.0
@@ -121,13 +121,13 @@ IDEAL = VehicleProfile(
     name="ideal",
     # eq:drone_dyna exactly: attitude and thrust applied at once, no drag, no wind,
     # no noise, no latency, true thrust = modelled thrust [design].
-    thrust_max=2.0 * STANDARD_GRAVITY,  # m/s^2 [design]
+    thrust_max=2.0 * GRAVITY,  # m/s^2 [design]
     internal_step_s=0.002,  # s; any step is exact here (piecewise-constant input)
 )
 
 CRAZYFLIE = VehicleProfile(
     name="crazyflie",
-    thrust_max=2.0 * STANDARD_GRAVITY,  # m/s^2, the station's nominal T_max [design]
+    thrust_max=2.0 * GRAVITY,  # m/s^2, the station's nominal T_max [design]
     attitude_time_constant_s=0.05,  # s, first-order equivalent of the attitude loop [rotorpy]
     thrust_time_constant_s=0.072,  # s, motor response time 'tau_m' [rotorpy]
     drag_per_s=0.24,  # 1/s, rotor drag at hover speed, see module docstring [rotorpy, Förster]

@@ -36,6 +36,7 @@ from enum import IntEnum
 from sitl import onboard_control as ctl
 from sitl import quaternion as quat
 from sitl.dynamics import AttitudeTarget, VehicleState
+from sitl.profiles import GRAVITY
 
 FORCE_MAGIC = 21196
 """param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces arming or disarming (PX4)."""
@@ -115,8 +116,8 @@ class CommanderParams:
     disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT, s; 0 disables
     battery_low_fraction: float = 0.15  # BAT_LOW_THR
     battery_critical_fraction: float = 0.07  # BAT_CRIT_THR
-    thrust_max: float = 2.0 * 9.81  # m/s^2, the vehicle's nominal T_max (hover = g / T_max)
-    g: float = 9.81  # m/s^2
+    thrust_max: float = 2.0 * GRAVITY  # m/s^2, the vehicle's nominal T_max (hover = g / T_max)
+    g: float = GRAVITY  # m/s^2
 
     def __post_init__(self) -> None:
         for name in (

@@ -1,6 +1,6 @@
 """MAVLink 2 message signing for the vehicle's endpoint: the key and a parser that checks it.
 
-The SITL imports nothing of ``links`` (DESIGN.md), so this is its own copy of the
+The SITL imports nothing of ``links`` (docs/architecture.md), so this is its own copy of the
 station's :mod:`links.signing`: two independent ends that must agree on the wire.
 
 The key is 32 bytes, read from a file (64 hex digits, or 32 raw bytes) or derived

@@ -1,6 +1,6 @@
 """Suite-wide audits: no bad setpoint crossed a boundary, no socket bound off loopback.
 
-Boundary audit (DESIGN.md Safety: no setpoint outside ``U`` and no NaN ever leaves the
+Boundary audit (docs/architecture.md Safety: no setpoint outside ``U`` and no NaN ever leaves the
 process). Two independent counters are read around every test:
 
 - the station's, :func:`links.vehicle.boundary_counts` (every ``check_setpoint``, i.e.

@@ -1,6 +1,6 @@
 r"""The state estimator: position, velocity and a disturbance acceleration from mocap poses.
 
-Model, per world axis (z-up FLU, DESIGN.md Conventions), with the commanded flat input
+Model, per world axis (z-up FLU, docs/architecture.md Conventions), with the commanded flat input
 ``a`` (the controller's ``v``, m/s^2) as a known input:
 
 .. math::

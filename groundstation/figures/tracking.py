@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -32,7 +33,9 @@ from matplotlib.figure import Figure  # noqa: E402 -- after matplotlib.use("Agg"
 from numpy.typing import NDArray  # noqa: E402 -- after matplotlib.use("Agg")
 
 from controllers.limits import InputLimits  # noqa: E402 -- after matplotlib.use("Agg")
-from groundstation.evaluation.closed_loop import RunResult  # noqa: E402 -- after matplotlib.use("Agg")
+
+if TYPE_CHECKING:  # a flight's report draws these figures without the plant
+    from groundstation.evaluation.closed_loop import RunResult
 
 AXES = ("x", "y", "z")
 

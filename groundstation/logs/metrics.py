@@ -135,23 +135,44 @@ def compute_metrics(
     keep = np.ones(trace.t.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if not np.any(keep):
         raise MetricsError(f"no control step at or after {from_s!r} s to evaluate")
-    error = trace.error[keep]
-    u = trace.u[keep]
-    norm = np.linalg.norm(error, axis=1)
-    rms = np.sqrt(np.mean(error**2, axis=0))
+    rms_m, rms_total_m, max_error_m = error_statistics(trace.error[keep])
+    saturation_share, outside_u = input_statistics(trace.u[keep], limits)
     times = trace.step_time_s[keep]
     return RunMetrics(
-        rms_m=(float(rms[0]), float(rms[1]), float(rms[2])),
-        rms_total_m=float(np.sqrt(np.mean(norm**2))),
-        max_error_m=float(np.max(norm)),
-        saturation_share=float(np.mean(on_boundary_of_u(u, limits))),
-        outside_u=int(np.sum(~in_u(u, limits, tol=1e-9))),
+        rms_m=rms_m,
+        rms_total_m=rms_total_m,
+        max_error_m=max_error_m,
+        saturation_share=saturation_share,
+        outside_u=outside_u,
         step_time_median_s=float(np.median(times)),
         step_time_p99_s=float(np.percentile(times, 99)),
         fallbacks=int(np.sum(trace.fallback[keep])),
         steps=int(np.sum(keep)),
         from_s=float(from_s),
     )
+
+
+def error_statistics(
+    error: NDArray[np.float64],
+) -> tuple[tuple[float, float, float], float, float]:
+    r"""``(rms per axis, rms of the norm, max of the norm)`` of ``error`` ``(n, 3)``, n >= 1.
+
+    The paper's numbers: :math:`\sqrt{\overline{e_i^2}}` per axis,
+    :math:`\sqrt{\overline{\lVert e \rVert^2}}` and :math:`\max \lVert e \rVert` (m).
+    """
+    norm = np.linalg.norm(error, axis=1)
+    rms = np.sqrt(np.mean(error**2, axis=0))
+    return (
+        (float(rms[0]), float(rms[1]), float(rms[2])),
+        float(np.sqrt(np.mean(norm**2))),
+        float(np.max(norm)),
+    )
+
+
+def input_statistics(u: NDArray[np.float64], limits: InputLimits) -> tuple[float, int]:
+    """``(share of rows on the boundary of U, rows outside U)`` of ``u`` ``(n, 3)``, n >= 1."""
+    share = float(np.mean(on_boundary_of_u(u, limits)))
+    return share, int(np.sum(~in_u(u, limits, tol=1e-9)))
 
 
 def on_boundary_of_u(u: NDArray[np.float64], limits: InputLimits) -> NDArray[np.bool_]:
@@ -172,5 +193,7 @@ __all__ = [
     "RunMetrics",
     "RunTrace",
     "compute_metrics",
+    "error_statistics",
+    "input_statistics",
     "on_boundary_of_u",
 ]

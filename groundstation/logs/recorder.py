@@ -1,4 +1,4 @@
-"""The flight recorder: one directory per flight, one row per control tick (DESIGN.md).
+"""The flight recorder: one directory per flight, one row per control tick (docs/architecture.md).
 
 A flight's directory ``flight-YYYYmmdd-HHMMSS[-N]/`` (local time of the start; ``-2``,
 ``-3``, ... when two flights start in the same second) under the log directory holds:

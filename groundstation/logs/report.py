@@ -38,9 +38,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.errors import ParameterError
-from controllers.input_sets import in_u
 from controllers.limits import InputLimits
-from groundstation.evaluation.closed_loop import on_boundary_of_u
+from groundstation.logs.metrics import error_statistics, input_statistics
 from groundstation.logs.recorder import FlightLog, FlightLogError, jsonable
 
 ALL_PHASES = "all"
@@ -259,18 +258,17 @@ def compute_report(
     valid = np.all(np.isfinite(error), axis=1)
     tracking = None
     if np.any(valid):
-        e = error[valid]
-        norm = np.linalg.norm(e, axis=1)
-        rms = np.sqrt(np.mean(e**2, axis=0))
+        rms_m, rms_total_m, max_error_m = error_statistics(error[valid])
         tracking = TrackingMetrics(
-            rms_m=(float(rms[0]), float(rms[1]), float(rms[2])),
-            rms_total_m=float(np.sqrt(np.mean(norm**2))),
-            max_error_m=float(np.max(norm)),
+            rms_m=rms_m,
+            rms_total_m=rms_total_m,
+            max_error_m=max_error_m,
             samples=int(np.sum(valid)),
             without_pose=int(np.sum(~valid)),
         )
     u = _xyz(log, ("thrust", "roll", "pitch"), mask)
     u = u[np.all(np.isfinite(u), axis=1)]
+    saturation_share, outside_u = input_statistics(u, limits) if len(u) else (math.nan, 0)
     period = _period(log)
     late = _column(log, "tick_late_s", mask)
     return FlightReport(
@@ -284,8 +282,8 @@ def compute_report(
         tracking=tracking,
         step_time_s=Spread.of(_column(log, "step_time_s", mask)),
         solve_time_s=Spread.of(_column(log, "solve_time_s", mask)),
-        saturation_share=float(np.mean(on_boundary_of_u(u, limits))) if len(u) else math.nan,
-        outside_u=int(np.sum(~in_u(u, limits, tol=1e-9))) if len(u) else 0,
+        saturation_share=saturation_share,
+        outside_u=outside_u,
         fallbacks=int(np.sum(_column(log, "fallback", mask))),
         refused=int(np.sum(_column(log, "refused", mask))),
         sent=int(np.sum(_column(log, "sent", mask))),

@@ -75,7 +75,8 @@ def test_the_optimum_is_found_from_any_start():
 
 
 def test_paper_generators_make_prisms_along_v1():
-    # Every 3-subset of generators without g1 has determinant 0 (paper-facts.md).
+    # Every 3-subset of generators without g1 has determinant 0: they all lie in
+    # the plane v1 = 0 but for g1, so any three of them without g1 are linearly dependent.
     G = PAPER_GENERATORS
     for subset in [(1, 2, 3), (1, 2, 4), (1, 3, 4), (2, 3, 4)]:
         assert abs(np.linalg.det(G[:, subset])) < 1e-12
@@ -112,7 +113,9 @@ def test_bad_inputs_are_errors_that_name_them():
 def test_bv_matches_table_one_and_two():
     b = bv_half_widths(LIMITS)
     assert b == pytest.approx([0.815, 0.815, 3.270], abs=1e-3)
-    assert b[2] == pytest.approx(LIMITS.g / 3, rel=1e-6)  # closed form of paper-facts.md
+    assert b[2] == pytest.approx(
+        LIMITS.g / 3, rel=1e-6
+    )  # B_v's v3 half-width is g / 3 in closed form
     assert bv_box(LIMITS).volume == pytest.approx(17.39, rel=0.01)
 
 

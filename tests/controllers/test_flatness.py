@@ -36,7 +36,8 @@ def test_phi_of_h_is_identity_for_tilts_below_90_degrees(thrust, roll, pitch, ya
 
 def test_hover_and_the_frame_conventions():
     assert np.allclose(h_psi([g, 0.0, 0.0]), 0.0)
-    # DESIGN.md: positive pitch accelerates towards +x, positive roll towards -y (z-up world).
+    # docs/architecture.md: positive pitch accelerates towards +x, positive roll towards -y
+    # (z-up world).
     ax, ay, _ = h_psi([g, 0.0, 0.1])
     assert ax > 0 and abs(ay) < 1e-12
     ax, ay, _ = h_psi([g, 0.1, 0.0])

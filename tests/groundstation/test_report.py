@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -200,3 +202,15 @@ def test_a_flight_that_never_tracked_still_reports(tmp_path: Path, capsys) -> No
     assert data["limits_source"] == "default (Table I)"
     assert main(["report", str(rec.directory)]) == 0
     assert "no tick with a pose" in capsys.readouterr().out
+
+
+def test_reading_a_flight_log_needs_neither_the_evaluation_nor_the_plant():
+    # gs report runs where the flight was flown (a lab machine): it must not pull in the
+    # SITL's plant through the in-process evaluation.
+    code = (
+        "import sys, groundstation.cli.report, groundstation.figures.tracking\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'sitl'"
+        " or m.startswith('groundstation.evaluation')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

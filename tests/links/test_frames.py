@@ -143,7 +143,7 @@ def test_positive_pitch_accelerates_forward_and_positive_roll_to_the_right() -> 
     assert accel[0] > 0.5 and abs(accel[2]) < 1e-9  # NED north = our x forward
     rolled = attitude_target_from_flu(GRAVITY, 0.1, 0.0, 0.0)
     accel = _dcm_ned_to_body(rolled.q_ned_frd).T @ [0, 0, -rolled.thrust_norm * DEFAULT_THRUST_MAX]
-    assert accel[1] > 0.5  # NED east = our -y: positive roll goes to -y (DESIGN.md)
+    assert accel[1] > 0.5  # NED east = our -y: positive roll goes to -y (docs/architecture.md)
 
 
 def test_thrust_normalisation() -> None:

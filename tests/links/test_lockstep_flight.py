@@ -1,7 +1,7 @@
 """A lockstep flight through both links at once: the Qualisys adapter reads the SITL's
 emulated QTM stream, every frame is answered with a setpoint echoing its time.
 
-The physical check of the frame conventions (DESIGN.md): in our FLU frames a positive
+The physical check of the frame conventions (docs/architecture.md): in our FLU frames a positive
 roll accelerates the vehicle towards -y (right), a positive pitch towards +x, read
 back through mocap and through LOCAL_POSITION_NED; the mocap pose equals the
 vehicle's LOCAL_POSITION_NED converted to our frame.
