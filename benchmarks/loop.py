@@ -46,7 +46,7 @@ from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.session import SitlRequest, open_flight
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from groundstation.set_cache import cached_constraint_set
 
 OUT = Path(__file__).parent / "results" / "loop.json"

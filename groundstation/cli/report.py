@@ -8,7 +8,8 @@ import math
 import sys
 
 from groundstation.errors import UsageError
-from groundstation.logs.recorder import FlightLogError, read_flight_log
+from groundstation.logs.reader import read_flight_log
+from groundstation.logs.recorder import FlightLogError
 from groundstation.logs.report import (
     ALL_PHASES,
     compute_report,

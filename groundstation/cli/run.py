@@ -197,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_report(directory: Path) -> None:
     """The flight's report (``gs report``), on standard output."""
-    from groundstation.logs.recorder import read_flight_log
+    from groundstation.logs.reader import read_flight_log
     from groundstation.logs.report import compute_report, format_report
 
     try:

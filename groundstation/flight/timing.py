@@ -6,6 +6,8 @@
   later, never earlier, so the minimum is the best estimate of the clocks' offset.
   In lockstep both clocks are the simulation's and the offset is 0.
 * :class:`RollingStats` keeps the last samples of a quantity for its median and p99.
+* :class:`LoopTiming`: a session's tick lateness, solve and step times, and the
+  percentiles its snapshots show.
 """
 
 from __future__ import annotations
@@ -71,3 +73,38 @@ class RollingStats:
     def p99(self) -> float:
         """The 99th percentile of the window."""
         return self.percentile(99.0)
+
+
+STATS_PERIOD_S = 0.2
+"""Wall seconds between recomputations of the snapshot's timing percentiles."""
+
+
+class LoopTiming:
+    """Tick lateness and the controller's solve and step times of one vehicle session."""
+
+    def __init__(self) -> None:
+        self.solve = RollingStats(500)
+        self.step = RollingStats(500)
+        self.late = RollingStats(2000)
+        self._wall_s = -math.inf
+        self._shown = (math.nan,) * 4
+
+    def shown(self, wall_s: float) -> tuple[float, float, float, float]:
+        """Solve median and p99, step p99, lateness p99: recomputed at most every
+        :data:`STATS_PERIOD_S` of wall time (percentiles cost 0.1 ms each; a 200 Hz
+        loop cannot pay that every tick for numbers read at a few Hz)."""
+        if wall_s - self._wall_s >= STATS_PERIOD_S:
+            self._wall_s = wall_s
+            self._shown = (self.solve.median, self.solve.p99, self.step.p99, self.late.p99)
+        return self._shown
+
+    def summary(self) -> dict[str, float]:
+        """Over the flight so far (s)."""
+        return {
+            "tick_late_p50_s": self.late.median,
+            "tick_late_p99_s": self.late.p99,
+            "solve_time_median_s": self.solve.median,
+            "solve_time_p99_s": self.solve.p99,
+            "step_time_median_s": self.step.median,
+            "step_time_p99_s": self.step.p99,
+        }

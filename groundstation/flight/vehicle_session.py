@@ -43,15 +43,10 @@ from groundstation.flight.supervisor import (
     Supervisor,
 )
 from groundstation.flight.supervisor import Limits as SupervisorLimits
-from groundstation.flight.timing import RollingStats, SourceTime
+from groundstation.flight.timing import LoopTiming, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.mocap.pose import Pose, PoseSource
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
-
-STATS_PERIOD_S = 0.2
-"""Wall seconds between recomputations of the snapshot's timing percentiles."""
-
-NAN3 = (math.nan, math.nan, math.nan)
 
 
 class VehicleSession:
@@ -113,9 +108,7 @@ class VehicleSession:
         self._last_refused = False
         self._failed_action: tuple[Action, str] | None = None
         self._actions = ActionRunner(link)
-        self._solve = RollingStats(500)
-        self._step = RollingStats(500)
-        self._late = RollingStats(2000)
+        self._timing = LoopTiming()
         self._fallbacks = 0
         self._ticks = 0
         self._poses_rejected = 0
@@ -125,8 +118,6 @@ class VehicleSession:
         self._last_reply: tuple[Command, bool, str] | None = None
         self._script_ticket: CommandTicket | None = None
         self._snapshot_lock = threading.Lock()
-        self._stats_wall_s = -math.inf
-        self._stats = (math.nan,) * 4
         self._snapshot: Snapshot | None = None
 
     @property
@@ -197,7 +188,7 @@ class VehicleSession:
     def tick(self, now: float, late: float) -> Snapshot:
         """One control tick at ``now``, ``late`` seconds after its deadline."""
         self._ticks += 1
-        self._late.add(late)
+        self._timing.late.add(late)
         self._take_actions()
         tel = self.link.telemetry()
         src_now = self._source_now(now)
@@ -325,8 +316,8 @@ class VehicleSession:
         result = seg.step(state, now)
         self._last_result = result
         self._fallbacks += int(result.fallback)
-        self._solve.add(result.solve_time_s)
-        self._step.add(result.step_time_s)
+        self._timing.solve.add(result.solve_time_s)
+        self._timing.step.add(result.step_time_s)
         T, roll, pitch = (float(x) for x in result.u)
         return result, (T, roll, pitch), np.asarray(result.v, dtype=float)
 
@@ -409,7 +400,7 @@ class VehicleSession:
 
     def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
         seg = self._segment
-        solve_median, solve_p99, step_p99, late_p99 = self._statistics(time.monotonic())
+        solve_median, solve_p99, step_p99, late_p99 = self._timing.shown(time.monotonic())
         ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
         snap = Snapshot(
             t_s=now,
@@ -446,26 +437,12 @@ class VehicleSession:
             return None
         return (ticket.command, *ticket.reply)
 
-    def _statistics(self, wall_s: float) -> tuple[float, float, float, float]:
-        """Solve median and p99, step p99, lateness p99: recomputed at most every
-        :data:`STATS_PERIOD_S` of wall time (percentiles cost 0.1 ms each; a 200 Hz
-        loop cannot pay that every tick for numbers read at a few Hz)."""
-        if wall_s - self._stats_wall_s >= STATS_PERIOD_S:
-            self._stats_wall_s = wall_s
-            self._stats = (self._solve.median, self._solve.p99, self._step.p99, self._late.p99)
-        return self._stats
-
     def timing_summary(self) -> dict[str, float]:
         """Loop timing over the flight so far (seconds)."""
         return {
             "ticks": self._ticks,
-            "tick_late_p50_s": self._late.median,
-            "tick_late_p99_s": self._late.p99,
             "deadline_misses": self.pacer.deadline_misses,
-            "solve_time_median_s": self._solve.median,
-            "solve_time_p99_s": self._solve.p99,
-            "step_time_median_s": self._step.median,
-            "step_time_p99_s": self._step.p99,
+            **self._timing.summary(),
         }
 
 

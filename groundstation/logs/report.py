@@ -40,7 +40,8 @@ from numpy.typing import NDArray
 from controllers.errors import ParameterError
 from controllers.limits import InputLimits
 from groundstation.logs.metrics import error_statistics, input_statistics
-from groundstation.logs.recorder import FlightLog, FlightLogError, jsonable
+from groundstation.logs.reader import FlightLog
+from groundstation.logs.recorder import FlightLogError, jsonable
 
 ALL_PHASES = "all"
 """The phase name that selects every tick."""

@@ -19,7 +19,7 @@ import pytest
 from pymavlink import mavutil
 
 from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from groundstation.logs.report import compute_report
 
 RUN_TIMEOUT_S = 240.0

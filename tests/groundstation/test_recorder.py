@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from groundstation.logs.reader import read_flight_log
 from groundstation.logs.recorder import (
     TICK_COLUMNS,
     FlightLogError,
     FlightRecorder,
     TickRecord,
-    read_flight_log,
 )
 
 EXPECTED_COLUMNS = (

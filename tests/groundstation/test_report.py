@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from groundstation.cli.main import main
-from groundstation.logs.recorder import FlightRecorder, TickRecord, read_flight_log
+from groundstation.logs.reader import read_flight_log
+from groundstation.logs.recorder import FlightRecorder, TickRecord
 from groundstation.logs.report import compute_report, format_report
 
 RATE_HZ = 100.0

@@ -22,7 +22,7 @@ from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.session import SitlRequest, open_flight
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Phase
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from groundstation.logs.report import compute_report
 from groundstation.set_cache import cached_constraint_set
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s

@@ -22,7 +22,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from controllers.input_sets import in_u
-from groundstation.logs.recorder import FlightLog, read_flight_log
+from groundstation.logs.reader import FlightLog, read_flight_log
 from groundstation.logs.report import limits_from_meta
 
 FLIGHT_TIMEOUT_S = 120.0

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.cli.main import main
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from tests.groundstation.test_gs_run import assert_nothing_left, read_events, start_tracking_flight
 from tests.reliability.flights import assert_setpoints_safe
 

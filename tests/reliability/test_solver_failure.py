@@ -26,7 +26,7 @@ from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.segments import Segment, SegmentFactory
 from groundstation.flight.session import SitlRequest, open_flight
 from groundstation.flight.snapshot import Outcome, Snapshot
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from groundstation.set_cache import cached_constraint_set
 from tests.groundstation.test_gs_run import assert_nothing_left
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s

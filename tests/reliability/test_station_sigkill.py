@@ -27,7 +27,7 @@ from groundstation.flight.session import open_flight
 from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
-from groundstation.logs.recorder import read_flight_log
+from groundstation.logs.reader import read_flight_log
 from links.mavlink_link import MavlinkLink
 from links.vehicle import SetpointLimits
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s, write
