@@ -1,17 +1,21 @@
 """A client of the runtime's control socket (:mod:`groundstation.operator.server`).
 
-:class:`ControlClient` connects, reads the server's lines in a thread of its own (so a
-caller never blocks the server by not reading), keeps the hello, the latest snapshot,
-the snapshots not yet taken and the plot samples of the last seconds, and sends
-commands, each answered ``(accepted, reason)``. The TUI and the tests use it; run as a
-module it prints snapshots (``python -m groundstation.operator.client PATH``), or sends
-one command (``--command land``).
+:class:`ControlClient` connects, checks the server's protocol version, reads the
+server's lines in a thread of its own (so a caller never blocks the server by not
+reading), keeps the hello, the latest snapshot, the snapshots not yet taken and the
+plot samples of the last seconds, and sends commands, each answered with a
+:class:`~groundstation.operator.protocol.CommandReply`. Every message is a typed one of
+:mod:`groundstation.operator.protocol`. A line from the server it cannot read is kept
+(:meth:`ControlClient.take_errors`), never fatal. The TUI and the tests use it; run as a
+module it prints the messages as JSON lines (``python -m groundstation.operator.client
+PATH``), or sends one command (``--command land``).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import itertools
 import json
 import socket
@@ -20,14 +24,33 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+
+from groundstation.flight.supervisor import Command
+from groundstation.operator.codec import Message, ProtocolError, RequestId
+from groundstation.operator.protocol import (
+    Bye,
+    CommandReply,
+    CommandRequest,
+    Error,
+    Hello,
+    HelloRequest,
+    Sample,
+    ServerMessage,
+    StateSnapshot,
+    VersionMismatch,
+    decode_server_message,
+    encode_line,
+)
 
 PENDING_SNAPSHOTS = 256
 """Snapshots kept for :meth:`ControlClient.snapshots` (the oldest are dropped)."""
+ERRORS_KEPT = 64
+"""Protocol errors kept for :meth:`ControlClient.take_errors` (the oldest are dropped)."""
 
 
 class ControlClientError(RuntimeError):
-    """No connection, or the connection is gone; the message says which."""
+    """No connection, the connection is gone, or the server would not take a request;
+    the message says which."""
 
 
 class ControlClient:
@@ -46,13 +69,13 @@ class ControlClient:
         self._sock: socket.socket | None = None
         self._reader: threading.Thread | None = None
         self._cond = threading.Condition()
-        self._hello: dict[str, Any] | None = None
-        self._latest: dict[str, Any] | None = None
-        self._queue: collections.deque[dict[str, Any]] = collections.deque(maxlen=PENDING_SNAPSHOTS)
-        self._replies: dict[object, dict[str, Any]] = {}
-        self._samples: collections.deque[tuple[float, Any, Any, Any]] = collections.deque(
-            maxlen=sample_window
-        )
+        self._hello: Hello | None = None
+        self._refused: str | None = None  # why the server's hello was not taken
+        self._latest: StateSnapshot | None = None
+        self._queue: collections.deque[StateSnapshot] = collections.deque(maxlen=PENDING_SNAPSHOTS)
+        self._replies: dict[RequestId, Hello | CommandReply | Error] = {}
+        self._errors: collections.deque[str] = collections.deque(maxlen=ERRORS_KEPT)
+        self._samples: collections.deque[Sample] = collections.deque(maxlen=sample_window)
         self._ids = itertools.count(1)
         self._send_lock = threading.Lock()
         self.bye: str | None = None
@@ -64,13 +87,14 @@ class ControlClient:
 
     # --- connection -------------------------------------------------------------------
 
-    def connect(self, timeout_s: float = 5.0) -> dict[str, Any]:
+    def connect(self, timeout_s: float = 5.0) -> Hello:
         """Connect (retrying while the socket does not exist yet) and return the hello.
 
         Raises
         ------
         ControlClientError
-            Nothing served the path within ``timeout_s``, or it sent no hello.
+            Nothing served the path within ``timeout_s``, it sent no hello, or one this
+            client cannot take (another protocol version: the message names both).
         """
         deadline = time.monotonic() + timeout_s
         last: OSError | None = None
@@ -90,12 +114,14 @@ class ControlClient:
         self._reader.start()
         with self._cond:
             self._cond.wait_for(
-                lambda: self._hello is not None or self.closed,
+                lambda: self._hello is not None or self._refused is not None or self.closed,
                 max(0.0, deadline - time.monotonic()) + 1.0,
             )
-            if self._hello is None:
-                raise ControlClientError(f"{self.path}: no hello from the server")
-            return self._hello
+            hello, refused = self._hello, self._refused
+        if hello is None:
+            self.close()
+            raise ControlClientError(f"{self.path}: {refused or 'no hello from the server'}")
+        return hello
 
     def close(self) -> None:
         """Close the connection (the flight is not affected)."""
@@ -123,27 +149,33 @@ class ControlClient:
         with self._send_lock:
             self._sock.sendall(line.rstrip(b"\n") + b"\n")
 
-    def request(self, message: dict[str, Any], timeout_s: float = 5.0) -> dict[str, Any]:
-        """Send ``message`` with a fresh ``id`` and return the server's reply to it.
+    def send(self, message: Message) -> None:
+        """Send one message (a request; see :meth:`request` to wait for its answer)."""
+        self.send_line(encode_line(message))
+
+    def request(
+        self, message: HelloRequest | CommandRequest, timeout_s: float = 5.0
+    ) -> Hello | CommandReply | Error:
+        """Send ``message`` with a fresh ``id`` and return the server's answer to it.
 
         Raises
         ------
         ControlClientError
-            No reply within ``timeout_s`` or the connection ended.
+            No answer within ``timeout_s`` or the connection ended.
         """
         request_id = next(self._ids)
-        self.send_line(json.dumps({**message, "id": request_id}).encode())
-        return self.wait_reply(request_id, timeout_s, str(message.get("type")))
+        self.send(dataclasses.replace(message, id=request_id))
+        return self.wait_reply(request_id, timeout_s, message.TYPE or "request")
 
     def wait_reply(
-        self, request_id: object, timeout_s: float = 5.0, what: str = "request"
-    ) -> dict[str, Any]:
-        """The reply with this ``id`` (``None`` for lines the server could not read).
+        self, request_id: RequestId, timeout_s: float = 5.0, what: str = "request"
+    ) -> Hello | CommandReply | Error:
+        """The answer with this ``id`` (``None``: to a line the server could not read).
 
         Raises
         ------
         ControlClientError
-            No reply within ``timeout_s`` or the connection ended.
+            No answer within ``timeout_s`` or the connection ended.
         """
         with self._cond:
             ok = self._cond.wait_for(lambda: request_id in self._replies or self.closed, timeout_s)
@@ -152,22 +184,39 @@ class ControlClient:
         why = "the connection closed" if ok else f"no reply within {timeout_s} s"
         raise ControlClientError(f"{what}: {why}")
 
-    def command(self, name: str, timeout_s: float = 5.0) -> tuple[bool, str]:
-        """Send an operator command; the supervisor's ``(accepted, reason)``."""
-        reply = self.request({"type": "command", "command": name}, timeout_s)
-        return bool(reply["accepted"]), str(reply["reason"])
+    def command(self, command: Command, timeout_s: float = 5.0) -> CommandReply:
+        """Send an operator command; the supervisor's answer (accepted or not, and why).
 
-    def hello(self) -> dict[str, Any] | None:
+        Raises
+        ------
+        ControlClientError
+            No answer, or the server refused the request itself (an :class:`Error`).
+        """
+        answer = self.request(CommandRequest(command), timeout_s)
+        if not isinstance(answer, CommandReply):
+            why = answer.reason if isinstance(answer, Error) else f"answered {answer.TYPE}"
+            raise ControlClientError(f"{command.value}: the server refused it: {why}")
+        return answer
+
+    def hello(self) -> Hello | None:
         """The server's static facts (from the hello on connect)."""
         return self._hello
 
+    def take_errors(self) -> list[str]:
+        """The protocol errors since the last call: lines from the server this client
+        could not read, and the server's errors that answer no request of ours."""
+        with self._cond:
+            errors = list(self._errors)
+            self._errors.clear()
+        return errors
+
     # --- snapshots --------------------------------------------------------------------
 
-    def latest(self) -> dict[str, Any] | None:
+    def latest(self) -> StateSnapshot | None:
         """The latest snapshot received (``None`` before the first)."""
         return self._latest
 
-    def snapshots(self, timeout_s: float | None = None) -> Iterator[dict[str, Any]]:
+    def snapshots(self, timeout_s: float | None = None) -> Iterator[StateSnapshot]:
         """Every snapshot from now on, in order; ends when the connection closes (or
         after ``timeout_s`` without one)."""
         while True:
@@ -179,8 +228,8 @@ class ControlClient:
             yield snap
 
     def wait_for(
-        self, predicate: Callable[[dict[str, Any]], bool], timeout_s: float
-    ) -> dict[str, Any] | None:
+        self, predicate: Callable[[StateSnapshot], bool], timeout_s: float
+    ) -> StateSnapshot | None:
         """The first new snapshot for which ``predicate`` holds, or ``None`` (timeout,
         connection closed)."""
         deadline = time.monotonic() + timeout_s
@@ -191,7 +240,7 @@ class ControlClient:
                 break
         return None
 
-    def samples(self) -> list[tuple[float, Any, Any, Any]]:
+    def samples(self) -> list[Sample]:
         """The plot samples received, oldest first: ``(t_s, position, reference, u)``."""
         with self._cond:
             return list(self._samples)
@@ -210,39 +259,50 @@ class ControlClient:
                 *lines, buffer = buffer.split(b"\n")
                 for line in lines:
                     if line.strip():
-                        self._dispatch(json.loads(line))
-        except (OSError, ValueError):
+                        self._receive(line)
+        except OSError:
             pass
         finally:
             with self._cond:
                 self.closed = True
                 self._cond.notify_all()
 
-    def _dispatch(self, message: dict[str, Any]) -> None:
-        kind = message.get("type")
+    def _receive(self, line: bytes) -> None:
+        try:
+            message = decode_server_message(line)
+        except VersionMismatch as exc:
+            with self._cond:
+                self._refused = exc.reason
+                self._errors.append(exc.reason)
+                self._cond.notify_all()
+            return
+        except ProtocolError as exc:  # kept for the caller; the next line may be fine
+            with self._cond:
+                self._errors.append(f"unreadable line from the server: {exc.reason}")
+                self._cond.notify_all()
+            return
+        self._dispatch(message)
+
+    def _dispatch(self, message: ServerMessage) -> None:
         with self._cond:
-            if kind == "snapshot":
+            if isinstance(message, StateSnapshot):
                 self._latest = message
                 self._queue.append(message)
                 self.snapshot_count += 1
-                s = message.get("samples") or {}
-                self._samples.extend(
-                    zip(
-                        s.get("t_s", ()),
-                        s.get("position_m", ()),
-                        s.get("reference_m", ()),
-                        s.get("u", ()),
-                        strict=False,
-                    )
-                )
-            elif kind == "reply":
-                self._replies[message.get("id")] = message
-            elif kind == "hello":
-                self._hello = message
-                if "id" in message:
-                    self._replies[message["id"]] = message
-            elif kind == "bye":
-                self.bye = str(message.get("reason"))
+                self._samples.extend(message.samples.rows())
+            elif isinstance(message, CommandReply):
+                self._replies[message.id] = message
+            elif isinstance(message, Error):
+                self._replies[message.id] = message
+                if message.id is None:
+                    self._errors.append(f"the server: {message.reason}")
+            elif isinstance(message, Hello):
+                if self._hello is None or message.id is None:
+                    self._hello = message
+                if message.id is not None:
+                    self._replies[message.id] = message
+            elif isinstance(message, Bye):
+                self.bye = message.reason
             self._cond.notify_all()
 
 
@@ -263,18 +323,33 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     with client:
         if args.command:
-            accepted, reason = client.command(args.command)
-            print(json.dumps({"accepted": accepted, "reason": reason}))
-            return 0 if accepted else 1
+            try:
+                reply = client.command(Command(args.command))
+            except ValueError:
+                names = ", ".join(c.value for c in Command)
+                print(f"unknown command {args.command!r} (one of {names})", file=sys.stderr)
+                return 2
+            except ControlClientError as exc:
+                print(exc, file=sys.stderr)
+                return 1
+            print(json.dumps({"accepted": reply.accepted, "reason": reply.reason}))
+            return 0 if reply.accepted else 1
         if not args.quiet:
-            print(json.dumps(hello), flush=True)
+            print(hello.to_json(), flush=True)
+        unreadable = 0
         for n, snap in enumerate(client.snapshots(), start=1):
             if not args.quiet:
-                print(json.dumps(snap), flush=True)
+                print(snap.to_json(), flush=True)
+            for error in client.take_errors():
+                unreadable += 1
+                if not args.quiet:
+                    print(f"protocol error: {error}", file=sys.stderr)
             if args.count and n >= args.count:
                 break
-        print(
-            f"{client.snapshot_count} snapshots; {client.bye or 'connection closed'}",
+        unreadable += len(client.take_errors())
+        errors = f"; {unreadable} protocol errors" if unreadable else ""
+        print(  # the first word is the count (benchmarks/loop.py reads it)
+            f"{client.snapshot_count} snapshots{errors}; {client.bye or 'connection closed'}",
             file=sys.stderr,
         )
     return 0

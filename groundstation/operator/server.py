@@ -1,6 +1,6 @@
 """The runtime's control socket: state snapshots out, operator commands in.
 
-The operator UI (``gs tui``) and scripts are processes of their own (DESIGN.md,
+The operator UI (``gs tui``) and scripts are processes of their own (docs/architecture.md,
 Processes); they talk to the runtime over a local Unix domain socket (file mode 0600,
 in a directory only the user can enter) served by one thread of the runtime process,
 :class:`ControlServer`. The protocol (newline-delimited JSON: hello, snapshots at a few
@@ -19,12 +19,11 @@ one that sends nothing but garbage, or stops reading for long, is disconnected.
 from __future__ import annotations
 
 import collections
-import json
+import dataclasses
 import math
 import os
 import selectors
 import socket
-import stat
 import threading
 import time
 from collections.abc import Callable
@@ -33,16 +32,35 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.flight.runtime import Runtime, Snapshot
-from groundstation.flight.supervisor import Command, Event, Phase
+from groundstation.flight.supervisor import Command, Event
+from groundstation.operator.codec import Message, ProtocolError, RequestId
 from groundstation.operator.protocol import (
-    COMMANDS,
     PROTOCOL_VERSION,
+    Bye,
+    CommandReply,
+    CommandRequest,
+    Error,
+    EventRecord,
+    Hello,
+    HelloRequest,
+    InputLimits,
+    MocapSource,
     Sample,
-    event_fields,
-    reply,
-    sample_columns,
+    StateSnapshot,
+    decode_request,
+    encode_line,
+)
+from groundstation.operator.socket_file import (
+    ControlSocketError,
+    bind_socket,
+    default_socket_path,
+)
+from groundstation.operator.state import (
+    FrameRate,
+    event_record,
     sample_of,
-    snapshot_fields,
+    samples_of,
+    state_snapshot,
 )
 
 DEFAULT_RATE_HZ = 5.0
@@ -61,21 +79,6 @@ SLOW_CLIENT_BYTES = 4 * 1024 * 1024
 """Unsent bytes above which a client is disconnected (it stopped reading)."""
 
 
-class ControlSocketError(RuntimeError):
-    """The control socket cannot be served at that path; the message says why."""
-
-
-def default_socket_path(pid: int | None = None) -> Path:
-    """A per-run path: ``$XDG_RUNTIME_DIR/fbmpc-gs/run-PID.sock``, else under ``/tmp``.
-
-    The directory is made private (0700) when created here; ``gs tui --attach`` can
-    find a running flight by globbing ``run-*.sock`` in it.
-    """
-    base = os.environ.get("XDG_RUNTIME_DIR")
-    directory = Path(base) / "fbmpc-gs" if base else Path("/tmp") / f"fbmpc-gs-{os.getuid()}"
-    return directory / f"run-{os.getpid() if pid is None else pid}.sock"
-
-
 @dataclass
 class _Client:
     sock: socket.socket
@@ -89,7 +92,8 @@ class _Client:
 @dataclass
 class _Pending:
     client: _Client
-    request_id: object
+    request_id: RequestId
+    command: Command
     ticket: Any
     deadline: float
 
@@ -104,8 +108,8 @@ class ControlServer:
     path
         The socket's path; a stale socket there is replaced, a live one is an error.
     info
-        Static facts for the hello message (reference, log directory, ...), merged
-        over what the runtime knows.
+        Fields of the :class:`~groundstation.operator.protocol.Hello` (``log_dir``,
+        ``preset``, ...) over what the runtime knows.
     rate_hz
         Snapshots per second to each client.
 
@@ -128,45 +132,33 @@ class ControlServer:
         self._feed: collections.deque[Snapshot] = collections.deque(maxlen=window)
         self._samples: collections.deque[Sample] = collections.deque(maxlen=window)
         self._sample_seq = 0  # sequence number of the next sample
-        self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=EVENT_HISTORY)
+        self._events: collections.deque[EventRecord] = collections.deque(maxlen=EVENT_HISTORY)
         self._event_seq = 0
         self._last_event: Event | None = None
         self._latest: Snapshot | None = None
         self._snapshot_seq = 0
         cfg = runtime.config
         lim = runtime.limits
-        self._controller = {
-            "name": cfg.controller.name,
-            "set": cfg.controller.set,
-            "rate_hz": 1.0 / runtime.ts,
-        }
-        self.info: dict[str, Any] = {
-            "type": "hello",
-            "version": PROTOCOL_VERSION,
-            "pid": os.getpid(),
-            "reference": cfg.reference.name,
-            "controller": cfg.controller.name,
-            "set": cfg.controller.set,
-            "backend": cfg.controller.backend,
-            "rate_hz": 1.0 / runtime.ts,
-            "lockstep": runtime.lockstep,
-            "limits": {
-                "thrust_max_m_s2": lim.thrust_max,
-                "roll_max_rad": lim.roll_max_rad,
-                "pitch_max_rad": lim.pitch_max_rad,
-            },
-            "snapshot_rate_hz": rate_hz,
-            "sample_window_s": SAMPLE_WINDOW_S,
-            "commands": list(COMMANDS),
-            "phases": [p.value for p in Phase],
-            "mocap": {
-                "source": cfg.mocap.source,
-                "body": cfg.mocap.body,
-                "address": f"{cfg.mocap.host}:{cfg.mocap.port}",
-            },
-            **(info or {}),
-        }
-        self._mocap_rate = _FrameRate()
+        self._controller = (cfg.controller.name, cfg.controller.set, 1.0 / runtime.ts)
+        hello = Hello(
+            version=PROTOCOL_VERSION,
+            pid=os.getpid(),
+            reference=cfg.reference.name,
+            controller=cfg.controller.name,
+            input_set=cfg.controller.set,
+            backend=cfg.controller.backend,
+            rate_hz=1.0 / runtime.ts,
+            lockstep=runtime.lockstep,
+            limits=InputLimits(lim.thrust_max, lim.roll_max_rad, lim.pitch_max_rad),
+            mocap=MocapSource(
+                cfg.mocap.source, cfg.mocap.body, f"{cfg.mocap.host}:{cfg.mocap.port}"
+            ),
+            snapshot_rate_hz=rate_hz,
+            sample_window_s=SAMPLE_WINDOW_S,
+        )
+        self.hello: Hello = dataclasses.replace(hello, **(info or {}))
+        """The server's static facts, sent first to every client."""
+        self._mocap_rate = FrameRate()
         self._clients: dict[int, _Client] = {}
         self._pending: list[_Pending] = []
         self._stop = threading.Event()
@@ -197,7 +189,7 @@ class ControlServer:
 
     def start(self) -> ControlServer:
         """Bind the socket (0600) and start serving; raises :class:`ControlSocketError`."""
-        self._listener = _bind(self.path)
+        self._listener = bind_socket(self.path)
         self._listener.setblocking(False)
         self._selector.register(self._listener, selectors.EVENT_READ, "listen")
         self._selector.register(self._wake_r, selectors.EVENT_READ, "wake")
@@ -227,11 +219,6 @@ class ControlServer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    @property
-    def client_count(self) -> int:
-        """Clients connected now."""
-        return len(self._clients)
-
     # --- the server thread ---------------------------------------------------------------
 
     def _serve(self) -> None:
@@ -252,7 +239,7 @@ class ControlServer:
             self._answer_pending(math.inf)  # the last tick's answers, or refusals
             self._broadcast()
             for client in list(self._clients.values()):
-                self._queue(client, {"type": "bye", "reason": self._bye_reason})
+                self._queue(client, Bye(self._bye_reason))
                 self._flush(client)
         except Exception as exc:  # a bug here must not pass unseen, nor touch the flight
             self.error = f"{type(exc).__name__}: {exc}"
@@ -294,10 +281,10 @@ class ControlServer:
         )
         self._clients[id(client)] = client
         self._selector.register(sock, selectors.EVENT_READ, client)
-        self._queue(client, self.info)
+        self._queue(client, self.hello)
         self._drain_feed()
         if self._latest is not None:  # a new client sees the state now, not in 200 ms
-            self._queue(client, self._snapshot_message(client, self._base_fields()))
+            self._queue(client, self._snapshot_message(client, self._base_state()))
         self._flush(client)
 
     def _read(self, client: _Client) -> None:
@@ -317,7 +304,7 @@ class ControlServer:
             if line.strip():
                 self._request(client, line)
         if len(client.inbuf) > MAX_LINE_BYTES:
-            self._queue(client, reply(None, False, f"line longer than {MAX_LINE_BYTES} bytes"))
+            self._queue(client, Error(None, f"line longer than {MAX_LINE_BYTES} bytes"))
             self._flush(client)
             self._drop(client)
             return
@@ -325,35 +312,19 @@ class ControlServer:
 
     def _request(self, client: _Client, line: bytes) -> None:
         try:
-            message = json.loads(line)
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._queue(client, reply(None, False, f"malformed JSON: {exc}"))
+            request = decode_request(line)
+        except ProtocolError as exc:  # answered, and the client may carry on
+            self._queue(client, Error(exc.request_id, exc.reason))
             return
-        if not isinstance(message, dict):
-            self._queue(client, reply(None, False, "a request is a JSON object"))
-            return
-        request_id = message.get("id")
-        if not isinstance(request_id, (int, str)) or isinstance(request_id, bool):
-            request_id = None
-        kind = message.get("type")
-        if kind == "hello":
+        if isinstance(request, HelloRequest):
+            rid = request.id
             self._queue(
-                client, self.info if request_id is None else {**self.info, "id": request_id}
+                client, self.hello if rid is None else dataclasses.replace(self.hello, id=rid)
             )
-        elif kind == "command":
-            name = message.get("command")
-            try:
-                command = Command(name)
-            except ValueError:
-                why = f"unknown command {name!r} (one of {', '.join(COMMANDS)})"
-                self._queue(client, reply(request_id, False, why))
-                return
-            ticket = self.runtime.submit(command)
+        elif isinstance(request, CommandRequest):
+            ticket = self.runtime.submit(request.command)
             deadline = time.monotonic() + COMMAND_TIMEOUT_S
-            self._pending.append(_Pending(client, request_id, ticket, deadline))
-        else:
-            why = f"unknown message type {kind!r} (hello or command)"
-            self._queue(client, reply(request_id, False, why))
+            self._pending.append(_Pending(client, request.id, request.command, ticket, deadline))
 
     def _answer_pending(self, now: float) -> None:
         still = []
@@ -365,7 +336,10 @@ class ControlServer:
             if answer is None:
                 answer = (False, f"no answer from the control loop within {COMMAND_TIMEOUT_S} s")
             if self._clients.get(id(p.client)) is p.client:
-                self._queue(p.client, reply(p.request_id, bool(answer[0]), str(answer[1])))
+                answer_message = CommandReply(
+                    p.request_id, p.command, bool(answer[0]), str(answer[1])
+                )
+                self._queue(p.client, answer_message)
                 self._flush(p.client)
         self._pending = still
 
@@ -389,30 +363,26 @@ class ControlServer:
                     start = i + 1
                     break
         for e in events[start:]:
-            self._events.append(event_fields(e))
+            self._events.append(event_record(e))
             self._event_seq += 1
         if events:
             self._last_event = events[-1]
 
-    def _base_fields(self) -> dict[str, Any]:
-        assert self._latest is not None
-        fields = snapshot_fields(self._latest, self._controller)
+    def _base_state(self) -> StateSnapshot:
+        """The latest tick's state; the per-client parts are filled in for each."""
+        snap = self._latest
+        assert snap is not None
         # The pose source's counters have their own lock, never the loop's: read here.
         stats = self.runtime.mocap.stats()
-        fields["mocap"].update(
-            frames=stats.frames,
-            dropped=stats.dropped,
-            invalid=stats.invalid,
-            rate_hz=self._mocap_rate.update(stats.frames, time.monotonic()),
-        )
-        return fields
+        rate_hz = self._mocap_rate.update(stats.frames, time.monotonic())
+        return state_snapshot(snap, self._snapshot_seq, self._controller, stats, rate_hz)
 
     def _broadcast(self) -> None:
         self._drain_feed()
         if self._latest is None or not self._clients:
             return
         self._snapshot_seq += 1
-        base = self._base_fields()
+        base = self._base_state()
         for client in list(self._clients.values()):
             if len(client.outbuf) > SEND_BUFFER_BYTES:
                 client.dropped += 1  # the client is not reading: skip, do not buffer
@@ -421,28 +391,25 @@ class ControlServer:
             self._flush(client)
             time.sleep(0)
 
-    def _snapshot_message(self, client: _Client, base: dict[str, Any]) -> dict[str, Any]:
+    def _snapshot_message(self, client: _Client, base: StateSnapshot) -> StateSnapshot:
         first_kept = self._sample_seq - len(self._samples)
         first = max(client.next_sample, first_kept)
         samples = list(self._samples)[first - first_kept :]
         client.next_sample = self._sample_seq
         first_event = self._event_seq - len(self._events)
         start = max(client.next_event, first_event)
-        events = list(self._events)[start - first_event :]
+        events = tuple(self._events)[start - first_event :]
         client.next_event = self._event_seq
-        message = {
-            "type": "snapshot",
-            "seq": self._snapshot_seq,
-            **base,
-            "events": events,
-            "event_seq": start,
-            "samples": sample_columns(first, samples),
-            "snapshots_dropped": client.dropped,
-        }
-        return message
+        return dataclasses.replace(
+            base,
+            events=events,
+            event_seq=start,
+            samples=samples_of(first, samples),
+            snapshots_dropped=client.dropped,
+        )
 
-    def _queue(self, client: _Client, message: dict[str, Any]) -> None:
-        client.outbuf += json.dumps(message, separators=(",", ":")).encode() + b"\n"
+    def _queue(self, client: _Client, message: Message) -> None:
+        client.outbuf += encode_line(message)
 
     def _flush(self, client: _Client) -> None:
         if self._clients.get(id(client)) is not client:
@@ -472,52 +439,4 @@ class ControlServer:
         client.sock.close()
 
 
-def _bind(path: Path) -> socket.socket:
-    """A listening Unix socket at ``path``, mode 0600, its directory private if new."""
-    if len(os.fsencode(path)) >= 104:  # sun_path is 104 bytes on macOS, 108 on Linux
-        raise ControlSocketError(f"control socket path too long ({path})")
-    directory = path.parent
-    if not directory.exists():
-        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-    mode = directory.stat().st_mode
-    if mode & 0o002 and not mode & stat.S_ISVTX:
-        raise ControlSocketError(f"{directory} is writable by anyone: not for a socket")
-    if path.exists() or path.is_symlink():
-        if not stat.S_ISSOCK(path.lstat().st_mode):
-            raise ControlSocketError(f"{path} exists and is not a socket")
-        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        probe.settimeout(0.5)
-        try:
-            probe.connect(str(path))
-        except OSError:
-            path.unlink()  # stale: nobody serves it
-        else:
-            raise ControlSocketError(f"{path} is served by another process")
-        finally:
-            probe.close()
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        sock.bind(str(path))
-        os.chmod(path, 0o600)
-        sock.listen(8)
-    except OSError as exc:
-        sock.close()
-        raise ControlSocketError(f"cannot serve the control socket at {path}: {exc}") from exc
-    return sock
-
-
 __all__ = ["DEFAULT_RATE_HZ", "ControlServer", "ControlSocketError", "default_socket_path"]
-
-
-class _FrameRate:
-    """Frames per second of wall time between two reads of a frame counter."""
-
-    def __init__(self) -> None:
-        self._last: tuple[int, float] | None = None
-        self.rate_hz: float | None = None
-
-    def update(self, frames: int, wall_s: float) -> float | None:
-        if self._last is not None and wall_s > self._last[1]:
-            self.rate_hz = (frames - self._last[0]) / (wall_s - self._last[1])
-        self._last = (frames, wall_s)
-        return self.rate_hz

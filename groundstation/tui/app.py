@@ -11,8 +11,8 @@ the runtime (``gs run --sitl --manual``) as a child process first.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from textual import work
 from textual.app import App, ComposeResult
@@ -21,9 +21,11 @@ from textual.containers import Container, Horizontal
 from textual.reactive import reactive
 from textual.widgets import Footer, Static
 
+from groundstation.flight.supervisor import AIRBORNE, Command, Phase
 from groundstation.operator.client import ControlClient, ControlClientError
+from groundstation.operator.protocol import EventRecord, Hello, StateSnapshot
 from groundstation.tui.choice import ChoiceScreen
-from groundstation.tui.panels.base import Message, Panel
+from groundstation.tui.panels.base import Panel
 from groundstation.tui.panels.controller import ControllerPanel
 from groundstation.tui.panels.events import EventLog
 from groundstation.tui.panels.link import LinkPanel
@@ -41,8 +43,8 @@ PLOT_HZ = 2.0
 CONNECT_TIMEOUT_S = 30.0
 """How long a connect waits for the socket (the runtime child needs a moment)."""
 COMMAND_TIMEOUT_S = 5.0
-FLYING = frozenset({"takeoff", "hover", "tracking", "landing"})
-"""Phases in which quitting asks first."""
+ON_THE_FLOOR = frozenset({Phase.LANDED, Phase.KILLED})
+"""Phases that, disarmed, end a flight (quitting in an airborne one asks first)."""
 
 
 class GroundStationApp(App[None]):
@@ -75,7 +77,7 @@ class GroundStationApp(App[None]):
 
     connected = reactive(False)
     """Whether the control socket is connected."""
-    phase = reactive("disconnected")
+    phase = reactive(Phase.DISCONNECTED)
     """The supervisor's phase in the latest snapshot."""
     armed = reactive(False)
     """Whether the vehicle reports armed."""
@@ -95,10 +97,10 @@ class GroundStationApp(App[None]):
         self.runtime: RuntimeProcess | None = None
         """The runtime child (``sitl`` only)."""
         self.client: ControlClient | None = None
-        self.hello: Message | None = None
-        self.latest: Message | None = None
-        self.replies: list[tuple[str, bool, str]] = []
-        """Every command's ``(name, accepted, reason)``, in order."""
+        self.hello: Hello | None = None
+        self.latest: StateSnapshot | None = None
+        self.replies: list[tuple[Command, bool, str]] = []
+        """Every command's ``(command, accepted, reason)``, in order."""
         self.flight_over: str | None = None
         """The server's goodbye (or why the connection ended)."""
         self.leave_flying = False
@@ -138,10 +140,10 @@ class GroundStationApp(App[None]):
         """Redraw the status line."""
         self.show_status()
 
-    def watch_phase(self, phase: str) -> None:
+    def watch_phase(self, phase: Phase) -> None:
         """Mark the screen by phase (the CSS colours a kill)."""
-        self.screen.set_class(phase == "killed", "killed")
-        self.screen.set_class(phase in FLYING, "flying")
+        self.screen.set_class(phase is Phase.KILLED, "killed")
+        self.screen.set_class(phase in AIRBORNE, "flying")
 
     def watch_armed(self, armed: bool) -> None:
         """Mark the screen armed (the CSS colours the status line)."""
@@ -156,7 +158,7 @@ class GroundStationApp(App[None]):
         if not self.is_mounted:
             return
         if self.connected and self.hello is not None:
-            where = f"runtime pid {self.hello.get('pid')} at {self.attach_path}"
+            where = f"runtime pid {self.hello.pid} at {self.attach_path}"
         elif self.flight_over:
             where = f"flight over: {self.flight_over}"
         else:
@@ -193,7 +195,7 @@ class GroundStationApp(App[None]):
             return
         self.call_from_thread(self.attached, client, hello)
 
-    def attached(self, client: ControlClient, hello: Message) -> None:
+    def attached(self, client: ControlClient, hello: Hello) -> None:
         """Take a connected client."""
         if self.client is not None:
             self.client.close()
@@ -207,16 +209,20 @@ class GroundStationApp(App[None]):
         client = self.client
         if client is None or not self.is_running:
             return
-        events: list[Message] = []
+        events: list[EventRecord] = []
         for snapshot in client.snapshots(timeout_s=0):
-            events += snapshot.get("events") or []
+            events += snapshot.events
             self.latest = snapshot
         if self.latest is not None:
-            self.phase = str(self.latest.get("phase"))
-            self.armed = bool((self.latest.get("link") or {}).get("armed"))
+            self.phase = self.latest.phase
+            self.armed = self.latest.link.armed
             for panel in self.query(Panel).results(Panel):
                 panel.show(self.latest, self.hello)
         self.query_one(EventLog).add(events)
+        errors = client.take_errors()
+        if errors:  # the server sent what this client cannot read: say so, carry on
+            self.message = f"protocol error: {errors[-1]}"
+            self.notify(self.message, severity="error")
         if client.closed and self.connected:
             self.flight_over = client.bye or "connection closed"
             self.connected = False
@@ -226,7 +232,7 @@ class GroundStationApp(App[None]):
 
     def on_the_floor(self) -> bool:
         """Whether the flight is over: landed or killed, and disarmed."""
-        return self.phase in ("landed", "killed") and not self.armed
+        return self.phase in ON_THE_FLOOR and not self.armed
 
     def redraw_plots(self) -> None:
         """Redraw the plots from the samples received (when they are shown)."""
@@ -238,30 +244,32 @@ class GroundStationApp(App[None]):
                 plot.show(samples)
         inputs = self.query_one(InputsPlot)
         if inputs.display:
-            inputs.show(samples, (self.hello or {}).get("limits") or {})
+            inputs.show(samples, None if self.hello is None else self.hello.limits)
 
     # --- commands ---------------------------------------------------------------------
 
-    def send(self, name: str) -> None:
-        """Send ``name`` from a worker; its answer lands in :attr:`message`."""
-        self.run_worker(self._send(name), group="commands")
+    def send(self, command: Command) -> None:
+        """Send ``command`` from a worker; its answer lands in :attr:`message`."""
+        self.run_worker(self._send(command), group="commands")
 
-    async def _send(self, name: str) -> None:
+    async def _send(self, command: Command) -> None:
+        name = command.value
         client = self.client
         if client is None or client.closed:
             self.message = f"{name}: not connected"
             self.notify(f"{name}: not connected", severity="error")
             return
         try:
-            accepted, reason = await asyncio.to_thread(client.command, name, COMMAND_TIMEOUT_S)
+            reply = await asyncio.to_thread(client.command, command, COMMAND_TIMEOUT_S)
+            accepted, reason = reply.accepted, reply.reason
         except ControlClientError as exc:
             accepted, reason = False, str(exc)
-        self.replies.append((name, accepted, reason))
+        self.replies.append((command, accepted, reason))
         self.message = f"{name}: {reason}" if accepted else f"{name} REFUSED: {reason}"
         if not accepted:
             self.notify(f"{name} refused: {reason}", severity="error")
 
-    def ask(self, question: str, yes: str, then: Any) -> None:
+    def ask(self, question: str, yes: str, then: Callable[[], None]) -> None:
         """Ask ``question``; ``then()`` on ``y`` (or Enter)."""
 
         def answered(value: str | None) -> None:
@@ -276,33 +284,33 @@ class GroundStationApp(App[None]):
 
     def action_arm(self) -> None:
         """Arm the vehicle (asks first)."""
-        self.ask("Arm the vehicle?", "arm", lambda: self.send("arm"))
+        self.ask("Arm the vehicle?", "arm", lambda: self.send(Command.ARM))
 
     def action_takeoff(self) -> None:
         """Take off and hover (asks first)."""
-        self.ask("Take off and hover?", "take off", lambda: self.send("takeoff"))
+        self.ask("Take off and hover?", "take off", lambda: self.send(Command.TAKEOFF))
 
     def action_track(self) -> None:
         """Start tracking the reference (from hover)."""
-        self.send("track")
+        self.send(Command.TRACK)
 
     def action_stop(self) -> None:
         """Stop tracking: back to hover."""
-        self.send("stop")
+        self.send(Command.STOP)
 
     def action_land(self) -> None:
         """Land."""
-        self.send("land")
+        self.send(Command.LAND)
 
     def action_kill(self) -> None:
         """Kill: forced disarm, now, no question."""
         if isinstance(self.screen, ChoiceScreen):
             self.pop_screen()
-        self.send("kill")
+        self.send(Command.KILL)
 
     def action_quit_station(self) -> None:
         """Quit (while flying: asks, and lands first by default)."""
-        if not (self.connected and self.phase in FLYING):
+        if not (self.connected and self.phase in AIRBORNE):
             self.quit_cleanly = True
             self.exit()
             return
@@ -310,8 +318,8 @@ class GroundStationApp(App[None]):
         def answered(value: str | None) -> None:
             if value == "land":
                 self._quit_when_landed = True
-                if self.phase != "landing":
-                    self.send("land")
+                if self.phase is not Phase.LANDING:
+                    self.send(Command.LAND)
                 self.message = "landing, then quitting"
             elif value == "quit":
                 self.leave_flying = True

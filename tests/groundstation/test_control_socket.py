@@ -8,6 +8,7 @@ never on the clock.
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import signal
@@ -21,11 +22,28 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.flight.supervisor import Command, Phase
 from groundstation.operator.client import ControlClient, ControlClientError
+from groundstation.operator.protocol import (
+    PROTOCOL_VERSION,
+    CommandRequest,
+    Error,
+    Hello,
+    HelloRequest,
+)
 
 FLIGHT_TIMEOUT_S = 60.0
 CONNECT_TIMEOUT_S = 30.0
-FLOWN = ["idle", "armed", "takeoff", "hover", "tracking", "hover", "landing", "landed"]
+FLOWN = [
+    Phase.IDLE,
+    Phase.ARMED,
+    Phase.TAKEOFF,
+    Phase.HOVER,
+    Phase.TRACKING,
+    Phase.HOVER,
+    Phase.LANDING,
+    Phase.LANDED,
+]
 
 
 @pytest.fixture
@@ -54,7 +72,7 @@ def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> subprocess.Pop
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def connect_or_explain(client: ControlClient, proc: subprocess.Popen[str]) -> dict:
+def connect_or_explain(client: ControlClient, proc: subprocess.Popen[str]) -> Hello:
     """The hello; when no socket came, the failure says what the flight process did."""
     try:
         return client.connect(CONNECT_TIMEOUT_S)
@@ -90,7 +108,7 @@ def flights() -> Iterator[list[subprocess.Popen[str]]]:
                 proc.wait()
 
 
-def phase_order(phases: list[str]) -> bool:
+def phase_order(phases: list[Phase]) -> bool:
     """Whether ``phases`` (with repeats) follows the flown order."""
     i = 0
     for phase in phases:
@@ -106,27 +124,32 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     flights.append(proc := start_flight(path, tmp_path))
     client = ControlClient(path)
     hello = connect_or_explain(client, proc)
-    assert hello["version"] == 1
-    assert hello["controller"] == "fbmpc" and hello["reference"] == "ref3"
-    assert hello["limits"]["thrust_max_m_s2"] > 9.81 and hello["rate_hz"] == pytest.approx(5.0)
+    assert hello.version == PROTOCOL_VERSION
+    assert hello.controller == "fbmpc" and hello.reference == "ref3"
+    assert hello.limits.thrust_max_m_s2 > 9.81 and hello.rate_hz == pytest.approx(5.0)
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
-    assert hello["mocap"]["source"] == "qualisys" and hello["mocap"]["body"] == "cf1"
+    assert hello.mocap.source == "qualisys" and hello.mocap.body == "cf1"
 
     # requests the server cannot use are answered, and the server carries on
+    # (every kind of unusable request: tests/groundstation/test_operator_protocol.py)
     client.send_line(b'{"type": "command", "id": 7, "command": ')
     bad = client.wait_reply(None)
-    assert not bad["accepted"] and "malformed JSON" in bad["reason"]
-    odd = client.request({"type": "command", "command": "loop"})
-    assert not odd["accepted"] and "unknown command 'loop'" in odd["reason"]
-    assert not client.request({"type": "dance"})["accepted"]
-    assert client.request({"type": "hello"})["version"] == 1
+    assert isinstance(bad, Error) and "malformed JSON" in bad.reason
+    loop = {"type": "command", "version": PROTOCOL_VERSION, "id": 8, "command": "loop"}
+    client.send_line(json.dumps(loop).encode())
+    odd = client.wait_reply(8)
+    assert isinstance(odd, Error) and "unknown command 'loop'" in odd.reason
+    other = client.request(CommandRequest(Command.ARM, version=PROTOCOL_VERSION - 1))
+    assert isinstance(other, Error) and "version" in other.reason
+    again = client.request(HelloRequest())
+    assert isinstance(again, Hello) and again.version == PROTOCOL_VERSION
 
     # a client that never reads, and one that dies mid-flight
     silent = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     silent.connect(str(path))
-    tracking = client.wait_for(lambda s: s["phase"] == "tracking", FLIGHT_TIMEOUT_S)
+    tracking = client.wait_for(lambda s: s.phase is Phase.TRACKING, FLIGHT_TIMEOUT_S)
     assert tracking is not None, "no tracking snapshot"
-    assert tracking["mocap"]["frames"] > 0 and tracking["mocap"]["dropped"] == 0
+    assert tracking.mocap.frames > 0 and tracking.mocap.dropped == 0
     doomed = subprocess.Popen(
         [sys.executable, "-m", "groundstation.operator.client", str(path)],
         stdout=subprocess.PIPE,
@@ -137,8 +160,8 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     doomed.kill()
     doomed.wait()
 
-    accepted, reason = client.command("disarm")
-    assert not accepted and reason == "airborne: land first, or kill"
+    refused = client.command(Command.DISARM)
+    assert not refused.accepted and refused.reason == "airborne: land first, or kill"
 
     snaps = [tracking, *client.snapshots(FLIGHT_TIMEOUT_S)]
     code, output = finish(proc)
@@ -146,16 +169,16 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     client.close()
     assert code == 0, output[-2000:]
     assert client.bye == "the flight is over"
-    assert snaps[-1]["phase"] == "landed" and not snaps[-1]["link"]["armed"]
-    assert phase_order([s["phase"] for s in snaps])
-    assert [s["seq"] for s in snaps] == sorted({s["seq"] for s in snaps})
+    assert snaps[-1].phase is Phase.LANDED and not snaps[-1].link.armed
+    assert phase_order([s.phase for s in snaps])
+    assert [s.seq for s in snaps] == sorted({s.seq for s in snaps})
     for a, b in zip(snaps, snaps[1:], strict=False):  # new samples only, no gap
-        assert b["samples"]["first_seq"] == a["samples"]["first_seq"] + len(a["samples"]["t_s"])
-    assert len(client.samples()) >= snaps[-1]["ticks"] - 1
+        assert b.samples.first_seq == a.samples.first_seq + len(a.samples.t_s)
+    assert len(client.samples()) >= snaps[-1].ticks - 1
     last_t = client.samples()[-1][0]
-    assert last_t == pytest.approx(snaps[-1]["t_s"])
-    moves = [e["to"] for s in snaps for e in s["events"] if e["from"] != e["to"]]
-    assert phase_order(moves) and "tracking" in moves and moves[-1] == "landed"
+    assert last_t == pytest.approx(snaps[-1].t_s)
+    moves = [e.phase_to for s in snaps for e in s.events if e.phase_from != e.phase_to]
+    assert phase_order(moves) and Phase.TRACKING in moves and moves[-1] is Phase.LANDED
     assert not path.exists(), "the socket is removed when the flight ends"
 
 
@@ -164,12 +187,15 @@ def test_kill_from_a_client_ends_the_flight(socket_dir, tmp_path, flights):
     flights.append(proc := start_flight(path, tmp_path))
     with ControlClient(path) as client:
         client.connect(CONNECT_TIMEOUT_S)
-        first = client.wait_for(lambda s: s["phase"] in ("hover", "tracking"), FLIGHT_TIMEOUT_S)
+        first = client.wait_for(
+            lambda s: s.phase in (Phase.HOVER, Phase.TRACKING), FLIGHT_TIMEOUT_S
+        )
         assert first is not None
-        assert client.command("kill") == (True, "killed")
+        killed = client.command(Command.KILL)
+        assert (killed.accepted, killed.reason) == (True, "killed")
         after = list(client.snapshots(FLIGHT_TIMEOUT_S))
-        assert after and after[-1]["phase"] == "killed"
-        events = [e for s in (first, *after) for e in s["events"]]
-        assert any(e["to"] == "killed" and e["reason"] == "operator kill" for e in events)
+        assert after and after[-1].phase is Phase.KILLED
+        events = [e for s in (first, *after) for e in s.events]
+        assert any(e.phase_to is Phase.KILLED and e.reason == "operator kill" for e in events)
     code, output = finish(proc)
     assert code == 1 and "killed" in output

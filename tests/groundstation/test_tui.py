@@ -23,6 +23,21 @@ from pathlib import Path
 import pytest
 from textual.pilot import Pilot
 
+from groundstation.flight.supervisor import Command, Phase
+from groundstation.operator.protocol import (
+    PROTOCOL_VERSION,
+    Battery,
+    ControllerState,
+    EstimateState,
+    EventRecord,
+    Hello,
+    InputLimits,
+    LinkState,
+    MocapSource,
+    MocapState,
+    StateSnapshot,
+    TimingState,
+)
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.choice import ChoiceScreen
 from groundstation.tui.panels.base import Panel
@@ -112,8 +127,9 @@ async def ready(pilot: Pilot, app: GroundStationApp) -> None:
         pilot,
         lambda: (
             app.connected
-            and app.phase == "idle"
-            and (app.latest or {}).get("mocap", {}).get("pose_age_s") is not None
+            and app.phase is Phase.IDLE
+            and app.latest is not None
+            and app.latest.mocap.pose_age_s is not None
         ),
         "attached and idle",
     )
@@ -132,9 +148,9 @@ async def take_off(pilot: Pilot, app: GroundStationApp) -> None:
     """Arm and take off by keys, asserting the screen after each, until hovering."""
     await press_and_confirm(pilot, app, "a")
     await until(pilot, lambda: app.armed, "armed")
-    assert app.phase == "armed" and "ARMED" in panel_text(app, "link")
+    assert app.phase is Phase.ARMED and "ARMED" in panel_text(app, "link")
     await press_and_confirm(pilot, app, "t")
-    await until(pilot, lambda: app.phase == "hover", "hovering")
+    await until(pilot, lambda: app.phase is Phase.HOVER, "hovering")
     assert app.armed and "HOVER" in panel_text(app, "flight")
     assert "OFFBOARD" in panel_text(app, "link")
 
@@ -150,7 +166,7 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
         await ready(pilot, app)
         await pilot.press("r")  # refused while idle: the supervisor's reason is shown
         await until(pilot, lambda: bool(app.replies), "answered")
-        assert app.replies[-1] == ("track", False, "tracking starts from hover, not idle")
+        assert app.replies[-1] == (Command.TRACK, False, "tracking starts from hover, not idle")
         assert "tracking starts from hover, not idle" in screen_text(app).splitlines()[0]
 
         await pilot.press("a")
@@ -159,15 +175,19 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
 
         await take_off(pilot, app)
         await pilot.press("r")
-        await until(pilot, lambda: app.phase == "tracking", "tracking")
-        await until(pilot, lambda: (app.latest or {}).get("segment_time_s", 0) > 2.0, "2 s in")
+        await until(pilot, lambda: app.phase is Phase.TRACKING, "tracking")
+        await until(
+            pilot,
+            lambda: app.latest is not None and (app.latest.segment_time_s or 0.0) > 2.0,
+            "2 s in",
+        )
         assert app.armed and "segment tracking" in panel_text(app, "flight")
         assert "err" in panel_text(app, "flight") and "mm" in panel_text(app, "flight")
         await pilot.press("s")
-        await until(pilot, lambda: app.phase == "hover", "back to hover")
+        await until(pilot, lambda: app.phase is Phase.HOVER, "back to hover")
         await pilot.press("l")
-        await until(pilot, lambda: app.phase in ("landing", "landed"), "landing")
-        await until(pilot, lambda: app.phase == "landed" and not app.armed, "landed, disarmed")
+        await until(pilot, lambda: app.phase in (Phase.LANDING, Phase.LANDED), "landing")
+        await until(pilot, lambda: app.phase is Phase.LANDED and not app.armed, "landed, disarmed")
         assert "LANDED" in panel_text(app, "flight") and "disarmed" in panel_text(app, "link")
         await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
         events = app.query_one(EventLog).text.plain.splitlines()
@@ -175,7 +195,8 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
         order = [next(i for i, e in enumerate(events) if why in e) for why in whys]
         assert order == sorted(order)  # newest first
         assert events[-1].endswith("vehicle link up")
-        assert [n for n, ok, _ in app.replies if ok] == ["arm", "takeoff", "track", "stop", "land"]
+        flown = [Command.ARM, Command.TAKEOFF, Command.TRACK, Command.STOP, Command.LAND]
+        assert [c for c, ok, _ in app.replies if ok] == flown
     app.shutdown()
     assert proc.wait(30.0) == 0  # "landed and disarmed": the run completed
 
@@ -193,14 +214,16 @@ async def kill_from_the_air_ends_on_the_floor_disarmed(tmp_path, sitl_option) ->
             await ready(pilot, app)
             await take_off(pilot, app)
             await pilot.press("k")  # instant: no question
-            await until(pilot, lambda: app.phase == "killed", "killed")
+            await until(pilot, lambda: app.phase is Phase.KILLED, "killed")
             assert not isinstance(app.screen, ChoiceScreen)
             assert app.screen.has_class("killed")
             await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
-            last = app.latest or {}
-            assert last["phase"] == "killed" and not last["link"]["armed"]
-            assert last["link"]["landed_state"] == "ON_GROUND"
-            assert last["estimate"]["position_m"][2] < 0.05  # not in the air
+            last = app.latest
+            assert last is not None and last.phase is Phase.KILLED and not last.link.armed
+            assert last.link.landed_state == "ON_GROUND"
+            assert last.estimate is not None
+            height = last.estimate.position_m[2]
+            assert height is not None and height < 0.05  # not in the air
             assert "operator kill" in app.query_one(EventLog).text.plain.splitlines()[0]
             await pilot.press("q")  # on the floor: quits without asking
             await until(pilot, lambda: app.return_code is not None, "quit")
@@ -225,52 +248,77 @@ async def quit_while_flying_lands_first(runtime) -> None:
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
         await pilot.press("escape")  # cancel: still flying, still here
-        assert app.return_code is None and app.phase == "hover"
+        assert app.return_code is None and app.phase is Phase.HOVER
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
         await pilot.press("enter")  # the default: land, then quit
         await until(pilot, lambda: app.return_code is not None, "quit after landing")
     app.shutdown()
-    assert ("land", True, "landing") in app.replies
-    assert app.phase == "landed"
+    assert (Command.LAND, True, "landing") in app.replies
+    assert app.phase is Phase.LANDED
     assert proc.wait(30.0) == 0
 
 
-BUSY_SNAPSHOT = {
-    "t_s": 1234.5,
-    "phase": "disconnected",
-    "segment": "tracking",
-    "segment_time_s": 123.4,
-    "segment_finished": True,
-    "error_m": 1.234,
-    "link": {
-        "connected": False,
-        "heartbeat_age_s": 123.45,
-        "mode": "POSITION_CONTROL",
-        "armed": False,
-        "landed_state": "UNDEFINED",
-        "battery": {"voltage_v": 16.8, "remaining": 1.0},
-        "messages_received": 1234567,
-        "bad_frames": 12345,
-        "setpoints_sent": 123456,
-        "setpoints_refused": 12345,
-        "commands_sent": 123,
-    },
-    "mocap": {"pose_age_s": 12.345, "poses_rejected": 123456},
-    "estimate": {"position_m": [-9.99, -9.99, -9.99], "yaw_rad": -3.14},
-    "controller": {
-        "name": "pwampc",
-        "set": "inscribed",
-        "rate_hz": 100.0,
-        "solve_time_median_s": 0.012345,
-        "solve_time_p99_s": 0.123456,
-        "deadline_misses": 123456,
-        "fallbacks": 123456,
-        "last_status": "max_iter",
-    },
-}
+BUSY_SNAPSHOT = StateSnapshot(
+    seq=1,
+    t_s=1234.5,
+    phase=Phase.DISCONNECTED,
+    segment="tracking",
+    segment_time_s=123.4,
+    segment_finished=True,
+    vehicle_in_control=False,
+    ticks=123456,
+    error_m=1.234,
+    link=LinkState(
+        connected=False,
+        heartbeat_age_s=123.45,
+        mode="POSITION_CONTROL",
+        armed=False,
+        landed_state="UNDEFINED",
+        battery=Battery(voltage_v=16.8, remaining=1.0),
+        messages_received=1234567,
+        bad_frames=12345,
+        setpoints_sent=123456,
+        setpoints_refused=12345,
+        commands_sent=123,
+    ),
+    mocap=MocapState(pose_age_s=12.345, poses_rejected=123456),
+    estimate=EstimateState(
+        position_m=(-9.99, -9.99, -9.99), velocity_m_s=(None, None, None), yaw_rad=-3.14
+    ),
+    reference_m=None,
+    controller=ControllerState(
+        name="pwampc",
+        input_set="inscribed",
+        rate_hz=100.0,
+        fallbacks=123456,
+        last_status="max_iter",
+        u=None,
+    ),
+    timing=TimingState(
+        solve_time_median_s=0.012345,
+        solve_time_p99_s=0.123456,
+        step_time_p99_s=None,
+        tick_late_p99_s=None,
+        deadline_misses=123456,
+    ),
+)
 """Wide values in every field, to see that nothing is cut off."""
-HELLO = {"reference": "ref4", "pid": 12345, "limits": {}}
+HELLO = Hello(
+    version=PROTOCOL_VERSION,
+    pid=12345,
+    reference="ref4",
+    controller="pwampc",
+    input_set="inscribed",
+    backend="daqp",
+    rate_hz=100.0,
+    lockstep=False,
+    limits=InputLimits(19.62, 0.5, 0.5),
+    mocap=MocapSource("qualisys", "cf1", "127.0.0.1:22223"),
+    snapshot_rate_hz=5.0,
+    sample_window_s=10.0,
+)
+MOCAP_LOST = EventRecord(1.0, Phase.HOVER, Phase.LANDING, "mocap lost", warning=True)
 
 
 @pytest.mark.parametrize("size", [(80, 24), (120, 40)])
@@ -284,17 +332,7 @@ async def required_panels_fit_the_screen(size) -> None:
     async with app.run_test(size=size) as pilot:
         for panel in app.query(Panel).results(Panel):
             panel.show(BUSY_SNAPSHOT, HELLO)
-        app.query_one(EventLog).add(
-            [
-                {
-                    "t_s": 1.0,
-                    "from": "hover",
-                    "to": "landing",
-                    "reason": "mocap lost",
-                    "warning": True,
-                }
-            ]
-        )
+        app.query_one(EventLog).add([MOCAP_LOST])
         await pilot.pause()
         for name in (*PANELS, "events", "status"):
             widget = app.query_one(f"#{name}")
@@ -326,24 +364,8 @@ async def latest_warning_stays_in_view() -> None:
     app = GroundStationApp()
     async with app.run_test(size=(80, 24)) as pilot:
         log = app.query_one(EventLog)
-        warning = {
-            "t_s": 1.0,
-            "from": "hover",
-            "to": "landing",
-            "reason": "mocap lost",
-            "warning": True,
-        }
-        calm = [
-            {
-                "t_s": 2.0 + i,
-                "from": "landed",
-                "to": "landed",
-                "reason": f"note {i}",
-                "warning": False,
-            }
-            for i in range(20)
-        ]
-        log.add([warning, *calm])
+        calm = [EventRecord(2.0 + i, Phase.LANDED, Phase.LANDED, f"note {i}") for i in range(20)]
+        log.add([MOCAP_LOST, *calm])
         await pilot.pause()
         first = log.text.split("\n")[0]
         assert first.plain.startswith("! ") and "mocap lost" in first.plain  # pinned

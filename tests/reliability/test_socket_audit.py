@@ -183,7 +183,7 @@ def test_a_station_and_its_sitl_bind_every_inet_socket_to_loopback(socket_dir, t
     try:
         client.connect(CONNECT_TIMEOUT_S)
         ready = client.wait_for(
-            lambda s: s["link"]["connected"] and s["mocap"]["pose_age_s"] is not None,
+            lambda s: s.link.connected and s.mocap.pose_age_s is not None,
             READY_TIMEOUT_S,
         )
         assert ready is not None, "the station never had both its link and its mocap"

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from rich.text import Text
 from textual.widgets import Static
 
-Message = dict[str, Any]
-"""A control-socket message (:mod:`groundstation.operator.protocol`)."""
+from groundstation.operator.protocol import Hello, StateSnapshot
 
 MISSING = "-"
 
@@ -18,6 +15,11 @@ def number(value: float | None, scale: float = 1.0, digits: int = 1, unit: str =
     if value is None:
         return MISSING
     return f"{value * scale:.{digits}f}{unit}"
+
+
+def count(value: int | None) -> str:
+    """A counter, or ``-`` when missing (not yet known, or not counted by the backend)."""
+    return MISSING if value is None else str(value)
 
 
 class Panel(Static):
@@ -35,12 +37,12 @@ class Panel(Static):
         self.border_title = self.TITLE
         self.show(None, None)
 
-    def show(self, snapshot: Message | None, hello: Message | None) -> None:
+    def show(self, snapshot: StateSnapshot | None, hello: Hello | None) -> None:
         """Redraw from the latest snapshot and the server's hello (``None``: not yet)."""
-        self.text = Text("\n").join(self.lines(snapshot or {}, hello or {}))
+        self.text = Text("\n").join(self.lines(snapshot, hello))
         self.update(self.text)
 
-    def lines(self, snapshot: Message, hello: Message) -> list[Text]:
+    def lines(self, snapshot: StateSnapshot | None, hello: Hello | None) -> list[Text]:
         """The panel's text lines (one :class:`~rich.text.Text` each)."""
         raise NotImplementedError
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from rich.text import Text
 
-from groundstation.tui.panels.base import Message, Panel, number
+from groundstation.operator.protocol import Hello, StateSnapshot
+from groundstation.tui.panels.base import MISSING, Panel, count, number
 
 
 class ControllerPanel(Panel):
@@ -12,30 +13,29 @@ class ControllerPanel(Panel):
 
     TITLE = "Controller"
 
-    def lines(self, snapshot: Message, hello: Message) -> list[Text]:
+    def lines(self, snapshot: StateSnapshot | None, hello: Hello | None) -> list[Text]:
         """What flies, how fast it solves, what went wrong."""
-        c = snapshot.get("controller") or {}
-        name = c.get("name") or hello.get("controller") or "-"
-        cset = c.get("set") or hello.get("set") or "-"
-        rate = c.get("rate_hz") or hello.get("rate_hz")
-        misses = c.get("deadline_misses")
-        fallbacks = c.get("fallbacks")
-        status = c.get("last_status") or "-"
+        name, cset, rate = MISSING, MISSING, None
+        if snapshot is not None:
+            c = snapshot.controller
+            name, cset, rate = c.name, c.input_set, c.rate_hz
+        elif hello is not None:
+            name, cset, rate = hello.controller, hello.input_set, hello.rate_hz
+        solve_median = solve_p99 = None
+        misses = fallbacks = None
+        status = MISSING
+        if snapshot is not None:
+            timing = snapshot.timing
+            solve_median, solve_p99 = timing.solve_time_median_s, timing.solve_time_p99_s
+            misses, fallbacks = timing.deadline_misses, snapshot.controller.fallbacks
+            status = snapshot.controller.last_status or MISSING
         return [
-            self.row((str(name), str(cset)), ("", number(rate, 1.0, 0, " Hz"))),
+            self.row((name or MISSING, cset or MISSING), ("", number(rate, 1.0, 0, " Hz"))),
             self.row(
-                ("solve", number(c.get("solve_time_median_s"), 1e6, 0)),
-                ("p99", number(c.get("solve_time_p99_s"), 1e6, 0, " us")),
+                ("solve", number(solve_median, 1e6, 0)),
+                ("p99", number(solve_p99, 1e6, 0, " us")),
             ),
-            self.row(
-                ("misses", str(misses if misses is not None else "-"), "bold red" if misses else "")
-            ),
-            self.row(
-                (
-                    "fallbacks",
-                    str(fallbacks if fallbacks is not None else "-"),
-                    "bold red" if fallbacks else "",
-                )
-            ),
-            self.row(("status", str(status))),
+            self.row(("misses", count(misses), "bold red" if misses else "")),
+            self.row(("fallbacks", count(fallbacks), "bold red" if fallbacks else "")),
+            self.row(("status", status)),
         ]

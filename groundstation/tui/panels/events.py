@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import Static
 
-from groundstation.tui.panels.base import Message
+from groundstation.operator.protocol import EventRecord
 
 KEPT = 200
 """Events kept (the oldest are dropped)."""
@@ -18,7 +18,7 @@ class EventLog(Static):
 
     def __init__(self, *, id: str | None = None) -> None:  # `id` is Textual's own keyword
         super().__init__(id=id)
-        self.events: list[Message] = []
+        self.events: list[EventRecord] = []
         """Every event received, oldest first (at most :data:`KEPT`)."""
         self.text = Text()
         """What the log shows."""
@@ -28,7 +28,7 @@ class EventLog(Static):
         self.border_title = "Events (newest first)"
         self.update(Text("no events yet", style="dim"))
 
-    def add(self, events: list[Message]) -> None:
+    def add(self, events: list[EventRecord]) -> None:
         """Append new events and redraw."""
         if not events:
             return
@@ -40,7 +40,7 @@ class EventLog(Static):
         newest_first = list(reversed(self.events))
         lines = [self.line(e) for e in newest_first]
         rows = self.content_size.height or PINNED_ROWS
-        warning = next((i for i, e in enumerate(newest_first) if e.get("warning")), None)
+        warning = next((i for i, e in enumerate(newest_first) if e.warning), None)
         if warning is not None and warning >= rows - 1:
             lines.insert(0, Text("! ", style="bold red") + lines[warning])
         self.text = Text("\n").join(lines)
@@ -52,12 +52,11 @@ class EventLog(Static):
             self.redraw()
 
     @staticmethod
-    def line(event: Message) -> Text:
+    def line(event: EventRecord) -> Text:
         """One event: time, transition, reason (a warning in bold red)."""
-        t = event.get("t_s")
-        text = Text(f"{t:8.2f} " if isinstance(t, int | float) else "       - ", style="dim")
-        style = "bold red" if event.get("warning") else ""
-        src, dst = event.get("from"), event.get("to")
+        text = Text(f"{event.t_s:8.2f} ", style="dim")
+        style = "bold red" if event.warning else ""
+        src, dst = event.phase_from.value, event.phase_to.value
         text.append(f"{src} -> {dst}" if src != dst else f"{dst}", style=style or "bold")
-        text.append(f"  {event.get('reason', '')}", style=style)
+        text.append(f"  {event.reason}", style=style)
         return text

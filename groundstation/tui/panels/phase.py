@@ -4,18 +4,20 @@ from __future__ import annotations
 
 from rich.text import Text
 
-from groundstation.tui.panels.base import Message, Panel, number
+from groundstation.flight.supervisor import Phase
+from groundstation.operator.protocol import Hello, StateSnapshot
+from groundstation.tui.panels.base import MISSING, Panel, number
 
 PHASE_STYLES = {
-    "disconnected": "bold red",
-    "idle": "",
-    "armed": "bold yellow",
-    "takeoff": "bold cyan",
-    "hover": "bold cyan",
-    "tracking": "bold green",
-    "landing": "bold cyan",
-    "landed": "green",
-    "killed": "bold white on red",
+    Phase.DISCONNECTED: "bold red",
+    Phase.IDLE: "",
+    Phase.ARMED: "bold yellow",
+    Phase.TAKEOFF: "bold cyan",
+    Phase.HOVER: "bold cyan",
+    Phase.TRACKING: "bold green",
+    Phase.LANDING: "bold cyan",
+    Phase.LANDED: "green",
+    Phase.KILLED: "bold white on red",
 }
 
 
@@ -24,19 +26,25 @@ class FlightPanel(Panel):
 
     TITLE = "Flight"
 
-    def lines(self, snapshot: Message, hello: Message) -> list[Text]:
+    def lines(self, snapshot: StateSnapshot | None, hello: Hello | None) -> list[Text]:
         """Phase, reference, segment, time into it and the tracking error."""
-        phase = snapshot.get("phase") or "-"
-        segment = snapshot.get("segment") or "-"
-        if snapshot.get("segment_finished"):
-            segment += " (done)"
+        reference = (hello.reference if hello is not None else None) or MISSING
+        if snapshot is None:
+            phase, style, segment = MISSING, "", MISSING
+            segment_time_s = error_m = t_s = None
+        else:
+            phase, style = snapshot.phase.value.upper(), PHASE_STYLES[snapshot.phase]
+            segment = snapshot.segment or MISSING
+            if snapshot.segment_finished:
+                segment += " (done)"
+            segment_time_s, error_m, t_s = snapshot.segment_time_s, snapshot.error_m, snapshot.t_s
         return [
-            self.row(("phase", phase.upper(), PHASE_STYLES.get(phase, ""))),
-            self.row(("ref", str(hello.get("reference") or "-"))),
+            self.row(("phase", phase, style)),
+            self.row(("ref", reference)),
             self.row(("segment", segment)),
             self.row(
-                ("t", number(snapshot.get("segment_time_s"), 1.0, 1, " s")),
-                ("err", number(snapshot.get("error_m"), 1e3, 0, " mm")),
+                ("t", number(segment_time_s, 1.0, 1, " s")),
+                ("err", number(error_m, 1e3, 0, " mm")),
             ),
-            self.row(("time", number(snapshot.get("t_s"), 1.0, 1, " s"))),
+            self.row(("time", number(t_s, 1.0, 1, " s"))),
         ]

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from textual_plotext import PlotextPlot
 
+from groundstation.operator.protocol import Sample
 from groundstation.tui.plots.window import window
 
 COLORS = ("red", "green", "blue")
@@ -19,7 +18,7 @@ class ErrorPlot(PlotextPlot):
         super().on_mount()
         self.border_title = "Tracking error e = ref - q (mm)"
 
-    def show(self, samples: list[tuple[float, Any, Any, Any]]) -> None:
+    def show(self, samples: list[Sample]) -> None:
         """Redraw from the plot samples (``(t, position, reference, u)``)."""
         shown = window(samples)
         plt = self.plt

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from textual_plotext import PlotextPlot
 
+from groundstation.operator.protocol import InputLimits, Sample
 from groundstation.tui.plots.window import dashed, series, window
 
 
@@ -17,17 +16,19 @@ class InputsPlot(PlotextPlot):
         super().on_mount()
         self.border_title = "Inputs / limit: T, roll, pitch"
 
-    def show(self, samples: list[tuple[float, Any, Any, Any]], limits: dict[str, float]) -> None:
-        """Redraw from the plot samples and the hello's ``limits``."""
+    def show(self, samples: list[Sample], limits: InputLimits | None) -> None:
+        """Redraw from the plot samples and the hello's ``limits`` (``None``: unknown)."""
         shown = window(samples)
         plt = self.plt
         plt.clear_data()
         plt.xlabel("t (s)")
-        scales = (
-            limits.get("thrust_max_m_s2") or 1.0,
-            limits.get("roll_max_rad") or 1.0,
-            limits.get("pitch_max_rad") or 1.0,
-        )
+        scales = (1.0, 1.0, 1.0)
+        if limits is not None:
+            scales = (
+                limits.thrust_max_m_s2 or 1.0,
+                limits.roll_max_rad or 1.0,
+                limits.pitch_max_rad or 1.0,
+            )
         for i, (name, color) in enumerate((("T", "red"), ("roll", "green"), ("pitch", "blue"))):
             t, u = series(shown, 3, i)
             if t:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from textual_plotext.plot import Plot
+
+from groundstation.operator.protocol import Sample
 
 WINDOW_S = 20.0
 """Seconds of samples shown."""
@@ -14,7 +14,7 @@ DASHES = 24
 """Dashes across a limit line."""
 
 
-def window(samples: list[tuple[float, Any, Any, Any]]) -> list[tuple[float, Any, Any, Any]]:
+def window(samples: list[Sample]) -> list[Sample]:
     """The last :data:`WINDOW_S` of ``samples``, thinned to at most :data:`MAX_POINTS`."""
     if not samples:
         return []
@@ -24,9 +24,7 @@ def window(samples: list[tuple[float, Any, Any, Any]]) -> list[tuple[float, Any,
     return recent[::step]
 
 
-def series(
-    samples: list[tuple[float, Any, Any, Any]], column: int, index: int
-) -> tuple[list[float], list[float]]:
+def series(samples: list[Sample], column: int, index: int) -> tuple[list[float], list[float]]:
     """``(t, values)`` of component ``index`` of sample column ``column``, where present."""
     ts, values = [], []
     for sample in samples:
