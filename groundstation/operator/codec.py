@@ -1,13 +1,14 @@
 """One codec for every operator message: the fields' type hints are the schema.
 
 Every message of :mod:`groundstation.operator.protocol` is a frozen dataclass deriving
-:class:`Message`. One walker over its fields' type hints (:func:`checked`) both checks a
-message when it is built, so a message that exists is a valid one, and decodes one from
-JSON, so the wire is held to the same schema: a missing field, a field of the wrong type,
-an unknown field or an unknown enum value is a :class:`ProtocolError` that names the
-field and the value. Types a field may have: ``bool``, ``int``, ``float``, ``str``, an
-:class:`enum.Enum` (sent as its value), a :class:`Message` (a JSON object), ``tuple[X,
-...]`` and ``tuple[X, Y, Z]`` (JSON arrays), and unions of those with ``None``.
+:class:`Message`. One check per field, compiled once from its type hint
+(:func:`checker`), both checks a message when it is built, so a message that exists is a
+valid one, and decodes one from JSON, so the wire is held to the same schema: a missing
+field, a field of the wrong type, an unknown field or an unknown enum value is a
+:class:`ProtocolError` that names the field and the value. Types a field may have:
+``bool``, ``int``, ``float``, ``str``, an :class:`enum.Enum` (sent as its value), a
+:class:`Message` (a JSON object), ``tuple[X, ...]`` and ``tuple[X, Y, Z]`` (JSON
+arrays), and unions of those with ``None``.
 
 Non-finite floats: JSON has no NaN or infinity (Python's :mod:`json` writes ``NaN``,
 which other parsers refuse). A message never holds one. Given to a field typed
@@ -29,7 +30,7 @@ import math
 import numbers
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, Self, Union
 
 RequestId = int | str | None
@@ -75,9 +76,13 @@ class Message:
 
     def to_dict(self) -> dict[str, Any]:
         """The message as JSON-ready values (with its ``"type"`` when it has one)."""
+        return {k: plain(v) for k, v in self._fields().items()}
+
+    def _fields(self) -> dict[str, Any]:
+        """The ``"type"`` and the fields as held (nested messages, enums, tuples)."""
         out: dict[str, Any] = {} if self.TYPE is None else {"type": self.TYPE}
         for name, _ in schema(type(self)):
-            out[name] = plain(getattr(self, name))
+            out[name] = getattr(self, name)
         return out
 
     @classmethod
@@ -108,7 +113,10 @@ class Message:
 
     def to_json(self) -> str:
         """One line of strict JSON (no newline)."""
-        return encode(self.to_dict())
+        # json's C encoder walks the tuples; it asks _json_part for messages and enums
+        return json.dumps(
+            self._fields(), separators=(",", ":"), allow_nan=False, default=_json_part
+        )
 
     @classmethod
     def from_json(cls, text: str | bytes) -> Self:
@@ -129,83 +137,181 @@ def checked(value: object, hint: Any, path: str) -> Any:
     JSON arrays become tuples, objects messages, strings enum members, integers floats
     where a float is due; a non-finite float becomes ``None`` where ``None`` is allowed.
     """
+    return checker(hint)(value, path)
+
+
+Check = Callable[[Any, str], Any]
+"""A compiled check: ``(value, path) -> value as held``, raising :class:`ProtocolError`."""
+
+
+@functools.cache  # a pure function of the hint: compiled once, a snapshot has thousands
+def checker(hint: Any) -> Check:
+    """The check of one type hint (the walk over the hint is done here, once)."""
     origin = typing.get_origin(hint)
     if origin is Union or origin is types.UnionType:
-        return _union(value, typing.get_args(hint), hint, path)
-    if value is None:
-        raise ProtocolError(f"{path}: missing (null), expected {type_name(hint)}")
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise ProtocolError(f"{path}: expected a number, got {show(value)}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise _NotFinite(f"{path}: {number} is not finite, and this field has no null")
-        return value if type(value) is float else number
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ProtocolError(f"{path}: expected true or false, got {show(value)}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-            raise ProtocolError(f"{path}: expected an integer, got {show(value)}")
-        return value if type(value) is int else int(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ProtocolError(f"{path}: expected a string, got {show(value)}")
-        return value
+        return _union_checker(hint)
     if origin is tuple:
-        return _tuple(value, typing.get_args(hint), path)
+        return _tuple_checker(hint)
+    simple = {float: _float, bool: _bool, int: _int, str: _str}.get(hint)
+    if simple is not None:
+        return simple
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        if isinstance(value, hint):
-            return value
-        try:
-            return hint(value)
-        except (ValueError, TypeError):  # TypeError: an unhashable value (a list)
-            names = ", ".join(str(m.value) for m in hint)
-            label = hint.__name__.lower()
-            raise ProtocolError(f"{path}: unknown {label} {value!r} (one of {names})") from None
+        return functools.partial(_enum, hint)
     if isinstance(hint, type) and issubclass(hint, Message):
-        return value if isinstance(value, hint) else hint.from_dict(value, path)
-    raise TypeError(f"{path}: the codec has no rule for {hint!r}")
+        return functools.partial(_message, hint)
+    raise TypeError(f"the codec has no rule for {hint!r}")
 
 
-def _union(value: object, args: tuple[Any, ...], hint: Any, path: str) -> Any:
-    optional = type(None) in args
-    if value is None:
-        if optional:
-            return None
-        raise ProtocolError(f"{path}: missing (null), expected {type_name(hint)}")
-    options = [a for a in args if a is not type(None)]
-    errors: list[ProtocolError] = []
-    for option in options:
-        try:
-            return checked(value, option, path)
-        except _NotFinite:
-            if optional and option is float:
-                return None  # how NaN travels: as null, held as None
-            raise
-        except ProtocolError as exc:
-            errors.append(exc)
-    if len(errors) == 1:
-        raise errors[0]
-    raise ProtocolError(f"{path}: expected {type_name(hint)}, got {show(value)}")
+def _missing(path: str, hint: Any) -> ProtocolError:
+    return ProtocolError(f"{path}: missing (null), expected {type_name(hint)}")
 
 
-def _tuple(value: object, args: tuple[Any, ...], path: str) -> tuple[Any, ...]:
-    if not isinstance(value, list | tuple):
-        raise ProtocolError(f"{path}: expected an array, got {show(value)}")
-    if len(args) == 2 and args[1] is Ellipsis:
-        hints = [args[0]] * len(value)
-    elif len(value) != len(args):
-        raise ProtocolError(f"{path}: expected {len(args)} items, got {len(value)}")
-    else:
-        hints = list(args)
-    items = tuple(
-        checked(v, h, f"{path}[{i}]") for i, (v, h) in enumerate(zip(value, hints, strict=True))
-    )
-    if isinstance(value, tuple) and all(a is b for a, b in zip(items, value, strict=True)):
+def _float(value: Any, path: str) -> float:
+    if type(value) is float and value - value == 0.0:  # finite (inf - inf and NaN are NaN)
         return value
-    return items
+    if value is None:
+        raise _missing(path, float)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ProtocolError(f"{path}: expected a number, got {show(value)}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise _NotFinite(f"{path}: {number} is not finite, and this field has no null")
+    return number
+
+
+def _bool(value: Any, path: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    if value is None:
+        raise _missing(path, bool)
+    raise ProtocolError(f"{path}: expected true or false, got {show(value)}")
+
+
+def _int(value: Any, path: str) -> int:
+    if type(value) is int:
+        return value
+    if value is None:
+        raise _missing(path, int)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ProtocolError(f"{path}: expected an integer, got {show(value)}")
+    return int(value)
+
+
+def _str(value: Any, path: str) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None:
+        raise _missing(path, str)
+    raise ProtocolError(f"{path}: expected a string, got {show(value)}")
+
+
+def _enum(hint: type[enum.Enum], value: Any, path: str) -> enum.Enum:
+    if isinstance(value, hint):
+        return value
+    if value is None:
+        raise _missing(path, hint)
+    try:
+        return hint(value)
+    except (ValueError, TypeError):  # TypeError: an unhashable value (a list)
+        names = ", ".join(str(m.value) for m in hint)
+        label = hint.__name__.lower()
+        raise ProtocolError(f"{path}: unknown {label} {value!r} (one of {names})") from None
+
+
+def _message(hint: type[Message], value: Any, path: str) -> Message:
+    if isinstance(value, hint):
+        return value  # checked when it was built
+    if value is None:
+        raise _missing(path, hint)
+    return hint.from_dict(value, path)
+
+
+def _optional_float(value: Any, path: str) -> float | None:
+    if type(value) is float:
+        return value if value - value == 0.0 else None  # how NaN travels: as null
+    if value is None:
+        return None
+    try:
+        return _float(value, path)
+    except _NotFinite:
+        return None
+
+
+def _union_checker(hint: Any) -> Check:
+    args = typing.get_args(hint)
+    optional = type(None) in args
+    options = [(a, checker(a)) for a in args if a is not type(None)]
+    if optional and options == [(float, _float)]:
+        return _optional_float
+    if optional and len(options) == 1:
+        check_one = options[0][1]
+
+        def check_optional(value: Any, path: str) -> Any:
+            return None if value is None else check_one(value, path)
+
+        return check_optional
+
+    def check_union(value: Any, path: str) -> Any:
+        if value is None:
+            if optional:
+                return None
+            raise _missing(path, hint)
+        errors: list[ProtocolError] = []
+        for option, check in options:
+            try:
+                return check(value, path)
+            except _NotFinite:
+                if optional and option is float:
+                    return None  # how NaN travels: as null, held as None
+                raise
+            except ProtocolError as exc:
+                errors.append(exc)
+        if len(errors) == 1:
+            raise errors[0]
+        raise ProtocolError(f"{path}: expected {type_name(hint)}, got {show(value)}")
+
+    return check_union
+
+
+def _tuple_checker(hint: Any) -> Check:
+    args = typing.get_args(hint)
+    if len(args) == 2 and args[1] is Ellipsis:
+        item = checker(args[0])
+
+        def check_items(value: Any, path: str) -> tuple[Any, ...]:
+            if not isinstance(value, list | tuple):
+                raise ProtocolError(f"{path}: expected an array, got {show(value)}")
+            try:
+                return tuple([item(v, path) for v in value])
+            except ProtocolError:  # again, slowly, for the path of the item that failed
+                for i, v in enumerate(value):
+                    item(v, f"{path}[{i}]")
+                raise
+
+        return check_items
+    items = [checker(a) for a in args]
+
+    def check_fixed(value: Any, path: str) -> tuple[Any, ...]:
+        if not isinstance(value, list | tuple):
+            raise ProtocolError(f"{path}: expected an array, got {show(value)}")
+        if len(value) != len(items):
+            raise ProtocolError(f"{path}: expected {len(items)} items, got {len(value)}")
+        try:
+            return tuple([c(v, path) for c, v in zip(items, value, strict=True)])
+        except ProtocolError:  # again, slowly, for the path of the item that failed
+            for i, (c, v) in enumerate(zip(items, value, strict=True)):
+                c(v, f"{path}[{i}]")
+            raise
+
+    return check_fixed
+
+
+def _json_part(value: object) -> Any:
+    if isinstance(value, Message):
+        return value._fields()
+    if isinstance(value, enum.Enum):
+        return value.value
+    raise TypeError(f"not a part of a message: {show(value)}")
 
 
 def plain(value: object) -> Any:
@@ -217,11 +323,6 @@ def plain(value: object) -> Any:
     if isinstance(value, tuple):
         return [plain(v) for v in value]
     return value
-
-
-def encode(data: Mapping[str, Any]) -> str:
-    """Strict, compact JSON: a non-finite float here is a bug, so it raises."""
-    return json.dumps(data, separators=(",", ":"), allow_nan=False)
 
 
 def _no_constant(name: str) -> float:
@@ -284,8 +385,8 @@ __all__ = [
     "ProtocolError",
     "RequestId",
     "checked",
+    "checker",
     "decode",
-    "encode",
     "parse",
     "plain",
     "request_id_of",
