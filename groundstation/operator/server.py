@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from groundstation.flight.runtime import Runtime, Snapshot
+from groundstation.flight.runtime import Runtime
+from groundstation.flight.snapshot import CommandTicket, Snapshot
 from groundstation.flight.supervisor import Command, Event
 from groundstation.operator.codec import Message, ProtocolError, RequestId
 from groundstation.operator.protocol import (
@@ -94,7 +95,7 @@ class _Pending:
     client: _Client
     request_id: RequestId
     command: Command
-    ticket: Any
+    ticket: CommandTicket
     deadline: float
 
 

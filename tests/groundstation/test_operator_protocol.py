@@ -9,6 +9,7 @@ server reads), and a stand-in server for what the client must survive.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import enum
 import json
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import types
 import typing
 from collections.abc import Iterator
@@ -351,14 +353,28 @@ def test_the_client_refuses_a_server_of_another_version_naming_both(socket_dir) 
     thread.join(WAIT_S)
 
 
+def unreadable_server_lines() -> list[tuple[bytes, str]]:
+    """Lines a client cannot read, each with what its error must say."""
+    good = StateSnapshot.from_json(state_line()).to_dict()
+    missing = json.loads(json.dumps(good))
+    del missing["link"]["armed"]
+    mistyped = json.loads(json.dumps(good))
+    mistyped["link"]["armed"] = "yes"
+    reply = {"type": "reply", "id": 1, "command": "loop", "accepted": True, "reason": "?"}
+    return [
+        (b"not json", "malformed JSON"),
+        (b'{"type": "weather", "rain": true}', "unknown message type 'weather'"),
+        (json.dumps(missing).encode(), "snapshot.link: missing field 'armed'"),
+        (json.dumps(mistyped).encode(), "snapshot.link.armed: expected true or false, got 'yes'"),
+        (json.dumps(reply).encode(), "reply.command: unknown command 'loop'"),
+    ]
+
+
 def test_the_client_surfaces_what_it_cannot_read_and_reads_on(socket_dir) -> None:
-    snap = json.loads(json.dumps(StateSnapshot.from_json(state_line()).to_dict()))
-    del snap["link"]["armed"]
+    bad = unreadable_server_lines()
     lines = [
         HELLO.to_json().encode(),
-        b"not json",
-        b'{"type": "weather", "rain": true}',
-        json.dumps(snap).encode(),
+        *(line for line, _ in bad),
         state_line(),
         Error(None, "malformed JSON: whatever").to_json().encode(),
         Bye("the flight is over").to_json().encode(),
@@ -368,11 +384,33 @@ def test_the_client_surfaces_what_it_cannot_read_and_reads_on(socket_dir) -> Non
         assert client.connect(WAIT_S) == HELLO
         assert [s.seq for s in client.snapshots(WAIT_S)] == [7]  # the good one only
         errors = client.take_errors()
-        assert len(errors) == 4, errors
-        assert "malformed JSON" in errors[0] and "unknown message type 'weather'" in errors[1]
-        assert "snapshot.link: missing field 'armed'" in errors[2]
-        assert errors[3] == "the server: malformed JSON: whatever"
+        assert len(errors) == len(bad) + 1, errors
+        for error, (_, why) in zip(errors, bad, strict=False):
+            assert why in error, (why, error)
+        assert errors[-1] == "the server: malformed JSON: whatever"
         assert client.bye == "the flight is over" and client.take_errors() == []
+    thread.join(WAIT_S)
+
+
+def test_the_tui_shows_a_protocol_error_and_the_state_it_could_read(socket_dir) -> None:
+    asyncio.run(tui_shows_a_protocol_error(socket_dir))
+
+
+async def tui_shows_a_protocol_error(socket_dir: Path) -> None:
+    from groundstation.tui.app import GroundStationApp
+    from groundstation.tui.panels.base import Panel
+
+    lines = [HELLO.to_json().encode(), state_line(), b'{"type": "weather"}']
+    thread = serve_lines(socket_dir / "t.sock", lines)
+    app = GroundStationApp(attach=socket_dir / "t.sock")
+    async with app.run_test(size=(120, 40)) as pilot:
+        deadline = time.monotonic() + WAIT_S
+        while not app.message.startswith("protocol error") and time.monotonic() < deadline:
+            await pilot.pause(0.05)
+        assert "unknown message type 'weather'" in app.message, app.message
+        assert app.latest is not None and app.latest.seq == 7 and app.phase is Phase.HOVER
+        assert "HOVER" in app.query_one("#flight", Panel).text.plain
+    app.shutdown()
     thread.join(WAIT_S)
 
 
