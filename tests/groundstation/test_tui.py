@@ -4,6 +4,7 @@ Each flight is a ``gs run --sitl --lockstep --manual`` of its own (started here,
 the app with ``sitl=True``), flown only by the keys the operator would press, with
 the screen's state (phase, armed, what the panels and the status line show) asserted
 after each. Waits are bounded waits on conditions; every runtime started is stopped.
+The layout, from typed state and without a flight, is ``test_tui_layout.py``'s.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import pytest
 from textual.pilot import Pilot
 
+from groundstation.flight.supervisor import Command, Phase
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.choice import ChoiceScreen
 from groundstation.tui.panels.base import Panel
@@ -34,7 +36,6 @@ NO_PREFLIGHT_DISARM = "[vehicle]\ndisarm_preflight_s = 0.0\n"
 """A SITL configuration without PX4's pre-flight auto-disarm (``COM_DISARM_PRFLT``,
 10 s): lockstep runs the simulation many times faster than the wall clock, so on a
 busy machine those 10 s could pass between the key presses of arm and take off."""
-PANELS = ("link", "mocap", "controller", "flight")
 
 
 @pytest.fixture
@@ -112,8 +113,9 @@ async def ready(pilot: Pilot, app: GroundStationApp) -> None:
         pilot,
         lambda: (
             app.connected
-            and app.phase == "idle"
-            and (app.latest or {}).get("mocap", {}).get("pose_age_s") is not None
+            and app.phase is Phase.IDLE
+            and app.latest is not None
+            and app.latest.mocap.pose_age_s is not None
         ),
         "attached and idle",
     )
@@ -132,9 +134,9 @@ async def take_off(pilot: Pilot, app: GroundStationApp) -> None:
     """Arm and take off by keys, asserting the screen after each, until hovering."""
     await press_and_confirm(pilot, app, "a")
     await until(pilot, lambda: app.armed, "armed")
-    assert app.phase == "armed" and "ARMED" in panel_text(app, "link")
+    assert app.phase is Phase.ARMED and "ARMED" in panel_text(app, "link")
     await press_and_confirm(pilot, app, "t")
-    await until(pilot, lambda: app.phase == "hover", "hovering")
+    await until(pilot, lambda: app.phase is Phase.HOVER, "hovering")
     assert app.armed and "HOVER" in panel_text(app, "flight")
     assert "OFFBOARD" in panel_text(app, "link")
 
@@ -150,7 +152,7 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
         await ready(pilot, app)
         await pilot.press("r")  # refused while idle: the supervisor's reason is shown
         await until(pilot, lambda: bool(app.replies), "answered")
-        assert app.replies[-1] == ("track", False, "tracking starts from hover, not idle")
+        assert app.replies[-1] == (Command.TRACK, False, "tracking starts from hover, not idle")
         assert "tracking starts from hover, not idle" in screen_text(app).splitlines()[0]
 
         await pilot.press("a")
@@ -159,15 +161,19 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
 
         await take_off(pilot, app)
         await pilot.press("r")
-        await until(pilot, lambda: app.phase == "tracking", "tracking")
-        await until(pilot, lambda: (app.latest or {}).get("segment_time_s", 0) > 2.0, "2 s in")
+        await until(pilot, lambda: app.phase is Phase.TRACKING, "tracking")
+        await until(
+            pilot,
+            lambda: app.latest is not None and (app.latest.segment_time_s or 0.0) > 2.0,
+            "2 s in",
+        )
         assert app.armed and "segment tracking" in panel_text(app, "flight")
         assert "err" in panel_text(app, "flight") and "mm" in panel_text(app, "flight")
         await pilot.press("s")
-        await until(pilot, lambda: app.phase == "hover", "back to hover")
+        await until(pilot, lambda: app.phase is Phase.HOVER, "back to hover")
         await pilot.press("l")
-        await until(pilot, lambda: app.phase in ("landing", "landed"), "landing")
-        await until(pilot, lambda: app.phase == "landed" and not app.armed, "landed, disarmed")
+        await until(pilot, lambda: app.phase in (Phase.LANDING, Phase.LANDED), "landing")
+        await until(pilot, lambda: app.phase is Phase.LANDED and not app.armed, "landed, disarmed")
         assert "LANDED" in panel_text(app, "flight") and "disarmed" in panel_text(app, "link")
         await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
         events = app.query_one(EventLog).text.plain.splitlines()
@@ -175,7 +181,8 @@ async def arm_take_off_track_stop_land_by_keys(runtime) -> None:
         order = [next(i for i, e in enumerate(events) if why in e) for why in whys]
         assert order == sorted(order)  # newest first
         assert events[-1].endswith("vehicle link up")
-        assert [n for n, ok, _ in app.replies if ok] == ["arm", "takeoff", "track", "stop", "land"]
+        flown = [Command.ARM, Command.TAKEOFF, Command.TRACK, Command.STOP, Command.LAND]
+        assert [c for c, ok, _ in app.replies if ok] == flown
     app.shutdown()
     assert proc.wait(30.0) == 0  # "landed and disarmed": the run completed
 
@@ -193,14 +200,16 @@ async def kill_from_the_air_ends_on_the_floor_disarmed(tmp_path, sitl_option) ->
             await ready(pilot, app)
             await take_off(pilot, app)
             await pilot.press("k")  # instant: no question
-            await until(pilot, lambda: app.phase == "killed", "killed")
+            await until(pilot, lambda: app.phase is Phase.KILLED, "killed")
             assert not isinstance(app.screen, ChoiceScreen)
             assert app.screen.has_class("killed")
             await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
-            last = app.latest or {}
-            assert last["phase"] == "killed" and not last["link"]["armed"]
-            assert last["link"]["landed_state"] == "ON_GROUND"
-            assert last["estimate"]["position_m"][2] < 0.05  # not in the air
+            last = app.latest
+            assert last is not None and last.phase is Phase.KILLED and not last.link.armed
+            assert last.link.landed_state == "ON_GROUND"
+            assert last.estimate is not None
+            height = last.estimate.position_m[2]
+            assert height is not None and height < 0.05  # not in the air
             assert "operator kill" in app.query_one(EventLog).text.plain.splitlines()[0]
             await pilot.press("q")  # on the floor: quits without asking
             await until(pilot, lambda: app.return_code is not None, "quit")
@@ -225,131 +234,15 @@ async def quit_while_flying_lands_first(runtime) -> None:
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
         await pilot.press("escape")  # cancel: still flying, still here
-        assert app.return_code is None and app.phase == "hover"
+        assert app.return_code is None and app.phase is Phase.HOVER
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
         await pilot.press("enter")  # the default: land, then quit
         await until(pilot, lambda: app.return_code is not None, "quit after landing")
     app.shutdown()
-    assert ("land", True, "landing") in app.replies
-    assert app.phase == "landed"
+    assert (Command.LAND, True, "landing") in app.replies
+    assert app.phase is Phase.LANDED
     assert proc.wait(30.0) == 0
-
-
-BUSY_SNAPSHOT = {
-    "t_s": 1234.5,
-    "phase": "disconnected",
-    "segment": "tracking",
-    "segment_time_s": 123.4,
-    "segment_finished": True,
-    "error_m": 1.234,
-    "link": {
-        "connected": False,
-        "heartbeat_age_s": 123.45,
-        "mode": "POSITION_CONTROL",
-        "armed": False,
-        "landed_state": "UNDEFINED",
-        "battery": {"voltage_v": 16.8, "remaining": 1.0},
-        "messages_received": 1234567,
-        "bad_frames": 12345,
-        "setpoints_sent": 123456,
-        "setpoints_refused": 12345,
-        "commands_sent": 123,
-    },
-    "mocap": {"pose_age_s": 12.345, "poses_rejected": 123456},
-    "estimate": {"position_m": [-9.99, -9.99, -9.99], "yaw_rad": -3.14},
-    "controller": {
-        "name": "pwampc",
-        "set": "inscribed",
-        "rate_hz": 100.0,
-        "solve_time_median_s": 0.012345,
-        "solve_time_p99_s": 0.123456,
-        "deadline_misses": 123456,
-        "fallbacks": 123456,
-        "last_status": "max_iter",
-    },
-}
-"""Wide values in every field, to see that nothing is cut off."""
-HELLO = {"reference": "ref4", "pid": 12345, "limits": {}}
-
-
-@pytest.mark.parametrize("size", [(80, 24), (120, 40)])
-def test_required_panels_fit_the_screen(size) -> None:
-    asyncio.run(required_panels_fit_the_screen(size))
-
-
-async def required_panels_fit_the_screen(size) -> None:
-    width, height = size
-    app = GroundStationApp()
-    async with app.run_test(size=size) as pilot:
-        for panel in app.query(Panel).results(Panel):
-            panel.show(BUSY_SNAPSHOT, HELLO)
-        app.query_one(EventLog).add(
-            [
-                {
-                    "t_s": 1.0,
-                    "from": "hover",
-                    "to": "landing",
-                    "reason": "mocap lost",
-                    "warning": True,
-                }
-            ]
-        )
-        await pilot.pause()
-        for name in (*PANELS, "events", "status"):
-            widget = app.query_one(f"#{name}")
-            region, content = widget.region, widget.content_region
-            assert region.width > 0 and region.height > 0, name
-            assert region.right <= width and region.bottom <= height - 1, name  # above the footer
-            if isinstance(widget, Panel):
-                lines = widget.text.split("\n")
-                assert len(lines) <= content.height, (name, len(lines), content.height)
-                assert max(line.cell_len for line in lines) <= content.width, name
-        shown = screen_text(app)
-        for title in ("Link", "Mocap", "Controller", "Flight", "Events"):
-            assert f"─ {title}" in shown, title
-        footer = shown.splitlines()[-1]
-        for label in ("Connect", "Arm", "Take off", "Track", "Stop", "Land", "KILL", "Quit"):
-            assert label in footer, (label, footer)
-        assert "mocap lost" in shown
-        plots = app.query_one("#plots")
-        assert plots.display == (width >= 100)
-        if plots.display:
-            assert plots.region.height >= 10 and plots.region.bottom <= height - 1
-
-
-def test_the_latest_warning_stays_in_view() -> None:
-    asyncio.run(latest_warning_stays_in_view())
-
-
-async def latest_warning_stays_in_view() -> None:
-    app = GroundStationApp()
-    async with app.run_test(size=(80, 24)) as pilot:
-        log = app.query_one(EventLog)
-        warning = {
-            "t_s": 1.0,
-            "from": "hover",
-            "to": "landing",
-            "reason": "mocap lost",
-            "warning": True,
-        }
-        calm = [
-            {
-                "t_s": 2.0 + i,
-                "from": "landed",
-                "to": "landed",
-                "reason": f"note {i}",
-                "warning": False,
-            }
-            for i in range(20)
-        ]
-        log.add([warning, *calm])
-        await pilot.pause()
-        first = log.text.split("\n")[0]
-        assert first.plain.startswith("! ") and "mocap lost" in first.plain  # pinned
-        assert any("red" in str(span.style) for span in first.spans)  # coloured
-        assert "mocap lost" in screen_text(app)
-        assert "note 19" in log.text.plain.splitlines()[1]  # then newest first
 
 
 def test_gs_tui_options() -> None:
