@@ -20,6 +20,12 @@ to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGE
 
 Signing: with ``signing_key`` everything sent is signed and only signed frames are
 accepted (:mod:`links.signing`); :meth:`MavlinkLink.rejected` counts what was refused.
+
+Why one module of about 500 lines: it is one class, and its parts (lifecycle, commands
+with their ack matching and retries, setpoints, the receive loop) share one set of locks,
+one parser and one pending command; split across modules they would reach into each
+other's private state. The telemetry it decodes already lives apart
+(:mod:`links.mavlink_telemetry`), as do the transports and the frames.
 """
 
 from __future__ import annotations
