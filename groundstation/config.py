@@ -64,15 +64,15 @@ class VehicleConfig:
 class LinkConfig:
     """How the station talks to the vehicle."""
 
-    backend: str = "pymavlink"  # "pymavlink" or "mavsdk"
-    url: str = "udpout:127.0.0.1:14550"  # the SITL listens there; gs run --sitl picks a port
+    backend: str = "pymavlink"  # "pymavlink", "mavsdk" or "crazyflie" (cflib)
+    url: str = "udpout:127.0.0.1:14550"  # the SITL listens there; crazyflie: a cflib URI
     tlog: bool = True  # write a .tlog of all MAVLink traffic into the flight directory
     connect_timeout_s: float = 10.0
     signing_key_file: str = ""  # MAVLink 2 signing key: 64 hex digits or 32 raw bytes
     signing_passphrase: str = ""  # or a passphrase (key = its SHA-256); "": no signing
 
     def __post_init__(self) -> None:
-        _choice("link", "backend", self.backend, ("pymavlink", "mavsdk"))
+        _choice("link", "backend", self.backend, ("pymavlink", "mavsdk", "crazyflie"))
         _positive("link", connect_timeout_s=self.connect_timeout_s)
         try:
             key = self.signing_key()

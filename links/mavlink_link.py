@@ -106,6 +106,9 @@ class MavlinkLink:
         The 32-byte MAVLink 2 signing key (:mod:`links.signing`); None: no signing.
     """
 
+    wants_mocap = False
+    """Poses are not forwarded: PX4 fuses external vision only when EKF2_EV_CTRL says so."""
+
     def __init__(
         self,
         address: str,

@@ -107,6 +107,9 @@ class MavsdkLink:
         Must be None: MAVSDK writes no tlog.
     """
 
+    wants_mocap = False
+    """Poses are not forwarded: PX4 fuses external vision only when EKF2_EV_CTRL says so."""
+
     def __init__(
         self,
         address: str,

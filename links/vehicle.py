@@ -378,6 +378,10 @@ class VehicleLink(Protocol):
     any thread.
     """
 
+    wants_mocap: bool
+    """Whether the station forwards every mocap pose (:meth:`send_mocap`): a vehicle
+    whose onboard estimator needs the mocap (a Crazyflie) says True."""
+
     def connect(self, timeout_s: float) -> bool:
         """Open the link and wait (at most ``timeout_s``) for a vehicle HEARTBEAT."""
         ...

@@ -1,12 +1,17 @@
 """The simulated world: a PX4-like quadcopter over MAVLink and an emulated Qualisys stream.
 
-Independent of ``controllers``, ``links`` and ``groundstation`` on purpose (docs/architecture.md).
+Independent of ``controllers``, ``links`` and ``groundstation`` on purpose
+(``docs/architecture.md``): it is the independent check of the station's model and conventions. With ``--vehicle crazyflie``
+the same plant is a Crazyflie over CRTP/UDP instead of MAVLink: :mod:`sitl.crazyflie`,
+which has its own lockstep contract (CRTP carries no timestamps); the one below is the
+MAVLink vehicle's.
 
 Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process),
 :mod:`sitl.profiles`, :mod:`sitl.px4_modes` (arming, modes, failsafes),
 :mod:`sitl.onboard_control`, :mod:`sitl.battery`, :mod:`sitl.telemetry`,
 :mod:`sitl.mavlink_endpoint`, :mod:`sitl.qtm_server`, :mod:`sitl.clock`,
-:mod:`sitl.simulation` (the event loop), :mod:`sitl.config`, :mod:`sitl.cli`.
+:mod:`sitl.simulation` (the event loop, its vehicle-neutral core and the MAVLink
+vehicle), :mod:`sitl.config`, :mod:`sitl.cli`; the sub-package :mod:`sitl.crazyflie`.
 
 Lockstep contract (``--lockstep``; the ground station is written against this)
 -------------------------------------------------------------------------------

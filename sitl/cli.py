@@ -7,6 +7,12 @@ prints one line to stdout and flushes it::
         profile=crazyflie clock=realtime:1 seed=0     (one line; clock=lockstep in lockstep)
 
 (the real ports when 0 was asked for; several MAVLink URIs are comma-separated).
+With ``--vehicle crazyflie`` the vehicle is a Crazyflie over CRTP/UDP instead
+(:mod:`sitl.crazyflie`) and the line names its cflib URI::
+
+    SITL READY crtp=udp://127.0.0.1:19850 mocap=127.0.0.1:22223 profile=crazyflie \
+        clock=realtime:1 seed=0 vehicle=crazyflie
+
 SIGINT and SIGTERM end it cleanly with exit code 0; a bad option or file prints one
 line naming it and exits with 2.
 """
@@ -22,9 +28,16 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
-from sitl.config import GLITCH_KINDS, SitlConfig, SitlConfigError, load_config
+from sitl.config import (
+    GLITCH_KINDS,
+    THRUST_MODEL_NAMES,
+    VEHICLE_TYPES,
+    SitlConfig,
+    SitlConfigError,
+    load_config,
+)
 from sitl.profiles import PROFILES
-from sitl.simulation import Simulation
+from sitl.simulation import Simulation, SimulationCore
 
 
 def _window(text: str) -> tuple[float, float]:
@@ -80,6 +93,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the SITL's options to ``parser`` (shared by ``python -m sitl`` and ``gs sitl``)."""
     a = parser.add_argument
     a("--config", metavar="FILE", help="TOML configuration file (options below override it)")
+    a(
+        "--vehicle",
+        choices=VEHICLE_TYPES,
+        dest="vehicle_type",
+        help="px4 (MAVLink, the default) or crazyflie (CRTP over UDP, for cflib)",
+    )
+    a(
+        "--crtp-port",
+        type=int,
+        metavar="N",
+        help="with --vehicle crazyflie: the CRTP UDP port on 127.0.0.1, cflib URI "
+        "udp://127.0.0.1:N (default 19850; 0 = any free port)",
+    )
+    a(
+        "--crtp-thrust-model",
+        choices=THRUST_MODEL_NAMES,
+        metavar="NAME",
+        help="with --vehicle crazyflie: thrust command to force (default cf21)",
+    )
+    a(
+        "--crtp-require-arming",
+        action="store_true",
+        default=None,
+        help="with --vehicle crazyflie: no auto-arming (as a CF2.1 Brushless or a Bolt): "
+        "the motors wait for cflib's supervisor.send_arming_request(True)",
+    )
     a("--profile", choices=sorted(PROFILES), help="vehicle profile (default: crazyflie)")
     a("--seed", type=int, help="seed of noise, gusts and faults (default 0)")
     a(
@@ -136,15 +175,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bad poses in this window of simulation time: KIND nan (an untracked body) or "
         "jump (the position 0.5 m off, a marker swap) (repeatable)",
     )
-    a("--mavlink-loss", type=float, metavar="P", help="MAVLink datagram loss probability")
-    a("--mavlink-latency", type=float, metavar="S", help="added one-way MAVLink latency, s")
+    a(
+        "--mavlink-loss",
+        "--link-loss",
+        dest="mavlink_loss",
+        type=float,
+        metavar="P",
+        help="vehicle link (MAVLink or CRTP) datagram loss probability",
+    )
+    a(
+        "--mavlink-latency",
+        "--link-latency",
+        dest="mavlink_latency",
+        type=float,
+        metavar="S",
+        help="added one-way vehicle link latency, s",
+    )
     a(
         "--mavlink-blackout",
+        "--link-blackout",
+        dest="mavlink_blackout",
         action="append",
         type=_blackout,
         metavar="START:DURATION",
-        help="every MAVLink datagram lost, both ways, in this window of simulation time, s "
-        "(repeatable)",
+        help="every vehicle link datagram lost, both ways, in this window of simulation "
+        "time, s (repeatable)",
     )
     a("--wind", type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
     a("--gust-std", type=float, metavar="M_S", help="gust standard deviation, m/s")
@@ -177,6 +232,12 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         "mavlink": tuple(args.mavlink) if args.mavlink else None,
         "signing_key_file": args.signing_key_file,
         "signing_passphrase": args.signing_passphrase,
+        "vehicle_type": args.vehicle_type,
+    }
+    crazyflie = {
+        "port": args.crtp_port,
+        "thrust_model": args.crtp_thrust_model,
+        "auto_arm": None if args.crtp_require_arming is None else False,
     }
     mocap = {
         "port": args.mocap_port,
@@ -213,6 +274,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
             mocap=dataclasses.replace(base.mocap, **given(mocap)),
             faults=dataclasses.replace(base.faults, **given(faults)),
             vehicle=dataclasses.replace(base.vehicle, **given(vehicle)),
+            crazyflie=dataclasses.replace(base.crazyflie, **given(crazyflie)),
         )
     except SitlConfigError:
         raise
@@ -220,11 +282,20 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         raise SitlConfigError(str(exc)) from None
 
 
+def make_simulation(config: SitlConfig) -> SimulationCore:
+    """The simulation of ``config.vehicle_type`` (its sockets bound)."""
+    if config.vehicle_type == "crazyflie":
+        from sitl.crazyflie.simulation import CrazyflieSimulation
+
+        return CrazyflieSimulation(config)
+    return Simulation(config)
+
+
 def run_from_args(args: argparse.Namespace) -> int:
     """Run the vehicle until SIGINT/SIGTERM; raises :class:`SitlConfigError` on bad input."""
     config = config_from_args(args)
     try:
-        sim = Simulation(config)
+        sim = make_simulation(config)
     except OSError as exc:
         raise SitlConfigError(str(exc)) from None
     previous = {}
@@ -258,8 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sitl``; returns the exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m sitl",
-        description="A simulated PX4-like quadcopter over MAVLink/UDP with an emulated "
-        "Qualisys QTM RT mocap stream.",
+        description="A simulated PX4-like quadcopter over MAVLink/UDP (or a Crazyflie over "
+        "CRTP/UDP) with an emulated Qualisys QTM RT mocap stream.",
     )
     add_arguments(parser)
     args = parser.parse_args(argv)

@@ -10,6 +10,13 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     mavlink = ["udp:127.0.0.1:14550"]
     signing_key_file = "key.hex"   # MAVLink 2 signing: 64 hex digits or 32 raw bytes,
     signing_passphrase = "..."     # or a passphrase (its SHA-256); not both. Default: off
+    vehicle_type = "px4"           # or "crazyflie": CRTP over UDP instead of MAVLink
+
+    [crazyflie]                    # only with vehicle_type = "crazyflie"
+    host = "127.0.0.1"             # the CRTP socket (cflib URI udp://HOST:PORT)
+    port = 19850                   # the first port cflib's UDP scan probes; 0 = any free
+    thrust_model = "cf21"          # sitl.crazyflie.thrust_model.THRUST_MODELS
+    auto_arm = true                # brushed CF2.1; false: needs an arming request (brushless)
 
     [mocap]
     host = "127.0.0.1"
@@ -32,7 +39,7 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     disarm_land_s = 2.0
     disarm_preflight_s = 10.0
 
-    [faults]
+    [faults]                       # the mavlink_* knobs apply to the CRTP link too
     mavlink_loss = 0.0             # probability per datagram, each direction
     mavlink_latency_s = 0.0        # one way, simulation time
     mavlink_blackouts = [[8.0, 2.0]]  # [start_s, duration_s]: every datagram lost, both ways
@@ -61,6 +68,11 @@ from sitl.profiles import PROFILES
 from sitl.signing import SigningKeyError, load_key
 
 GLITCH_KINDS = ("nan", "jump")
+VEHICLE_TYPES = ("px4", "crazyflie")
+"""``vehicle_type``: the PX4-like vehicle over MAVLink, or a Crazyflie over CRTP/UDP."""
+THRUST_MODEL_NAMES = ("cf21", "cf21-fw2025")
+"""Keys of :data:`sitl.crazyflie.thrust_model.THRUST_MODELS` (kept here so the
+configuration does not import the Crazyflie package)."""
 """Kinds of bad mocap pose: ``nan`` (QTM's untracked body), ``jump`` (a marker swap:
 the position 0.5 m off, :data:`sitl.simulation.GLITCH_JUMP_M`)."""
 
@@ -130,6 +142,25 @@ class VehicleConfig:
 
 
 @dataclass(frozen=True)
+class CrazyflieConfig:
+    """The simulated Crazyflie's CRTP endpoint (``vehicle_type = "crazyflie"``)."""
+
+    host: str = "127.0.0.1"
+    port: int = 19850  # cflib's UDP scan probes 19850-19859
+    thrust_model: str = "cf21"
+    auto_arm: bool = True  # CONFIG_MOTORS_REQUIRE_ARMING off, as a brushed CF2.1 is built
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.port <= 65535, "crazyflie.port", self.port)
+        _check(
+            self.thrust_model in THRUST_MODEL_NAMES,
+            "crazyflie.thrust_model",
+            self.thrust_model,
+            f"known: {', '.join(THRUST_MODEL_NAMES)}",
+        )
+
+
+@dataclass(frozen=True)
 class FaultConfig:
     """Fault knobs for the reliability tests."""
 
@@ -179,8 +210,16 @@ class SitlConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     signing_key_file: str | None = None
     signing_passphrase: str | None = None
+    vehicle_type: str = "px4"
+    crazyflie: CrazyflieConfig = field(default_factory=CrazyflieConfig)
 
     def __post_init__(self) -> None:
+        _check(
+            self.vehicle_type in VEHICLE_TYPES,
+            "vehicle_type",
+            self.vehicle_type,
+            f"one of {', '.join(VEHICLE_TYPES)}",
+        )
         _check(
             self.profile in PROFILES,
             "profile",
@@ -210,7 +249,12 @@ def _check(ok: bool, key: str, value: Any, hint: str = "") -> None:
         raise SitlConfigError(f"{key} = {value!r} is invalid" + (f" ({hint})" if hint else ""))
 
 
-_SECTIONS = {"mocap": MocapConfig, "vehicle": VehicleConfig, "faults": FaultConfig}
+_SECTIONS = {
+    "mocap": MocapConfig,
+    "vehicle": VehicleConfig,
+    "faults": FaultConfig,
+    "crazyflie": CrazyflieConfig,
+}
 
 
 def _convert(value: Any, hint: Any, key: str) -> Any:

@@ -1,4 +1,8 @@
-"""The simulated world: plant, autopilot, battery, MAVLink link and mocap on one clock.
+"""The simulated world: plant, autopilot, battery, vehicle link and mocap on one clock.
+
+:class:`SimulationCore` is the vehicle-neutral part (plant, battery, mocap frames, the
+two clocks, the event order); :class:`Simulation` is the PX4-like vehicle over MAVLink
+on it, :class:`sitl.crazyflie.simulation.CrazyflieSimulation` the Crazyflie over CRTP.
 
 One thread, one ``select`` loop, simulation time in integer microseconds. Events
 happen at exact simulation times, in a fixed order at equal times: delayed incoming
@@ -52,14 +56,20 @@ IGNORE_ATTITUDE = 0b1000_0000
 
 
 @dataclass
-class SimulationStats:
-    """Counters a test (or the operator) can read."""
+class FrameStats:
+    """The vehicle-neutral counters: mocap frames and lockstep."""
 
     frames_published: int = 0
     frames_dropped: int = 0
     frames_glitched: int = 0
     lockstep_releases: int = 0
     lockstep_timeouts: int = 0
+
+
+@dataclass
+class SimulationStats(FrameStats):
+    """Counters a test (or the operator) can read."""
+
     setpoints: int = 0
     setpoints_rejected: int = 0
     commands: int = 0
@@ -99,8 +109,13 @@ def effective_profile(config: SitlConfig) -> VehicleProfile:
     return dataclasses.replace(profile, **changes) if changes else profile
 
 
-class Simulation:
-    """One simulated vehicle with its sockets; :meth:`run` until :meth:`stop`.
+class SimulationCore:
+    """The vehicle-neutral simulation: plant, battery, mocap and the two clocks.
+
+    A vehicle (:class:`Simulation` for the PX4 one over MAVLink,
+    :class:`sitl.crazyflie.simulation.CrazyflieSimulation`) adds its link and its
+    on-board logic through the hooks below; the event loop, its order of events and
+    the lockstep frame handling are shared.
 
     Parameters
     ----------
@@ -109,6 +124,8 @@ class Simulation:
     record_trajectory : bool
         Keep a :class:`TrajectoryPoint` per published frame in :attr:`trajectory`.
     """
+
+    stats: FrameStats
 
     def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
         self.config = config
@@ -120,17 +137,6 @@ class Simulation:
             position_ned=v.start_position_ned,
             yaw_rad=v.start_yaw_rad,
         )
-        self.commander = Commander(
-            CommanderParams(
-                offboard_loss_timeout_s=v.offboard_loss_timeout_s,
-                failsafe_hold_s=v.failsafe_hold_s,
-                land_speed_m_s=v.land_speed_m_s,
-                disarm_land_s=v.disarm_land_s,
-                disarm_preflight_s=v.disarm_preflight_s,
-                thrust_max=self.profile.thrust_max,
-                g=self.profile.g,
-            )
-        )
         f = config.faults
         self.battery = Battery(
             BatteryParams(
@@ -139,40 +145,59 @@ class Simulation:
                 initial_fraction=f.battery_initial_fraction,
             )
         )
-        self.stats = SimulationStats()
         self.trajectory: list[TrajectoryPoint] | None = [] if record_trajectory else None
-        self._schedule = telemetry.TelemetrySchedule()
         self._now_us = 0
         self._next_tick_us = 0
         self._frame_number = 0
-        self._target: AttitudeTarget = self.commander.update(0.0, self.plant.state)
-        self._incoming: list[tuple[float, int, mavlink.MAVLink_message]] = []
-        self._order = 0
+        self._target = AttitudeTarget()
         self._awaiting_ms: int | None = None
         self._released = False
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
-        self.link: MavlinkEndpoint | None = None
         self.mocap: QtmServer | None = None
-        try:
-            self.link = MavlinkEndpoint(
-                [parse_uri(u) for u in config.mavlink],
-                system_id=v.system_id,
-                component_id=v.component_id,
-                loss=f.mavlink_loss,
-                latency_s=f.mavlink_latency_s,
-                seed=config.seed,
-                blackouts=f.mavlink_blackouts,
-                signing_key=config.signing_key(),
-            )
-            self.mocap = QtmServer(
-                config.mocap.host, config.mocap.port, config.mocap.body_name, config.mocap.rate_hz
-            )
-        except OSError:
-            self.close()
-            raise
         self._wake_r.setblocking(False)
+
+    def _open_mocap(self) -> None:
+        self.mocap = QtmServer(
+            self.config.mocap.host,
+            self.config.mocap.port,
+            self.config.mocap.body_name,
+            self.config.mocap.rate_hz,
+        )
+
+    # -- the vehicle's hooks -------------------------------------------------------------
+
+    def _link_sockets(self) -> list[socket.socket]:
+        """The vehicle link's sockets to read."""
+        raise NotImplementedError
+
+    def _on_link_readable(self, sock: socket.socket) -> None:
+        """Read ``sock``; set ``self._released`` when a frame's answer came."""
+        raise NotImplementedError
+
+    def _link_next_due_us(self) -> list[int]:
+        """Due times of the vehicle's pending events (incoming, telemetry, outgoing), µs."""
+        raise NotImplementedError
+
+    def _deliver_due(self, everything: bool = False) -> None:
+        """Handle the incoming messages due now (all of them with ``everything``)."""
+        raise NotImplementedError
+
+    def _tick(self) -> None:
+        """The autopilot's periodic decision (every :data:`TICK_US`)."""
+        raise NotImplementedError
+
+    def _telemetry_due(self, t_us: int) -> None:
+        """Send the telemetry due at ``t_us``."""
+
+    def _flush_due(self, t_us: int) -> None:
+        """Transmit the delayed outgoing datagrams due at ``t_us``."""
+
+    def _while_frozen(self) -> None:
+        """One wait of the lockstep's frozen start (before any client streams): answer
+        everything at t = 0 (frozen time delays nothing)."""
+        raise NotImplementedError
 
     # -- public ------------------------------------------------------------------------
 
@@ -186,15 +211,6 @@ class Simulation:
         """The plant's true state."""
         return self.plant.state
 
-    def ready_line(self) -> str:
-        """``SITL READY mavlink=URI[,URI] mocap=HOST:PORT profile=NAME clock=MODE seed=N``."""
-        host, port = self.mocap.address
-        clock = "lockstep" if self.config.lockstep else f"realtime:{self.config.speed:g}"
-        return (
-            f"SITL READY mavlink={','.join(self.link.bound_uris())} mocap={host}:{port} "
-            f"profile={self.profile.name} clock={clock} seed={self.config.seed}"
-        )
-
     def stop(self) -> None:
         """Ask :meth:`run` to return (safe from another thread or a signal handler)."""
         self._stop = True
@@ -205,8 +221,6 @@ class Simulation:
 
     def close(self) -> None:
         """Close every socket (idempotent)."""
-        if self.link is not None:
-            self.link.close()
         if self.mocap is not None:
             self.mocap.close()
         self._selector.close()
@@ -235,18 +249,9 @@ class Simulation:
 
     def _run_lockstep(self) -> None:
         timeout = self.config.lockstep_timeout_s
-        # Frozen at t = 0 until the first mocap client streams: a fixed start for every
-        # run. Heartbeats go out once a wall-clock second so links can discover us.
-        next_beat = time.monotonic()
+        # Frozen at t = 0 until the first mocap client streams: a fixed start for every run.
         while not self._stop and not self.mocap.streaming:
-            if time.monotonic() >= next_beat:
-                self._send_message(telemetry.HEARTBEAT)
-                next_beat += 1.0
-            self._poll(max(0.0, min(0.05, next_beat - time.monotonic())))
-            # Frozen time cannot delay: --mavlink-latency starts with the clock (else
-            # no heartbeat would ever reach a station that waits for one to stream).
-            self._deliver_due(everything=True)
-            self.link.flush_due(math.inf)
+            self._while_frozen()
         while not self._stop:
             if not self.mocap.streaming:  # the client went away: keep flying in real time
                 self._run_realtime(PacedClock(1.0), while_streaming_stops=True)
@@ -272,16 +277,9 @@ class Simulation:
         return round(frame_number * 1e6 / self.config.mocap.rate_hz)
 
     def _next_event_us(self) -> int:
-        candidates = [self._next_tick_us, self._frame_time_us(self._frame_number)]
-        due = self._schedule.next_due_us()
-        if due is not None:
-            candidates.append(due)
-        if self._incoming:
-            candidates.append(math.ceil(self._incoming[0][0] * 1e6))
-        out = self.link.next_due_s()
-        if out is not None:
-            candidates.append(math.ceil(out * 1e6))
-        return min(candidates)
+        return min(
+            [self._next_tick_us, self._frame_time_us(self._frame_number), *self._link_next_due_us()]
+        )
 
     def _advance_to(self, t_us: int) -> None:
         """Process every event up to ``t_us``; stop early after a lockstep frame."""
@@ -294,11 +292,10 @@ class Simulation:
             if self._next_tick_us <= nxt:
                 self._tick()
                 self._next_tick_us += TICK_US
-            for message_id in self._schedule.take_due(nxt):
-                self._send_message(message_id)
+            self._telemetry_due(nxt)
             if self._frame_time_us(self._frame_number) <= nxt:
                 self._frame()
-            self.link.flush_due(nxt * 1e-6)
+            self._flush_due(nxt)
         if self._awaiting_ms is None:
             self._integrate_to(t_us)
 
@@ -306,19 +303,6 @@ class Simulation:
         if t_us > self._now_us:
             self.plant.step_to(self._target, t_us * 1e-6)
             self._now_us = t_us
-
-    def _tick(self) -> None:
-        state = self.plant.state
-        self.battery.drain(TICK_US * 1e-6, state.thrust_norm, self.commander.armed)
-        self._decide(state)
-
-    def _decide(self, state: VehicleState | None = None) -> None:
-        state = state or self.plant.state
-        self._target = self.commander.update(self._now_us * 1e-6, state, self.battery.fraction)
-        for severity, text in self.commander.drain_events():
-            self.link.send(
-                telemetry.statustext(self.link.encoder, severity, text), self._now_us * 1e-6
-            )
 
     def _frame(self) -> None:
         number = self._frame_number
@@ -361,23 +345,13 @@ class Simulation:
         position.setflags(write=False)
         return dataclasses.replace(sample, position_ned=position)
 
-    def _send_message(self, message_id: int) -> None:
-        report = telemetry.VehicleReport(
-            self._now_us,
-            self.plant.state,
-            self.commander,
-            self.battery,
-            self.link.stats.bad_frames,
-            self.link.stats.frames_in,
-        )
-        self.link.send(telemetry.build(message_id, report, self.link.encoder), self._now_us * 1e-6)
-
     # -- sockets -----------------------------------------------------------------------
 
     def _poll(self, timeout_s: float) -> None:
         sel = self._selector
         wanted = {self._wake_r: selectors.EVENT_READ}
-        for s in self.link.sockets:
+        link_sockets = self._link_sockets()
+        for s in link_sockets:
             wanted[s] = selectors.EVENT_READ
         for s in self.mocap.read_sockets:
             wanted[s] = selectors.EVENT_READ
@@ -393,7 +367,7 @@ class Simulation:
                     sel.modify(s, events)
             else:
                 sel.register(s, events)
-        link_sockets = set(self.link.sockets)
+        link_set = set(link_sockets)
         for key, events in sel.select(timeout_s):
             s = key.fileobj
             if s is self._wake_r:
@@ -401,16 +375,144 @@ class Simulation:
                     s.recv(4096)
                 except OSError:
                     pass
-            elif s in link_sockets:
-                for due_s, msg in self.link.read(s, self._now_us * 1e-6):
-                    self._check_release(msg)
-                    self._order += 1
-                    heapq.heappush(self._incoming, (due_s, self._order, msg))
+            elif s in link_set:
+                self._on_link_readable(s)
             else:
                 if events & selectors.EVENT_READ:
                     self.mocap.on_readable(s)
                 if events & selectors.EVENT_WRITE:
                     self.mocap.on_writable(s)
+
+
+class Simulation(SimulationCore):
+    """The PX4-like vehicle over MAVLink; :meth:`run` until :meth:`stop`.
+
+    Parameters
+    ----------
+    config : SitlConfig
+        The whole configuration.
+    record_trajectory : bool
+        Keep a :class:`TrajectoryPoint` per published frame in :attr:`trajectory`.
+    """
+
+    def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
+        super().__init__(config, record_trajectory)
+        v, f = config.vehicle, config.faults
+        self.commander = Commander(
+            CommanderParams(
+                offboard_loss_timeout_s=v.offboard_loss_timeout_s,
+                failsafe_hold_s=v.failsafe_hold_s,
+                land_speed_m_s=v.land_speed_m_s,
+                disarm_land_s=v.disarm_land_s,
+                disarm_preflight_s=v.disarm_preflight_s,
+                thrust_max=self.profile.thrust_max,
+                g=self.profile.g,
+            )
+        )
+        self.stats = SimulationStats()
+        self._schedule = telemetry.TelemetrySchedule()
+        self._target = self.commander.update(0.0, self.plant.state)
+        self._incoming: list[tuple[float, int, mavlink.MAVLink_message]] = []
+        self._order = 0
+        self._next_beat: float | None = None
+        self.link: MavlinkEndpoint | None = None
+        try:
+            self.link = MavlinkEndpoint(
+                [parse_uri(u) for u in config.mavlink],
+                system_id=v.system_id,
+                component_id=v.component_id,
+                loss=f.mavlink_loss,
+                latency_s=f.mavlink_latency_s,
+                seed=config.seed,
+                blackouts=f.mavlink_blackouts,
+                signing_key=config.signing_key(),
+            )
+            self._open_mocap()
+        except OSError:
+            self.close()
+            raise
+
+    def ready_line(self) -> str:
+        """``SITL READY mavlink=URI[,URI] mocap=HOST:PORT profile=NAME clock=MODE seed=N``."""
+        host, port = self.mocap.address
+        clock = "lockstep" if self.config.lockstep else f"realtime:{self.config.speed:g}"
+        return (
+            f"SITL READY mavlink={','.join(self.link.bound_uris())} mocap={host}:{port} "
+            f"profile={self.profile.name} clock={clock} seed={self.config.seed}"
+        )
+
+    def close(self) -> None:
+        """Close every socket (idempotent)."""
+        if self.link is not None:
+            self.link.close()
+        super().close()
+
+    # -- the loop's hooks ----------------------------------------------------------------
+
+    def _while_frozen(self) -> None:
+        # Heartbeats go out once a wall-clock second so links can discover us.
+        if self._next_beat is None:
+            self._next_beat = time.monotonic()
+        if time.monotonic() >= self._next_beat:
+            self._send_message(telemetry.HEARTBEAT)
+            self._next_beat += 1.0
+        self._poll(max(0.0, min(0.05, self._next_beat - time.monotonic())))
+        # Frozen time cannot delay: --mavlink-latency starts with the clock (else
+        # no heartbeat would ever reach a station that waits for one to stream).
+        self._deliver_due(everything=True)
+        self.link.flush_due(math.inf)
+
+    def _link_sockets(self) -> list[socket.socket]:
+        return self.link.sockets
+
+    def _on_link_readable(self, sock: socket.socket) -> None:
+        for due_s, msg in self.link.read(sock, self._now_us * 1e-6):
+            self._check_release(msg)
+            self._order += 1
+            heapq.heappush(self._incoming, (due_s, self._order, msg))
+
+    def _link_next_due_us(self) -> list[int]:
+        candidates = []
+        due = self._schedule.next_due_us()
+        if due is not None:
+            candidates.append(due)
+        if self._incoming:
+            candidates.append(math.ceil(self._incoming[0][0] * 1e6))
+        out = self.link.next_due_s()
+        if out is not None:
+            candidates.append(math.ceil(out * 1e6))
+        return candidates
+
+    def _telemetry_due(self, t_us: int) -> None:
+        for message_id in self._schedule.take_due(t_us):
+            self._send_message(message_id)
+
+    def _flush_due(self, t_us: int) -> None:
+        self.link.flush_due(t_us * 1e-6)
+
+    def _tick(self) -> None:
+        state = self.plant.state
+        self.battery.drain(TICK_US * 1e-6, state.thrust_norm, self.commander.armed)
+        self._decide(state)
+
+    def _decide(self, state: VehicleState | None = None) -> None:
+        state = state or self.plant.state
+        self._target = self.commander.update(self._now_us * 1e-6, state, self.battery.fraction)
+        for severity, text in self.commander.drain_events():
+            self.link.send(
+                telemetry.statustext(self.link.encoder, severity, text), self._now_us * 1e-6
+            )
+
+    def _send_message(self, message_id: int) -> None:
+        report = telemetry.VehicleReport(
+            self._now_us,
+            self.plant.state,
+            self.commander,
+            self.battery,
+            self.link.stats.bad_frames,
+            self.link.stats.frames_in,
+        )
+        self.link.send(telemetry.build(message_id, report, self.link.encoder), self._now_us * 1e-6)
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
         target = getattr(msg, "target_system", 0)

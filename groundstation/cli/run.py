@@ -52,7 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--backend", choices=("daqp", "osqp"), help="QP backend")
     parser.add_argument(
-        "--link-backend", choices=("pymavlink", "mavsdk"), help="vehicle link implementation"
+        "--link-backend",
+        choices=("pymavlink", "mavsdk", "crazyflie"),
+        help="vehicle link implementation",
     )
     parser.add_argument(
         "--no-offset-free",

@@ -92,6 +92,8 @@ def sitl_options(request: SitlRequest, config: StationConfig) -> list[str]:
         options.append("--lockstep")
     if config.link.backend == "mavsdk":
         options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
+    if config.link.backend == "crazyflie":  # the SITL as a Crazyflie, CRTP over UDP
+        options += ["--vehicle", "crazyflie", "--crtp-port", "0"]
     if config.link.signing_key_file:  # the bundled vehicle shares the station's key
         options += ["--signing-key-file", config.link.signing_key_file]
     elif config.link.signing_passphrase:
@@ -226,6 +228,11 @@ def _make_link(
         "link_timeout_s": config.safety.link_timeout_s,
     }
     try:
+        if config.link.backend == "crazyflie":  # T_max is the vehicle's thrust profile's
+            from links.crazyflie.link import CrazyflieLink
+
+            del common["vehicle_thrust_max"]
+            return CrazyflieLink(config.link.url, **common)
         if config.link.backend == "mavsdk":
             from links.mavsdk_link import MavsdkLink
 

@@ -26,7 +26,7 @@ class SitlError(RuntimeError):
 class SitlEndpoints:
     """Where the running SITL listens (from its READY line)."""
 
-    mavlink_url: str  # for the station: "udpout:127.0.0.1:PORT"
+    mavlink_url: str  # for the station: "udpout:127.0.0.1:PORT"; a Crazyflie's cflib URI
     mocap_host: str
     mocap_port: int
     fields: dict[str, str]
@@ -38,6 +38,9 @@ def parse_ready_line(line: str) -> SitlEndpoints:
         raise SitlError(f"unexpected first line from the SITL: {line.strip()!r}")
     fields = dict(item.split("=", 1) for item in line.split()[2:] if "=" in item)
     try:
+        if "crtp" in fields:  # --vehicle crazyflie: the link's URL is cflib's udp:// URI
+            mocap_host, mocap_port = fields["mocap"].rsplit(":", 1)
+            return SitlEndpoints(fields["crtp"], mocap_host, int(mocap_port), fields)
         uris = fields["mavlink"].split(",")
         # The SITL listening (udp:) is reached with udpout:; the SITL sending to a
         # listener (udpout:, for MAVSDK) is heard with udpin: on the same address.

@@ -166,6 +166,8 @@ class VehicleSession:
             self._source_time.observe(pose.t_s, receive)
         stamp = pose.t_s - self.config.mocap.latency_s  # the capture time
         self._last_pose = pose
+        if self.link.wants_mocap:  # e.g. a Crazyflie's onboard estimator: every pose
+            self.link.send_mocap(pose)
         verdict = self.estimator.update(stamp, pose.position_m, pose.q_wxyz)
         self._pose_valid = verdict.accepted
         if not verdict.accepted:

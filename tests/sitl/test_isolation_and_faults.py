@@ -17,13 +17,14 @@ from sitl.px4_modes import LAND, Commander, MavResult, Setpoint
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_sitl_imports_no_controllers_links_or_groundstation():
+def test_sitl_imports_no_controllers_links_groundstation_or_cflib():
     code = (
         "import sys, pkgutil, importlib, sitl\n"
-        "for m in pkgutil.iter_modules(sitl.__path__):\n"
-        "    if m.name != '__main__': importlib.import_module('sitl.' + m.name)\n"
+        "for m in pkgutil.walk_packages(sitl.__path__, 'sitl.'):\n"
+        "    if not m.name.endswith('__main__'): importlib.import_module(m.name)\n"
+        "assert 'sitl.crazyflie.simulation' in sys.modules\n"
         "bad = [n for n in sys.modules if n.split('.')[0] in "
-        "('controllers', 'links', 'groundstation')]\n"
+        "('controllers', 'links', 'groundstation', 'cflib')]\n"
         "print(bad); sys.exit(1 if bad else 0)\n"
     )
     result = subprocess.run(
