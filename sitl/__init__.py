@@ -1,8 +1,8 @@
 """The simulated world: a PX4-like quadcopter over MAVLink and an emulated Qualisys stream.
 
 Independent of ``controllers``, ``links`` and ``groundstation`` on purpose
-(``docs/architecture.md``): it is the independent check of the station's model and conventions. With ``--vehicle crazyflie``
-the same plant is a Crazyflie over CRTP/UDP instead of MAVLink: :mod:`sitl.crazyflie`,
+(``docs/architecture.md``): it is the independent check of the station's model and
+conventions. With ``--vehicle crazyflie`` the same plant is a Crazyflie over CRTP/UDP instead of MAVLink: :mod:`sitl.crazyflie`,
 which has its own lockstep contract (CRTP carries no timestamps); the one below is the
 MAVLink vehicle's.
 
