@@ -2,9 +2,9 @@
 
 Independent of ``controllers``, ``links`` and ``groundstation`` on purpose
 (``docs/architecture.md``): it is the independent check of the station's model and
-conventions. With ``--vehicle crazyflie`` the same plant is a Crazyflie over CRTP/UDP instead of MAVLink: :mod:`sitl.crazyflie`,
-which has its own lockstep contract (CRTP carries no timestamps); the one below is the
-MAVLink vehicle's.
+conventions. With ``--vehicle crazyflie`` the same plant is a Crazyflie over CRTP/UDP
+instead of MAVLink: :mod:`sitl.crazyflie`, which has its own lockstep contract (CRTP
+carries no timestamps); the one below is the MAVLink vehicle's.
 
 Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process),
 :mod:`sitl.profiles`, :mod:`sitl.px4_modes` (arming, modes, failsafes),
