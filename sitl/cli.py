@@ -36,6 +36,7 @@ from sitl.config import (
     SitlConfigError,
     load_config,
 )
+from sitl.dynamics import PlantUnavailableError
 from sitl.profiles import PROFILES
 from sitl.simulation import Simulation, SimulationCore
 
@@ -119,7 +120,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --vehicle crazyflie: no auto-arming (as a CF2.1 Brushless or a Bolt): "
         "the motors wait for cflib's supervisor.send_arming_request(True)",
     )
-    a("--profile", choices=sorted(PROFILES), help="vehicle profile (default: crazyflie)")
+    a(
+        "--profile",
+        choices=sorted(PROFILES),
+        help="vehicle profile (default: crazyflie; rotorpy needs the optional rotorpy package)",
+    )
     a("--seed", type=int, help="seed of noise, gusts and faults (default 0)")
     a(
         "--lockstep",
@@ -296,7 +301,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     try:
         sim = make_simulation(config)
-    except OSError as exc:
+    except (OSError, PlantUnavailableError) as exc:
         raise SitlConfigError(str(exc)) from None
     previous = {}
     try:

@@ -11,10 +11,14 @@ controller's model leaves out)::
     p' = v
     v' = R(q) (0, 0, -T_true) + (0, 0, g) - drag * (v - wind - gust)
     T_true = thrust_norm * thrust_max * thrust_gain
-    q' = 1/2 q (x) (0, w),   w = log(conj(q) (x) q_cmd) / attitude_time_constant_s
+    q' = 1/2 q (x) (0, w),   w = log(conj(q) (x) q_cmd(t - delay)) / attitude_time_constant_s
+    delay = attitude_delay_s
     thrust_norm' = (thrust_cmd - thrust_norm) / thrust_time_constant_s
 
 A time constant of 0 applies the command at once (then that state is not integrated).
+The attitude delay is a dead time on the attitude command, a whole number of internal
+steps (``round(attitude_delay_s / internal_step_s)``): the lag follows the command of
+that many steps before.
 The gust is an Ornstein-Uhlenbeck process held constant over one internal step.
 Integration is classical RK4 at ``profile.internal_step_s`` on a fixed time grid
 ``t = n * internal_step_s``, whatever durations the caller asks for.
@@ -22,6 +26,10 @@ Integration is classical RK4 at ``profile.internal_step_s`` on a fixed time grid
 The floor: the vehicle cannot go below ``z_ned = 0``. On the ground it rests (velocity
 zero, friction holds it horizontally) as long as the net vertical force does not lift
 it; touching down removes its velocity.
+
+Profiles whose ``plant`` is ``"rotorpy"`` are simulated by :mod:`sitl.rotorpy_plant`
+(the optional rotorpy package) behind the same interface, :class:`PlantModel`;
+:func:`make_plant` builds the right one for a profile and imports rotorpy only then.
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
 the independent check of the controller's model (``docs/architecture.md``).
@@ -32,6 +40,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -41,10 +50,14 @@ from sitl.profiles import PROFILES, VehicleProfile
 __all__ = [
     "PROFILES",
     "AttitudeTarget",
+    "MocapSensor",
     "Plant",
+    "PlantModel",
+    "PlantUnavailableError",
     "PoseSample",
     "VehicleProfile",
     "VehicleState",
+    "make_plant",
 ]
 
 _GRID_TOLERANCE = 1e-9
@@ -137,6 +150,128 @@ def _frozen(values: tuple[float, ...]) -> np.ndarray:
     return array
 
 
+class PlantUnavailableError(ValueError):
+    """A profile whose plant cannot be built here (an optional package is missing)."""
+
+
+class PlantModel(Protocol):
+    """What the SITL and the in-process evaluation need of a plant (:class:`Plant`,
+    :class:`sitl.rotorpy_plant.RotorpyPlant`)."""
+
+    @property
+    def profile(self) -> VehicleProfile: ...
+
+    @property
+    def time_s(self) -> float: ...
+
+    @property
+    def state(self) -> VehicleState: ...
+
+    def step(self, target: AttitudeTarget, duration_s: float) -> VehicleState: ...
+
+    def step_to(self, target: AttitudeTarget, time_s: float) -> VehicleState: ...
+
+    def measure_pose(self) -> PoseSample: ...
+
+
+def make_plant(
+    profile: VehicleProfile,
+    seed: int = 0,
+    position_ned: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
+    yaw_rad: float = 0.0,
+) -> PlantModel:
+    """The plant that simulates ``profile``: :class:`Plant`, or rotorpy's multirotor for a
+    profile whose ``plant`` is ``"rotorpy"`` (imported only then).
+
+    Raises
+    ------
+    PlantUnavailableError
+        The profile needs rotorpy and it is not installed.
+    """
+    if profile.plant == "rotorpy":
+        try:
+            from sitl.rotorpy_plant import RotorpyPlant
+        except ImportError as exc:
+            raise PlantUnavailableError(
+                f"profile {profile.name!r} needs the optional rotorpy package ({exc}); "
+                "install it with: pip install 'fbmpc-groundstation[rotorpy]'"
+            ) from None
+        return RotorpyPlant(profile, seed=seed, position_ned=position_ned, yaw_rad=yaw_rad)
+    return Plant(profile, seed=seed, position_ned=position_ned, yaw_rad=yaw_rad)
+
+
+class MocapSensor:
+    """The mocap's view of a plant: each pose ``pose_latency_s`` old, with the profile's
+    noise. The plant records its pose after every internal step.
+
+    Parameters
+    ----------
+    profile : VehicleProfile
+        Noise, latency and the internal step.
+    rng : numpy.random.Generator
+        The noise stream (the plant's second seeded stream).
+    time_s, position_ned, q_ned_frd
+        The first pose.
+    """
+
+    def __init__(
+        self,
+        profile: VehicleProfile,
+        rng: np.random.Generator,
+        time_s: float,
+        position_ned: tuple[float, float, float],
+        q_ned_frd: quat.Quaternion,
+    ) -> None:
+        self._profile = profile
+        self._rng = rng
+        self._latency_steps = round(profile.pose_latency_s / profile.internal_step_s)
+        self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
+            maxlen=self._latency_steps + 1
+        )
+        self.record(time_s, position_ned, q_ned_frd)
+
+    def record(
+        self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
+    ) -> None:
+        """Remember the true pose at ``time_s`` (after each internal step)."""
+        self._history.append((time_s, position_ned, q_ned_frd))
+
+    def measure(self) -> PoseSample:
+        """The pose ``pose_latency_s`` ago (the oldest kept, early on), noisy."""
+        t, p, q = (
+            self._history[0]
+            if len(self._history) <= self._latency_steps
+            else (self._history[-1 - self._latency_steps])
+        )
+        prof = self._profile
+        if prof.pose_noise_pos_m > 0.0:
+            noise = self._rng.normal(0.0, prof.pose_noise_pos_m, 3)
+            p = (p[0] + float(noise[0]), p[1] + float(noise[1]), p[2] + float(noise[2]))
+        if prof.pose_noise_rot_rad > 0.0:
+            r = self._rng.normal(0.0, prof.pose_noise_rot_rad, 3)
+            kick = (float(r[0]), float(r[1]), float(r[2]))
+            q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
+        return PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q)
+
+
+def check_start(
+    position_ned: tuple[float, float, float] | np.ndarray,
+) -> tuple[float, float, float]:
+    """``position_ned`` as 3 floats; raises ``ValueError`` naming it when it is not finite
+    or below the ground."""
+    p = tuple(float(c) for c in position_ned)
+    if len(p) != 3 or not all(math.isfinite(c) for c in p):
+        raise ValueError(f"position_ned = {position_ned!r} is not 3 finite numbers")
+    if p[2] > 0.0:
+        raise ValueError(f"position_ned z = {p[2]!r} is below the ground (z_ned > 0)")
+    return p  # type: ignore[return-value]
+
+
+def grid_steps(time_s: float, step_s: float) -> int:
+    """The last point ``n`` of the grid ``n * step_s`` at or before ``time_s``."""
+    return math.floor(time_s / step_s + _GRID_TOLERANCE)
+
+
 class Plant:
     """The simulated vehicle's physics; deterministic for a given seed.
 
@@ -159,15 +294,10 @@ class Plant:
         position_ned: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
         yaw_rad: float = 0.0,
     ) -> None:
-        p = tuple(float(c) for c in position_ned)
-        if len(p) != 3 or not all(math.isfinite(c) for c in p):
-            raise ValueError(f"position_ned = {position_ned!r} is not 3 finite numbers")
-        if p[2] > 0.0:
-            raise ValueError(f"position_ned z = {p[2]!r} is below the ground (z_ned > 0)")
+        p = check_start(position_ned)
         self._profile = profile
         gust_seed, pose_seed = np.random.SeedSequence(seed).spawn(2)
         self._gust_rng = np.random.default_rng(gust_seed)
-        self._pose_rng = np.random.default_rng(pose_seed)
         self._h = profile.internal_step_s
         self._n = 0
         self._requested_s = 0.0
@@ -177,12 +307,10 @@ class Plant:
         self._thrust = 0.0
         self._gust = (0.0, 0.0, 0.0)
         self._on_ground = p[2] >= 0.0
-        latency_steps = round(profile.pose_latency_s / self._h)
-        self._latency_steps = latency_steps
-        self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
-            maxlen=latency_steps + 1
-        )
-        self._history.append((0.0, self._p, self._q))
+        delay_steps = round(profile.attitude_delay_s / self._h)
+        # the attitude commands of the last ``delay_steps`` steps, oldest first
+        self._q_pending: deque[quat.Quaternion] = deque([self._q] * delay_steps)
+        self._sensor = MocapSensor(profile, np.random.default_rng(pose_seed), 0.0, self._p, self._q)
 
     @property
     def profile(self) -> VehicleProfile:
@@ -224,28 +352,19 @@ class Plant:
                 f"time_s = {time_s!r} is before the plant's time {self._requested_s!r}"
             )
         self._requested_s = time_s
-        n_target = math.floor(time_s / self._h + _GRID_TOLERANCE)
+        n_target = grid_steps(time_s, self._h)
         q_cmd = quat.normalize(target.q_ned_frd)
         while self._n < n_target:
-            self._internal_step(q_cmd, target.thrust)
+            if self._q_pending:
+                self._q_pending.append(q_cmd)
+                self._internal_step(self._q_pending.popleft(), target.thrust)
+            else:
+                self._internal_step(q_cmd, target.thrust)
         return self.state
 
     def measure_pose(self) -> PoseSample:
         """A mocap sample: the pose ``pose_latency_s`` ago, with the profile's noise."""
-        t, p, q = (
-            self._history[0]
-            if len(self._history) <= self._latency_steps
-            else (self._history[-1 - self._latency_steps])
-        )
-        prof = self._profile
-        if prof.pose_noise_pos_m > 0.0:
-            noise = self._pose_rng.normal(0.0, prof.pose_noise_pos_m, 3)
-            p = (p[0] + float(noise[0]), p[1] + float(noise[1]), p[2] + float(noise[2]))
-        if prof.pose_noise_rot_rad > 0.0:
-            r = self._pose_rng.normal(0.0, prof.pose_noise_rot_rad, 3)
-            kick = (float(r[0]), float(r[1]), float(r[2]))
-            q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
-        return PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q)
+        return self._sensor.measure()
 
     # -- integration ---------------------------------------------------------------
 
@@ -300,7 +419,7 @@ class Plant:
             self._on_ground = False
         self._p, self._v, self._q, self._thrust = p1, v1, q1, thrust1
         self._n += 1
-        self._history.append((self.time_s, self._p, self._q))
+        self._sensor.record(self.time_s, self._p, self._q)
 
     def _derivative(
         self,

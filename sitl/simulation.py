@@ -34,7 +34,7 @@ from sitl import telemetry
 from sitl.battery import Battery, BatteryParams
 from sitl.clock import PacedClock
 from sitl.config import SitlConfig
-from sitl.dynamics import AttitudeTarget, Plant, PoseSample, VehicleProfile, VehicleState
+from sitl.dynamics import AttitudeTarget, PoseSample, VehicleProfile, VehicleState, make_plant
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.profiles import PROFILES
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
@@ -131,7 +131,7 @@ class SimulationCore:
         self.config = config
         self.profile = effective_profile(config)
         v = config.vehicle
-        self.plant = Plant(
+        self.plant = make_plant(
             self.profile,
             seed=config.seed,
             position_ned=v.start_position_ned,

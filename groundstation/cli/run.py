@@ -23,6 +23,7 @@ from groundstation.flight.sitl_process import SitlError
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
 from groundstation.set_cache import cached_constraint_set
+from sitl.dynamics import PROFILES
 
 STATUS_PERIOD_S = 0.25
 
@@ -68,9 +69,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--profile",
-        choices=("crazyflie", "ideal"),
+        choices=tuple(PROFILES),
         default="crazyflie",
-        help="with --sitl: the simulated vehicle (default: crazyflie)",
+        help="with --sitl: the simulated vehicle (default: crazyflie; rotorpy needs the "
+        "optional rotorpy package)",
     )
     parser.add_argument("--seed", type=int, default=0, help="with --sitl: noise seed")
     parser.add_argument(

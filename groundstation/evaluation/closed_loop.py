@@ -74,7 +74,7 @@ from links.frames import (
     world_flu_to_ned,
     world_ned_to_flu,
 )
-from sitl.dynamics import PROFILES, AttitudeTarget, Plant
+from sitl.dynamics import PROFILES, AttitudeTarget, PlantUnavailableError, make_plant
 
 SETTLE_S = 5.0
 """Seconds of hover on the reference's start point flown before ``t = 0`` (see above).
@@ -257,9 +257,15 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
     ts = float(controller.sample_time_s)
     duration = reference.duration_s if spec.duration_s is None else spec.duration_s
     start = reference.sample(0.0).position[0]
-    plant = Plant(
-        PROFILES[spec.profile], seed=spec.seed, position_ned=world_flu_to_ned(start), yaw_rad=0.0
-    )
+    try:
+        plant = make_plant(
+            PROFILES[spec.profile],
+            seed=spec.seed,
+            position_ned=world_flu_to_ned(start),
+            yaw_rad=0.0,
+        )
+    except PlantUnavailableError as exc:
+        raise EvaluationError(str(exc)) from exc
     estimator = StateEstimator()
     feed = PlantMocapFeed(plant, estimator, MOCAP_RATE_HZ)
     controller.reset()

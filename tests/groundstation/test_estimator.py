@@ -232,6 +232,6 @@ def test_closed_loop_on_the_crazyflie_plant_tracks_the_true_state() -> None:
     rms_velocity = np.sqrt(np.mean(velocity**2, axis=0))
     assert np.all(rms_position < 0.002), rms_position
     assert np.all(rms_velocity < 0.03), rms_velocity
-    # the thrust shortfall (3.3 % of ~g) plus drag shows in d_z
-    assert np.mean(disturbance[:, 2]) == pytest.approx(-0.33, abs=0.05)
+    # the thrust shortfall (2.3 % of ~g) plus drag shows in d_z
+    assert np.mean(disturbance[:, 2]) == pytest.approx(-0.23, abs=0.05)
     assert counters.jumps == 0 and counters.non_finite == 0

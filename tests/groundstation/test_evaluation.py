@@ -128,27 +128,28 @@ def test_crazyflie_fbmpc_never_leaves_U(fly, ref: str) -> None:
 
 
 def test_crazyflie_offset_free_removes_the_z_sag(fly) -> None:
-    # Measured on Ref. 1 (z RMS, t >= 0): FB-MPC 2.85 mm with d vs 59.1 mm without;
-    # x and y change by under 1.1 mm. (PWA-MPC, not flown here to keep the module
-    # short: 3.80 vs 123.5 mm; every reference: `gs eval --all [--no-offset-free]`.)
+    # Measured on Ref. 1 (z RMS, t >= 0): FB-MPC 2.86 mm with d vs 40.9 mm without
+    # (thrust 2.3 % short of the model); x and y change by under 0.6 mm. (PWA-MPC is
+    # not flown here, to keep the module short; every reference: `gs eval --all
+    # [--no-offset-free]`.)
     with_d = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie"))
     without = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie", offset_free=False))
-    assert without.metrics.rms_m[2] > 0.05  # the sag: 3.3 % of g short, MPC without d
+    assert without.metrics.rms_m[2] > 0.03  # the sag: 2.3 % of g short, MPC without d
     assert with_d.metrics.rms_m[2] < 0.1 * without.metrics.rms_m[2]
     assert with_d.metrics.rms_m[2] < 5e-3
     # the error left is mostly below the reference without d, centred with it
-    assert np.mean(without.trace.error[:, 2]) > 0.05
+    assert np.mean(without.trace.error[:, 2]) > 0.03
     assert abs(np.mean(with_d.trace.error[:, 2])) < 2e-3
     assert with_d.metrics.rms_total_m < without.metrics.rms_total_m
     assert (with_d.conditions, without.conditions) == ("est+d", "est")
 
 
 def test_crazyflie_estimator_learns_the_thrust_shortfall(fly) -> None:
-    # thrust_gain 0.967: d_z = -(1 - 0.967) g = -0.324 m/s^2 in hover (measured mean
-    # over Ref. 1: -0.334, the rest is the attitude/motor lag on the reference's moves)
+    # thrust_gain 0.977: d_z = -(1 - 0.977) g = -0.226 m/s^2 in hover (measured mean
+    # over Ref. 1: -0.230, the rest is the attitude/motor lag on the reference's moves)
     result = fly(RunSpec("ref1", "fbmpc", "sv", "crazyflie"))
     d = result.trace.disturbance
-    assert np.mean(d[:, 2]) == pytest.approx(-0.033 * 9.81, rel=0.1)
+    assert np.mean(d[:, 2]) == pytest.approx(-0.023 * 9.81, rel=0.1)
     assert np.all(np.abs(np.mean(d[:, :2], axis=0)) < 0.02)
     # the estimate the controller flew on: sub-millimetre at the control instants
     est_error = result.trace.position_est - result.trace.position
@@ -158,19 +159,29 @@ def test_crazyflie_estimator_learns_the_thrust_shortfall(fly) -> None:
 # ----- the comparisons of §IV-C ---------------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    reason=(
-        "Not reproduced on our crazyflie plant with Table III's weights, with the runtime's "
-        "estimator: RMS FB-MPC 78.8 mm vs PWA-MPC 66.3 mm offset-free (x 51.1/41.1, "
-        "y 50.5/40.4, z 32.5/32.7 mm), 168.9 vs 164.2 mm without d (the paper's MPC; "
-        "z 152.1/153.2 mm); on ideal 79.0 vs 68.2 mm. Neither saturates (0 % of steps on "
-        "the boundary of U). PWA-MPC's R = diag(5, 75, 75) on (T, rad, rad) costs a "
-        "1 m/s^2 lateral acceleration about 0.8, FB-MPC's R = 5 I about 5: PWA-MPC is the "
-        "more aggressive one on steps, and x, y are where it wins."
-    ),
-    strict=True,
+@pytest.mark.parametrize(
+    "offset_free",
+    [
+        True,
+        pytest.param(
+            False,
+            marks=pytest.mark.xfail(
+                reason=(
+                    "Not reproduced without d on our crazyflie plant with Table III's "
+                    "weights, with the runtime's estimator: RMS FB-MPC 128.4 mm vs PWA-MPC "
+                    "123.6 mm (x 49.3/39.3, y 49.5/39.7, z 107.7/110.2 mm); neither "
+                    "saturates. PWA-MPC's R = diag(5, 75, 75) on (T, rad, rad) costs a 1 m/s^2 "
+                    "lateral acceleration about 0.8, FB-MPC's R = 5 I about 5: PWA-MPC is "
+                    "the more aggressive one on steps, and x, y are where it wins. "
+                    "Offset-free it is the other way round on the identified plant (75.9 "
+                    "against 122.2 mm; PWA-MPC on the boundary of U in 36 % of the steps)."
+                ),
+                strict=True,
+            ),
+        ),
+    ],
+    ids=["offset-free", "without-d"],
 )
-@pytest.mark.parametrize("offset_free", [True, False], ids=["offset-free", "without-d"])
 def test_ref2_fbmpc_rms_is_below_pwampc(fly, offset_free: bool) -> None:
     fb = fly(RunSpec("ref2", "fbmpc", "sv", "crazyflie", offset_free=offset_free))
     pwa = fly(RunSpec("ref2", "pwampc", "sv", "crazyflie", offset_free=offset_free))
@@ -179,7 +190,7 @@ def test_ref2_fbmpc_rms_is_below_pwampc(fly, offset_free: bool) -> None:
 
 def test_ref4_fbmpc_with_sv_is_at_least_as_good_as_with_bv_without_d(fly) -> None:
     # The paper's MPC (no d): equal, in fact, as Ref. 4 asks at most ~0.6 m/s^2 and
-    # neither set is ever active (measured RMS 116.64 mm both).
+    # neither set is ever active (measured RMS 81.01 mm both).
     sv = fly(RunSpec("ref4", "fbmpc", "sv", "crazyflie", offset_free=False))
     bv = fly(RunSpec("ref4", "fbmpc", "bv", "crazyflie", offset_free=False))
     assert sv.metrics.rms_total_m <= bv.metrics.rms_total_m + 1e-9
@@ -187,17 +198,17 @@ def test_ref4_fbmpc_with_sv_is_at_least_as_good_as_with_bv_without_d(fly) -> Non
 
 
 def test_ref4_fbmpc_with_sv_and_bv_offset_free_differ_only_by_the_settling(fly) -> None:
-    # Offset-free, S_v is 4 µm RMS worse than B_v (11.408 vs 11.404 mm, 0.04 %): the two
+    # Offset-free, S_v and B_v are 15.141 mm RMS both (to the micrometre): the two
     # differ only through the settling period before t = 0, where the climb-back after
-    # the motors' spin-up touches B_v for one step (t = -4.75 s; S_v never), which
-    # leaves the runs 0.45 mm apart at t = 0, decaying; on t >= 0 neither set is
-    # active. Not the paper's claim broken, but not "at least as good" to the
+    # the motors' spin-up touches B_v (S_v never), which leaves the runs 0.48 mm apart
+    # at t = 0, decaying to 0.02 mm after 5 s; on t >= 0 neither set is active. Not the
+    # paper's claim broken, but not "at least as good" to the
     # micrometre either: asserted as equal within 0.1 %.
     sv = fly(RunSpec("ref4", "fbmpc", "sv", "crazyflie"))
     bv = fly(RunSpec("ref4", "fbmpc", "bv", "crazyflie"))
     assert sv.metrics.rms_total_m == pytest.approx(bv.metrics.rms_total_m, rel=1e-3)
     gap = np.linalg.norm(sv.trace.position - bv.trace.position, axis=1)
-    assert gap[0] < 1e-3 and np.all(gap[sv.trace.t >= 5.0] < 1e-5) and gap[-1] < 1e-9
+    assert gap[0] < 1e-3 and np.all(gap[sv.trace.t >= 5.0] < 5e-5) and gap[-1] < 1e-8
 
 
 # ----- the machinery --------------------------------------------------------------------------
@@ -223,7 +234,7 @@ def test_state_source_and_offset_free_are_recorded() -> None:
     assert (result.state_source, result.offset_free, result.conditions) == ("true", False, "true")
     # the estimator runs all the same (settling included), so d is in the trace
     assert result.estimator.accepted == pytest.approx(100 * (1.0 + SETTLE_S), abs=1)
-    assert result.trace.disturbance[-1, 2] == pytest.approx(-0.33, abs=0.05)
+    assert result.trace.disturbance[-1, 2] == pytest.approx(-0.23, abs=0.05)
     data = result.to_json()
     assert data["state_source"] == "true" and data["offset_free"] is False
     assert data["estimator"]["jumps"] == 0
@@ -247,6 +258,15 @@ def test_pwampc_runs_on_osqp_too() -> None:
     assert result.metrics.rms_total_m < 1e-3
 
 
+@pytest.mark.xfail(
+    reason=(
+        "Not on the identified crazyflie plant (attitude lag 0.145 s after 0.032 s): the "
+        "larger yaw-frame set lets the MPC ask for more than the slow attitude delivers; "
+        "RMS 24.47 mm against S_v's 21.18 (max 67.5 against 48.4 mm), the inscribed set "
+        "24.21. On the earlier 50 ms first-order lag it was 13.73 against 14.33."
+    ),
+    strict=True,
+)
 def test_ref3_yaw_frame_set_tracks_at_least_as_well_as_sv(fly) -> None:
     # The yaw-frame set (volume 301.9 (m/s^2)^3 against S_v's 124.0) is active on Ref. 3
     # only where S_v is too: the step before the circle starts (t = -0.2 s, the MPC

@@ -28,12 +28,11 @@ NETWORK_FACTOR = 1.5
 NETWORK_SLACK_M = 0.005
 """How much worse than the same controller in-process (gs eval: same plant profile, seed,
 estimator and offset-free setting) a flight over the network may track. In lockstep the
-network adds no simulated latency, so the two should agree, and on Ref. 1, 2 and 4 they
-do within 2 % (measured: 5.73/5.88, 78.7/78.8, 11.65/11.41 mm for FB-MPC). Ref. 3 is
-the exception: 19.9 mm over the network against 14.3 in-process, all of it in the first
-second of the circle (40 mm against 15), after a take-off and hover instead of the
-in-process run's settling on the reference itself; the bound leaves room for that
-start and still fails a network path that doubles the error."""
+network adds no simulated latency, so the two should agree, and for FB-MPC they do within
+6 % (measured: network/in-process 6.88/6.89, 76.6/75.9, 22.4/21.2, 14.7/15.1 mm on Ref.
+1-4); PWA-MPC on Ref. 4 is the widest, 31.4 against 25.6 mm. The flight starts with a
+take-off and hover instead of the in-process run's settling on the reference itself; the
+bound leaves room for that start and still fails a network path that doubles the error."""
 
 
 def gs_run(

@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sitl.dynamics import PROFILES, AttitudeTarget, Plant, VehicleProfile
+from sitl.dynamics import (
+    PROFILES,
+    AttitudeTarget,
+    Plant,
+    PlantUnavailableError,
+    VehicleProfile,
+    make_plant,
+)
 
 IDEAL = PROFILES["ideal"]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _rx(a: float) -> np.ndarray:
@@ -100,6 +111,40 @@ def test_attitude_lag_reaches_the_command_with_its_time_constant():
     s = plant.step(AttitudeTarget.from_euler(0.2, 0.0, 0.0, 0.5), 0.05)
     roll = 2 * math.atan2(s.q_ned_frd[1], s.q_ned_frd[0])
     assert roll == pytest.approx(0.2 * (1 - math.exp(-1)), rel=0.01)
+
+
+def test_attitude_delay_holds_the_command_back_then_the_lag_follows():
+    profile = dataclasses.replace(IDEAL, attitude_time_constant_s=0.05, attitude_delay_s=0.03)
+    plant = Plant(profile, position_ned=(0, 0, -5))
+    target = AttitudeTarget.from_euler(0.2, 0.0, 0.0, 0.5)
+    s = plant.step(target, 0.03)
+    assert s.q_ned_frd == (1.0, 0.0, 0.0, 0.0)  # nothing yet: 15 steps of dead time
+    s = plant.step(target, 0.05)
+    roll = 2 * math.atan2(s.q_ned_frd[1], s.q_ned_frd[0])
+    assert roll == pytest.approx(0.2 * (1 - math.exp(-1)), rel=0.01)
+    # a delay without a lag: the command itself, from 30 ms on (held over each step, so
+    # the state shows it at the end of the step that starts at 30 ms)
+    plant = Plant(dataclasses.replace(IDEAL, attitude_delay_s=0.03), position_ned=(0, 0, -5))
+    assert plant.step(target, 0.030).q_ned_frd == (1.0, 0.0, 0.0, 0.0)
+    assert plant.step(target, 0.002).q_ned_frd == pytest.approx(target.q_ned_frd)
+
+
+def test_rotorpy_is_imported_only_for_its_profile():
+    """The project works without the extra: no module imports rotorpy until asked to."""
+    code = (
+        "import sys; import sitl.dynamics, sitl.simulation, sitl.cli, sitl.plant_response, "
+        "groundstation.evaluation.closed_loop, groundstation.cli.main; "
+        "assert 'rotorpy' not in sys.modules, 'rotorpy imported'; "
+        "assert 'sitl.rotorpy_plant' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=120)
+
+
+def test_a_missing_rotorpy_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "sitl.rotorpy_plant", None)  # import fails as if absent
+    with pytest.raises(PlantUnavailableError, match=r"fbmpc-groundstation\[rotorpy\]"):
+        make_plant(PROFILES["rotorpy"])
+    assert isinstance(make_plant(PROFILES["crazyflie"]), Plant)
 
 
 def test_pose_noise_and_latency_are_seeded_and_latent():
