@@ -27,10 +27,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sitl import quaternion as quat  # noqa: E402
-from sitl.dynamics import PROFILES, AttitudeTarget, Plant  # noqa: E402
-from sitl.plant_response import hover_thrust_norm  # noqa: E402
-from sitl.rotorpy_plant import RotorpyPlant  # noqa: E402
+from sitl import quaternion as quat  # noqa: E402 -- after the sys.path set-up
+from sitl.dynamics import PROFILES, AttitudeTarget, Plant  # noqa: E402 -- after the sys.path set-up
+from sitl.plant_response import hover_thrust_norm  # noqa: E402 -- after the sys.path set-up
+from sitl.rotorpy_plant import RotorpyPlant  # noqa: E402 -- after the sys.path set-up
 
 SCRIPT_S = 2.0
 

@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop  # noqa: E402
+from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop  # noqa: E402 -- after the sys.path set-up
 
 REFERENCES = ("ref1", "ref2", "ref3", "ref4", str(ROOT / "benchmarks/references/figure8_fast.csv"))
 

@@ -34,14 +34,14 @@ from scipy.optimize import least_squares, minimize_scalar
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl.plant_response import (  # noqa: E402
+from sitl.plant_response import (  # noqa: E402 -- after the sys.path set-up
     AXES,
     StepResponse,
     attitude_frequency_response,
     attitude_step,
     thrust_step,
 )
-from sitl.profiles import PROFILES  # noqa: E402
+from sitl.profiles import PROFILES  # noqa: E402 -- after the sys.path set-up
 
 FREQUENCIES_HZ = (0.25, 0.5, 1.0, 2.0, 4.0)
 MAX_DELAY_S = 0.04

@@ -366,7 +366,7 @@ class CrazyflieLink:
             if getattr(cf, "link", None) is not None and self._fully_connected.is_set():
                 try:
                     cf.commander.send_notify_setpoint_stop()
-                except Exception:  # noqa: BLE001 - a dead driver must not stop the close
+                except Exception:  # a dead driver must not stop the close
                     pass
         self._log_configs = []  # the vehicle's log reset at the next connect clears them
         driver = getattr(cf, "link", None)
@@ -438,7 +438,7 @@ class CrazyflieLink:
                         else:
                             cf.commander.send_notify_setpoint_stop()
                         sent = True
-                    except Exception as exc:  # noqa: BLE001 - the driver failed
+                    except Exception as exc:  # the driver failed
                         reason = f"cflib could not send: {exc}"
         with self._lock:
             if sent:

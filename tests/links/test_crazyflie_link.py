@@ -13,13 +13,13 @@ import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
-from links.clock import SettableClock  # noqa: E402
-from links.crazyflie.link import CrazyflieLink  # noqa: E402
-from links.crazyflie.telemetry import FLYING  # noqa: E402
-from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402
-from links.mocap.pose import Pose  # noqa: E402
-from links.vehicle import LinkError, SetpointLimits, VehicleLink, boundary_counts  # noqa: E402
-from tests.links.crazyflie_fake import IDLE_BRUSHED, FakeCrazyflie  # noqa: E402
+from links.clock import SettableClock  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.link import CrazyflieLink  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.telemetry import FLYING  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402 -- after pytest.importorskip
+from links.mocap.pose import Pose  # noqa: E402 -- after pytest.importorskip
+from links.vehicle import LinkError, SetpointLimits, VehicleLink, boundary_counts  # noqa: E402 -- after pytest.importorskip
+from tests.links.crazyflie_fake import IDLE_BRUSHED, FakeCrazyflie  # noqa: E402 -- after pytest.importorskip
 
 G = 9.81
 LIMITS = SetpointLimits(

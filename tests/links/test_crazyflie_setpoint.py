@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
-from cflib.crazyflie.commander import Commander  # noqa: E402
+from cflib.crazyflie.commander import Commander  # noqa: E402 -- after pytest.importorskip
 
-from links.crazyflie.setpoint import rpyt_from_flu, wrap_degrees  # noqa: E402
-from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402
+from links.crazyflie.setpoint import rpyt_from_flu, wrap_degrees  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402 -- after pytest.importorskip
 
 G = 9.81
 

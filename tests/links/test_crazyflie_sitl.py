@@ -16,12 +16,12 @@ import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
-from links.clock import MonotonicClock, SettableClock  # noqa: E402
-from links.crazyflie.link import CrazyflieLink  # noqa: E402
-from links.crazyflie.telemetry import ARMED, AUTO_ARM, LOCKED  # noqa: E402
-from links.mocap.qualisys import QualisysSource  # noqa: E402
-from links.vehicle import VehicleLink  # noqa: E402
-from tests.links.crazyflie_sitl import LIMITS, WAIT_S, CrazyflieSitl, Flight, G  # noqa: E402
+from links.clock import MonotonicClock, SettableClock  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.link import CrazyflieLink  # noqa: E402 -- after pytest.importorskip
+from links.crazyflie.telemetry import ARMED, AUTO_ARM, LOCKED  # noqa: E402 -- after pytest.importorskip
+from links.mocap.qualisys import QualisysSource  # noqa: E402 -- after pytest.importorskip
+from links.vehicle import VehicleLink  # noqa: E402 -- after pytest.importorskip
+from tests.links.crazyflie_sitl import LIMITS, WAIT_S, CrazyflieSitl, Flight, G  # noqa: E402 -- after pytest.importorskip
 
 IDLE = (0.0, 0.0, 0.0, 0.0)
 

@@ -13,9 +13,9 @@ import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
-from groundstation.config import StationConfig  # noqa: E402
-from groundstation.set_cache import cached_constraint_set  # noqa: E402
-from tests.links.crazyflie_sitl import CrazyflieSitl  # noqa: E402
+from groundstation.config import StationConfig  # noqa: E402 -- after pytest.importorskip
+from groundstation.set_cache import cached_constraint_set  # noqa: E402 -- after pytest.importorskip
+from tests.links.crazyflie_sitl import CrazyflieSitl  # noqa: E402 -- after pytest.importorskip
 
 
 def _station(name: str, *modules: str):

@@ -17,11 +17,12 @@ pytest.importorskip("cflib", reason="cflib not installed (pip install '.[crazyfl
 pytest.importorskip("qtm_rt", reason="qtm-rt not installed")
 
 import cflib.crtp  # noqa: E402 -- needs pyusb and libusb-package: an error, not a skip
-from cflib.crazyflie import Crazyflie  # noqa: E402
-from cflib.crazyflie.log import LogConfig  # noqa: E402
-from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
+from cflib.crazyflie import Crazyflie  # noqa: E402 -- after pytest.importorskip
+from cflib.crazyflie.log import LogConfig  # noqa: E402 -- after pytest.importorskip
+from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402 -- after pytest.importorskip
 
-from tests.sitl.crazyflie_support import CrazyflieSitl, Frame, at, fly  # noqa: E402
+from sitl.profiles import PROFILES  # noqa: E402 -- ditto
+from tests.sitl.crazyflie_support import CrazyflieSitl, Frame, at, fly  # noqa: E402 -- ditto
 
 HOVER = 38840
 """Thrust command that hovers a 29 g Crazyflie 2.1 (sitl.crazyflie.thrust_model)."""
@@ -240,7 +241,12 @@ def test_yaw_rate_is_clockwise_for_send_setpoint_and_absolute_yaw_is_counter_clo
 
         frames = fly(sitl.mocap_port, answer, end_s=2.6)
     assert at(frames, 0.5).yaw_deg == pytest.approx(0.0, abs=1e-6)
-    assert -31.0 < at(frames, 1.5).yaw_deg < -27.0  # clockwise seen from above
+    # 30 deg/s for 1 s through the profile's attitude response (a dead time d, then a
+    # first-order lag tau): the ramp ends 30 * (1 - d - tau (1 - exp(-(1 - d) / tau))) in.
+    profile = PROFILES["crazyflie"]
+    d, tau = profile.attitude_delay_s, profile.attitude_time_constant_s
+    reached = 30.0 * (1.0 - d - tau * (1.0 - math.exp(-(1.0 - d) / tau)))
+    assert at(frames, 1.5).yaw_deg == pytest.approx(-reached, abs=1.5)  # clockwise from above
     assert at(frames, 2.6).yaw_deg == pytest.approx(45.0, abs=1.0)  # counter-clockwise
 
 

@@ -61,6 +61,7 @@ def _config(seed: int, **faults) -> SitlConfig:
     return SitlConfig(
         vehicle_type="crazyflie",
         lockstep=True,
+        lockstep_timeout_s=2.0,  # a loaded machine must not turn an answer into a timeout
         seed=seed,
         mocap=MocapConfig(port=0, dropouts=((1.0, 0.05),)),
         crazyflie=CrazyflieConfig(port=0),

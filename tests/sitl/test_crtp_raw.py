@@ -2,7 +2,7 @@
 
 Malformed and hostile packets are counted and dropped and the vehicle keeps answering;
 TOC CRCs are stable; parameter writes are echoed. No cflib here (see
-test_cflib_interop.py): these are the protocol facts cflib relies on.
+test_cflib_interop.py): these are the protocol details cflib relies on.
 """
 
 from __future__ import annotations

@@ -13,30 +13,30 @@ import pytest
 
 pytest.importorskip("rotorpy", reason="rotorpy (the optional extra [rotorpy]) is not installed")
 
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402 -- after pytest.importorskip
+from scipy.spatial.transform import Rotation  # noqa: E402 -- after pytest.importorskip
 
-from sitl import quaternion as quat  # noqa: E402
-from sitl.dynamics import (  # noqa: E402
+from sitl import quaternion as quat  # noqa: E402 -- after pytest.importorskip
+from sitl.dynamics import (  # noqa: E402 -- after pytest.importorskip
     PROFILES,
     AttitudeTarget,
     PlantUnavailableError,
     make_plant,
 )
-from sitl.plant_response import (  # noqa: E402
+from sitl.plant_response import (  # noqa: E402 -- after pytest.importorskip
     attitude_frequency_response,
     attitude_step,
     hover_thrust_norm,
     thrust_step,
 )
-from sitl.rotorpy_plant import (  # noqa: E402
+from sitl.rotorpy_plant import (  # noqa: E402 -- after pytest.importorskip
     RotorpyPlant,
     load_rotorpy_crazyflie,
     max_collective_thrust_n,
     ned_quaternion,
     rotorpy_quaternion,
 )
-from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402
+from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402 -- after pytest.importorskip
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 ROTORPY = PROFILES["rotorpy"]
