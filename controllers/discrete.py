@@ -23,9 +23,6 @@ from numpy.typing import NDArray
 
 from controllers.errors import ParameterError
 
-STATE_DIM = 6
-"""Dimension of ``xi = (position, velocity)``."""
-
 INPUT_DIM = 3
 """Dimension of the flat input ``v`` (and of ``u = (T, roll, pitch)``)."""
 

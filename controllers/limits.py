@@ -55,8 +55,3 @@ class InputLimits:
     def tilt_max_rad(self) -> float:
         """``eps_max = min(theta_max, phi_max)`` of ``eq:constraint_convex`` (rad)."""
         return min(self.roll_max_rad, self.pitch_max_rad)
-
-    @property
-    def hover_thrust(self) -> float:
-        """Thrust that balances gravity, ``g`` (m/s^2)."""
-        return self.g

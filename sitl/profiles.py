@@ -111,11 +111,6 @@ class VehicleProfile:
                 f"VehicleProfile {self.name!r}: wind_ned = {self.wind_ned!r} needs 3 components"
             )
 
-    @property
-    def hover_thrust_norm(self) -> float:
-        """Normalised thrust that the *model* believes hovers (``g / thrust_max``)."""
-        return self.g / self.thrust_max
-
 
 IDEAL = VehicleProfile(
     name="ideal",
