@@ -36,7 +36,7 @@ from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
 from links.mocap.pose import Pose
-from links.px4_mode import mode_named, set_mode_params
+from links.modes import FlightMode, px4_mode, set_mode_params
 from links.signing import SigningMAVLink
 from links.tlog import TlogWriter
 from links.transport import Transport, open_transport, parse_address
@@ -268,11 +268,11 @@ class MavlinkLink:
 
     def start_offboard(self) -> CommandResult:
         """DO_SET_MODE OFFBOARD; PX4 denies it unless setpoints are streaming already."""
-        return self.set_mode("OFFBOARD", "start_offboard")
+        return self.set_mode(FlightMode.OFFBOARD, "start_offboard")
 
     def hold(self) -> CommandResult:
         """DO_SET_MODE AUTO.LOITER (HOLD)."""
-        return self.set_mode("HOLD", "hold")
+        return self.set_mode(FlightMode.HOLD, "hold")
 
     def land(self) -> CommandResult:
         """MAV_CMD_NAV_LAND here (NaN = current yaw and position)."""
@@ -281,9 +281,9 @@ class MavlinkLink:
             "land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, nan, nan, nan
         )
 
-    def set_mode(self, mode: str, name: str | None = None) -> CommandResult:
-        """DO_SET_MODE to a PX4 mode by name (``"OFFBOARD"``, ``"HOLD"``, ``"POSCTL"``...)."""
-        params = set_mode_params(mode_named(mode), self._armed)
+    def set_mode(self, mode: FlightMode | str, name: str | None = None) -> CommandResult:
+        """DO_SET_MODE to a PX4 mode (``FlightMode.OFFBOARD``, or its name ``"POSCTL"``...)."""
+        params = set_mode_params(px4_mode(mode), self._armed)
         return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE, *params)
 
     def command_long(

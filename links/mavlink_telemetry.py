@@ -14,10 +14,14 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from links import frames
 from links.clock import Clock
-from links.px4_mode import MODE_FLAG_SAFETY_ARMED, decode_mode
+from links.modes import (
+    MAV_LANDED_STATE,
+    MODE_FLAG_SAFETY_ARMED,
+    FlightMode,
+    LandedState,
+    decode_mode,
+)
 from links.vehicle import Battery, LinkCounters, Telemetry
-
-LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 
 
 def is_vehicle_heartbeat(msg: mavlink.MAVLink_message) -> bool:
@@ -102,7 +106,7 @@ class TelemetryTracker:
             update["mode"] = (
                 decode_mode(msg.base_mode, msg.custom_mode)
                 if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4
-                else "UNKNOWN"
+                else FlightMode.UNKNOWN
             )
             update["system_id"] = msg.get_srcSystem()
         elif kind == "ATTITUDE":
@@ -123,9 +127,7 @@ class TelemetryTracker:
                 remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
                 update["battery"] = Battery(msg.voltage_battery / 1000.0, remaining)
         elif kind == "EXTENDED_SYS_STATE":
-            update["landed_state"] = LANDED_STATES.get(
-                msg.landed_state, f"UNKNOWN({msg.landed_state})"
-            )
+            update["landed_state"] = MAV_LANDED_STATE.get(msg.landed_state, LandedState.UNDEFINED)
         time_ms = getattr(msg, "time_boot_ms", None)
         if time_ms is not None:
             update["vehicle_time_boot_ms"] = int(time_ms)

@@ -27,7 +27,10 @@ What MAVSDK does differently, and how this backend degrades (explicitly):
   ``messages_received``, heartbeat age and ``vehicle_time_boot_ms`` come from MAVSDK's
   ``mavlink_direct`` plugin (every message passes through it).
 - No ``.tlog`` (MAVSDK has no traffic log); a ``tlog_path`` is refused.
-- ``mode`` is MAVSDK's flight-mode enum mapped to PX4's names (RETURN_TO_LAUNCH -> RTL).
+- ``mode`` is MAVSDK's flight-mode enum mapped to our :class:`~links.modes.FlightMode`
+  (RETURN_TO_LAUNCH -> RTL), ``landed_state`` its landed state to our
+  :class:`~links.modes.LandedState` (TAKING_OFF -> TAKEOFF); a name we lack reads as
+  ``UNKNOWN`` / ``UNDEFINED``.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from typing import Any
 from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mocap.pose import Pose
+from links.modes import FlightMode, LandedState
 from links.transport import parse_address
 from links.vehicle import (
     Battery,
@@ -60,14 +64,22 @@ try:
 except ImportError:  # mavsdk < 4 (gRPC API) or not installed
     Mavsdk = None
 
-_MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL", "FOLLOW_ME": "FOLLOW_TARGET"}
-_LANDED = {
-    "UNKNOWN": "UNDEFINED",
-    "ON_GROUND": "ON_GROUND",
-    "IN_AIR": "IN_AIR",
-    "TAKING_OFF": "TAKEOFF",
-    "LANDING": "LANDING",
-}
+_MODE_NAMES = {"RETURN_TO_LAUNCH": FlightMode.RTL, "FOLLOW_ME": FlightMode.FOLLOW_TARGET}
+_LANDED = {"TAKING_OFF": LandedState.TAKEOFF}
+
+
+def _flight_mode(name: str) -> FlightMode:
+    """Our mode for MAVSDK's ``FlightMode`` member name."""
+    if name in _MODE_NAMES:
+        return _MODE_NAMES[name]
+    return FlightMode(name) if name in FlightMode.__members__ else FlightMode.UNKNOWN
+
+
+def _landed_state(name: str) -> LandedState:
+    """Our landed state for MAVSDK's ``LandedState`` member name."""
+    if name in _LANDED:
+        return _LANDED[name]
+    return LandedState(name) if name in LandedState.__members__ else LandedState.UNDEFINED
 
 
 def mavsdk_url(address: str) -> str:
@@ -351,14 +363,14 @@ class MavsdkLink:
             "armed": (telemetry.subscribe_armed, lambda v: {"armed": bool(v)}),
             "mode": (
                 telemetry.subscribe_flight_mode,
-                lambda v: {"mode": _MODE_NAMES.get(v.name, v.name)},
+                lambda v: {"mode": _flight_mode(v.name)},
             ),
             "attitude": (telemetry.subscribe_attitude_euler, self._attitude),
             "position": (telemetry.subscribe_position_velocity_ned, self._position),
             "battery": (telemetry.subscribe_battery, self._battery),
             "landed": (
                 telemetry.subscribe_landed_state,
-                lambda v: {"landed_state": _LANDED.get(v.name, v.name)},
+                lambda v: {"landed_state": _landed_state(v.name)},
             ),
             "text": (telemetry.subscribe_status_text, self._status_text),
             "direct": (lambda: direct.subscribe_message(""), self._raw),

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from links.mocap.pose import Pose
+from links.modes import FlightMode, LandedState
 
 UINT32_MAX = 2**32 - 1
 
@@ -257,7 +258,8 @@ class Telemetry:
         Age of the last vehicle HEARTBEAT (which carries ``armed`` and ``mode``); None
         before the first.
     armed, mode
-        From the HEARTBEAT; ``mode`` is PX4's name (``"OFFBOARD"``, ``"HOLD"``, ``"LAND"``...).
+        From the HEARTBEAT; ``mode`` is a :class:`~links.modes.FlightMode` (``OFFBOARD``,
+        ``HOLD``, ``LAND``...; ``UNKNOWN`` before the first or for a mode PX4 has no name for).
     system_id
         The vehicle's MAVLink system id; None before its first HEARTBEAT.
     attitude_rad
@@ -271,7 +273,8 @@ class Telemetry:
     battery
         None when the vehicle reports none.
     landed_state
-        ``"UNDEFINED"``, ``"ON_GROUND"``, ``"IN_AIR"``, ``"TAKEOFF"`` or ``"LANDING"``.
+        The land detector's :class:`~links.modes.LandedState` (``UNDEFINED`` when the
+        vehicle reports none).
     status_texts
         The recent STATUSTEXTs, oldest first, as ``(MAV_SEVERITY, text)``.
     status_text_count
@@ -288,7 +291,7 @@ class Telemetry:
     link_age_s: float | None = None
     heartbeat_age_s: float | None = None
     armed: bool = False
-    mode: str = "UNKNOWN"
+    mode: FlightMode = FlightMode.UNKNOWN
     system_id: int | None = None
     attitude_rad: tuple[float, float, float] | None = None
     attitude_time_ms: int | None = None
@@ -296,7 +299,7 @@ class Telemetry:
     velocity_m_s: tuple[float, float, float] | None = None
     position_time_ms: int | None = None
     battery: Battery | None = None
-    landed_state: str = "UNDEFINED"
+    landed_state: LandedState = LandedState.UNDEFINED
     status_texts: tuple[tuple[int, str], ...] = ()
     status_text_count: int = 0
     vehicle_time_boot_ms: int | None = None

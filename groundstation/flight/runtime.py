@@ -54,6 +54,7 @@ from groundstation.flight.timing import RollingStats, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.clock import Clock, SettableClock
 from links.mocap.pose import Pose, PoseSource
+from links.modes import LandedState
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
 
 LOCKSTEP_STALL_S = 5.0
@@ -261,8 +262,8 @@ class Runtime:
             position_m=tuple(est.position) if estimate is not None else None,
             fallback=self._last_result is not None and self._last_result.fallback,
             setpoint_refused=self._last_refused,
-            landed=tel.landed_state == "ON_GROUND",
-            in_air=tel.landed_state in ("IN_AIR", "TAKEOFF", "LANDING"),
+            landed=tel.landed_state is LandedState.ON_GROUND,
+            in_air=tel.landed_state.flying,
             command=ticket.command if ticket else None,
             takeoff_done=self._takeoff_done(now, estimate),
             landing_done=self._landing_done(now, estimate, tel),
@@ -318,8 +319,8 @@ class Runtime:
         seg = self._segment
         if seg is None or seg.name != "landing" or est is None:
             return False
-        if tel.landed_state != "UNDEFINED":  # the vehicle's land detector decides: it
-            return tel.landed_state == "ON_GROUND"  # refuses a disarm before it agrees
+        if tel.landed_state is not LandedState.UNDEFINED:  # the vehicle's land detector
+            return tel.landed_state is LandedState.ON_GROUND  # decides: it refuses a disarm
         low = est.position[2] <= self.config.flight.touchdown_height_m
         return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
 

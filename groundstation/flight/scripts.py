@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 from groundstation.flight.runtime import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
+from links.modes import LandedState
 
 
 @dataclass
@@ -138,7 +139,7 @@ class ManualFlight(AutoFlight):
                 (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
             )
         if phase is Phase.KILLED:
-            down = not tel.armed and tel.landed_state == "ON_GROUND"
+            down = not tel.armed and tel.landed_state is LandedState.ON_GROUND
             if down or snap.t_s - self._since > self.KILL_SETTLE_S:
                 return Outcome(False, "killed")
         elif phase is Phase.LANDED and not tel.armed and (self.tracked or self.aborted):

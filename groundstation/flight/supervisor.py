@@ -47,6 +47,8 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from links.modes import FlightMode
+
 
 class Phase(enum.Enum):
     """Where the flight is."""
@@ -138,7 +140,7 @@ class Observations:
 
     link_age_s: float | None
     armed: bool
-    mode: str
+    mode: FlightMode
     pose_age_s: float | None
     pose_valid: bool
     position_m: tuple[float, float, float] | None
@@ -245,10 +247,10 @@ class Supervisor:
             self._go(Phase.LANDED, "vehicle reports disarmed", warning=warn)
             self.vehicle_in_control = False
             return self._decide(Action.NONE, self._refuse_during_failsafe(obs.command))
-        if airborne and not self.link_lost and obs.mode == "OFFBOARD":
+        if airborne and not self.link_lost and obs.mode is FlightMode.OFFBOARD:
             self._offboard_seen = True
         if airborne and self._offboard_seen and not self.vehicle_in_control:
-            if not self.link_lost and obs.mode != "OFFBOARD":
+            if not self.link_lost and obs.mode is not FlightMode.OFFBOARD:
                 self.vehicle_in_control = True
                 self._event(f"vehicle left offboard (mode {obs.mode}); not fighting it", True)
 
@@ -292,12 +294,12 @@ class Supervisor:
             self._go(Phase.LANDED, f"{adopted} on the ground; disarming it", warning=True)
             self._disarm_time = self._now
             return Action.DISARM
-        if obs.mode == "OFFBOARD":
+        if obs.mode is FlightMode.OFFBOARD:
             self._offboard_seen = True
             self._go(Phase.HOVER, f"{adopted} in the air; hovering it where it is", True)
         else:
             self.vehicle_in_control = True
-            phase = Phase.LANDING if obs.mode == "LAND" else Phase.HOVER
+            phase = Phase.LANDING if obs.mode is FlightMode.LAND else Phase.HOVER
             self._go(phase, f"{adopted} in the air, flying itself; land or kill", True)
         return Action.NONE
 

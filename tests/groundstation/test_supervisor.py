@@ -12,12 +12,13 @@ from groundstation.flight.supervisor import (
     Phase,
     Supervisor,
 )
+from links.modes import FlightMode
 
 DT = 0.01
 HEALTHY = Observations(
     link_age_s=0.1,
     armed=False,
-    mode="HOLD",
+    mode=FlightMode.HOLD,
     pose_age_s=0.01,
     pose_valid=True,
     position_m=(0.0, 0.0, 0.0),
@@ -48,7 +49,7 @@ class Flight:
         self.set(armed=True)
         self.tick()
         assert self.tick(command=Command.TAKEOFF).action is Action.START_OFFBOARD
-        self.set(mode="OFFBOARD", position_m=(0.0, 0.0, 0.5))
+        self.set(mode=FlightMode.OFFBOARD, position_m=(0.0, 0.0, 0.5))
         self.tick()
         assert self.tick(takeoff_done=True).phase is Phase.HOVER
 
@@ -219,10 +220,10 @@ def test_vehicle_failsafe_after_link_loss_is_not_fought_and_ends_landed():
     f = Flight()
     f.to_hover()
     f.tick(link_age_s=2.0)
-    d = f.tick(link_age_s=0.1, mode="LAND")  # the vehicle's offboard-loss failsafe
+    d = f.tick(link_age_s=0.1, mode=FlightMode.LAND)  # the vehicle's offboard-loss failsafe
     assert f.sup.vehicle_in_control
     assert f.tick(command=Command.TRACK).reply[0] is False
-    d = f.tick(armed=False, mode="LAND")
+    d = f.tick(armed=False, mode=FlightMode.LAND)
     assert d.phase is Phase.LANDED
 
 
@@ -251,12 +252,17 @@ ADOPT = {"link_age_s": 0.1, "armed": True}
 @pytest.mark.parametrize(
     ("seen", "phase", "in_control", "action_on_land"),
     [
-        ({"mode": "OFFBOARD", "in_air": True}, Phase.HOVER, False, Action.NONE),
-        ({"mode": "HOLD", "in_air": True}, Phase.HOVER, True, Action.LAND_VEHICLE),
-        ({"mode": "LAND", "in_air": True}, Phase.LANDING, True, Action.LAND_VEHICLE),
+        ({"mode": FlightMode.OFFBOARD, "in_air": True}, Phase.HOVER, False, Action.NONE),
+        ({"mode": FlightMode.HOLD, "in_air": True}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        ({"mode": FlightMode.LAND, "in_air": True}, Phase.LANDING, True, Action.LAND_VEHICLE),
         # no land detector: the pose's height decides; no pose either: it counts as flying
-        ({"mode": "HOLD", "position_m": (0.0, 0.0, 0.4)}, Phase.HOVER, True, Action.LAND_VEHICLE),
-        ({"mode": "HOLD", "position_m": None}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        (
+            {"mode": FlightMode.HOLD, "position_m": (0.0, 0.0, 0.4)},
+            Phase.HOVER,
+            True,
+            Action.LAND_VEHICLE,
+        ),
+        ({"mode": FlightMode.HOLD, "position_m": None}, Phase.HOVER, True, Action.LAND_VEHICLE),
     ],
 )
 def test_a_restarted_station_adopts_an_armed_vehicle_in_the_air(
@@ -272,13 +278,13 @@ def test_a_restarted_station_adopts_an_armed_vehicle_in_the_air(
     assert land.reply is not None and land.reply[0], land.reply
     assert land.action is action_on_land and land.phase is Phase.LANDING
     # the vehicle lands itself (or the station flies it down) and disarms: landed
-    d = f.tick(armed=False, in_air=False, landed=True, mode="LAND")
+    d = f.tick(armed=False, in_air=False, landed=True, mode=FlightMode.LAND)
     assert d.phase is Phase.LANDED
 
 
 def test_a_restarted_station_disarms_an_armed_vehicle_on_the_ground():
     f = Flight()
-    f.set(**ADOPT, mode="HOLD", landed=True, position_m=(0.0, 0.0, 0.01))
+    f.set(**ADOPT, mode=FlightMode.HOLD, landed=True, position_m=(0.0, 0.0, 0.01))
     d = f.tick()
     assert d.phase is Phase.LANDED and d.action is Action.DISARM
     asked = [i for i in range(1, 151) if f.tick().action is Action.DISARM]
@@ -289,14 +295,14 @@ def test_a_restarted_station_disarms_an_armed_vehicle_on_the_ground():
 
 def test_a_disarmed_vehicle_on_connect_is_idle_as_before():
     f = Flight()
-    d = f.tick(mode="HOLD", in_air=False, landed=True)
+    d = f.tick(mode=FlightMode.HOLD, in_air=False, landed=True)
     assert d.phase is Phase.IDLE and d.events[-1].reason == "vehicle link up"
     assert not f.sup.vehicle_in_control
 
 
 def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
     f = Flight()
-    f.set(**ADOPT, mode="HOLD", in_air=True)
+    f.set(**ADOPT, mode=FlightMode.HOLD, in_air=True)
     f.tick()
     for command in (Command.TAKEOFF, Command.TRACK, Command.ARM):
         reply = f.tick(command=command).reply

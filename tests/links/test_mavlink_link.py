@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from links import frames
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
-from links.px4_mode import Px4Mode, decode_mode, mode_named
+from links.modes import FlightMode, LandedState, Px4Mode, decode_mode, px4_mode
 from links.transport import LinkAddress, parse_address
 from links.vehicle import LinkError, VehicleLink
 from tests.links.sitl_process import LIMITS, WAIT_S
@@ -302,14 +302,27 @@ def test_connection_strings():
 
 
 def test_px4_modes_decode_and_encode():
-    assert decode_mode(1, 393216) == "OFFBOARD"
-    assert decode_mode(129, Px4Mode(4, 3).custom_mode) == "HOLD"
-    assert decode_mode(1, Px4Mode(4, 6).custom_mode) == "LAND"
-    assert decode_mode(1, Px4Mode(4, 2).custom_mode) == "TAKEOFF"
-    assert decode_mode(1, Px4Mode(3).custom_mode) == "POSCTL"
-    assert decode_mode(1, Px4Mode(7).custom_mode) == "STABILIZED"
-    assert decode_mode(0, 393216) == "UNKNOWN"
-    assert decode_mode(1, Px4Mode(42).custom_mode) == "UNKNOWN(42.0)"
-    assert mode_named("OFFBOARD").custom_mode == 393216
+    assert decode_mode(1, 393216) is FlightMode.OFFBOARD
+    assert decode_mode(129, Px4Mode(4, 3).custom_mode) is FlightMode.HOLD
+    assert decode_mode(1, Px4Mode(4, 6).custom_mode) is FlightMode.LAND
+    assert decode_mode(1, Px4Mode(4, 2).custom_mode) is FlightMode.TAKEOFF
+    assert decode_mode(1, Px4Mode(3).custom_mode) is FlightMode.POSCTL
+    assert decode_mode(1, Px4Mode(7).custom_mode) is FlightMode.STABILIZED
+    assert decode_mode(0, 393216) is FlightMode.UNKNOWN
+    assert decode_mode(1, Px4Mode(42).custom_mode) is FlightMode.UNKNOWN
+    assert px4_mode(FlightMode.OFFBOARD).custom_mode == 393216
+    assert px4_mode("HOLD") == Px4Mode(4, 3)  # a name works too
     with pytest.raises(ValueError, match="WARP"):
-        mode_named("WARP")
+        px4_mode("WARP")
+    with pytest.raises(ValueError, match="UNKNOWN"):
+        px4_mode(FlightMode.UNKNOWN)  # a mode the vehicle may report but not be asked
+
+
+def test_modes_and_landed_states_are_the_words_logs_and_json_show():
+    assert FlightMode.OFFBOARD == "OFFBOARD" and f"{FlightMode.HOLD:<5}|" == "HOLD |"
+    assert LandedState.ON_GROUND == "ON_GROUND" and not LandedState.ON_GROUND.flying
+    assert {s for s in LandedState if s.flying} == {
+        LandedState.IN_AIR,
+        LandedState.TAKEOFF,
+        LandedState.LANDING,
+    }
