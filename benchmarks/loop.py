@@ -131,7 +131,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
     )
     script = BenchFlight(duration_s)
     watcher = None
-    with open_flight(config, factory, StateEstimator(), args) as flight:
+    with open_flight(config, factory, StateEstimator(config.estimator), args) as flight:
         if flight.control is not None:
             watcher = subprocess.Popen(
                 [

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
     try:
-        with open_flight(config, factory, StateEstimator(), args) as flight:
+        with open_flight(config, factory, StateEstimator(config.estimator), args) as flight:
             print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
             if flight.control is not None:
                 print(f"gs run: control socket {flight.control.path}", file=sys.stderr)

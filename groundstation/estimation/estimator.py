@@ -69,87 +69,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from groundstation.estimation.estimator_config import EstimatorConfig
 from links.frames import FrameError, euler_from_quaternion
 
 INPUT_HISTORY = 4096
 """Inputs kept after the last fused pose (20 s at 200 Hz); beyond that the oldest are
 dropped, the last dropped one standing for the gap."""
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    r"""Noise and gating of :class:`StateEstimator`; SI units.
-
-    The defaults are tuned on the SITL's ``crazyflie`` profile (0.3 mm pose noise, 4 ms
-    latency, poses at 100 Hz, attitude lag 50 ms, motor lag 72 ms, thrust 3.3 % short)
-    flown by FB-MPC on Ref. 1-4: at the control instants the position error is about
-    0.25 mm RMS and the velocity error about 1 cm/s RMS per axis
-    (``tests/groundstation/test_estimator.py``). Smaller process noises are smoother
-    still on those references but slower to follow an input the model mispredicts.
-
-    Attributes
-    ----------
-    position_noise_m
-        Standard deviation of a pose's position, per axis (m). 0.5 mm: a little above
-        the 0.3 mm of a Qualisys-class system, for the marker model's errors.
-    accel_noise
-        :math:`\sqrt{q_a}`, density of the unmodelled acceleration ((m/s^2)/sqrt(Hz)).
-        The commanded ``v`` reaches the vehicle through its attitude and motor lags;
-        FB-MPC's inputs are smooth enough on Ref. 1-4 that 0.2 follows them (0.1 to 1.0
-        measured: the velocity error grows from 0.6 to 2.8 cm/s RMS).
-    disturbance_rate_noise
-        :math:`\sqrt{q_d}`, density of the random walk of ``d`` ((m/s^3)/sqrt(Hz)):
-        how fast the disturbance may drift; 0.5 learns a step of ``d`` in about 2 s.
-    initial_velocity_std_mps
-        Standard deviation of the zero velocity a (re-)initialisation assumes (m/s).
-    initial_disturbance_std_mps2
-        Standard deviation of the zero ``d`` a (re-)initialisation assumes (m/s^2).
-    gate_sigma
-        Jump gate in innovation standard deviations (3-D norm against the per-axis
-        sigma; ``chi^2_3 > 25`` has probability 1.5e-5).
-    min_gate_m
-        Floor of the gate radius (m): see the module docstring.
-    max_jump_m
-        Ceiling of the gate radius (m): no pose further than this from the prediction
-        is fused.
-    reinit_after
-        Consecutive jumps after which the filter re-initialises on the new pose (10 is
-        0.1 s at 100 Hz, well inside the supervisor's pose-invalid streak).
-    """
-
-    position_noise_m: float = 0.0005
-    accel_noise: float = 0.2
-    disturbance_rate_noise: float = 0.5
-    initial_velocity_std_mps: float = 0.5
-    initial_disturbance_std_mps2: float = 2.0
-    gate_sigma: float = 5.0
-    min_gate_m: float = 0.02
-    max_jump_m: float = 0.2
-    reinit_after: int = 10
-
-    def __post_init__(self) -> None:
-        for name in (
-            "position_noise_m",
-            "accel_noise",
-            "disturbance_rate_noise",
-            "initial_velocity_std_mps",
-            "initial_disturbance_std_mps2",
-            "gate_sigma",
-            "min_gate_m",
-            "max_jump_m",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-                raise ValueError(f"EstimatorConfig.{name} = {value!r} must be positive and finite")
-        if self.min_gate_m > self.max_jump_m:
-            raise ValueError(
-                f"EstimatorConfig.min_gate_m = {self.min_gate_m!r} exceeds "
-                f"max_jump_m = {self.max_jump_m!r}"
-            )
-        if not (isinstance(self.reinit_after, int) and self.reinit_after >= 1):
-            raise ValueError(
-                f"EstimatorConfig.reinit_after = {self.reinit_after!r} must be an integer >= 1"
-            )
 
 
 @dataclass(frozen=True, eq=False)

@@ -49,7 +49,6 @@ from groundstation.flight.supervisor import (
     Phase,
     Supervisor,
 )
-from groundstation.flight.supervisor import Limits as SupervisorLimits
 from groundstation.flight.timing import RollingStats, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.clock import Clock, SettableClock
@@ -108,18 +107,7 @@ class Runtime:
         self.lockstep = lockstep
         self.limits = factory.limits
         self.ts = factory.sample_time_s
-        s = config.safety
-        self.supervisor = Supervisor(
-            SupervisorLimits(
-                link_timeout_s=s.link_timeout_s,
-                pose_timeout_s=s.pose_timeout_s,
-                invalid_pose_streak=s.invalid_pose_streak,
-                fallback_streak=s.fallback_streak,
-                refused_streak=s.refused_streak,
-                geofence_min_m=s.geofence_min_m,
-                geofence_max_m=s.geofence_max_m,
-            )
-        )
+        self.supervisor = Supervisor(config.safety)  # [safety] is the supervisor's limits
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
         self._segment: Segment | None = None

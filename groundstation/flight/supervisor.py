@@ -9,25 +9,84 @@ Phases of a flight::
     disconnected -> idle -> armed -> takeoff -> hover <-> tracking -> landing -> landed
                                          (any airborne phase) -> kill
 
-Triggers, each checked every tick and recorded with its reason when it fires:
+A tick, in order: an operator ``kill`` (decided first); connecting (adoption, below); the
+link's state (lost after ``link_timeout_s`` of silence: an event, the setpoints keep
+streaming; back: an event, the phase stays until the operator says otherwise); a late
+refusal of an action by the vehicle; the failsafes; the operator's command; the phase's
+progress (take-off complete, touched down, disarm asked again, arm not reported).
 
-============================ =============================== ===========================
-trigger                      when                            decision
-============================ =============================== ===========================
-operator kill                any time                        ``KILL`` (forced disarm)
-vehicle link lost            no message for                  keep streaming, stop
-                             ``link_timeout_s`` airborne     tracking (hover); on return
-                                                             stay in hover until told
-mocap stale                  age > ``pose_timeout_s``        ``LAND_VEHICLE`` (the
-                             airborne                        autopilot lands blind)
-pose invalid streak          ``invalid_pose_streak`` ticks   ``LAND_VEHICLE``
-geofence                     position outside the box        ``LAND_VEHICLE``
-solver fallback streak       ``fallback_streak`` ticks       ``LAND_VEHICLE``
-setpoint refused streak      ``refused_streak`` ticks        ``LAND_VEHICLE``
-vehicle left offboard        mode != OFFBOARD while flying   ``HOLD_OFF``: stop sending
-                             (its own failsafe, an RC pilot) commands, keep streaming
-vehicle disarmed             not armed while airborne        phase ``landed``
-============================ =============================== ===========================
+The rules are the tables of :mod:`groundstation.flight.supervisor_rules`, shown here as
+:func:`~groundstation.flight.supervisor_rules.render_tables` renders them (a test keeps
+this text equal to it). Failsafes, by precedence (the first that ends the tick wins; the
+thresholds are :class:`SafetyConfig`, the ``[safety]`` section):
+
+======================= ================== ========================== ==========================
+trigger                 watched            fires when                 response
+======================= ================== ========================== ==========================
+vehicle link lost       connected          link lost (no message for  phase hover, keep
+                                           ``link_timeout_s``) while  streaming; resume only
+                                           tracking                   when told
+vehicle disarmed        airborne, link up  not armed, after it was    phase landed; commands
+                                                                      refused this tick
+vehicle left offboard   airborne, flown by mode not OFFBOARD after it stop commanding, keep
+                        the station        was (its own failsafe, an  streaming: the vehicle is
+                                           RC pilot)                  in control
+mocap stale             airborne, flown by pose age >                 ``LAND_VEHICLE`` (the
+                        the station        ``pose_timeout_s``         autopilot lands itself);
+                                                                      commands refused this tick
+pose invalid streak     airborne, flown by ``invalid_pose_streak``    ``LAND_VEHICLE`` (the
+                        the station        ticks                      autopilot lands itself);
+                                                                      commands refused this tick
+geofence                airborne, flown by position outside the box   ``LAND_VEHICLE`` (the
+                        the station                                   autopilot lands itself);
+                                                                      commands refused this tick
+solver fallback streak  airborne, flown by ``fallback_streak`` ticks  ``LAND_VEHICLE`` (the
+                        the station                                   autopilot lands itself);
+                                                                      commands refused this tick
+setpoint refused streak airborne, flown by ``refused_streak`` ticks   ``LAND_VEHICLE`` (the
+                        the station                                   autopilot lands itself);
+                                                                      commands refused this tick
+======================= ================== ========================== ==========================
+
+Operator commands: the first row whose command, phase and flying party match
+decides; a failed need refuses with its reason. While the vehicle flies itself, a
+command without an ``either`` row is refused: "the vehicle is in control (its own
+mode); only land, disarm or kill".
+
+================ ============== ======== ============== ========= ============== ==================
+command          in phases      flown by needs          leads to  action         reply
+================ ============== ======== ============== ========= ============== ==================
+``kill`` (first) connected      either   -              killed    kill           killed
+``land``         airborne       vehicle  -              landing   land_vehicle   landing: the
+                                                                                 vehicle lands
+                                                                                 itself
+``arm``          idle, landed   station  link up, fresh armed     arm            arming
+                                         pose
+``takeoff``      armed          station  -              takeoff   start_offboard taking off
+``track``        hover          station  link up        tracking  none           tracking
+``stop``         tracking       station  -              hover     none           hovering
+``land``         takeoff,       station  -              landing   none           landing
+                 hover,
+                 tracking
+``disarm``       armed          either   -              idle      disarm         disarming
+``disarm``       landed         either   -              landed    disarm         disarming
+``disarm``       landing        either   on ground      landed    disarm         disarming
+================ ============== ======== ============== ========= ============== ==================
+
+Refusals when no row accepts, first match:
+
+========== ============== ============================================
+commands   in phases      reply
+========== ============== ============================================
+any        disconnected   not connected to a vehicle
+arm        connected      cannot arm in phase {phase}
+takeoff    connected      take off needs phase armed, not {phase}
+track      connected      tracking starts from hover, not {phase}
+stop       connected      not tracking (phase {phase})
+land       connected      cannot land in phase {phase}
+disarm     airborne       airborne: land first, or kill
+disarm     connected      not armed (phase {phase})
+========== ============== ============================================
 
 Connecting to a vehicle that is already armed (a station restarted after a crash) adopts
 it instead of calling it idle: flying in OFFBOARD, the station hovers it where it is
@@ -36,96 +95,27 @@ mode (the vehicle's failsafe HOLD or LAND, a pilot), the vehicle stays in contro
 operator may ``land`` it (MAV_CMD_NAV_LAND) or kill it; on the ground, the station
 disarms it (phase ``landed``). "Flying" is the vehicle's land detector when it has one,
 else the height of the pose; with neither known, the vehicle counts as flying.
-
-Operator commands (``arm``, ``takeoff``, ``track``, ``stop``, ``land``, ``disarm``,
-``kill``) are accepted or refused with a reason (:attr:`Decision.reply`).
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field
 
+from groundstation.flight.safety import AIRBORNE, Action, Command, Phase, SafetyConfig
+from groundstation.flight.supervisor_rules import (
+    COMMANDS,
+    FAILSAFE_LANDING,
+    FAILSAFES,
+    VEHICLE_IN_CONTROL,
+    CommandRule,
+    Control,
+    Response,
+    refusal,
+)
 from links.modes import FlightMode
 
-
-class Phase(enum.Enum):
-    """Where the flight is."""
-
-    DISCONNECTED = "disconnected"
-    IDLE = "idle"
-    ARMED = "armed"
-    TAKEOFF = "takeoff"
-    HOVER = "hover"
-    TRACKING = "tracking"
-    LANDING = "landing"
-    LANDED = "landed"
-    KILLED = "killed"
-
-
-AIRBORNE = frozenset({Phase.TAKEOFF, Phase.HOVER, Phase.TRACKING, Phase.LANDING})
-
-
-class Action(enum.Enum):
-    """What the runtime must do this tick, beyond flying the phase."""
-
-    NONE = "none"
-    ARM = "arm"
-    START_OFFBOARD = "start_offboard"
-    LAND_VEHICLE = "land_vehicle"
-    DISARM = "disarm"
-    KILL = "kill"
-
-
-class Command(enum.Enum):
-    """Operator commands (from the TUI, ``gs run`` or the control socket)."""
-
-    ARM = "arm"
-    TAKEOFF = "takeoff"
-    TRACK = "track"
-    STOP = "stop"
-    LAND = "land"
-    DISARM = "disarm"
-    KILL = "kill"
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Thresholds of the supervisor, SI units.
-
-    Attributes
-    ----------
-    link_timeout_s
-        Age of the vehicle's last message (any type) after which the link counts as
-        lost. Not the HEARTBEAT's age: at 1 Hz one lost heartbeat would be a lost link.
-    pose_timeout_s
-        Pose age after which the mocap counts as lost while airborne: the estimator
-        rides out shorter dropouts on its prediction.
-    invalid_pose_streak, fallback_streak, refused_streak
-        Consecutive ticks of rejected poses, controller fallbacks, refused setpoints.
-    geofence_min_m, geofence_max_m
-        The box the vehicle must stay in (our z-up world).
-    landed_height_m
-        Below this height, with the vehicle reporting landed or disarmed, it is down.
-    arm_grace_s
-        How long after an accepted arm the vehicle may take to report armed (PX4 sends
-        its armed flag in the 1 Hz HEARTBEAT).
-    disarm_retry_s
-        After touch-down, how often the disarm is asked again while the vehicle still
-        reports armed (its land detector may need a moment longer than ours).
-    """
-
-    link_timeout_s: float = 1.5
-    pose_timeout_s: float = 1.0
-    invalid_pose_streak: int = 20
-    fallback_streak: int = 10
-    refused_streak: int = 3
-    geofence_min_m: tuple[float, float, float] = (-2.0, -2.0, -0.2)
-    geofence_max_m: tuple[float, float, float] = (2.0, 2.0, 2.5)
-    landed_height_m: float = 0.05
-    arm_grace_s: float = 3.0
-    disarm_retry_s: float = 1.0
+_FIRST = frozenset(r.command for r in COMMANDS if r.first)
 
 
 @dataclass(frozen=True)
@@ -191,25 +181,35 @@ class Decision:
 
 
 @dataclass
-class _Streaks:
+class Streaks:
+    """Consecutive ticks of rejected poses, controller fallbacks, refused setpoints."""
+
     invalid_pose: int = 0
     fallback: int = 0
     refused: int = 0
 
 
+Reply = tuple[bool, str] | None
+
+
 @dataclass
 class Supervisor:
-    """The flight's state machine; see the module docstring for the rules."""
+    """The flight's state machine: the mechanism that applies the rules' tables.
 
-    limits: Limits = field(default_factory=Limits)
+    ``armed_seen`` and ``offboard_seen`` say whether the vehicle reported armed (and
+    OFFBOARD) since the operator's arm: a disarmed or non-OFFBOARD report means something
+    only after the vehicle has been seen in that state.
+    """
+
+    limits: SafetyConfig = field(default_factory=SafetyConfig)
     phase: Phase = Phase.DISCONNECTED
     link_lost: bool = False
     vehicle_in_control: bool = False
-    _streaks: _Streaks = field(default_factory=_Streaks)
+    armed_seen: bool = False
+    offboard_seen: bool = False
+    streaks: Streaks = field(default_factory=Streaks)
     _events: list[Event] = field(default_factory=list)
     _now: float = 0.0
-    _armed_seen: bool = False
-    _offboard_seen: bool = False
     _arm_time: float = -math.inf
     _disarm_time: float = -math.inf
     _last_armed: bool = False
@@ -219,54 +219,90 @@ class Supervisor:
         self._events = []
         self._now = now
         self._last_armed = obs.armed
-        action, reply = Action.NONE, None
         self._count_streaks(obs)
+        action, reply = Action.NONE, None
 
-        if obs.command is Command.KILL:
-            if self.phase in (Phase.DISCONNECTED,):
-                reply = (False, "not connected to a vehicle")
-            else:
-                self._go(Phase.KILLED, "operator kill", warning=True)
-                return self._decide(Action.KILL, (True, "killed"))
+        if obs.command in _FIRST:
+            action, reply = self._command(obs)
+            if reply is not None and reply[0]:
+                return self._decide(action, reply)
+            action = Action.NONE
 
         connected = obs.link_age_s is not None and obs.link_age_s <= self.limits.link_timeout_s
         if self.phase is Phase.DISCONNECTED:
             if connected:
                 action = self._connect(obs)
             elif obs.command is not None:
-                reply = (False, "not connected to a vehicle")
+                reply = self._command(obs)[1]
             return self._decide(action, reply)
 
         self._watch_link(connected)
         self._failed_action(obs)
-        if not self.link_lost:
-            self._armed_seen = self._armed_seen or obs.armed
-        airborne = self.phase in AIRBORNE
-        if airborne and self._armed_seen and not obs.armed and not self.link_lost:
-            warn = self.phase is not Phase.LANDING
-            self._go(Phase.LANDED, "vehicle reports disarmed", warning=warn)
-            self.vehicle_in_control = False
-            return self._decide(Action.NONE, self._refuse_during_failsafe(obs.command))
-        if airborne and not self.link_lost and obs.mode is FlightMode.OFFBOARD:
-            self._offboard_seen = True
-        if airborne and self._offboard_seen and not self.vehicle_in_control:
-            if not self.link_lost and obs.mode is not FlightMode.OFFBOARD:
-                self.vehicle_in_control = True
-                self._event(f"vehicle left offboard (mode {obs.mode}); not fighting it", True)
+        if connected:
+            self.armed_seen = self.armed_seen or obs.armed
+            if self.phase in AIRBORNE and obs.mode is FlightMode.OFFBOARD:
+                self.offboard_seen = True
 
-        if airborne and not self.vehicle_in_control:
-            action = self._safety_triggers(obs)
-            if action is not Action.NONE:
-                return self._decide(action, self._refuse_during_failsafe(obs.command))
+        for rule in FAILSAFES:
+            if not rule.scope.covers(self):
+                continue
+            reason = rule.check(self, obs)
+            if reason is None:
+                continue
+            action = self._respond(rule.response, reason)
+            if rule.response.ends_tick:
+                refused = None if obs.command is None else (False, FAILSAFE_LANDING)
+                return self._decide(action, refused)
 
-        action, reply = self._operator(obs, reply)
+        if obs.command is not None and obs.command not in _FIRST:
+            action, reply = self._command(obs)
         action = self._progress(obs, action)
         return self._decide(action, reply)
+
+    # --- the mechanism ----------------------------------------------------------------
+
+    def _respond(self, response: Response, reason: str) -> Action:
+        """Carry out a failsafe's response; the action for the runtime."""
+        if response is Response.STOP_TRACKING:
+            self._go(Phase.HOVER, reason, warning=True)
+        elif response is Response.YIELD:
+            self.vehicle_in_control = True
+            self._event(reason, warning=True)
+        elif response is Response.LANDED:
+            self._go(Phase.LANDED, reason, warning=self.phase is not Phase.LANDING)
+            self.vehicle_in_control = False
+        elif response is Response.LAND_VEHICLE:
+            self.vehicle_in_control = True
+            self._go(Phase.LANDING, f"{reason}: vehicle lands itself", warning=True)
+            return Action.LAND_VEHICLE
+        return Action.NONE
+
+    def _command(self, obs: Observations) -> tuple[Action, Reply]:
+        """The operator's command by the first matching row of ``COMMANDS``."""
+        cmd = obs.command
+        assert cmd is not None, "a command is needed"
+        rows = [r for r in COMMANDS if r.command is cmd]
+        if self.phase is not Phase.DISCONNECTED:
+            for rule in rows:
+                if self.phase in rule.phases and rule.control.admits(self.vehicle_in_control):
+                    failed = next((n for n in rule.needs if not n.holds(self, obs)), None)
+                    if failed is not None:
+                        return Action.NONE, (False, failed.refusal)
+                    return self._accept(rule)
+            if self.vehicle_in_control and all(r.control is not Control.EITHER for r in rows):
+                return Action.NONE, (False, VEHICLE_IN_CONTROL)
+        return Action.NONE, (False, refusal(cmd, self.phase))
+
+    def _accept(self, rule: CommandRule) -> tuple[Action, Reply]:
+        self._go(rule.to, rule.reason, warning=rule.warning)
+        if rule.action is Action.ARM:  # a new flight: the arm grace starts
+            self._arm_time, self.armed_seen, self.offboard_seen = self._now, False, False
+        return rule.action, (True, rule.reply)
 
     # --- pieces of update -------------------------------------------------------------
 
     def _count_streaks(self, obs: Observations) -> None:
-        s = self._streaks
+        s = self.streaks
         s.invalid_pose = s.invalid_pose + 1 if not obs.pose_valid else 0
         s.fallback = s.fallback + 1 if obs.fallback else 0
         s.refused = s.refused + 1 if obs.setpoint_refused else 0
@@ -276,8 +312,6 @@ class Supervisor:
             self.link_lost = True
             silence = self.limits.link_timeout_s
             self._event(f"vehicle link lost (no message for {silence} s); still streaming", True)
-            if self.phase is Phase.TRACKING:
-                self._go(Phase.HOVER, "link lost: tracking stopped", warning=True)
         elif connected and self.link_lost:
             self.link_lost = False
             self._event("vehicle link back; waiting for the operator", warning=True)
@@ -286,7 +320,7 @@ class Supervisor:
         if not obs.armed:
             self._go(Phase.IDLE, "vehicle link up")
             return Action.NONE
-        self._armed_seen = True
+        self.armed_seen = True
         z = obs.position_m[2] if obs.position_m is not None else math.inf
         flying = obs.in_air or (not obs.landed and z > self.limits.landed_height_m)
         adopted = f"vehicle link up: adopted an armed vehicle (mode {obs.mode})"
@@ -295,7 +329,7 @@ class Supervisor:
             self._disarm_time = self._now
             return Action.DISARM
         if obs.mode is FlightMode.OFFBOARD:
-            self._offboard_seen = True
+            self.offboard_seen = True
             self._go(Phase.HOVER, f"{adopted} in the air; hovering it where it is", True)
         else:
             self.vehicle_in_control = True
@@ -313,90 +347,6 @@ class Supervisor:
             self._go(Phase.ARMED, f"offboard refused by the vehicle: {answer}", True)
         else:
             self._event(f"vehicle refused an action: {answer}", True)
-
-    def _safety_triggers(self, obs: Observations) -> Action:
-        lim = self.limits
-        reason = None
-        if obs.pose_age_s is None or obs.pose_age_s > lim.pose_timeout_s:
-            age = "never" if obs.pose_age_s is None else f"{obs.pose_age_s:.2f} s"
-            reason = f"mocap lost (pose age {age} > {lim.pose_timeout_s} s)"
-        elif self._streaks.invalid_pose >= lim.invalid_pose_streak:
-            reason = f"{self._streaks.invalid_pose} invalid poses in a row"
-        elif obs.position_m is not None and not _inside(
-            obs.position_m, lim.geofence_min_m, lim.geofence_max_m
-        ):
-            where = ", ".join(f"{float(p):.3f}" for p in obs.position_m)
-            reason = f"geofence left at ({where}) m"
-        elif self._streaks.fallback >= lim.fallback_streak:
-            reason = f"controller fallback {self._streaks.fallback} ticks in a row"
-        elif self._streaks.refused >= lim.refused_streak:
-            reason = f"{self._streaks.refused} setpoints refused at the link in a row"
-        if reason is None:
-            return Action.NONE
-        self.vehicle_in_control = True
-        self._go(Phase.LANDING, f"{reason}: vehicle lands itself", warning=True)
-        return Action.LAND_VEHICLE
-
-    def _refuse_during_failsafe(self, command: Command | None) -> tuple[bool, str] | None:
-        if command is None:
-            return None
-        return (False, "a failsafe is landing the vehicle")
-
-    def _operator(
-        self, obs: Observations, reply: tuple[bool, str] | None
-    ) -> tuple[Action, tuple[bool, str] | None]:
-        cmd = obs.command
-        if cmd is None:
-            return Action.NONE, reply
-        p = self.phase
-        if self.vehicle_in_control and cmd is Command.LAND and p in AIRBORNE:
-            self._go(Phase.LANDING, "operator land (the vehicle lands itself)")
-            return Action.LAND_VEHICLE, (True, "landing: the vehicle lands itself")
-        if self.vehicle_in_control and cmd not in (Command.DISARM,):
-            return Action.NONE, (
-                False,
-                "the vehicle is in control (its own mode); only land, disarm or kill",
-            )
-        if cmd is Command.ARM:
-            if p is not Phase.IDLE and p is not Phase.LANDED:
-                return Action.NONE, (False, f"cannot arm in phase {p.value}")
-            if self.link_lost:
-                return Action.NONE, (False, "vehicle link lost")
-            if obs.pose_age_s is None or obs.pose_age_s > self.limits.pose_timeout_s:
-                return Action.NONE, (False, "no fresh mocap pose")
-            self._go(Phase.ARMED, "operator arm")
-            self._arm_time, self._armed_seen, self._offboard_seen = self._now, False, False
-            return Action.ARM, (True, "arming")
-        if cmd is Command.TAKEOFF:
-            if p is not Phase.ARMED:
-                return Action.NONE, (False, f"take off needs phase armed, not {p.value}")
-            self._go(Phase.TAKEOFF, "operator take off")
-            return Action.START_OFFBOARD, (True, "taking off")
-        if cmd is Command.TRACK:
-            if p is not Phase.HOVER:
-                return Action.NONE, (False, f"tracking starts from hover, not {p.value}")
-            if self.link_lost:
-                return Action.NONE, (False, "vehicle link lost")
-            self._go(Phase.TRACKING, "operator track")
-            return Action.NONE, (True, "tracking")
-        if cmd is Command.STOP:
-            if p is not Phase.TRACKING:
-                return Action.NONE, (False, f"not tracking (phase {p.value})")
-            self._go(Phase.HOVER, "operator stop")
-            return Action.NONE, (True, "hovering")
-        if cmd is Command.LAND:
-            if p not in (Phase.TAKEOFF, Phase.HOVER, Phase.TRACKING):
-                return Action.NONE, (False, f"cannot land in phase {p.value}")
-            self._go(Phase.LANDING, "operator land")
-            return Action.NONE, (True, "landing")
-        if cmd is Command.DISARM:
-            if p in AIRBORNE and not obs.landed:
-                return Action.NONE, (False, "airborne: land first, or kill")
-            if p in (Phase.ARMED, Phase.LANDED, Phase.LANDING):
-                self._go(Phase.LANDED if p is not Phase.ARMED else Phase.IDLE, "operator disarm")
-                return Action.DISARM, (True, "disarming")
-            return Action.NONE, (False, f"not armed (phase {p.value})")
-        return Action.NONE, (False, f"unknown command {cmd!r}")
 
     def _progress(self, obs: Observations, action: Action) -> Action:
         p = self.phase
@@ -416,7 +366,7 @@ class Supervisor:
         elif p is Phase.LANDED and not obs.armed and self.vehicle_in_control:
             self.vehicle_in_control = False
         elif p is Phase.ARMED and not obs.armed and action is not Action.ARM:
-            if self._armed_seen or self._now - self._arm_time > self.limits.arm_grace_s:
+            if self.armed_seen or self._now - self._arm_time > self.limits.arm_grace_s:
                 self._go(Phase.IDLE, "vehicle not armed", warning=True)
         return action
 
@@ -430,16 +380,12 @@ class Supervisor:
     def _event(self, reason: str, warning: bool = False) -> None:
         self._events.append(Event(self._now, self.phase, self.phase, reason, warning))
 
-    def _decide(self, action: Action, reply: tuple[bool, str] | None) -> Decision:
+    def _decide(self, action: Action, reply: Reply) -> Decision:
         # Idle thrust keeps streaming on the ground while armed: a link (MAVSDK) or a
         # vehicle that holds the last setpoint would otherwise hover at the floor.
         on_ground_armed = self.phase is Phase.LANDED and self._last_armed
         stream = self.phase in AIRBORNE or self.phase is Phase.ARMED or on_ground_armed
         return Decision(self.phase, action, stream, reply, tuple(self._events))
-
-
-def _inside(p: tuple[float, ...], lo: tuple[float, ...], hi: tuple[float, ...]) -> bool:
-    return all(math.isfinite(x) and a <= x <= b for x, a, b in zip(p, lo, hi, strict=True))
 
 
 __all__ = [
@@ -448,8 +394,9 @@ __all__ = [
     "Command",
     "Decision",
     "Event",
-    "Limits",
     "Observations",
     "Phase",
+    "SafetyConfig",
+    "Streaks",
     "Supervisor",
 ]

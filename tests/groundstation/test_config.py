@@ -1,9 +1,22 @@
 """The TOML configuration: defaults fly, errors name the key and value, the default file loads."""
 
+import dataclasses
+import typing
+
 import pytest
 
 from groundstation.cli.main import main
-from groundstation.config import ConfigError, StationConfig, config_from_dict, load_config
+from groundstation.config import (
+    ConfigError,
+    EstimatorConfig,
+    SafetyConfig,
+    StationConfig,
+    config_from_dict,
+    load_config,
+)
+from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.supervisor import Supervisor
+from groundstation.settings import NO_UNIT, setting_of
 
 
 def test_the_commented_default_file_loads_back_to_the_defaults(tmp_path, capsys):
@@ -12,7 +25,53 @@ def test_the_commented_default_file_loads_back_to_the_defaults(tmp_path, capsys)
     path = tmp_path / "default.toml"
     path.write_text(text)
     assert load_config(path) == StationConfig()
-    assert "# deg, phi_max" in text  # every key carries its comment
+    assert "# Roll bound phi_max of the input box U.\n# unit: deg | source: paper, Table I" in text
+    assert "[estimator]\n" in text and "\ngate_sigma = 5.0\n" in text
+
+
+def _sections():
+    hints = typing.get_type_hints(StationConfig)
+    return [(f.name, hints[f.name]) for f in dataclasses.fields(StationConfig)]
+
+
+@pytest.mark.parametrize(("section", "cls"), _sections(), ids=[n for n, _ in _sections()])
+def test_every_key_carries_its_unit_meaning_and_source(section, cls):
+    for f in dataclasses.fields(cls):
+        s = setting_of(f)
+        assert s.unit and s.meaning.endswith((".", ")")) and s.source, (section, f.name)
+        value = getattr(cls(), f.name)
+        if isinstance(value, float) and not isinstance(value, bool):
+            assert s.unit != NO_UNIT, f"[{section}].{f.name} is a number without a unit"
+
+
+def test_the_default_file_names_the_unit_source_and_rule_of_every_key(capsys):
+    assert main(["config", "--print-default"]) == 0
+    text = capsys.readouterr().out
+    for section, cls in _sections():
+        part = text.split(f"\n[{section}]\n")[1].split("\n[")[0]
+        for f in dataclasses.fields(cls):
+            block = part.split(f"\n{f.name} = ")[0].rsplit("\n\n", 1)[-1]
+            s = setting_of(f)
+            assert s.meaning.split()[0] in block and "source: " in block, (section, f.name)
+            if s.check is not None:
+                assert f"valid: {s.check.rule.split()[0]}" in block, (section, f.name)
+
+
+def test_the_safety_section_is_the_supervisors_limits():
+    cfg = config_from_dict({"safety": {"pose_timeout_s": 0.5, "arm_grace_s": 2.0}})
+    assert isinstance(cfg.safety, SafetyConfig)
+    assert Supervisor(cfg.safety).limits.arm_grace_s == 2.0
+
+
+def test_estimator_values_reach_the_estimator():
+    cfg = config_from_dict({"estimator": {"gate_sigma": 4.0, "reinit_after": 5}})
+    assert cfg.estimator == EstimatorConfig(gate_sigma=4.0, reinit_after=5)
+    assert StateEstimator(cfg.estimator).config.gate_sigma == 4.0
+
+
+def test_a_renamed_key_names_its_new_name():
+    with pytest.raises(ConfigError, match=r"it is now \[safety\]\.link_timeout_s"):
+        config_from_dict({"safety": {"heartbeat_timeout_s": 1.0}})
 
 
 @pytest.mark.parametrize(
@@ -29,6 +88,13 @@ def test_the_commented_default_file_loads_back_to_the_defaults(tmp_path, capsys)
         ({"safety": {"geofence_min_m": [3, 0, 0]}}, "is not below"),
         ({"controller": {"name": "pwampc", "set": "yaw"}}, "needs [controller].name"),
         ({"controller": {"rate_hz": -1}}, "[controller].rate_hz = -1.0"),
+        ({"estimator": {"gate_sigma": -1.0}}, "[estimator].gate_sigma = -1.0: must be a posi"),
+        ({"estimator": {"reinit_after": 0}}, "[estimator].reinit_after = 0: must be >= 1"),
+        ({"estimator": {"reinit_after": 2.5}}, "[estimator].reinit_after = 2.5: must be an int"),
+        ({"estimator": {"min_gate_m": 0.5}}, "[estimator].min_gate_m = 0.5: exceeds max_jump_m"),
+        ({"estimator": {"gate": 1.0}}, "unknown key [estimator].gate"),
+        ({"safety": {"arm_grace_s": 0}}, "[safety].arm_grace_s = 0.0"),
+        ({"mocap": {"source": "replay"}}, "[mocap].replay_file"),
     ],
 )
 def test_bad_values_are_errors_that_name_them(data, message):

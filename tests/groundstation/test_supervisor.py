@@ -4,14 +4,16 @@ from dataclasses import replace
 
 import pytest
 
+from groundstation.flight import supervisor
 from groundstation.flight.supervisor import (
     Action,
     Command,
-    Limits,
     Observations,
     Phase,
+    SafetyConfig,
     Supervisor,
 )
+from groundstation.flight.supervisor_rules import COMMANDS, REFUSALS, render_tables
 from links.modes import FlightMode
 
 DT = 0.01
@@ -28,8 +30,8 @@ HEALTHY = Observations(
 class Flight:
     """A supervisor driven at 100 Hz on a fake clock."""
 
-    def __init__(self, limits: Limits | None = None) -> None:
-        self.sup = Supervisor(limits or Limits())
+    def __init__(self, limits: SafetyConfig | None = None) -> None:
+        self.sup = Supervisor(limits or SafetyConfig())
         self.now = 0.0
         self.obs = HEALTHY
         self.events = []
@@ -143,7 +145,7 @@ def test_takeoff_refused_returns_to_armed():
 
 
 def test_armed_flag_may_lag_the_accepted_arm_by_the_grace():
-    f = Flight(Limits(arm_grace_s=1.0))
+    f = Flight(SafetyConfig(arm_grace_s=1.0))
     f.tick()
     f.tick(command=Command.ARM)
     assert f.run(0.9).phase is Phase.ARMED  # the 1 Hz heartbeat has not told us yet
@@ -158,7 +160,7 @@ def test_kill_at_any_time_airborne():
 
 
 def test_mocap_dropout_shorter_than_the_timeout_is_ridden_out():
-    f = Flight(Limits(pose_timeout_s=1.0))
+    f = Flight(SafetyConfig(pose_timeout_s=1.0))
     f.to_hover()
     f.tick(command=Command.TRACK)
     for k in range(30):  # 0.3 s without a pose
@@ -167,7 +169,7 @@ def test_mocap_dropout_shorter_than_the_timeout_is_ridden_out():
 
 
 def test_mocap_lost_lands_the_vehicle_itself():
-    f = Flight(Limits(pose_timeout_s=1.0))
+    f = Flight(SafetyConfig(pose_timeout_s=1.0))
     f.to_hover()
     actions = [f.tick(pose_age_s=0.01 + k * DT).action for k in range(120)]
     assert actions.count(Action.LAND_VEHICLE) == 1
@@ -204,7 +206,7 @@ def test_a_streak_broken_by_a_good_tick_starts_again():
 
 
 def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
-    f = Flight(Limits(link_timeout_s=1.5))
+    f = Flight(SafetyConfig(link_timeout_s=1.5))
     f.to_hover()
     f.tick(command=Command.TRACK)
     d = f.tick(link_age_s=1.6)
@@ -235,7 +237,7 @@ def test_disarm_refused_in_the_air():
 
 
 def test_disarm_is_asked_again_until_the_vehicle_reports_disarmed():
-    f = Flight(Limits(disarm_retry_s=1.0))
+    f = Flight(SafetyConfig(disarm_retry_s=1.0))
     f.to_hover()
     f.tick(command=Command.LAND)
     assert f.tick(landing_done=True).action is Action.DISARM
@@ -311,3 +313,26 @@ def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
             "the vehicle is in control (its own mode); only land, disarm or kill",
         )
     assert f.tick(command=Command.KILL).action is Action.KILL
+
+
+def test_the_docstring_shows_the_rule_tables_as_they_are():
+    for table in render_tables():
+        assert table in supervisor.__doc__, (
+            "the supervisor's docstring is stale: paste supervisor_rules.render_tables()\n" + table
+        )
+
+
+@pytest.mark.parametrize("command", list(Command))
+def test_every_command_has_a_row_and_a_refusal_in_every_phase(command):
+    assert any(r.command is command for r in COMMANDS)
+    for phase in Phase:
+        accepted = any(r.command is command and phase in r.phases for r in COMMANDS)
+        refused = any(command in r.commands and phase in r.phases for r in REFUSALS)
+        assert accepted or refused, (command, phase)
+
+
+def test_disarm_in_the_air_is_refused_even_if_the_land_detector_says_ground():
+    f = Flight()
+    f.to_hover()
+    reply = f.tick(command=Command.DISARM, landed=True).reply
+    assert reply == (False, "airborne: land first, or kill")

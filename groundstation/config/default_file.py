@@ -1,0 +1,55 @@
+"""The commented default configuration file, written from the sections' field metadata.
+
+``gs config --print-default`` prints it: every section with its class's summary, every
+key with its meaning, unit, source and rule above it and its default as the value. The
+file loads back to the defaults (``tests/groundstation/test_config.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import textwrap
+import typing
+from typing import Any
+
+from groundstation.config.schema import StationConfig
+from groundstation.settings import NO_UNIT, setting_of
+
+WIDTH = 88
+
+
+def default_config_text() -> str:
+    """The default configuration as a commented TOML file."""
+    lines = [
+        "# fbmpc-groundstation configuration. Every value shown is the default;",
+        "# delete what you do not change. Units: SI (m, s, m/s^2), angles in degrees.",
+    ]
+    hints = typing.get_type_hints(StationConfig)
+    for section in dataclasses.fields(StationConfig):
+        cls = hints[section.name]
+        summary = (cls.__doc__ or "").strip().splitlines()[0]
+        lines += ["", f"[{section.name}]", f"# {summary}"]
+        default = cls()
+        for f in dataclasses.fields(cls):
+            lines += ["", *_comment(f), f"{f.name} = {_toml_value(getattr(default, f.name))}"]
+    return "\n".join(lines) + "\n"
+
+
+def _comment(f: dataclasses.Field) -> list[str]:
+    s = setting_of(f)
+    facts = [] if s.unit == NO_UNIT else [f"unit: {s.unit}"]
+    facts.append(f"source: {s.source}")
+    if s.check is not None:
+        facts.append(f"valid: {s.check.rule}")
+    wrap = textwrap.TextWrapper(WIDTH, initial_indent="# ", subsequent_indent="# ")
+    return wrap.wrap(s.meaning) + wrap.wrap(" | ".join(facts))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)

@@ -1,0 +1,447 @@
+"""The supervisor's rules as tables: failsafes and operator commands.
+
+PX4's failsafe is the model: a small mechanism (:class:`~groundstation.flight.supervisor
+.Supervisor`) plus a list of one-line rules. :data:`FAILSAFES` lists the triggers in
+order of precedence, each with where it is watched, the reason it gives and the
+supervisor's response; :data:`COMMANDS` lists what each operator command does, in which
+phases and with which preconditions; :data:`REFUSALS` says why a command no row accepts is
+refused. The supervisor's module docstring shows :func:`render_tables` (a test keeps the
+two equal), so the documentation is the code.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import textwrap
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from groundstation.flight.safety import AIRBORNE, CONNECTED, Action, Command, Phase
+from links.modes import FlightMode
+
+if TYPE_CHECKING:
+    from groundstation.flight.supervisor import Observations, Supervisor
+
+
+# --- failsafes ------------------------------------------------------------------------------
+
+
+class Scope(enum.Enum):
+    """Where a failsafe is watched."""
+
+    CONNECTED = "connected"
+    AIRBORNE = "airborne, link up"
+    FLOWN = "airborne, flown by the station"
+
+    def covers(self, s: Supervisor) -> bool:
+        """Whether the supervisor's present state lies in this scope."""
+        if self is Scope.CONNECTED:
+            return s.phase is not Phase.DISCONNECTED
+        if self is Scope.AIRBORNE:
+            return s.phase in AIRBORNE and not s.link_lost
+        return s.phase in AIRBORNE and not s.vehicle_in_control
+
+
+class Response(enum.Enum):
+    """What the supervisor does when a failsafe fires."""
+
+    STOP_TRACKING = "phase hover, keep streaming; resume only when told"
+    YIELD = "stop commanding, keep streaming: the vehicle is in control"
+    LANDED = "phase landed; commands refused this tick"
+    LAND_VEHICLE = "``LAND_VEHICLE`` (the autopilot lands itself); commands refused this tick"
+
+    @property
+    def ends_tick(self) -> bool:
+        """Whether the rules after this one (and the operator's command) wait a tick."""
+        return self in (Response.LANDED, Response.LAND_VEHICLE)
+
+
+@dataclass(frozen=True)
+class Need:
+    """A precondition of a command: its name, its test, and the refusal when it fails."""
+
+    name: str
+    holds: Callable[[Supervisor, Observations], bool]
+    refusal: str
+
+
+LINK_UP = Need("link up", lambda s, obs: not s.link_lost, "vehicle link lost")
+FRESH_POSE = Need(
+    "fresh pose",
+    lambda s, obs: obs.pose_age_s is not None and obs.pose_age_s <= s.limits.pose_timeout_s,
+    "no fresh mocap pose",
+)
+ON_GROUND = Need("on ground", lambda s, obs: obs.landed, "airborne: land first, or kill")
+
+
+@dataclass(frozen=True)
+class Failsafe:
+    """One failsafe rule: in ``scope``, when ``check`` gives a reason, ``response``.
+
+    ``check`` reads the supervisor's state and the tick's observations and returns the
+    reason recorded with the response (``None``: not firing).
+    """
+
+    trigger: str
+    when: str
+    scope: Scope
+    response: Response
+    check: Callable[[Supervisor, Observations], str | None]
+
+
+def _tracking_without_link(s: Supervisor, obs: Observations) -> str | None:
+    return "link lost: tracking stopped" if s.link_lost and s.phase is Phase.TRACKING else None
+
+
+def _disarmed(s: Supervisor, obs: Observations) -> str | None:
+    return "vehicle reports disarmed" if s.armed_seen and not obs.armed else None
+
+
+def _left_offboard(s: Supervisor, obs: Observations) -> str | None:
+    if s.link_lost or not s.offboard_seen or obs.mode is FlightMode.OFFBOARD:
+        return None
+    return f"vehicle left offboard (mode {obs.mode}); not fighting it"
+
+
+def _mocap_stale(s: Supervisor, obs: Observations) -> str | None:
+    if FRESH_POSE.holds(s, obs):
+        return None
+    age = "never" if obs.pose_age_s is None else f"{obs.pose_age_s:.2f} s"
+    return f"mocap lost (pose age {age} > {s.limits.pose_timeout_s} s)"
+
+
+def _invalid_poses(s: Supervisor, obs: Observations) -> str | None:
+    n = s.streaks.invalid_pose
+    return f"{n} invalid poses in a row" if n >= s.limits.invalid_pose_streak else None
+
+
+def _geofence(s: Supervisor, obs: Observations) -> str | None:
+    p, lim = obs.position_m, s.limits
+    if p is None or _inside(p, lim.geofence_min_m, lim.geofence_max_m):
+        return None
+    return f"geofence left at ({', '.join(f'{float(x):.3f}' for x in p)}) m"
+
+
+def _fallbacks(s: Supervisor, obs: Observations) -> str | None:
+    n = s.streaks.fallback
+    return f"controller fallback {n} ticks in a row" if n >= s.limits.fallback_streak else None
+
+
+def _refusals(s: Supervisor, obs: Observations) -> str | None:
+    n = s.streaks.refused
+    return f"{n} setpoints refused at the link in a row" if n >= s.limits.refused_streak else None
+
+
+def _inside(p: Sequence[float], lo: Sequence[float], hi: Sequence[float]) -> bool:
+    return all(math.isfinite(x) and a <= x <= b for x, a, b in zip(p, lo, hi, strict=True))
+
+
+FAILSAFES: tuple[Failsafe, ...] = (
+    Failsafe(
+        "vehicle link lost",
+        "link lost (no message for ``link_timeout_s``) while tracking",
+        Scope.CONNECTED,
+        Response.STOP_TRACKING,
+        _tracking_without_link,
+    ),
+    Failsafe(
+        "vehicle disarmed", "not armed, after it was", Scope.AIRBORNE, Response.LANDED, _disarmed
+    ),
+    Failsafe(
+        "vehicle left offboard",
+        "mode not OFFBOARD after it was (its own failsafe, an RC pilot)",
+        Scope.FLOWN,
+        Response.YIELD,
+        _left_offboard,
+    ),
+    Failsafe(
+        "mocap stale",
+        "pose age > ``pose_timeout_s``",
+        Scope.FLOWN,
+        Response.LAND_VEHICLE,
+        _mocap_stale,
+    ),
+    Failsafe(
+        "pose invalid streak",
+        "``invalid_pose_streak`` ticks",
+        Scope.FLOWN,
+        Response.LAND_VEHICLE,
+        _invalid_poses,
+    ),
+    Failsafe("geofence", "position outside the box", Scope.FLOWN, Response.LAND_VEHICLE, _geofence),
+    Failsafe(
+        "solver fallback streak",
+        "``fallback_streak`` ticks",
+        Scope.FLOWN,
+        Response.LAND_VEHICLE,
+        _fallbacks,
+    ),
+    Failsafe(
+        "setpoint refused streak",
+        "``refused_streak`` ticks",
+        Scope.FLOWN,
+        Response.LAND_VEHICLE,
+        _refusals,
+    ),
+)
+"""The failsafe triggers, by precedence: the first whose response ends the tick wins."""
+
+
+# --- operator commands ------------------------------------------------------------------------
+
+
+class Control(enum.Enum):
+    """Who must be flying the vehicle for a command row to apply."""
+
+    STATION = "station"
+    VEHICLE = "vehicle"
+    EITHER = "either"
+
+    def admits(self, vehicle_in_control: bool) -> bool:
+        """Whether the row applies with the vehicle in control of itself or not."""
+        if self is Control.EITHER:
+            return True
+        return vehicle_in_control is (self is Control.VEHICLE)
+
+
+@dataclass(frozen=True)
+class CommandRule:
+    """What a command does in some phases: where it leads, the action, the reply.
+
+    The row applies to ``command`` in ``phases`` with ``control`` flying; its ``needs``
+    are checked in order (the first that fails refuses with its reason). Accepted, it
+    leads ``to`` a phase (recorded with ``reason``, as a warning if ``warning``), asks the
+    runtime for ``action`` and replies ``reply``. A ``first`` row is decided before the
+    link, the failsafes and everything else (``kill``).
+    """
+
+    command: Command
+    phases: frozenset[Phase]
+    to: Phase
+    action: Action
+    reply: str
+    reason: str
+    needs: tuple[Need, ...] = ()
+    control: Control = Control.STATION
+    warning: bool = False
+    first: bool = False
+
+
+def _phases(*phases: Phase) -> frozenset[Phase]:
+    return frozenset(phases)
+
+
+COMMANDS: tuple[CommandRule, ...] = (
+    CommandRule(
+        Command.KILL,
+        CONNECTED,
+        Phase.KILLED,
+        Action.KILL,
+        "killed",
+        "operator kill",
+        control=Control.EITHER,
+        warning=True,
+        first=True,
+    ),
+    CommandRule(
+        Command.LAND,
+        AIRBORNE,
+        Phase.LANDING,
+        Action.LAND_VEHICLE,
+        "landing: the vehicle lands itself",
+        "operator land (the vehicle lands itself)",
+        control=Control.VEHICLE,
+    ),
+    CommandRule(
+        Command.ARM,
+        _phases(Phase.IDLE, Phase.LANDED),
+        Phase.ARMED,
+        Action.ARM,
+        "arming",
+        "operator arm",
+        needs=(LINK_UP, FRESH_POSE),
+    ),
+    CommandRule(
+        Command.TAKEOFF,
+        _phases(Phase.ARMED),
+        Phase.TAKEOFF,
+        Action.START_OFFBOARD,
+        "taking off",
+        "operator take off",
+    ),
+    CommandRule(
+        Command.TRACK,
+        _phases(Phase.HOVER),
+        Phase.TRACKING,
+        Action.NONE,
+        "tracking",
+        "operator track",
+        needs=(LINK_UP,),
+    ),
+    CommandRule(
+        Command.STOP, _phases(Phase.TRACKING), Phase.HOVER, Action.NONE, "hovering", "operator stop"
+    ),
+    CommandRule(
+        Command.LAND,
+        _phases(Phase.TAKEOFF, Phase.HOVER, Phase.TRACKING),
+        Phase.LANDING,
+        Action.NONE,
+        "landing",
+        "operator land",
+    ),
+    CommandRule(
+        Command.DISARM,
+        _phases(Phase.ARMED),
+        Phase.IDLE,
+        Action.DISARM,
+        "disarming",
+        "operator disarm",
+        control=Control.EITHER,
+    ),
+    CommandRule(
+        Command.DISARM,
+        _phases(Phase.LANDED),
+        Phase.LANDED,
+        Action.DISARM,
+        "disarming",
+        "operator disarm",
+        control=Control.EITHER,
+    ),
+    CommandRule(
+        Command.DISARM,
+        _phases(Phase.LANDING),
+        Phase.LANDED,
+        Action.DISARM,
+        "disarming",
+        "operator disarm",
+        needs=(ON_GROUND,),
+        control=Control.EITHER,
+    ),
+)
+"""The operator commands: the first row whose command, phase and control match decides."""
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """Why a command no row accepts is refused (``{phase}`` is the present phase)."""
+
+    commands: frozenset[Command]
+    phases: frozenset[Phase]
+    reply: str
+
+
+ALL_COMMANDS = frozenset(Command)
+VEHICLE_IN_CONTROL = "the vehicle is in control (its own mode); only land, disarm or kill"
+"""The refusal of a command no row admits while the vehicle flies itself."""
+FAILSAFE_LANDING = "a failsafe is landing the vehicle"
+"""The refusal of any command in a tick whose failsafe ended it."""
+
+REFUSALS: tuple[Refusal, ...] = (
+    Refusal(ALL_COMMANDS, _phases(Phase.DISCONNECTED), "not connected to a vehicle"),
+    Refusal(frozenset({Command.ARM}), CONNECTED, "cannot arm in phase {phase}"),
+    Refusal(frozenset({Command.TAKEOFF}), CONNECTED, "take off needs phase armed, not {phase}"),
+    Refusal(frozenset({Command.TRACK}), CONNECTED, "tracking starts from hover, not {phase}"),
+    Refusal(frozenset({Command.STOP}), CONNECTED, "not tracking (phase {phase})"),
+    Refusal(frozenset({Command.LAND}), CONNECTED, "cannot land in phase {phase}"),
+    Refusal(frozenset({Command.DISARM}), AIRBORNE, "airborne: land first, or kill"),
+    Refusal(frozenset({Command.DISARM}), CONNECTED, "not armed (phase {phase})"),
+)
+"""Refusals in order, after the rows (and :data:`VEHICLE_IN_CONTROL`) said no."""
+
+
+def refusal(command: Command, phase: Phase) -> str:
+    """The reply to ``command`` in ``phase`` when no row of :data:`COMMANDS` accepts it."""
+    for r in REFUSALS:
+        if command in r.commands and phase in r.phases:
+            return r.reply.format(phase=phase.value)
+    return f"unknown command {command!r}"
+
+
+# --- the tables as the supervisor's docstring shows them --------------------------------------
+
+
+def _phase_names(phases: frozenset[Phase]) -> str:
+    if phases == CONNECTED:
+        return "connected"
+    if phases == AIRBORNE:
+        return "airborne"
+    return ", ".join(p.value for p in Phase if p in phases)
+
+
+def render_tables() -> tuple[str, str, str]:
+    """The failsafe, command and refusal tables as reStructuredText (the supervisor's
+    docstring shows them)."""
+    failsafes = _rst_table(
+        ("trigger", "watched", "fires when", "response"),
+        [(f.trigger, f.scope.value, f.when, f.response.value) for f in FAILSAFES],
+        (23, 18, 26, 26),
+    )
+    commands = _rst_table(
+        ("command", "in phases", "flown by", "needs", "leads to", "action", "reply"),
+        [
+            (
+                ("``" + r.command.value + "``") + (" (first)" if r.first else ""),
+                _phase_names(r.phases),
+                r.control.value,
+                ", ".join(n.name for n in r.needs) or "-",
+                r.to.value,
+                r.action.value,
+                r.reply,
+            )
+            for r in COMMANDS
+        ],
+        (16, 14, 8, 14, 9, 14, 18),
+    )
+    refusals = _rst_table(
+        ("commands", "in phases", "reply"),
+        [
+            (
+                "any" if r.commands == ALL_COMMANDS else ", ".join(c.value for c in r.commands),
+                _phase_names(r.phases),
+                r.reply,
+            )
+            for r in REFUSALS
+        ],
+        (10, 14, 44),
+    )
+    return failsafes, commands, refusals
+
+
+def _rst_table(headers: Sequence[str], rows: Sequence[Sequence[str]], widths: Sequence[int]) -> str:
+    """A reST simple table; cells wrap within their column (continuation lines)."""
+    widths = [max(w, len(h)) for w, h in zip(widths, headers, strict=True)]
+    rule = " ".join("=" * w for w in widths)
+
+    def lines(cells: Sequence[str]) -> list[str]:
+        wrapped = [textwrap.wrap(c, w) or [""] for c, w in zip(cells, widths, strict=True)]
+        height = max(len(w) for w in wrapped)
+        return [
+            " ".join(
+                (col[i] if i < len(col) else "").ljust(w)
+                for col, w in zip(wrapped, widths, strict=True)
+            ).rstrip()
+            for i in range(height)
+        ]
+
+    body = [line for row in rows for line in lines(row)]
+    return "\n".join([rule, *lines(headers), rule, *body, rule])
+
+
+__all__ = [
+    "COMMANDS",
+    "FAILSAFES",
+    "FAILSAFE_LANDING",
+    "REFUSALS",
+    "VEHICLE_IN_CONTROL",
+    "CommandRule",
+    "Control",
+    "Failsafe",
+    "Need",
+    "Refusal",
+    "Response",
+    "Scope",
+    "refusal",
+    "render_tables",
+]
