@@ -14,8 +14,10 @@ Sub-packages, one concept each (``docs/architecture.md`` draws the data flow):
 - :mod:`groundstation.evaluation`: in-process closed-loop evaluation (``gs eval``).
 - :mod:`groundstation.figures`: the paper's figures, drawn with matplotlib.
 - :mod:`groundstation.tui`: the operator's terminal UI, its panels and plots.
+- :mod:`groundstation.config`: the configuration: its schema (each section the dataclass
+  its component consumes), the loader and the commented default file.
 
-Top-level modules: :mod:`~groundstation.config` (the configuration schema),
-:mod:`~groundstation.controller_factory`, :mod:`~groundstation.set_cache`,
-:mod:`~groundstation.errors`.
+Top-level modules: :mod:`~groundstation.settings` (a setting's unit, meaning, source
+and check, for every configuration field), :mod:`~groundstation.controller_factory`,
+:mod:`~groundstation.set_cache`, :mod:`~groundstation.errors`.
 """
