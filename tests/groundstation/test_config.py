@@ -5,6 +5,7 @@ import typing
 
 import pytest
 
+import groundstation.cli.run as run
 from groundstation.cli.main import main
 from groundstation.config import (
     ConfigError,
@@ -15,6 +16,7 @@ from groundstation.config import (
     load_config,
 )
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.session import FlightError
 from groundstation.flight.supervisor import Supervisor
 from groundstation.settings import NO_UNIT, setting_of
 
@@ -120,3 +122,18 @@ def test_check_command_gives_one_line_and_exit_2(tmp_path, capsys):
     broken.write_text("[link\n")
     assert main(["config", "--check", str(broken)]) == 2
     assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_gs_run_hands_the_estimator_section_to_its_estimator(tmp_path, monkeypatch, capsys):
+    seen = []
+
+    def open_flight(config, factory, estimator, args):
+        seen.append(estimator.config)
+        raise FlightError("stopped by the test before any socket")
+
+    monkeypatch.setattr(run, "open_flight", open_flight)
+    path = tmp_path / "est.toml"
+    path.write_text("[estimator]\nposition_noise_m = 0.001\nmax_jump_m = 0.3\n")
+    assert main(["run", "--config", str(path), "--quiet"]) == 1
+    assert "stopped by the test" in capsys.readouterr().err
+    assert seen == [EstimatorConfig(position_noise_m=0.001, max_jump_m=0.3)]
