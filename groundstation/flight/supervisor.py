@@ -143,6 +143,12 @@ class Observations:
     landing_done: bool = False
     failed_action: tuple[Action, str] | None = None
 
+    def __post_init__(self) -> None:
+        # The rules compare members (``mode is FlightMode.OFFBOARD``): a mode given by its
+        # name would silently read as "not offboard", so it is made a member (or refused).
+        if not isinstance(self.mode, FlightMode):
+            object.__setattr__(self, "mode", FlightMode(self.mode))
+
 
 @dataclass(frozen=True)
 class Event:

@@ -336,3 +336,9 @@ def test_disarm_in_the_air_is_refused_even_if_the_land_detector_says_ground():
     f.to_hover()
     reply = f.tick(command=Command.DISARM, landed=True).reply
     assert reply == (False, "airborne: land first, or kill")
+
+
+def test_a_mode_given_by_its_name_is_the_member_and_an_unknown_name_is_refused():
+    assert replace(HEALTHY, mode="OFFBOARD").mode is FlightMode.OFFBOARD
+    with pytest.raises(ValueError, match="WARP"):
+        replace(HEALTHY, mode="WARP")
