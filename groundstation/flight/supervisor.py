@@ -16,7 +16,7 @@ refusal of an action by the vehicle; the failsafes; the operator's command; the 
 progress (take-off complete, touched down, disarm asked again, arm not reported).
 
 The rules are the tables of :mod:`groundstation.flight.supervisor_rules`, shown here as
-:func:`~groundstation.flight.supervisor_rules.render_tables` renders them (a test keeps
+:func:`~groundstation.flight.supervisor_doc.render_tables` renders them (a test keeps
 this text equal to it). Failsafes, by precedence (the first that ends the tick wins; the
 thresholds are :class:`SafetyConfig`, the ``[safety]`` section):
 
@@ -89,12 +89,21 @@ disarm     connected      not armed (phase {phase})
 ========== ============== ============================================
 
 Connecting to a vehicle that is already armed (a station restarted after a crash) adopts
-it instead of calling it idle: flying in OFFBOARD, the station hovers it where it is
-(phase ``hover``, under its own control, as if it had flown it there); flying in any other
-mode (the vehicle's failsafe HOLD or LAND, a pilot), the vehicle stays in control and the
+it instead of calling it idle, by the first matching row below: flying in OFFBOARD, the
+station hovers it where it is (as if it had flown it there); flying in any other mode
+(the vehicle's failsafe HOLD or LAND, a pilot), the vehicle stays in control and the
 operator may ``land`` it (MAV_CMD_NAV_LAND) or kill it; on the ground, the station
-disarms it (phase ``landed``). "Flying" is the vehicle's land detector when it has one,
-else the height of the pose; with neither known, the vehicle counts as flying.
+disarms it. "Flying" is the vehicle's land detector when it has one, else the height of
+the pose; with neither known, the vehicle counts as flying.
+
+====== ========= ======== ======== ====== ========================================
+flying in modes  phase    flown by action reason (after the mode)
+====== ========= ======== ======== ====== ========================================
+no     any       landed   station  disarm on the ground; disarming it
+yes    OFFBOARD  hover    station  none   in the air; hovering it where it is
+yes    LAND      landing  vehicle  none   in the air, flying itself; land or kill
+yes    any       hover    vehicle  none   in the air, flying itself; land or kill
+====== ========= ======== ======== ====== ========================================
 """
 
 from __future__ import annotations
@@ -111,6 +120,7 @@ from groundstation.flight.supervisor_rules import (
     CommandRule,
     Control,
     Response,
+    adoption,
     refusal,
 )
 from links.modes import FlightMode
@@ -329,19 +339,14 @@ class Supervisor:
         self.armed_seen = True
         z = obs.position_m[2] if obs.position_m is not None else math.inf
         flying = obs.in_air or (not obs.landed and z > self.limits.landed_height_m)
+        rule = adoption(flying, obs.mode)
         adopted = f"vehicle link up: adopted an armed vehicle (mode {obs.mode})"
-        if not flying:
-            self._go(Phase.LANDED, f"{adopted} on the ground; disarming it", warning=True)
+        self._go(rule.phase, f"{adopted} {rule.reason}", warning=True)
+        self.vehicle_in_control = rule.vehicle_in_control
+        self.offboard_seen = obs.mode is FlightMode.OFFBOARD
+        if rule.action is Action.DISARM:
             self._disarm_time = self._now
-            return Action.DISARM
-        if obs.mode is FlightMode.OFFBOARD:
-            self.offboard_seen = True
-            self._go(Phase.HOVER, f"{adopted} in the air; hovering it where it is", True)
-        else:
-            self.vehicle_in_control = True
-            phase = Phase.LANDING if obs.mode is FlightMode.LAND else Phase.HOVER
-            self._go(phase, f"{adopted} in the air, flying itself; land or kill", True)
-        return Action.NONE
+        return rule.action
 
     def _failed_action(self, obs: Observations) -> None:
         if obs.failed_action is None:

@@ -5,15 +5,15 @@ PX4's failsafe is the model: a small mechanism (:class:`~groundstation.flight.su
 order of precedence, each with where it is watched, the reason it gives and the
 supervisor's response; :data:`COMMANDS` lists what each operator command does, in which
 phases and with which preconditions; :data:`REFUSALS` says why a command no row accepts is
-refused. The supervisor's module docstring shows :func:`render_tables` (a test keeps the
-two equal), so the documentation is the code.
+refused; :data:`ADOPTIONS` how an armed vehicle met on connecting is taken over. The
+supervisor's module docstring shows them as :mod:`groundstation.flight.supervisor_doc`
+renders them (a test keeps the two equal), so the documentation is the code.
 """
 
 from __future__ import annotations
 
 import enum
 import math
-import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -359,77 +359,58 @@ def refusal(command: Command, phase: Phase) -> str:
     return f"unknown command {command!r}"
 
 
-# --- the tables as the supervisor's docstring shows them --------------------------------------
+# --- adopting an armed vehicle on connecting --------------------------------------------------
 
 
-def _phase_names(phases: frozenset[Phase]) -> str:
-    if phases == CONNECTED:
-        return "connected"
-    if phases == AIRBORNE:
-        return "airborne"
-    return ", ".join(p.value for p in Phase if p in phases)
+@dataclass(frozen=True)
+class Adoption:
+    """How an armed vehicle met on connecting is taken over (a station restarted after a
+    crash): by whether it flies and its mode (empty ``modes``: any), the phase it is
+    given, who flies it, the action and the end of the recorded reason."""
+
+    flying: bool
+    modes: frozenset[FlightMode]
+    phase: Phase
+    vehicle_in_control: bool
+    action: Action
+    reason: str
 
 
-def render_tables() -> tuple[str, str, str]:
-    """The failsafe, command and refusal tables as reStructuredText (the supervisor's
-    docstring shows them)."""
-    failsafes = _rst_table(
-        ("trigger", "watched", "fires when", "response"),
-        [(f.trigger, f.scope.value, f.when, f.response.value) for f in FAILSAFES],
-        (23, 18, 26, 26),
-    )
-    commands = _rst_table(
-        ("command", "in phases", "flown by", "needs", "leads to", "action", "reply"),
-        [
-            (
-                ("``" + r.command.value + "``") + (" (first)" if r.first else ""),
-                _phase_names(r.phases),
-                r.control.value,
-                ", ".join(n.name for n in r.needs) or "-",
-                r.to.value,
-                r.action.value,
-                r.reply,
-            )
-            for r in COMMANDS
-        ],
-        (16, 14, 8, 14, 9, 14, 18),
-    )
-    refusals = _rst_table(
-        ("commands", "in phases", "reply"),
-        [
-            (
-                "any" if r.commands == ALL_COMMANDS else ", ".join(c.value for c in r.commands),
-                _phase_names(r.phases),
-                r.reply,
-            )
-            for r in REFUSALS
-        ],
-        (10, 14, 44),
-    )
-    return failsafes, commands, refusals
+ADOPTIONS: tuple[Adoption, ...] = (
+    Adoption(False, frozenset(), Phase.LANDED, False, Action.DISARM, "on the ground; disarming it"),
+    Adoption(
+        True,
+        frozenset({FlightMode.OFFBOARD}),
+        Phase.HOVER,
+        False,
+        Action.NONE,
+        "in the air; hovering it where it is",
+    ),
+    Adoption(
+        True,
+        frozenset({FlightMode.LAND}),
+        Phase.LANDING,
+        True,
+        Action.NONE,
+        "in the air, flying itself; land or kill",
+    ),
+    Adoption(
+        True, frozenset(), Phase.HOVER, True, Action.NONE, "in the air, flying itself; land or kill"
+    ),
+)
+"""Adoptions, first match. "Flying" is the vehicle's land detector when it has one, else
+the pose's height against ``landed_height_m``; with neither known, it counts as flying."""
 
 
-def _rst_table(headers: Sequence[str], rows: Sequence[Sequence[str]], widths: Sequence[int]) -> str:
-    """A reST simple table; cells wrap within their column (continuation lines)."""
-    widths = [max(w, len(h)) for w, h in zip(widths, headers, strict=True)]
-    rule = " ".join("=" * w for w in widths)
-
-    def lines(cells: Sequence[str]) -> list[str]:
-        wrapped = [textwrap.wrap(c, w) or [""] for c, w in zip(cells, widths, strict=True)]
-        height = max(len(w) for w in wrapped)
-        return [
-            " ".join(
-                (col[i] if i < len(col) else "").ljust(w)
-                for col, w in zip(wrapped, widths, strict=True)
-            ).rstrip()
-            for i in range(height)
-        ]
-
-    body = [line for row in rows for line in lines(row)]
-    return "\n".join([rule, *lines(headers), rule, *body, rule])
+def adoption(flying: bool, mode: FlightMode) -> Adoption:
+    """The first row of :data:`ADOPTIONS` for a vehicle that flies or not, in ``mode``."""
+    return next(r for r in ADOPTIONS if r.flying is flying and (not r.modes or mode in r.modes))
 
 
 __all__ = [
+    "ADOPTIONS",
+    "Adoption",
+    "adoption",
     "COMMANDS",
     "FAILSAFES",
     "FAILSAFE_LANDING",
@@ -443,5 +424,4 @@ __all__ = [
     "Response",
     "Scope",
     "refusal",
-    "render_tables",
 ]

@@ -13,7 +13,8 @@ from groundstation.flight.supervisor import (
     SafetyConfig,
     Supervisor,
 )
-from groundstation.flight.supervisor_rules import COMMANDS, REFUSALS, render_tables
+from groundstation.flight.supervisor_doc import render_tables
+from groundstation.flight.supervisor_rules import COMMANDS, REFUSALS
 from links.modes import FlightMode
 
 DT = 0.01
@@ -318,7 +319,8 @@ def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
 def test_the_docstring_shows_the_rule_tables_as_they_are():
     for table in render_tables():
         assert table in supervisor.__doc__, (
-            "the supervisor's docstring is stale: paste supervisor_rules.render_tables()\n" + table
+            "the supervisor's docstring is stale: paste python -m "
+            "groundstation.flight.supervisor_doc\n" + table
         )
 
 
