@@ -307,8 +307,9 @@ class Runtime:
         seg = self._segment
         if seg is None or seg.name != "landing" or est is None:
             return False
-        if tel.landed_state is not LandedState.UNDEFINED:  # the vehicle's land detector
-            return tel.landed_state is LandedState.ON_GROUND  # decides: it refuses a disarm
+        # The vehicle's land detector decides: it refuses a disarm before it agrees.
+        if tel.landed_state is not LandedState.UNDEFINED:
+            return tel.landed_state is LandedState.ON_GROUND
         low = est.position[2] <= self.config.flight.touchdown_height_m
         return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
 
