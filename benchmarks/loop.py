@@ -127,7 +127,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
     script = BenchFlight(duration_s)
     watcher = None
     with open_flight(
-        config, factory, StateEstimator(), sitl, control_socket=control_socket
+        config, factory, StateEstimator(config.estimator), sitl, control_socket=control_socket
     ) as flight:
         if flight.control is not None:
             watcher = subprocess.Popen(

@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         with open_flight(
             config,
             factory,
-            StateEstimator(),
+            StateEstimator(config.estimator),
             _sitl_request(args),
             control_socket=args.control_socket,
         ) as flight:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
+from links.modes import LandedState
 
 
 @dataclass
@@ -147,7 +148,7 @@ class ManualFlight(AutoFlight):
         self._observe(snap)
         self.tracked = self.tracked or phase in AIRBORNE
         if phase is Phase.KILLED:
-            down = not tel.armed and tel.landed_state == "ON_GROUND"
+            down = not tel.armed and tel.landed_state is LandedState.ON_GROUND
             if down or snap.t_s - self._since > self.KILL_SETTLE_S:
                 return Outcome(False, "killed")
         elif phase is Phase.LANDED and not tel.armed and (self.tracked or self.aborted):

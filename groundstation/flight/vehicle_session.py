@@ -42,10 +42,10 @@ from groundstation.flight.supervisor import (
     Phase,
     Supervisor,
 )
-from groundstation.flight.supervisor import Limits as SupervisorLimits
 from groundstation.flight.timing import LoopTiming, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.mocap.pose import Pose, PoseSource
+from links.modes import LandedState
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
 
 
@@ -83,18 +83,7 @@ class VehicleSession:
         self.factory, self.estimator, self.recorder = factory, estimator, recorder
         self.limits = factory.limits
         self.ts = factory.sample_time_s
-        s = config.safety
-        self.supervisor = Supervisor(
-            SupervisorLimits(
-                link_timeout_s=s.link_timeout_s,
-                pose_timeout_s=s.pose_timeout_s,
-                invalid_pose_streak=s.invalid_pose_streak,
-                fallback_streak=s.fallback_streak,
-                refused_streak=s.refused_streak,
-                geofence_min_m=s.geofence_min_m,
-                geofence_max_m=s.geofence_max_m,
-            )
-        )
+        self.supervisor = Supervisor(config.safety)  # [safety] is the supervisor's limits
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
         self._segment: Segment | None = None
@@ -207,8 +196,8 @@ class VehicleSession:
             position_m=tuple(est.position) if estimate is not None else None,
             fallback=self._last_result is not None and self._last_result.fallback,
             setpoint_refused=self._last_refused,
-            landed=tel.landed_state == "ON_GROUND",
-            in_air=tel.landed_state in ("IN_AIR", "TAKEOFF", "LANDING"),
+            landed=tel.landed_state is LandedState.ON_GROUND,
+            in_air=tel.landed_state.flying,
             command=ticket.command if ticket else None,
             takeoff_done=self._takeoff_done(now, estimate),
             landing_done=self._landing_done(now, estimate, tel),
@@ -258,8 +247,9 @@ class VehicleSession:
         seg = self._segment
         if seg is None or seg.name != "landing" or est is None:
             return False
-        if tel.landed_state != "UNDEFINED":  # the vehicle's land detector decides: it
-            return tel.landed_state == "ON_GROUND"  # refuses a disarm before it agrees
+        # The vehicle's land detector decides: it refuses a disarm before it agrees.
+        if tel.landed_state is not LandedState.UNDEFINED:
+            return tel.landed_state is LandedState.ON_GROUND
         low = est.position[2] <= self.config.flight.touchdown_height_m
         return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
 

@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 from links.clock import Clock
 from links.frames import FrameError, euler_from_quaternion
+from links.modes import FlightMode, LandedState
 from links.vehicle import Battery, LinkCounters, Telemetry
 
 CAN_ARM = 1 << 0
@@ -244,33 +245,33 @@ def armed_from(info: int | None, armed_intent: bool) -> bool:
     return True
 
 
-def mode_from(info: int | None, control: str) -> str:
+def mode_from(info: int | None, control: str) -> FlightMode:
     """``Telemetry.mode`` (module docstring)."""
     bits = info or 0
     if bits & LOCKED:
-        return "CF_LOCKED"
+        return FlightMode.CF_LOCKED
     if bits & CRASHED:
-        return "CF_CRASHED"
+        return FlightMode.CF_CRASHED
     if bits & TUMBLED:
-        return "CF_TUMBLED"
+        return FlightMode.CF_TUMBLED
     if control == Control.LAND:
-        return "LAND"
+        return FlightMode.LAND
     if control == Control.HOLD:
-        return "HOLD"
+        return FlightMode.HOLD
     if control == Control.STREAM:
-        return "OFFBOARD"
+        return FlightMode.OFFBOARD
     if bits & HL_ACTIVE:
-        return "CF_HL"
-    return "CF_IDLE"
+        return FlightMode.CF_HL
+    return FlightMode.CF_IDLE
 
 
-def landed_state_from(info: int | None, control: str) -> str:
+def landed_state_from(info: int | None, control: str) -> LandedState:
     """``Telemetry.landed_state`` (module docstring)."""
     if info is None:
-        return "UNDEFINED"
+        return LandedState.UNDEFINED
     if not info & FLYING:
-        return "ON_GROUND"
-    return "LANDING" if control == Control.LAND else "UNDEFINED"
+        return LandedState.ON_GROUND
+    return LandedState.LANDING if control == Control.LAND else LandedState.UNDEFINED
 
 
 def _vector(v: dict[str, float], *names: str) -> tuple[float, float, float] | None:
