@@ -2,8 +2,8 @@
 
 Defaults are Table I of the paper: ``g = 9.81 m/s^2``, ``T_max = 2 g = 19.62 m/s^2``,
 ``theta_max = phi_max = 10 deg``. The paper prints ``0.1745 rad``; we use ``10 deg``
-exactly, which is what reproduces Table II's boxes in the third decimal
-(``../shared/notes/paper-facts.md``).
+exactly, which is what reproduces Table II's boxes in the third decimal (0.1745 rad
+instead would show in the third decimal).
 """
 
 from __future__ import annotations
@@ -55,8 +55,3 @@ class InputLimits:
     def tilt_max_rad(self) -> float:
         """``eps_max = min(theta_max, phi_max)`` of ``eq:constraint_convex`` (rad)."""
         return min(self.roll_max_rad, self.pitch_max_rad)
-
-    @property
-    def hover_thrust(self) -> float:
-        """Thrust that balances gravity, ``g`` (m/s^2)."""
-        return self.g

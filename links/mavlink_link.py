@@ -20,6 +20,12 @@ to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGE
 
 Signing: with ``signing_key`` everything sent is signed and only signed frames are
 accepted (:mod:`links.signing`); :meth:`MavlinkLink.rejected` counts what was refused.
+
+Why one module of about 500 lines: it is one class, and its parts (lifecycle, commands
+with their ack matching and retries, setpoints, the receive loop) share one set of locks,
+one parser and one pending command; split across modules they would reach into each
+other's private state. The telemetry it decodes already lives apart
+(:mod:`links.mavlink_telemetry`), as do the transports and the frames.
 """
 
 from __future__ import annotations
@@ -36,16 +42,16 @@ from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
 from links.mocap.pose import Pose
-from links.px4_mode import mode_named, set_mode_params
+from links.modes import FlightMode, px4_mode, set_mode_params
 from links.signing import SigningMAVLink
 from links.tlog import TlogWriter
 from links.transport import Transport, open_transport, parse_address
 from links.vehicle import (
     CommandResult,
     LinkCounters,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 FORCE_MAGIC = 21196
@@ -100,6 +106,9 @@ class MavlinkLink:
         The 32-byte MAVLink 2 signing key (:mod:`links.signing`); None: no signing.
     """
 
+    wants_mocap = False
+    """Poses are not forwarded: PX4 fuses external vision only when EKF2_EV_CTRL says so."""
+
     def __init__(
         self,
         address: str,
@@ -146,8 +155,8 @@ class MavlinkLink:
         self._pending: _PendingCommand | None = None
         self._vehicle: tuple[int, int] | None = None
         self._vehicle_seen = threading.Event()
-        self._setpoints_sent = self._setpoints_refused = self._commands_sent = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
+        self._commands_sent = 0
         self._transport: Transport | None = None
         self._tlog: TlogWriter | None = None
         self._thread: threading.Thread | None = None
@@ -235,12 +244,10 @@ class MavlinkLink:
 
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` snapshot."""
+        book = self._setpoints
         with self._state_lock:
-            counters = LinkCounters(
-                0, 0, self._setpoints_sent, self._setpoints_refused, self._commands_sent
-            )
-            refusal = self._last_refusal
-        return self._tracker.snapshot(counters, refusal)
+            counters = LinkCounters(0, 0, book.sent, book.refused, self._commands_sent)
+        return self._tracker.snapshot(counters, book.last_refusal)
 
     def rejected(self) -> dict[str, int]:
         """Refused inbound frames by reason: signing's, not our vehicle's, invalid values."""
@@ -268,11 +275,11 @@ class MavlinkLink:
 
     def start_offboard(self) -> CommandResult:
         """DO_SET_MODE OFFBOARD; PX4 denies it unless setpoints are streaming already."""
-        return self.set_mode("OFFBOARD", "start_offboard")
+        return self.set_mode(FlightMode.OFFBOARD, "start_offboard")
 
     def hold(self) -> CommandResult:
         """DO_SET_MODE AUTO.LOITER (HOLD)."""
-        return self.set_mode("HOLD", "hold")
+        return self.set_mode(FlightMode.HOLD, "hold")
 
     def land(self) -> CommandResult:
         """MAV_CMD_NAV_LAND here (NaN = current yaw and position)."""
@@ -281,9 +288,9 @@ class MavlinkLink:
             "land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, nan, nan, nan
         )
 
-    def set_mode(self, mode: str, name: str | None = None) -> CommandResult:
-        """DO_SET_MODE to a PX4 mode by name (``"OFFBOARD"``, ``"HOLD"``, ``"POSCTL"``...)."""
-        params = set_mode_params(mode_named(mode), self._armed)
+    def set_mode(self, mode: FlightMode | str, name: str | None = None) -> CommandResult:
+        """DO_SET_MODE to a PX4 mode (``FlightMode.OFFBOARD``, or its name ``"POSCTL"``...)."""
+        params = set_mode_params(px4_mode(mode), self._armed)
         return self.command_long(name or f"set_mode {mode}", mavlink.MAV_CMD_DO_SET_MODE, *params)
 
     def command_long(
@@ -364,7 +371,7 @@ class MavlinkLink:
         counted (``Telemetry.counters.setpoints_refused``, reason in
         ``Telemetry.last_refusal``) and False returned.
         """
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= 2**32 - 1
         ):
@@ -380,10 +387,7 @@ class MavlinkLink:
             except frames.FrameError as exc:
                 reason = str(exc)
         if target is None:
-            with self._state_lock:
-                self._setpoints_refused += 1
-                self._last_refusal = reason
-            return False
+            return self._setpoints.refuse(str(reason))
         system, component = self._vehicle
         msg = self._encoder.set_attitude_target_encode(
             time_boot_ms,
@@ -396,14 +400,9 @@ class MavlinkLink:
             0.0,
             target.thrust_norm,
         )
-        sent = self._send(msg)
-        with self._state_lock:
-            if sent:
-                self._setpoints_sent += 1
-            else:
-                self._setpoints_refused += 1
-                self._last_refusal = "the transport could not send"
-        return sent
+        if self._send(msg):
+            return self._setpoints.accept()
+        return self._setpoints.refuse("the transport could not send")
 
     def send_mocap(self, pose: Pose) -> bool:
         """Forward a valid pose as ATT_POS_MOCAP (NED, FRD in NED); False when not sent."""

@@ -27,7 +27,10 @@ What MAVSDK does differently, and how this backend degrades (explicitly):
   ``messages_received``, heartbeat age and ``vehicle_time_boot_ms`` come from MAVSDK's
   ``mavlink_direct`` plugin (every message passes through it).
 - No ``.tlog`` (MAVSDK has no traffic log); a ``tlog_path`` is refused.
-- ``mode`` is MAVSDK's flight-mode enum mapped to PX4's names (RETURN_TO_LAUNCH -> RTL).
+- ``mode`` is MAVSDK's flight-mode enum mapped to our :class:`~links.modes.FlightMode`
+  (RETURN_TO_LAUNCH -> RTL), ``landed_state`` its landed state to our
+  :class:`~links.modes.LandedState` (TAKING_OFF -> TAKEOFF); a name we lack reads as
+  ``UNKNOWN`` / ``UNDEFINED``.
 """
 
 from __future__ import annotations
@@ -44,15 +47,16 @@ from typing import Any
 from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mocap.pose import Pose
+from links.modes import FlightMode, LandedState
 from links.transport import parse_address
 from links.vehicle import (
     Battery,
     CommandResult,
     LinkCounters,
     LinkError,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 try:
@@ -60,14 +64,22 @@ try:
 except ImportError:  # mavsdk < 4 (gRPC API) or not installed
     Mavsdk = None
 
-_MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL", "FOLLOW_ME": "FOLLOW_TARGET"}
-_LANDED = {
-    "UNKNOWN": "UNDEFINED",
-    "ON_GROUND": "ON_GROUND",
-    "IN_AIR": "IN_AIR",
-    "TAKING_OFF": "TAKEOFF",
-    "LANDING": "LANDING",
-}
+_MODE_NAMES = {"RETURN_TO_LAUNCH": FlightMode.RTL, "FOLLOW_ME": FlightMode.FOLLOW_TARGET}
+_LANDED = {"TAKING_OFF": LandedState.TAKEOFF}
+
+
+def _flight_mode(name: str) -> FlightMode:
+    """Our mode for MAVSDK's ``FlightMode`` member name."""
+    if name in _MODE_NAMES:
+        return _MODE_NAMES[name]
+    return FlightMode(name) if name in FlightMode.__members__ else FlightMode.UNKNOWN
+
+
+def _landed_state(name: str) -> LandedState:
+    """Our landed state for MAVSDK's ``LandedState`` member name."""
+    if name in _LANDED:
+        return _LANDED[name]
+    return LandedState(name) if name in LandedState.__members__ else LandedState.UNDEFINED
 
 
 def mavsdk_url(address: str) -> str:
@@ -107,6 +119,9 @@ class MavsdkLink:
         Must be None: MAVSDK writes no tlog.
     """
 
+    wants_mocap = False
+    """Poses are not forwarded: PX4 fuses external vision only when EKF2_EV_CTRL says so."""
+
     def __init__(
         self,
         address: str,
@@ -142,8 +157,7 @@ class MavsdkLink:
         self._text_count = self._messages = 0
         self._heartbeat_s: float | None = None
         self._message_s: float | None = None
-        self._sent = self._refused = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._mavsdk = None
@@ -193,8 +207,10 @@ class MavsdkLink:
                 heartbeat_age_s=None if self._heartbeat_s is None else now - self._heartbeat_s,
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
-                last_refusal=self._last_refusal,
-                counters=LinkCounters(self._messages, None, self._sent, self._refused, None),
+                last_refusal=self._setpoints.last_refusal,
+                counters=LinkCounters(
+                    self._messages, None, self._setpoints.sent, self._setpoints.refused, None
+                ),
                 **self._fields,
             )
 
@@ -240,7 +256,7 @@ class MavsdkLink:
         """
         from mavsdk.plugins.offboard import Attitude  # optional backend
 
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and "offboard" not in self._plugins:
             reason = "no vehicle connected"
         attitude = None
@@ -254,17 +270,12 @@ class MavsdkLink:
             except frames.FrameError as exc:
                 reason = str(exc)
         if attitude is None:
-            with self._lock:
-                self._refused += 1
-                self._last_refusal = reason
-            return False
+            return self._setpoints.refuse(str(reason))
         future = asyncio.run_coroutine_threadsafe(
             self._plugins["offboard"].set_attitude(attitude), self._loop
         )
         future.add_done_callback(self._on_setpoint_done)
-        with self._lock:
-            self._sent += 1
-        return True
+        return self._setpoints.accept()
 
     def send_mocap(self, pose: Pose) -> bool:
         """``mocap.set_attitude_position_mocap`` (NED, FRD in NED); False when not sent."""
@@ -314,10 +325,7 @@ class MavsdkLink:
 
     def _on_setpoint_done(self, future: concurrent.futures.Future) -> None:
         if future.cancelled() or future.exception() is not None:
-            with self._lock:
-                self._sent -= 1
-                self._refused += 1
-                self._last_refusal = f"MAVSDK set_attitude failed: {future.exception()!r}"
+            self._setpoints.unsend(f"MAVSDK set_attitude failed: {future.exception()!r}")
 
     async def _connect(self, timeout_s: float) -> bool:
         from mavsdk.asyncio.plugins.action import ActionAsync
@@ -351,14 +359,14 @@ class MavsdkLink:
             "armed": (telemetry.subscribe_armed, lambda v: {"armed": bool(v)}),
             "mode": (
                 telemetry.subscribe_flight_mode,
-                lambda v: {"mode": _MODE_NAMES.get(v.name, v.name)},
+                lambda v: {"mode": _flight_mode(v.name)},
             ),
             "attitude": (telemetry.subscribe_attitude_euler, self._attitude),
             "position": (telemetry.subscribe_position_velocity_ned, self._position),
             "battery": (telemetry.subscribe_battery, self._battery),
             "landed": (
                 telemetry.subscribe_landed_state,
-                lambda v: {"landed_state": _LANDED.get(v.name, v.name)},
+                lambda v: {"landed_state": _landed_state(v.name)},
             ),
             "text": (telemetry.subscribe_status_text, self._status_text),
             "direct": (lambda: direct.subscribe_message(""), self._raw),

@@ -6,7 +6,7 @@ Everything here is in our frames and units (z-up FLU world, FLU body, ZYX Euler
 angles, mass-normalised thrust in m/s^2); the conversion to MAVLink's NED/FRD and
 normalised thrust happens inside the backends, through :mod:`links.frames` only.
 
-The setpoint boundary (DESIGN.md Safety): :func:`check_setpoint` is the one test a
+The setpoint boundary (docs/architecture.md Safety): :func:`check_setpoint` is the one test a
 setpoint passes before it leaves the process -- every value finite, the thrust in
 ``[0, thrust_max]``, roll and pitch within their bounds. A setpoint that fails is not
 sent; the backend counts it and returns False.
@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from links.mocap.pose import Pose
+from links.modes import FlightMode, LandedState
 
 UINT32_MAX = 2**32 - 1
 
@@ -199,6 +200,46 @@ def _setpoint_refusal(
     return None, False
 
 
+class SetpointBook:
+    """A link's setpoint bookkeeping: the boundary check, and what was sent and refused.
+
+    Every backend keeps one, so the counts in ``Telemetry.counters`` and the reason in
+    ``Telemetry.last_refusal`` mean the same for all of them. Thread-safe: a backend may
+    learn of a failed send on another thread (:meth:`unsend`).
+    """
+
+    def __init__(self, limits: SetpointLimits) -> None:
+        self.limits = limits
+        self._lock = threading.Lock()
+        self.sent = self.refused = 0
+        self.last_refusal: str | None = None
+
+    def check(
+        self, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+    ) -> str | None:
+        """:func:`check_setpoint` against this link's ``U`` (counted in the tally)."""
+        return check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+
+    def refuse(self, reason: str) -> bool:
+        """Count a setpoint that was not sent, with why; returns False for the caller."""
+        with self._lock:
+            self.refused += 1
+            self.last_refusal = reason
+        return False
+
+    def accept(self) -> bool:
+        """Count a setpoint that was sent; returns True for the caller."""
+        with self._lock:
+            self.sent += 1
+        return True
+
+    def unsend(self, reason: str) -> None:
+        """A setpoint counted as sent failed later (an asynchronous send): refused."""
+        with self._lock:
+            self.sent -= 1
+        self.refuse(reason)
+
+
 def echo_time_boot_ms(t_s: float) -> int:
     """The ``time_boot_ms`` that answers a mocap frame stamped ``t_s`` in lockstep.
 
@@ -257,7 +298,8 @@ class Telemetry:
         Age of the last vehicle HEARTBEAT (which carries ``armed`` and ``mode``); None
         before the first.
     armed, mode
-        From the HEARTBEAT; ``mode`` is PX4's name (``"OFFBOARD"``, ``"HOLD"``, ``"LAND"``...).
+        From the HEARTBEAT; ``mode`` is a :class:`~links.modes.FlightMode` (``OFFBOARD``,
+        ``HOLD``, ``LAND``...; ``UNKNOWN`` before the first or for a mode PX4 has no name for).
     system_id
         The vehicle's MAVLink system id; None before its first HEARTBEAT.
     attitude_rad
@@ -271,7 +313,8 @@ class Telemetry:
     battery
         None when the vehicle reports none.
     landed_state
-        ``"UNDEFINED"``, ``"ON_GROUND"``, ``"IN_AIR"``, ``"TAKEOFF"`` or ``"LANDING"``.
+        The land detector's :class:`~links.modes.LandedState` (``UNDEFINED`` when the
+        vehicle reports none).
     status_texts
         The recent STATUSTEXTs, oldest first, as ``(MAV_SEVERITY, text)``.
     status_text_count
@@ -288,7 +331,7 @@ class Telemetry:
     link_age_s: float | None = None
     heartbeat_age_s: float | None = None
     armed: bool = False
-    mode: str = "UNKNOWN"
+    mode: FlightMode = FlightMode.UNKNOWN
     system_id: int | None = None
     attitude_rad: tuple[float, float, float] | None = None
     attitude_time_ms: int | None = None
@@ -296,7 +339,7 @@ class Telemetry:
     velocity_m_s: tuple[float, float, float] | None = None
     position_time_ms: int | None = None
     battery: Battery | None = None
-    landed_state: str = "UNDEFINED"
+    landed_state: LandedState = LandedState.UNDEFINED
     status_texts: tuple[tuple[int, str], ...] = ()
     status_text_count: int = 0
     vehicle_time_boot_ms: int | None = None
@@ -337,6 +380,10 @@ class VehicleLink(Protocol):
     their caller (bounded by the backend's timeout and attempts) and may come from
     any thread.
     """
+
+    wants_mocap: bool
+    """Whether the station forwards every mocap pose (:meth:`send_mocap`): a vehicle
+    whose onboard estimator needs the mocap (a Crazyflie) says True."""
 
     def connect(self, timeout_s: float) -> bool:
         """Open the link and wait (at most ``timeout_s``) for a vehicle HEARTBEAT."""

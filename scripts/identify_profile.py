@@ -34,14 +34,14 @@ from scipy.optimize import least_squares, minimize_scalar
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl.plant_response import (  # noqa: E402
+from sitl.plant_response import (  # noqa: E402 -- after the sys.path set-up
     AXES,
     StepResponse,
     attitude_frequency_response,
     attitude_step,
     thrust_step,
 )
-from sitl.profiles import PROFILES  # noqa: E402
+from sitl.profiles import PROFILES  # noqa: E402 -- after the sys.path set-up
 
 FREQUENCIES_HZ = (0.25, 0.5, 1.0, 2.0, 4.0)
 MAX_DELAY_S = 0.04
@@ -73,8 +73,10 @@ def fit_first_order(step: StepResponse, step_s: float, with_delay: bool) -> tupl
     for d in delays:
         res = minimize_scalar(
             lambda tau, d=d: float(np.sum((first_order(step.t_s, tau, d) - step.y) ** 2)),
-            bounds=(0.005, 1.0), method="bounded", options={"xatol": 1e-6},
-        )  # fmt: skip
+            bounds=(0.005, 1.0),
+            method="bounded",
+            options={"xatol": 1e-6},
+        )
         if res.fun < best[0]:
             best = (res.fun, float(res.x), float(d))
     return best[1], best[2]
@@ -83,9 +85,10 @@ def fit_first_order(step: StepResponse, step_s: float, with_delay: bool) -> tupl
 def fit_second_order(step: StepResponse) -> tuple[float, float]:
     """``(w_n, zeta)`` minimising the squared error."""
     res = least_squares(
-        lambda x: second_order(step.t_s, x[0], x[1]) - step.y, x0=(10.0, 1.0),
+        lambda x: second_order(step.t_s, x[0], x[1]) - step.y,
+        x0=(10.0, 1.0),
         bounds=((0.5, 0.05), (200.0, 20.0)),
-    )  # fmt: skip
+    )
     return float(res.x[0]), float(res.x[1])
 
 
@@ -132,9 +135,12 @@ def identify() -> dict:
     taus = [out["attitude"][a]["first_order_delay"]["tau_s"] for a in AXES]
     delays = [out["attitude"][a]["first_order_delay"]["delay_s"] for a in AXES]
     fitted = dataclasses.replace(
-        PROFILES["crazyflie"], name="fitted", attitude_time_constant_s=float(np.mean(taus)),
-        attitude_delay_s=float(np.mean(delays)), thrust_time_constant_s=tau_t,
-    )  # fmt: skip
+        PROFILES["crazyflie"],
+        name="fitted",
+        attitude_time_constant_s=float(np.mean(taus)),
+        attitude_delay_s=float(np.mean(delays)),
+        thrust_time_constant_s=tau_t,
+    )
     profiles = {"rotorpy": rotorpy, "fitted": fitted, "crazyflie": PROFILES["crazyflie"]}
     out["fitted"] = {
         "attitude_time_constant_s": fitted.attitude_time_constant_s,
@@ -147,15 +153,19 @@ def identify() -> dict:
         for axis in AXES:
             step = attitude_step(profile, axis)
             gain, phase = attitude_frequency_response(profile, FREQUENCIES_HZ, axis)
-            entry[axis] = {"step": step.y.tolist(), "gain": gain.tolist(),
-                           "phase_rad": phase.tolist()}  # fmt: skip
+            entry[axis] = {
+                "step": step.y.tolist(),
+                "gain": gain.tolist(),
+                "phase_rad": phase.tolist(),
+            }
         entry["thrust_step"] = thrust_step(profile).y.tolist()
         out["plants"][name] = entry
     ref = out["plants"]["rotorpy"]
     for name in ("fitted", "crazyflie"):
         p = out["plants"][name]
-        p["step_rms_max"] = {a: errors(np.array(p[a]["step"]), np.array(ref[a]["step"]))
-                             for a in AXES}  # fmt: skip
+        p["step_rms_max"] = {
+            a: errors(np.array(p[a]["step"]), np.array(ref[a]["step"])) for a in AXES
+        }
         p["thrust_rms_max"] = errors(np.array(p["thrust_step"]), np.array(ref["thrust_step"]))
     return out
 
@@ -196,8 +206,9 @@ def report(out: dict) -> str:
     lines.append("our plant against rotorpy (step: rms / max error, fraction of the step):")
     for name in ("fitted", "crazyflie"):
         p = out["plants"][name]
-        steps = ", ".join(f"{a} {100 * r:.2f} / {100 * m:.2f} %"
-                          for a, (r, m) in p["step_rms_max"].items())  # fmt: skip
+        steps = ", ".join(
+            f"{a} {100 * r:.2f} / {100 * m:.2f} %" for a, (r, m) in p["step_rms_max"].items()
+        )
         r, m = p["thrust_rms_max"]
         lines.append(f"  {name:<10} attitude {steps}; thrust {100 * r:.2f} / {100 * m:.2f} %")
     lines.append("frequency response (roll), gain and phase (deg):")

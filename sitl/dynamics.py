@@ -32,7 +32,7 @@ Profiles whose ``plant`` is ``"rotorpy"`` are simulated by :mod:`sitl.rotorpy_pl
 :func:`make_plant` builds the right one for a profile and imports rotorpy only then.
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
-the independent check of the controller's model.
+the independent check of the controller's model (``docs/architecture.md``).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ Each value carries its unit and where it comes from, as rotorpy's
            (values from J. Förster, "System Identification of the Crazyflie 2.0
            Nano Quadrocopter", ETH Zürich, 2015, and Bitcraze's thrust measurements
            https://wiki.bitcraze.io/misc:investigations:thrust).
-[design]   ``DESIGN.md`` of this project: normalised thrust 1.0 = ``T_max`` = 2 g, so
+[design]   ``docs/architecture.md``: normalised thrust 1.0 = ``T_max`` = 2 g, so
            0.5 hovers; the ground station's model uses these numbers.
 [assumed]  An order-of-magnitude engineering estimate, not a measurement: change it
            when a measurement of the real set-up exists.
@@ -68,7 +68,7 @@ from types import MappingProxyType
 PLANT_KINDS = ("native", "rotorpy")
 """The models a profile can be simulated by (``VehicleProfile.plant``)."""
 
-STANDARD_GRAVITY = 9.81
+GRAVITY = 9.81
 """m/s^2, the value the paper and the station use (not 9.80665), so ``ideal`` matches."""
 
 
@@ -119,8 +119,8 @@ class VehicleProfile:
     """
 
     name: str
-    thrust_max: float = 2.0 * STANDARD_GRAVITY
-    g: float = STANDARD_GRAVITY
+    thrust_max: float = 2.0 * GRAVITY
+    g: float = GRAVITY
     attitude_time_constant_s: float = 0.0
     attitude_delay_s: float = 0.0
     thrust_time_constant_s: float = 0.0
@@ -163,23 +163,18 @@ class VehicleProfile:
                 f"VehicleProfile {self.name!r}: wind_ned = {self.wind_ned!r} needs 3 components"
             )
 
-    @property
-    def hover_thrust_norm(self) -> float:
-        """Normalised thrust that the *model* believes hovers (``g / thrust_max``)."""
-        return self.g / self.thrust_max
-
 
 IDEAL = VehicleProfile(
     name="ideal",
     # eq:drone_dyna exactly: attitude and thrust applied at once, no drag, no wind,
     # no noise, no latency, true thrust = modelled thrust [design].
-    thrust_max=2.0 * STANDARD_GRAVITY,  # m/s^2 [design]
+    thrust_max=2.0 * GRAVITY,  # m/s^2 [design]
     internal_step_s=0.002,  # s; any step is exact here (piecewise-constant input)
 )
 
 CRAZYFLIE = VehicleProfile(
     name="crazyflie",
-    thrust_max=2.0 * STANDARD_GRAVITY,  # m/s^2, the station's nominal T_max [design]
+    thrust_max=2.0 * GRAVITY,  # m/s^2, the station's nominal T_max [design]
     attitude_time_constant_s=0.145,  # s, first-order lag after the delay [identified]
     attitude_delay_s=0.032,  # s, dead time of the attitude response (16 steps) [identified]
     thrust_time_constant_s=0.073,  # s, small-step thrust lag, rotorpy's tau_m 0.072 [identified]

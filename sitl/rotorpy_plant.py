@@ -27,12 +27,13 @@ Conventions at the boundary (those of :mod:`sitl.dynamics`, converted here only)
 Integration. rotorpy's own ``Multirotor.step`` evaluates the attitude loop once at the
 start of a step (the motor commands are held over it, so the loop runs at the step
 rate) and integrates with ``scipy.integrate.solve_ivp`` (RK45, adaptive). That costs
-about 1.8 ms per 2 ms step (measured with rotorpy 3.0.0 on this project's 2-core
-machine), too close to real time for lockstep at the SITL's internal rate. The default
-integrator, ``"rk4"``, does the same per step -- the motor commands from rotorpy's
-``get_cmd_motor_speeds`` once, clipped to the rotor speed limits as ``step`` clips them
--- and then one classical RK4 step over rotorpy's own state derivative
-(``Multirotor._s_dot_fn``), in about 0.35 ms. ``integrator="rotorpy"`` calls
+1.8 to 2.4 ms per 2 ms step (rotorpy 3.0.0 on this project's shared 2-core machine,
+``benchmarks/plant_step.py``), too close to real time for lockstep at the SITL's
+internal rate. The default integrator, ``"rk4"``, does the same per step -- the motor
+commands from rotorpy's ``get_cmd_motor_speeds`` once, clipped to the rotor speed limits
+as ``step`` clips them -- and then one classical RK4 step over rotorpy's own state
+derivative (``Multirotor._s_dot_fn``), in 0.4 to 1.3 ms depending on the load (1.8 to 4.4
+times cheaper). ``integrator="rotorpy"`` calls
 ``Multirotor.step`` itself; the tests hold the two against each other.
 
 The floor (``z_ned = 0``) is this module's, as :class:`sitl.dynamics.Plant` has it:
@@ -51,6 +52,7 @@ from sitl import quaternion as quat
 from sitl.dynamics import (
     AttitudeTarget,
     MocapSensor,
+    PlantUnavailableError,
     PoseSample,
     VehicleState,
     check_start,
@@ -64,8 +66,13 @@ own ``Multirotor.step`` (``solve_ivp``)."""
 
 # Slices of rotorpy's packed state vector (``Multirotor._pack_state``).
 _X, _V, _Q, _W, _WIND, _ROTORS = (
-    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 20)
-)  # fmt: skip
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 10),
+    slice(10, 13),
+    slice(13, 16),
+    slice(16, 20),
+)
 
 
 def load_rotorpy_crazyflie() -> tuple[type, dict[str, Any]]:
@@ -81,8 +88,9 @@ def max_collective_thrust_n(params: dict[str, Any]) -> float:
     return params["num_rotors"] * params["k_eta"] * params["rotor_speed_max"] ** 2
 
 
-def flu_from_ned(v: tuple[float, float, float] | np.ndarray) -> np.ndarray:
-    """A vector of LOCAL_NED (or BODY_FRD) in rotorpy's z-up world (or z-up body)."""
+def half_turn_x(v: tuple[float, float, float] | np.ndarray) -> np.ndarray:
+    """``F v``: a LOCAL_NED (BODY_FRD) vector in rotorpy's z-up world (body), and back
+    (``F`` is its own inverse)."""
     return np.array([v[0], -v[1], -v[2]], dtype=float)
 
 
@@ -106,7 +114,8 @@ class RotorpyPlant:
     profile : VehicleProfile
         Its mocap noise and latency and ``internal_step_s`` (the step rate of rotorpy's
         attitude loop and of the integration) are used; rotorpy's parameters give the
-        vehicle. ``wind_ned`` is used as the air's velocity (gusts are not modelled).
+        vehicle. ``wind_ned`` is used as the air's velocity; gusts are not modelled, and a
+        profile with ``gust_std > 0`` is refused.
     seed : int
         Seeds the pose noise (rotorpy's vehicle is deterministic: motor noise is 0).
     position_ned : sequence of 3 float
@@ -120,6 +129,8 @@ class RotorpyPlant:
     ------
     ImportError
         rotorpy is not installed.
+    PlantUnavailableError
+        The profile asks for gusts.
     """
 
     def __init__(
@@ -133,6 +144,11 @@ class RotorpyPlant:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator = {integrator!r}: use one of {', '.join(INTEGRATORS)}")
         p = check_start(position_ned)
+        if profile.gust_std > 0.0:
+            raise PlantUnavailableError(
+                f"profile {profile.name!r}: gusts (gust_std = {profile.gust_std!r}) are not "
+                "modelled on the rotorpy plant; use wind_ned"
+            )
         multirotor, params = load_rotorpy_crazyflie()
         self._profile = profile
         self._integrator = integrator
@@ -141,17 +157,20 @@ class RotorpyPlant:
         self._requested_s = 0.0
         q0 = quat.from_euler(0.0, 0.0, float(yaw_rad))
         state0 = {
-            "x": flu_from_ned(p),
+            "x": half_turn_x(p),
             "v": np.zeros(3),
             "q": rotorpy_quaternion(q0),
             "w": np.zeros(3),
-            "wind": flu_from_ned(profile.wind_ned),
+            "wind": half_turn_x(profile.wind_ned),
             "rotor_speeds": np.zeros(params["num_rotors"]),
         }
         self._vehicle = multirotor(
-            params, initial_state=state0, control_abstraction="cmd_ctatt", aero=True,
+            params,
+            initial_state=state0,
+            control_abstraction="cmd_ctatt",
+            aero=True,
             enable_ground=False,
-        )  # fmt: skip
+        )
         self._pack = multirotor._pack_state
         self._unpack = multirotor._unpack_state
         self._s = self._pack(state0)
@@ -189,8 +208,8 @@ class RotorpyPlant:
     def state(self) -> VehicleState:
         """The true state now, in NED/FRD."""
         s = self._s
-        position = flu_from_ned(s[_X])
-        velocity = flu_from_ned(s[_V])
+        position = half_turn_x(s[_X])
+        velocity = half_turn_x(s[_V])
         position.setflags(write=False)
         velocity.setflags(write=False)
         speeds = s[_ROTORS]
@@ -265,7 +284,7 @@ class RotorpyPlant:
         self._s = s1
         self._n += 1
         self._sensor.record(
-            self.time_s, tuple(flu_from_ned(s1[_X]).tolist()), ned_quaternion(s1[_Q])
+            self.time_s, tuple(half_turn_x(s1[_X]).tolist()), ned_quaternion(s1[_Q])
         )
 
     def _rk4(self, s0: np.ndarray, k1: np.ndarray, cmd: np.ndarray, h: float) -> np.ndarray:

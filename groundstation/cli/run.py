@@ -13,15 +13,17 @@ from pathlib import Path
 from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
+from groundstation.controller_factory import input_limits
 from groundstation.errors import UsageError
 from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.runtime import Outcome, Snapshot, input_limits
 from groundstation.flight.scripts import AutoFlight, ManualFlight
 from groundstation.flight.segments import SegmentError, SegmentFactory
-from groundstation.flight.session import FlightError, open_flight
+from groundstation.flight.session import FlightError, SitlRequest, open_flight
 from groundstation.flight.sitl_process import SitlError
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
 from groundstation.set_cache import cached_constraint_set
+from sitl.dynamics import PROFILES
 
 STATUS_PERIOD_S = 0.25
 
@@ -55,7 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--backend", choices=("daqp", "osqp"), help="QP backend")
     parser.add_argument(
-        "--link-backend", choices=("pymavlink", "mavsdk"), help="vehicle link implementation"
+        "--link-backend",
+        choices=("pymavlink", "mavsdk", "crazyflie"),
+        help="vehicle link implementation",
     )
     parser.add_argument(
         "--no-offset-free",
@@ -69,9 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--profile",
-        choices=("crazyflie", "ideal"),
+        choices=tuple(PROFILES),
         default="crazyflie",
-        help="with --sitl: the simulated vehicle (default: crazyflie)",
+        help="with --sitl: the simulated vehicle (default: crazyflie; rotorpy needs the "
+        "optional rotorpy package)",
     )
     parser.add_argument("--seed", type=int, default=0, help="with --sitl: noise seed")
     parser.add_argument(
@@ -122,6 +127,14 @@ def _configure(args: argparse.Namespace) -> StationConfig:
         raise UsageError(str(exc)) from exc
 
 
+def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
+    if not args.sitl:
+        if args.lockstep:
+            raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
+        return None
+    return SitlRequest(args.profile, args.seed, args.lockstep, tuple(args.sitl_option))
+
+
 def run(args: argparse.Namespace) -> int:
     config = _configure(args)
     limits = input_limits(config)
@@ -147,7 +160,13 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
     try:
-        with open_flight(config, factory, StateEstimator(), args) as flight:
+        with open_flight(
+            config,
+            factory,
+            StateEstimator(config.estimator),
+            _sitl_request(args),
+            control_socket=args.control_socket,
+        ) as flight:
             print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
             if flight.control is not None:
                 print(f"gs run: control socket {flight.control.path}", file=sys.stderr)
@@ -186,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_report(directory: Path) -> None:
     """The flight's report (``gs report``), on standard output."""
-    from groundstation.logs.recorder import read_flight_log
+    from groundstation.logs.reader import read_flight_log
     from groundstation.logs.report import compute_report, format_report
 
     try:

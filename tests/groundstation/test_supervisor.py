@@ -4,20 +4,24 @@ from dataclasses import replace
 
 import pytest
 
+from groundstation.flight import supervisor
 from groundstation.flight.supervisor import (
     Action,
     Command,
-    Limits,
     Observations,
     Phase,
+    SafetyConfig,
     Supervisor,
 )
+from groundstation.flight.supervisor_doc import render_tables
+from groundstation.flight.supervisor_rules import COMMANDS, REFUSALS
+from links.modes import FlightMode
 
 DT = 0.01
 HEALTHY = Observations(
     link_age_s=0.1,
     armed=False,
-    mode="HOLD",
+    mode=FlightMode.HOLD,
     pose_age_s=0.01,
     pose_valid=True,
     position_m=(0.0, 0.0, 0.0),
@@ -27,8 +31,8 @@ HEALTHY = Observations(
 class Flight:
     """A supervisor driven at 100 Hz on a fake clock."""
 
-    def __init__(self, limits: Limits | None = None) -> None:
-        self.sup = Supervisor(limits or Limits())
+    def __init__(self, limits: SafetyConfig | None = None) -> None:
+        self.sup = Supervisor(limits or SafetyConfig())
         self.now = 0.0
         self.obs = HEALTHY
         self.events = []
@@ -48,7 +52,7 @@ class Flight:
         self.set(armed=True)
         self.tick()
         assert self.tick(command=Command.TAKEOFF).action is Action.START_OFFBOARD
-        self.set(mode="OFFBOARD", position_m=(0.0, 0.0, 0.5))
+        self.set(mode=FlightMode.OFFBOARD, position_m=(0.0, 0.0, 0.5))
         self.tick()
         assert self.tick(takeoff_done=True).phase is Phase.HOVER
 
@@ -142,7 +146,7 @@ def test_takeoff_refused_returns_to_armed():
 
 
 def test_armed_flag_may_lag_the_accepted_arm_by_the_grace():
-    f = Flight(Limits(arm_grace_s=1.0))
+    f = Flight(SafetyConfig(arm_grace_s=1.0))
     f.tick()
     f.tick(command=Command.ARM)
     assert f.run(0.9).phase is Phase.ARMED  # the 1 Hz heartbeat has not told us yet
@@ -157,7 +161,7 @@ def test_kill_at_any_time_airborne():
 
 
 def test_mocap_dropout_shorter_than_the_timeout_is_ridden_out():
-    f = Flight(Limits(pose_timeout_s=1.0))
+    f = Flight(SafetyConfig(pose_timeout_s=1.0))
     f.to_hover()
     f.tick(command=Command.TRACK)
     for k in range(30):  # 0.3 s without a pose
@@ -166,7 +170,7 @@ def test_mocap_dropout_shorter_than_the_timeout_is_ridden_out():
 
 
 def test_mocap_lost_lands_the_vehicle_itself():
-    f = Flight(Limits(pose_timeout_s=1.0))
+    f = Flight(SafetyConfig(pose_timeout_s=1.0))
     f.to_hover()
     actions = [f.tick(pose_age_s=0.01 + k * DT).action for k in range(120)]
     assert actions.count(Action.LAND_VEHICLE) == 1
@@ -203,7 +207,7 @@ def test_a_streak_broken_by_a_good_tick_starts_again():
 
 
 def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
-    f = Flight(Limits(link_timeout_s=1.5))
+    f = Flight(SafetyConfig(link_timeout_s=1.5))
     f.to_hover()
     f.tick(command=Command.TRACK)
     d = f.tick(link_age_s=1.6)
@@ -219,10 +223,10 @@ def test_vehicle_failsafe_after_link_loss_is_not_fought_and_ends_landed():
     f = Flight()
     f.to_hover()
     f.tick(link_age_s=2.0)
-    d = f.tick(link_age_s=0.1, mode="LAND")  # the vehicle's offboard-loss failsafe
+    d = f.tick(link_age_s=0.1, mode=FlightMode.LAND)  # the vehicle's offboard-loss failsafe
     assert f.sup.vehicle_in_control
     assert f.tick(command=Command.TRACK).reply[0] is False
-    d = f.tick(armed=False, mode="LAND")
+    d = f.tick(armed=False, mode=FlightMode.LAND)
     assert d.phase is Phase.LANDED
 
 
@@ -234,7 +238,7 @@ def test_disarm_refused_in_the_air():
 
 
 def test_disarm_is_asked_again_until_the_vehicle_reports_disarmed():
-    f = Flight(Limits(disarm_retry_s=1.0))
+    f = Flight(SafetyConfig(disarm_retry_s=1.0))
     f.to_hover()
     f.tick(command=Command.LAND)
     assert f.tick(landing_done=True).action is Action.DISARM
@@ -251,12 +255,17 @@ ADOPT = {"link_age_s": 0.1, "armed": True}
 @pytest.mark.parametrize(
     ("seen", "phase", "in_control", "action_on_land"),
     [
-        ({"mode": "OFFBOARD", "in_air": True}, Phase.HOVER, False, Action.NONE),
-        ({"mode": "HOLD", "in_air": True}, Phase.HOVER, True, Action.LAND_VEHICLE),
-        ({"mode": "LAND", "in_air": True}, Phase.LANDING, True, Action.LAND_VEHICLE),
+        ({"mode": FlightMode.OFFBOARD, "in_air": True}, Phase.HOVER, False, Action.NONE),
+        ({"mode": FlightMode.HOLD, "in_air": True}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        ({"mode": FlightMode.LAND, "in_air": True}, Phase.LANDING, True, Action.LAND_VEHICLE),
         # no land detector: the pose's height decides; no pose either: it counts as flying
-        ({"mode": "HOLD", "position_m": (0.0, 0.0, 0.4)}, Phase.HOVER, True, Action.LAND_VEHICLE),
-        ({"mode": "HOLD", "position_m": None}, Phase.HOVER, True, Action.LAND_VEHICLE),
+        (
+            {"mode": FlightMode.HOLD, "position_m": (0.0, 0.0, 0.4)},
+            Phase.HOVER,
+            True,
+            Action.LAND_VEHICLE,
+        ),
+        ({"mode": FlightMode.HOLD, "position_m": None}, Phase.HOVER, True, Action.LAND_VEHICLE),
     ],
 )
 def test_a_restarted_station_adopts_an_armed_vehicle_in_the_air(
@@ -272,13 +281,13 @@ def test_a_restarted_station_adopts_an_armed_vehicle_in_the_air(
     assert land.reply is not None and land.reply[0], land.reply
     assert land.action is action_on_land and land.phase is Phase.LANDING
     # the vehicle lands itself (or the station flies it down) and disarms: landed
-    d = f.tick(armed=False, in_air=False, landed=True, mode="LAND")
+    d = f.tick(armed=False, in_air=False, landed=True, mode=FlightMode.LAND)
     assert d.phase is Phase.LANDED
 
 
 def test_a_restarted_station_disarms_an_armed_vehicle_on_the_ground():
     f = Flight()
-    f.set(**ADOPT, mode="HOLD", landed=True, position_m=(0.0, 0.0, 0.01))
+    f.set(**ADOPT, mode=FlightMode.HOLD, landed=True, position_m=(0.0, 0.0, 0.01))
     d = f.tick()
     assert d.phase is Phase.LANDED and d.action is Action.DISARM
     asked = [i for i in range(1, 151) if f.tick().action is Action.DISARM]
@@ -289,14 +298,14 @@ def test_a_restarted_station_disarms_an_armed_vehicle_on_the_ground():
 
 def test_a_disarmed_vehicle_on_connect_is_idle_as_before():
     f = Flight()
-    d = f.tick(mode="HOLD", in_air=False, landed=True)
+    d = f.tick(mode=FlightMode.HOLD, in_air=False, landed=True)
     assert d.phase is Phase.IDLE and d.events[-1].reason == "vehicle link up"
     assert not f.sup.vehicle_in_control
 
 
 def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
     f = Flight()
-    f.set(**ADOPT, mode="HOLD", in_air=True)
+    f.set(**ADOPT, mode=FlightMode.HOLD, in_air=True)
     f.tick()
     for command in (Command.TAKEOFF, Command.TRACK, Command.ARM):
         reply = f.tick(command=command).reply
@@ -305,3 +314,33 @@ def test_an_adopted_vehicle_flying_itself_takes_no_flight_commands():
             "the vehicle is in control (its own mode); only land, disarm or kill",
         )
     assert f.tick(command=Command.KILL).action is Action.KILL
+
+
+def test_the_docstring_shows_the_rule_tables_as_they_are():
+    for table in render_tables():
+        assert table in supervisor.__doc__, (
+            "the supervisor's docstring is stale: paste python -m "
+            "groundstation.flight.supervisor_doc\n" + table
+        )
+
+
+@pytest.mark.parametrize("command", list(Command))
+def test_every_command_has_a_row_and_a_refusal_in_every_phase(command):
+    assert any(r.command is command for r in COMMANDS)
+    for phase in Phase:
+        accepted = any(r.command is command and phase in r.phases for r in COMMANDS)
+        refused = any(command in r.commands and phase in r.phases for r in REFUSALS)
+        assert accepted or refused, (command, phase)
+
+
+def test_disarm_in_the_air_is_refused_even_if_the_land_detector_says_ground():
+    f = Flight()
+    f.to_hover()
+    reply = f.tick(command=Command.DISARM, landed=True).reply
+    assert reply == (False, "airborne: land first, or kill")
+
+
+def test_a_mode_given_by_its_name_is_the_member_and_an_unknown_name_is_refused():
+    assert replace(HEALTHY, mode="OFFBOARD").mode is FlightMode.OFFBOARD
+    with pytest.raises(ValueError, match="WARP"):
+        replace(HEALTHY, mode="WARP")
