@@ -37,11 +37,16 @@ MPC 35.7 mm RMS against 7.4 mm without drag in the plant.
 State order of the lag-aware model: :math:`\xi = (\sigma, \dot\sigma, a) \in
 \mathbb{R}^9` (positions, velocities, achieved accelerations, each ``(x, y, z)``).
 
-Where the lag comes from: a step test (:func:`identify_time_constant`): command a step
-of the attitude (or of the acceleration) and take the time the achieved acceleration
-needs to reach :math:`1 - e^{-1} = 63.2\,\%` of its final change. A first-order lag
-reaches 90 % after :math:`\tau \ln 10 = 2.30\,\tau`; a response whose 90 % time is
-longer than that has a slower tail than the model (e.g. a second-order loop).
+Where the lag comes from: a step test (``scripts/identify_lag.py``): command a step of
+the attitude (or of the thrust) and take the mean delay of the achieved acceleration's
+response (:func:`identify_mean_delay`, the area above the normalised response) or the
+time it needs to reach :math:`1 - e^{-1} = 63.2\,\%` of its change
+(:func:`identify_time_constant`). For a first-order lag after a dead time both are their
+sum. A first-order lag reaches 90 % after :math:`\tau \ln 10 = 2.30\,\tau`; a response
+whose 90 % time is longer (rotorpy's Crazyflie: 63 % after 0.142 s, 90 % after 0.364 s)
+has a slower tail than the model, and then the mean delay (0.180 s there) is the lag to
+use: flown with 0.142 s the lag-aware MPC tracked rotorpy's fastest figure-eight to
+15.3 mm RMS, with 0.177 s to 4.4 mm.
 """
 
 from __future__ import annotations
@@ -179,6 +184,26 @@ def mean_lagged(
         t = taus[lagged]
         out[lagged] += (a[lagged] - v[lagged]) * t * -np.expm1(-dt / t) / dt
     return out
+
+
+def identify_mean_delay(t: ArrayLike, response: ArrayLike) -> float:
+    r"""The mean delay (s) of a step response: :math:`\int_0^\infty (1 - y(t))\,dt` of the
+    response normalised to go from 0 to 1 (final value: the mean of the last 10 %).
+
+    For a first-order lag after a dead time it is their sum, like the 63 % time; for a
+    response with a slower tail (a second-order loop) it weighs the tail, which the 63 %
+    time ignores, and is the first-order lag with the same low-frequency phase.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(response, dtype=float)
+    if t.shape != y.shape or t.ndim != 1 or t.size < 10:
+        raise ParameterError(f"need t and response of the same shape (n >= 10), got {t.shape}")
+    final = float(np.mean(y[-max(1, t.size // 10) :]))
+    change = final - y[0]
+    if change == 0.0:
+        raise ParameterError("the response does not change: no step to identify")
+    gap = 1.0 - (y - y[0]) / change
+    return float(np.sum(0.5 * (gap[1:] + gap[:-1]) * np.diff(t)) + t[0])
 
 
 def identify_time_constant(

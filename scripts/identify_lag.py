@@ -5,7 +5,9 @@ separately, a 10 % thrust step; record the achieved acceleration (the plant's ve
 differenced over its 2 ms step) and take the time it needs to reach 63 % of its change
 (:func:`controllers.lag.identify_time_constant`). For a first-order lag after a dead
 time that is their sum: the lag-aware model's first-order stand-in. The 90 % time is
-printed beside it: a first-order lag reaches 90 % at 2.30 times its 63 % time.
+printed beside it: a first-order lag reaches 90 % at 2.30 times its 63 % time; when the
+response's tail is slower than that (rotorpy's), use the mean delay (the area above the
+normalised response), which weighs the tail: it is printed first.
 
 On a real vehicle, do the same from a flight log at the mocap rate (differencing twice
 is noisy there: fit over several steps).
@@ -22,7 +24,7 @@ import math
 
 import numpy as np
 
-from controllers.lag import identify_time_constant
+from controllers.lag import identify_mean_delay, identify_time_constant
 from controllers.limits import InputLimits
 from links.frames import attitude_target_from_flu, world_ned_to_flu
 from sitl.dynamics import PROFILES, AttitudeTarget, make_plant
@@ -65,7 +67,11 @@ def main() -> int:
     for name, (t, a) in (("lag_s (tilt, x)", tilt), ("lag_z_s (thrust, z)", thrust)):
         t63 = identify_time_constant(t, a)
         t90 = identify_time_constant(t, a, 0.9)
-        print(f"{args.profile}: {name}: 63 % after {t63:.3f} s, 90 % after {t90:.3f} s")
+        mean = identify_mean_delay(t, a)
+        print(
+            f"{args.profile}: {name}: mean delay {mean:.3f} s; 63 % after {t63:.3f} s, "
+            f"90 % after {t90:.3f} s"
+        )
     return 0
 
 

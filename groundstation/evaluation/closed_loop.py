@@ -91,6 +91,9 @@ SET_N0 = 2
 """``N0`` of Algorithm 1 for ``S_v``: the runtime's default (``[controller].n0``)."""
 
 STATE_SOURCES = ("auto", "true", "estimator")
+
+PAPER_CONTROLLERS = ("fbmpc", "pwampc")
+"""The controllers of the paper's matrix (§IV-C)."""
 """Where the controller's state comes from (module docstring)."""
 
 
@@ -387,7 +390,7 @@ def paper_matrix(
 ) -> tuple[RunSpec, ...]:
     """The runs of §IV-C: Ref. 1-4 with FB-MPC (S_v) and PWA-MPC, and FB-MPC with B_v on
     Ref. 4 (the comparison with the box of Greeff 2018)."""
-    runs = [(ref, c, "sv") for ref in ("ref1", "ref2", "ref3", "ref4") for c in CONTROLLER_NAMES]
+    runs = [(ref, c, "sv") for ref in ("ref1", "ref2", "ref3", "ref4") for c in PAPER_CONTROLLERS]
     runs.append(("ref4", "fbmpc", "bv"))
     return tuple(
         RunSpec(ref, c, s, profile, backend, seed, duration_s, state_source, offset_free)

@@ -14,6 +14,7 @@ from controllers.flatness import h_psi
 from controllers.interface import VehicleState
 from controllers.lag import (
     drag_disturbance_response,
+    identify_mean_delay,
     identify_time_constant,
     lag_drag_model,
     lagged_double_integrator,
@@ -104,6 +105,14 @@ def test_the_step_test_identifies_lag_plus_dead_time() -> None:
     )
     with pytest.raises(ParameterError, match="does not change"):
         identify_time_constant(t, np.zeros_like(t))
+    assert identify_mean_delay(t, response) == pytest.approx(dead + tau, abs=0.003)
+    # a second-order loop (rotorpy's attitude is one): the mean delay weighs its tail,
+    # the 63 % time does not; for wn = 10 rad/s, zeta = 0.8 the mean delay is 2 zeta / wn
+    wn, zeta = 10.0, 0.8
+    wd = wn * math.sqrt(1 - zeta**2)
+    phase = math.acos(zeta)
+    second = 1 - np.exp(-zeta * wn * t) * np.sin(wd * t + phase) / math.sqrt(1 - zeta**2)
+    assert identify_mean_delay(t, second) == pytest.approx(2 * zeta / wn, abs=0.003)
 
 
 def test_the_model_predicts_the_plant_s_open_loop_response() -> None:
