@@ -8,6 +8,7 @@ import math
 import signal
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 from controllers.constraint_sets import SetOptions
@@ -23,6 +24,7 @@ from groundstation.flight.sitl_process import SitlError
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
 from groundstation.set_cache import cached_constraint_set
+from links.crazyflie.thrust import CRAZYFLIE_21
 from sitl.dynamics import PROFILES
 
 STATUS_PERIOD_S = 0.25
@@ -52,6 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="FB-MPC's set",
     )
     parser.add_argument("--backend", choices=("daqp", "osqp"), help="QP backend")
+    parser.add_argument(
+        "--vehicle",
+        choices=("px4", "crazyflie"),
+        help="px4: a PX4-like autopilot over MAVLink (the default); crazyflie: the paper's "
+        "Crazyflie 2.1 through cflib (with --sitl the SITL is one too). crazyflie sets "
+        "[link].backend and, unless the configuration sets it, [vehicle].thrust_max to what "
+        "a Crazyflie 2.1 produces",
+    )
     parser.add_argument(
         "--link-backend",
         choices=("pymavlink", "mavsdk", "crazyflie"),
@@ -114,13 +124,30 @@ def _configure(args: argparse.Namespace) -> StationConfig:
         changes = {k: v for k, v in changes.items() if v is not None}
         if changes:
             config = config.replace("controller", **changes)
-        if args.link_backend:
+        if args.vehicle == "crazyflie":
+            if args.link_backend not in (None, "crazyflie"):
+                raise UsageError(
+                    "--vehicle crazyflie flies through cflib, not "
+                    f"--link-backend {args.link_backend}"
+                )
+            config = config.replace("link", backend="crazyflie")
+        elif args.link_backend:
             config = config.replace("link", backend=args.link_backend)
+        if config.link.backend == "crazyflie" and not _sets(args.config, "vehicle", "thrust_max"):
+            config = config.replace("vehicle", thrust_max=CRAZYFLIE_21.thrust_max_ms2)
         if args.log_dir:
             config = config.replace("log", dir=args.log_dir)
         return dataclasses.replace(config)  # re-validates the cross-section rules
     except ConfigError as exc:
         raise UsageError(str(exc)) from exc
+
+
+def _sets(path: str | None, section: str, key: str) -> bool:
+    """Whether the configuration file at ``path`` sets ``[section].key`` itself."""
+    if path is None:
+        return False
+    with open(path, "rb") as file:  # load_config read it a moment ago: it parses
+        return key in tomllib.load(file).get(section, {})
 
 
 def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:

@@ -4,7 +4,6 @@ tracking, land, landed; nothing outside U sent."""
 
 from __future__ import annotations
 
-import importlib
 import os
 import subprocess
 import sys
@@ -13,48 +12,23 @@ import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
+from controllers.constraint_sets import SetOptions  # noqa: E402 -- after pytest.importorskip
 from groundstation.config import StationConfig  # noqa: E402 -- after pytest.importorskip
-from groundstation.set_cache import cached_constraint_set  # noqa: E402 -- after pytest.importorskip
-from tests.links.crazyflie_sitl import CrazyflieSitl  # noqa: E402 -- after pytest.importorskip
+from groundstation.controller_factory import input_limits  # noqa: E402 -- ditto
+from groundstation.estimation.estimator import StateEstimator  # noqa: E402 -- ditto
+from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop  # noqa: E402 -- ditto
+from groundstation.flight.scripts import AutoFlight  # noqa: E402 -- ditto
+from groundstation.flight.segments import SegmentFactory  # noqa: E402 -- ditto
+from groundstation.flight.session import attach_flight  # noqa: E402 -- ditto
+from groundstation.flight.sitl_process import parse_ready_line  # noqa: E402 -- ditto
+from groundstation.logs.reader import read_flight_log  # noqa: E402 -- ditto
+from groundstation.logs.report import compute_report  # noqa: E402 -- ditto
+from groundstation.set_cache import cached_constraint_set  # noqa: E402 -- ditto
+from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402 -- ditto
+from tests.links.crazyflie_sitl import CrazyflieSitl  # noqa: E402 -- ditto
 
-
-def _station(name: str, *modules: str):
-    """``name`` from the first of ``modules`` that has it: groundstation's sub-packages
-    (main since its restructuring) or the flat modules this branch started from."""
-    for module in modules:
-        try:
-            return getattr(importlib.import_module(module), name)
-        except (ModuleNotFoundError, AttributeError):
-            continue
-    raise ImportError(f"{name} is in none of {modules}")
-
-
-input_limits = _station(
-    "input_limits", "groundstation.controller_factory", "groundstation.flight.runtime"
-)
-StateEstimator = _station(
-    "StateEstimator", "groundstation.estimation.estimator", "groundstation.estimation.estimator"
-)
-AutoFlight = _station(
-    "AutoFlight", "groundstation.flight.session.scripts", "groundstation.flight.scripts"
-)
-SegmentFactory = _station(
-    "SegmentFactory", "groundstation.flight.session.segments", "groundstation.flight.segments"
-)
-attach_flight = _station(
-    "attach_flight", "groundstation.flight.session.session", "groundstation.flight.session"
-)
-parse_ready_line = _station(
-    "parse_ready_line",
-    "groundstation.flight.session.sitl_process",
-    "groundstation.flight.sitl_process",
-)
-read_flight_log = _station(
-    "read_flight_log", "groundstation.logs.reader", "groundstation.logs.recorder"
-)
-compute_report = _station(
-    "compute_report", "groundstation.logs.report", "groundstation.logs.report"
-)
+NETWORK_FACTOR, NETWORK_SLACK_M = 1.5, 0.005
+"""A flight through cflib and the SITL tracks within this of the in-process run."""
 
 
 @pytest.fixture
@@ -66,7 +40,7 @@ def cf_sitl():
 
 def station_config(sitl: CrazyflieSitl, log_dir, controller: str) -> StationConfig:
     config = StationConfig()
-    config = config.replace("vehicle", thrust_max=15.0)  # the 29 g Crazyflie's 15.15 m/s^2
+    config = config.replace("vehicle", thrust_max=15.0)  # below the 29 g Crazyflie's 15.15
     config = config.replace("link", backend="crazyflie", url=sitl.uri)
     config = config.replace("mocap", host=sitl.mocap_host, port=sitl.mocap_port)
     config = config.replace("controller", name=controller)
@@ -80,8 +54,6 @@ def test_station_flight_through_the_crazyflie_link(cf_sitl, tmp_path, controller
     limits = input_limits(config)
     input_set = None
     if controller == "fbmpc":
-        from controllers.constraint_sets import SetOptions
-
         input_set = cached_constraint_set(
             config.controller.set, limits, SetOptions(n0=config.controller.n0)
         ).polytope
@@ -115,52 +87,39 @@ def test_the_sitl_ready_line_of_a_crazyflie_names_its_cflib_uri():
     )
 
 
-def test_gs_run_sitl_lockstep_with_the_crazyflie_backend(tmp_path):
-    config = tmp_path / "cf.toml"
-    config.write_text("[vehicle]\nthrust_max = 15.0\n")
-    cmd = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--lockstep",
-        "--quiet",
-        "--link-backend",
-        "crazyflie",
-        "--config",
-        str(config),
-        "--ref",
-        "ref1",
-        "--log-dir",
-        str(tmp_path / "logs"),
-    ]
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+def gs_run_crazyflie(tmp_path, *args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "groundstation", "run", "--sitl", "--vehicle", "crazyflie"]
+    cmd += ["--lockstep", "--quiet", "--log-dir", str(tmp_path / "logs"), *args]
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}  # cflib's TOC cache
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+
+
+@pytest.mark.parametrize("ref", ["ref1", "ref2", "ref3", "ref4"])
+def test_gs_run_flies_each_reference_through_cflib_with_the_defaults(tmp_path, ref):
+    # No configuration file: --vehicle crazyflie alone must fly (T_max from the profile).
+    proc = gs_run_crazyflie(tmp_path, "--ref", ref)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "flight completed" in proc.stderr
     (flight,) = sorted((tmp_path / "logs").glob("flight-*"))
-    report = compute_report(read_flight_log(flight))
+    log = read_flight_log(flight)
+    assert log.meta["limits"]["thrust_max"] == pytest.approx(CRAZYFLIE_21.thrust_max_ms2)
+    report = compute_report(log)
     assert report.outside_u == 0 and report.refused == 0
-    assert report.tracking.rms_total_m < 0.1
+    in_process = run_closed_loop(
+        RunSpec(ref, "fbmpc", log.meta["set"], "crazyflie"), input_limits(StationConfig())
+    )
+    bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
+    print(
+        f"{ref}: cflib {1e3 * report.tracking.rms_total_m:.2f} mm, "
+        f"in-process {1e3 * in_process.metrics.rms_total_m:.2f} mm"
+    )
+    assert report.tracking.rms_total_m <= bound
 
 
 def test_gs_run_refuses_a_thrust_max_the_crazyflie_cannot_make(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--lockstep",
-        "--quiet",
-        "--link-backend",
-        "crazyflie",
-        "--log-dir",
-        str(tmp_path / "logs"),
-    ]
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    config = tmp_path / "cf.toml"
+    config.write_text("[vehicle]\nthrust_max = 19.62\n")  # the paper's 2 g: not a CF 2.1's
+    proc = gs_run_crazyflie(tmp_path, "--config", str(config))
     assert proc.returncode == 1
     assert "exceeds what crazyflie-2.1 produces" in proc.stderr
     assert "[vehicle].thrust_max <= 15.15" in proc.stderr
