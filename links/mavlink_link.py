@@ -356,7 +356,7 @@ class MavlinkLink:
 
     def send_setpoint(
         self,
-        thrust_ms2: float,
+        thrust_m_s2: float,
         roll_rad: float,
         pitch_rad: float,
         yaw_rad: float,
@@ -371,7 +371,7 @@ class MavlinkLink:
         counted (``Telemetry.counters.setpoints_refused``, reason in
         ``Telemetry.last_refusal``) and False returned.
         """
-        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= 2**32 - 1
         ):
@@ -382,7 +382,7 @@ class MavlinkLink:
         if reason is None:
             try:
                 target = frames.attitude_target_from_flu(
-                    thrust_ms2, roll_rad, pitch_rad, yaw_rad, self.vehicle_thrust_max
+                    thrust_m_s2, roll_rad, pitch_rad, yaw_rad, self.vehicle_thrust_max
                 )
             except frames.FrameError as exc:
                 reason = str(exc)

@@ -244,7 +244,7 @@ class MavsdkLink:
 
     def send_setpoint(
         self,
-        thrust_ms2: float,
+        thrust_m_s2: float,
         roll_rad: float,
         pitch_rad: float,
         yaw_rad: float,
@@ -256,14 +256,14 @@ class MavsdkLink:
         """
         from mavsdk.plugins.offboard import Attitude  # optional backend
 
-        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and "offboard" not in self._plugins:
             reason = "no vehicle connected"
         attitude = None
         if reason is None:
             try:
                 roll, pitch, yaw = frames.euler_flu_to_ned([roll_rad, pitch_rad, yaw_rad])
-                thrust = float(frames.thrust_to_norm(thrust_ms2, self.vehicle_thrust_max))
+                thrust = float(frames.thrust_to_norm(thrust_m_s2, self.vehicle_thrust_max))
                 attitude = Attitude(
                     math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust
                 )

@@ -160,7 +160,7 @@ atexit.register(_dump_boundary_tally)
 
 
 def check_setpoint(
-    limits: SetpointLimits, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+    limits: SetpointLimits, thrust_m_s2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
 ) -> str | None:
     """None when the setpoint may leave the station, else the reason it may not.
 
@@ -170,20 +170,20 @@ def check_setpoint(
     ----------
     limits
         The box ``U``.
-    thrust_ms2, roll_rad, pitch_rad, yaw_rad
+    thrust_m_s2, roll_rad, pitch_rad, yaw_rad
         The setpoint in our frame and units.
     """
-    reason, non_finite = _setpoint_refusal(limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+    reason, non_finite = _setpoint_refusal(limits, thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
     refused = reason is not None
     _TALLY.record(refused and non_finite, refused and not non_finite)
     return reason
 
 
 def _setpoint_refusal(
-    limits: SetpointLimits, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+    limits: SetpointLimits, thrust_m_s2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
 ) -> tuple[str | None, bool]:
     """:func:`check_setpoint`'s reason, and whether it is a non-finite value."""
-    values = {"thrust": thrust_ms2, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw_rad}
+    values = {"thrust": thrust_m_s2, "roll": roll_rad, "pitch": pitch_rad, "yaw": yaw_rad}
     for name, value in values.items():
         try:
             finite = math.isfinite(value)
@@ -191,8 +191,8 @@ def _setpoint_refusal(
             return f"{name} = {value!r} is not a number", True
         if not finite:
             return f"{name} = {value!r} is not finite", True
-    if not 0.0 <= thrust_ms2 <= limits.thrust_max:
-        return f"thrust = {thrust_ms2!r} m/s^2 is outside [0, {limits.thrust_max!r}]", False
+    if not 0.0 <= thrust_m_s2 <= limits.thrust_max:
+        return f"thrust = {thrust_m_s2!r} m/s^2 is outside [0, {limits.thrust_max!r}]", False
     if abs(roll_rad) > limits.roll_max_rad:
         return f"roll = {roll_rad!r} rad is outside +-{limits.roll_max_rad!r}", False
     if abs(pitch_rad) > limits.pitch_max_rad:
@@ -215,10 +215,10 @@ class SetpointBook:
         self.last_refusal: str | None = None
 
     def check(
-        self, thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+        self, thrust_m_s2: float, roll_rad: float, pitch_rad: float, yaw_rad: float
     ) -> str | None:
         """:func:`check_setpoint` against this link's ``U`` (counted in the tally)."""
-        return check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        return check_setpoint(self.limits, thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
 
     def refuse(self, reason: str) -> bool:
         """Count a setpoint that was not sent, with why; returns False for the caller."""
@@ -423,7 +423,7 @@ class VehicleLink(Protocol):
 
     def send_setpoint(
         self,
-        thrust_ms2: float,
+        thrust_m_s2: float,
         roll_rad: float,
         pitch_rad: float,
         yaw_rad: float,

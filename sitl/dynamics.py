@@ -56,7 +56,7 @@ __all__ = [
     "PlantUnavailableError",
     "PoseSample",
     "VehicleProfile",
-    "VehicleState",
+    "PlantState",
     "make_plant",
 ]
 
@@ -98,7 +98,7 @@ class AttitudeTarget:
 
 
 @dataclass(frozen=True)
-class VehicleState:
+class PlantState:
     """The true state of the plant at one instant.
 
     Attributes
@@ -165,11 +165,11 @@ class PlantModel(Protocol):
     def time_s(self) -> float: ...
 
     @property
-    def state(self) -> VehicleState: ...
+    def state(self) -> PlantState: ...
 
-    def step(self, target: AttitudeTarget, duration_s: float) -> VehicleState: ...
+    def step(self, target: AttitudeTarget, duration_s: float) -> PlantState: ...
 
-    def step_to(self, target: AttitudeTarget, time_s: float) -> VehicleState: ...
+    def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState: ...
 
     def measure_pose(self) -> PoseSample: ...
 
@@ -323,9 +323,9 @@ class Plant:
         return self._n * self._h
 
     @property
-    def state(self) -> VehicleState:
+    def state(self) -> PlantState:
         """The true state now."""
-        return VehicleState(
+        return PlantState(
             time_s=self.time_s,
             position_ned=_frozen(self._p),
             velocity_ned=_frozen(self._v),
@@ -334,7 +334,7 @@ class Plant:
             thrust_norm=self._thrust,
         )
 
-    def step(self, target: AttitudeTarget, duration_s: float) -> VehicleState:
+    def step(self, target: AttitudeTarget, duration_s: float) -> PlantState:
         """Hold ``target`` for ``duration_s`` seconds and return the state reached.
 
         The plant advances to the last grid point at or before the requested time;
@@ -345,7 +345,7 @@ class Plant:
             raise ValueError(f"duration_s = {duration_s!r} is not a finite, non-negative time")
         return self.step_to(target, self._requested_s + duration_s)
 
-    def step_to(self, target: AttitudeTarget, time_s: float) -> VehicleState:
+    def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState:
         """Hold ``target`` until simulation time ``time_s`` (see :meth:`step`)."""
         if time_s < self._requested_s:
             raise ValueError(

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 from sitl import quaternion as quat
-from sitl.dynamics import AttitudeTarget, VehicleState
+from sitl.dynamics import AttitudeTarget, PlantState
 
 ALTITUDE_GAIN_PER_S2 = 4.0
 """1/s^2: vertical position gain of the hold loop (about 0.5 Hz closed loop) [assumed]."""
@@ -36,7 +36,7 @@ def _level_target(yaw_rad: float, down_accel: float, g: float, thrust_max: float
 
 
 def hold_target(
-    state: VehicleState, hold_z_ned: float, yaw_rad: float, g: float, thrust_max: float
+    state: PlantState, hold_z_ned: float, yaw_rad: float, g: float, thrust_max: float
 ) -> AttitudeTarget:
     """Level attitude at ``yaw_rad``, thrust that holds the altitude ``hold_z_ned`` (m)."""
     z, vz = float(state.position_ned[2]), float(state.velocity_ned[2])
@@ -45,7 +45,7 @@ def hold_target(
 
 
 def descend_target(
-    state: VehicleState, descent_rate_m_s: float, yaw_rad: float, g: float, thrust_max: float
+    state: PlantState, descent_rate_m_s: float, yaw_rad: float, g: float, thrust_max: float
 ) -> AttitudeTarget:
     """Level attitude at ``yaw_rad``, thrust that sinks at ``descent_rate_m_s`` (m/s, > 0)."""
     vz = float(state.velocity_ned[2])

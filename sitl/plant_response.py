@@ -10,7 +10,7 @@ motors start stopped), then the test input, read at every internal step of the p
   raised by ``1 / cos`` so the vehicle keeps its height; the measured roll (pitch),
   divided by the amplitude, from the step on.
 - Thrust step: the normalised thrust commanded from hover to hover + ``step_norm``,
-  level; the produced thrust (``VehicleState.thrust_norm``) from hover on, divided by
+  level; the produced thrust (``PlantState.thrust_norm``) from hover on, divided by
   the step.
 - Frequency response: a roll (pitch) sine of ``amplitude_rad`` about level, hover
   thrust; after :data:`SINE_SETTLE_PERIODS` periods the fundamental of the measured

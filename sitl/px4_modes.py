@@ -35,7 +35,7 @@ from enum import IntEnum
 
 from sitl import onboard_control as ctl
 from sitl import quaternion as quat
-from sitl.dynamics import AttitudeTarget, VehicleState
+from sitl.dynamics import AttitudeTarget, PlantState
 from sitl.profiles import GRAVITY
 
 FORCE_MAGIC = 21196
@@ -188,7 +188,7 @@ class Commander:
         """SET_ATTITUDE_TARGET messages accepted so far (any mode)."""
         return self._m.setpoint_count
 
-    def landed_state(self, state: VehicleState) -> LandedState:
+    def landed_state(self, state: PlantState) -> LandedState:
         """EXTENDED_SYS_STATE.landed_state for the true state ``state``."""
         if state.on_ground:
             return LandedState.ON_GROUND
@@ -216,7 +216,7 @@ class Commander:
             m.sp_thrust = min(1.0, max(0.0, setpoint.thrust))
 
     def on_command(
-        self, now_s: float, command: int, params: tuple[float, ...], state: VehicleState
+        self, now_s: float, command: int, params: tuple[float, ...], state: PlantState
     ) -> MavResult | None:
         """Handle a COMMAND_LONG; None when it is not a flight command (not ours)."""
         if command == CMD_COMPONENT_ARM_DISARM:
@@ -240,7 +240,7 @@ class Commander:
     # -- the decision ---------------------------------------------------------------
 
     def update(
-        self, now_s: float, state: VehicleState, battery_fraction: float = 1.0
+        self, now_s: float, state: PlantState, battery_fraction: float = 1.0
     ) -> AttitudeTarget:
         """Run the timers and failsafes at ``now_s`` and return what the motors get."""
         m, p = self._m, self.params
@@ -285,7 +285,7 @@ class Commander:
         last = self._m.last_setpoint_s
         return last is not None and now_s - last <= max_age_s
 
-    def _arm(self, now_s: float, state: VehicleState, forced: bool) -> MavResult:
+    def _arm(self, now_s: float, state: PlantState, forced: bool) -> MavResult:
         m = self._m
         if m.armed:
             return MavResult.ACCEPTED
@@ -309,7 +309,7 @@ class Commander:
         self._say(Severity.INFO, "Armed by external command")
         return MavResult.ACCEPTED
 
-    def _disarm(self, state: VehicleState, forced: bool) -> MavResult:
+    def _disarm(self, state: PlantState, forced: bool) -> MavResult:
         m = self._m
         if not m.armed:
             return MavResult.ACCEPTED
@@ -323,7 +323,7 @@ class Commander:
             self._say(Severity.INFO, "Disarmed by external command")
         return MavResult.ACCEPTED
 
-    def _switch(self, now_s: float, mode: FlightMode, state: VehicleState) -> MavResult:
+    def _switch(self, now_s: float, mode: FlightMode, state: PlantState) -> MavResult:
         m = self._m
         if mode not in _ACCEPTED_MODES:
             self._say(
@@ -339,7 +339,7 @@ class Commander:
         self._enter(mode, state)
         return MavResult.ACCEPTED
 
-    def _enter(self, mode: FlightMode, state: VehicleState) -> None:
+    def _enter(self, mode: FlightMode, state: PlantState) -> None:
         m = self._m
         if mode in _HOLD_LIKE:
             self._enter_hold(state, mode)
@@ -348,14 +348,14 @@ class Commander:
         m.hold_yaw_rad = ctl.heading_rad(state.q_ned_frd)
         self._say(Severity.INFO, {OFFBOARD: "Mode: Offboard", LAND: "Mode: Land"}[mode])
 
-    def _enter_hold(self, state: VehicleState, mode: FlightMode = HOLD) -> None:
+    def _enter_hold(self, state: PlantState, mode: FlightMode = HOLD) -> None:
         m = self._m
         m.mode = mode
         m.hold_z_ned = float(state.position_ned[2])
         m.hold_yaw_rad = ctl.heading_rad(state.q_ned_frd)
         self._say(Severity.INFO, "Mode: Hold")
 
-    def _track_ground(self, now_s: float, state: VehicleState) -> None:
+    def _track_ground(self, now_s: float, state: PlantState) -> None:
         m = self._m
         if not state.on_ground:
             m.on_ground_since_s = None
@@ -364,7 +364,7 @@ class Commander:
         elif m.on_ground_since_s is None:
             m.on_ground_since_s = now_s
 
-    def _auto_disarm(self, now_s: float, state: VehicleState) -> None:
+    def _auto_disarm(self, now_s: float, state: PlantState) -> None:
         m, p = self._m, self.params
         if not m.armed or m.on_ground_since_s is None:
             return
@@ -380,7 +380,7 @@ class Commander:
             m.armed = False
             self._say(Severity.INFO, "Disarmed: no takeoff after arming")
 
-    def _check_battery(self, now_s: float, state: VehicleState, fraction: float) -> None:
+    def _check_battery(self, now_s: float, state: PlantState, fraction: float) -> None:
         m, p = self._m, self.params
         if not math.isfinite(fraction):
             return

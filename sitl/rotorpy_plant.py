@@ -21,7 +21,7 @@ Conventions at the boundary (those of :mod:`sitl.dynamics`, converted here only)
   ``(w, x, y, z)``.
 - normalised thrust 1.0 is the vehicle's maximum collective thrust
   ``4 k_eta w_max^2`` (0.575 N for the Crazyflie: 19.17 m/s^2 on 0.030 kg); the thrust
-  reported in :class:`sitl.dynamics.VehicleState` is the produced one,
+  reported in :class:`sitl.dynamics.PlantState` is the produced one,
   ``sum(k_eta w_i^2)`` over that maximum.
 
 Integration. rotorpy's own ``Multirotor.step`` evaluates the attitude loop once at the
@@ -52,9 +52,9 @@ from sitl import quaternion as quat
 from sitl.dynamics import (
     AttitudeTarget,
     MocapSensor,
+    PlantState,
     PlantUnavailableError,
     PoseSample,
-    VehicleState,
     check_start,
     grid_steps,
 )
@@ -205,7 +205,7 @@ class RotorpyPlant:
         return self._mass_kg
 
     @property
-    def state(self) -> VehicleState:
+    def state(self) -> PlantState:
         """The true state now, in NED/FRD."""
         s = self._s
         position = half_turn_x(s[_X])
@@ -213,7 +213,7 @@ class RotorpyPlant:
         position.setflags(write=False)
         velocity.setflags(write=False)
         speeds = s[_ROTORS]
-        return VehicleState(
+        return PlantState(
             time_s=self.time_s,
             position_ned=position,
             velocity_ned=velocity,
@@ -222,13 +222,13 @@ class RotorpyPlant:
             thrust_norm=float(self._vehicle.k_eta * np.sum(speeds * speeds) / self._thrust_max_n),
         )
 
-    def step(self, target: AttitudeTarget, duration_s: float) -> VehicleState:
+    def step(self, target: AttitudeTarget, duration_s: float) -> PlantState:
         """Hold ``target`` for ``duration_s`` seconds (as :meth:`sitl.dynamics.Plant.step`)."""
         if not (math.isfinite(duration_s) and duration_s >= 0.0):
             raise ValueError(f"duration_s = {duration_s!r} is not a finite, non-negative time")
         return self.step_to(target, self._requested_s + duration_s)
 
-    def step_to(self, target: AttitudeTarget, time_s: float) -> VehicleState:
+    def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState:
         """Hold ``target`` until simulation time ``time_s`` (the last grid point before)."""
         if time_s < self._requested_s:
             raise ValueError(

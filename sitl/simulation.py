@@ -34,7 +34,7 @@ from sitl import telemetry
 from sitl.battery import Battery, BatteryParams
 from sitl.clock import PacedClock
 from sitl.config import SitlConfig
-from sitl.dynamics import AttitudeTarget, PoseSample, VehicleProfile, VehicleState, make_plant
+from sitl.dynamics import AttitudeTarget, PlantState, PoseSample, VehicleProfile, make_plant
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.profiles import PROFILES
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
@@ -207,7 +207,7 @@ class SimulationCore:
         return self._now_us
 
     @property
-    def state(self) -> VehicleState:
+    def state(self) -> PlantState:
         """The plant's true state."""
         return self.plant.state
 
@@ -495,7 +495,7 @@ class Simulation(SimulationCore):
         self.battery.drain(TICK_US * 1e-6, state.thrust_norm, self.commander.armed)
         self._decide(state)
 
-    def _decide(self, state: VehicleState | None = None) -> None:
+    def _decide(self, state: PlantState | None = None) -> None:
         state = state or self.plant.state
         self._target = self.commander.update(self._now_us * 1e-6, state, self.battery.fraction)
         for severity, text in self.commander.drain_events():

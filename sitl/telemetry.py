@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import quaternion as quat
 from sitl.battery import Battery
-from sitl.dynamics import VehicleState
+from sitl.dynamics import PlantState
 from sitl.px4_modes import Commander, MavResult
 
 HEARTBEAT = 0
@@ -49,7 +49,7 @@ class VehicleReport:
     """Everything a telemetry message may need, at one simulation instant."""
 
     time_us: int
-    state: VehicleState
+    state: PlantState
     commander: Commander
     battery: Battery
     bad_frames: int

@@ -134,7 +134,7 @@ def _configure(args: argparse.Namespace) -> StationConfig:
         elif args.link_backend:
             config = config.replace("link", backend=args.link_backend)
         if config.link.backend == "crazyflie" and not _sets(args.config, "vehicle", "thrust_max"):
-            config = config.replace("vehicle", thrust_max=CRAZYFLIE_21.thrust_max_ms2)
+            config = config.replace("vehicle", thrust_max=CRAZYFLIE_21.thrust_max_m_s2)
         if args.log_dir:
             config = config.replace("log", dir=args.log_dir)
         return dataclasses.replace(config)  # re-validates the cross-section rules

@@ -332,7 +332,7 @@ class StateEstimator:
         c = self._config
         self._x = np.vstack([z, np.zeros(3), np.zeros(3)])
         self._P = np.diag(
-            [self._r, c.initial_velocity_std_mps**2, c.initial_disturbance_std_mps2**2]
+            [self._r, c.initial_velocity_std_m_s**2, c.initial_disturbance_std_m_s2**2]
         )
         self._t = float(t_s)
         self._yaw = yaw

@@ -47,14 +47,14 @@ class EstimatorConfig:
         source=TUNED,
         check=positive(),
     )
-    initial_velocity_std_mps: float = setting(
+    initial_velocity_std_m_s: float = setting(
         0.5,
         unit="m/s",
         meaning="Standard deviation of the zero velocity a (re-)initialisation assumes.",
         source="ours: choice",
         check=positive(),
     )
-    initial_disturbance_std_mps2: float = setting(
+    initial_disturbance_std_m_s2: float = setting(
         2.0,
         unit="m/s^2",
         meaning="Standard deviation of the zero disturbance a (re-)initialisation assumes.",

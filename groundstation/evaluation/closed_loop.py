@@ -53,8 +53,7 @@ import numpy as np
 
 from controllers.constraint_sets import SET_NAMES, SetOptions, build_constraint_set
 from controllers.errors import ControllersError
-from controllers.interface import Controller, ControlResult
-from controllers.interface import VehicleState as ControllerState
+from controllers.interface import Controller, ControlResult, VehicleState
 from controllers.limits import InputLimits
 from controllers.references import Reference, get_reference
 from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
@@ -286,7 +285,7 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
         else:
             yaw, state_p, state_v = est.yaw_rad, est.position, est.velocity
         d = est.disturbance if spec.offset_free else None
-        state = ControllerState.from_parts(state_p, state_v, yaw, d)
+        state = VehicleState.from_parts(state_p, state_v, yaw, d)
         tic = time.perf_counter()
         result: ControlResult = controller.step(state, t)
         step_time = time.perf_counter() - tic

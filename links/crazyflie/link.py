@@ -186,7 +186,7 @@ class CrazyflieLink:
         A cflib URI (``radio://...``, ``udp://HOST:PORT``, ``usb://N``).
     limits
         The box ``U`` every setpoint is checked against; its ``thrust_max`` must not
-        exceed the vehicle's ``thrust_model.thrust_max_ms2``.
+        exceed the vehicle's ``thrust_model.thrust_max_m_s2``.
     clock
         The station's clock (default: wall-clock monotonic); ages are measured on it.
     thrust_model
@@ -242,12 +242,12 @@ class CrazyflieLink:
                 f"crazyflie url = {url!r}: a cflib URI starts with "
                 f"{', '.join(URI_SCHEMES)} (e.g. radio://0/80/2M/E7E7E7E7E7)"
             )
-        if limits.thrust_max > thrust_model.thrust_max_ms2 * (1 + 1e-12):
+        if limits.thrust_max > thrust_model.thrust_max_m_s2 * (1 + 1e-12):
             raise LinkError(
                 f"thrust_max = {limits.thrust_max!r} m/s^2 exceeds what {thrust_model.name} "
-                f"produces (T_max = {thrust_model.thrust_max_ms2:.3f} m/s^2 at command "
+                f"produces (T_max = {thrust_model.thrust_max_m_s2:.3f} m/s^2 at command "
                 f"{thrust_model.command_cap}): set [vehicle].thrust_max <= "
-                f"{math.floor(thrust_model.thrust_max_ms2 * 100) / 100}"
+                f"{math.floor(thrust_model.thrust_max_m_s2 * 100) / 100}"
             )
         if not (command_timeout_s > 0.0 and command_attempts >= 1):
             raise ValueError(
@@ -398,14 +398,14 @@ class CrazyflieLink:
 
     def send_setpoint(
         self,
-        thrust_ms2: float,
+        thrust_m_s2: float,
         roll_rad: float,
         pitch_rad: float,
         yaw_rad: float,
         time_boot_ms: int,
     ) -> bool:
         """Check, convert and send one setpoint (module docstring); False when refused."""
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = check_setpoint(self.limits, thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= UINT32_MAX
         ):
@@ -414,7 +414,7 @@ class CrazyflieLink:
         if reason is None:
             try:
                 setpoint = rpyt_from_flu(
-                    thrust_ms2, roll_rad, pitch_rad, yaw_rad, self.thrust_model
+                    thrust_m_s2, roll_rad, pitch_rad, yaw_rad, self.thrust_model
                 )
             except ThrustError as exc:
                 reason = str(exc)

@@ -84,7 +84,7 @@ def wrap_degrees(angle_deg: float) -> float:
 
 
 def rpyt_from_flu(
-    thrust_ms2: float, roll_rad: float, pitch_rad: float, yaw_rad: float, model: ThrustModel
+    thrust_m_s2: float, roll_rad: float, pitch_rad: float, yaw_rad: float, model: ThrustModel
 ) -> RpytSetpoint:
     """The legacy setpoint for our ``(T, roll, pitch, yaw)`` on the vehicle ``model``.
 
@@ -94,7 +94,7 @@ def rpyt_from_flu(
         roll_deg=math.degrees(roll_rad),
         pitch_deg=math.degrees(pitch_rad),
         yaw_deg=wrap_degrees(math.degrees(yaw_rad)),
-        thrust=model.command(thrust_ms2),
+        thrust=model.command(thrust_m_s2),
     )
 
 

@@ -3,7 +3,7 @@ r"""A Crazyflie's 16-bit thrust command to force and back: the vehicle profiles.
 The station's thrust is the paper's mass-normalised :math:`T` (m/s^2). A Crazyflie takes
 an unsigned 16-bit command ``c`` (cflib ``Commander.send_setpoint``'s ``thrust``). This
 module maps one to the other through a :class:`ThrustModel` of the vehicle, so that the
-largest :math:`T` the station may ask for (:attr:`ThrustModel.thrust_max_ms2`) is what
+largest :math:`T` the station may ask for (:attr:`ThrustModel.thrust_max_m_s2`) is what
 the vehicle really produces.
 
 The model (firmware >= 2026.04, battery compensation on, the default build)
@@ -156,17 +156,17 @@ class ThrustModel:
             )
 
     @property
-    def thrust_per_count_ms2(self) -> float:
+    def thrust_per_count_m_s2(self) -> float:
         """Mass-normalised thrust of one command count, m/s^2."""
         return self.force_per_count_n / self.mass_kg
 
     @property
-    def thrust_max_ms2(self) -> float:
+    def thrust_max_m_s2(self) -> float:
         """``T_max``: the mass-normalised thrust at the command cap, m/s^2."""
-        return self.thrust_ms2(self.command_cap)
+        return self.thrust_m_s2(self.command_cap)
 
     @property
-    def thrust_min_ms2(self) -> float:
+    def thrust_min_m_s2(self) -> float:
         """The smallest non-zero thrust the motors make (below it they are off), m/s^2."""
         return self.motors * self.motor_force_min_n / self.mass_kg
 
@@ -181,24 +181,24 @@ class ThrustModel:
             return 0.0
         return force
 
-    def thrust_ms2(self, command: int) -> float:
+    def thrust_m_s2(self, command: int) -> float:
         """Mass-normalised thrust of ``command``, m/s^2 (see :meth:`force_n`)."""
         return self.force_n(command) / self.mass_kg
 
-    def command(self, thrust_ms2: float) -> int:
-        """The command nearest to ``thrust_ms2`` in ``[0, thrust_max_ms2]``.
+    def command(self, thrust_m_s2: float) -> int:
+        """The command nearest to ``thrust_m_s2`` in ``[0, thrust_max_m_s2]``.
 
         Exactly 0 for a zero thrust (the firmware's thrust lock opens on a 0). Raises
         :class:`ThrustError` for a value that is not finite, negative or above ``T_max``
         (beyond rounding): the station's boundary check refuses those first.
         """
-        if not math.isfinite(thrust_ms2) or thrust_ms2 < 0.0:
-            raise ThrustError(f"thrust = {thrust_ms2!r} m/s^2 is not a finite value >= 0")
-        counts = thrust_ms2 / self.thrust_per_count_ms2
+        if not math.isfinite(thrust_m_s2) or thrust_m_s2 < 0.0:
+            raise ThrustError(f"thrust = {thrust_m_s2!r} m/s^2 is not a finite value >= 0")
+        counts = thrust_m_s2 / self.thrust_per_count_m_s2
         if counts > self.command_cap + 0.5:
             raise ThrustError(
-                f"thrust = {thrust_ms2!r} m/s^2 exceeds T_max = "
-                f"{self.thrust_max_ms2!r} m/s^2 of {self.name}"
+                f"thrust = {thrust_m_s2!r} m/s^2 exceeds T_max = "
+                f"{self.thrust_max_m_s2!r} m/s^2 of {self.name}"
             )
         return min(self.command_cap, round(counts))
 

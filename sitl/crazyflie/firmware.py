@@ -34,7 +34,7 @@ from sitl.crazyflie.position_control import Estimate, control
 from sitl.crazyflie.setpoints import Mode, Setpoint
 from sitl.crazyflie.supervisor import Conditions, Supervisor
 from sitl.crazyflie.thrust_model import ThrustModel
-from sitl.dynamics import AttitudeTarget, VehicleProfile, VehicleState
+from sitl.dynamics import AttitudeTarget, PlantState, VehicleProfile
 
 LOW_VOLTAGE_V = 3.2
 """``pm.state`` 3 (low power) below this (platform_defaults_cf2.h ``DEFAULT_BAT_LOW_VOLTAGE``)."""
@@ -79,21 +79,21 @@ class Firmware:
         self._yaw_deg: float | None = None
         self._roll_deg = 0.0
         self._pitch_deg = 0.0
-        self._state: VehicleState | None = None
+        self._state: PlantState | None = None
         self._accel_flu = (0.0, 0.0, 0.0)
         self._last_velocity: tuple[float, float, float] | None = None
 
     # -- inputs -------------------------------------------------------------------------
 
     def on_external_position(
-        self, position_flu: tuple[float, float, float], state: VehicleState
+        self, position_flu: tuple[float, float, float], state: PlantState
     ) -> None:
         """An external position (z-up world, m) received now."""
         true = frames.flu_from_ned(state.position_ned)
         self._offset = tuple(a - b for a, b in zip(position_flu, true, strict=True))
         self.extpos_count += 1
 
-    def estimate(self, state: VehicleState) -> Estimate:
+    def estimate(self, state: PlantState) -> Estimate:
         """The on-board estimate of ``state`` (see the module docstring)."""
         true = frames.flu_from_ned(state.position_ned)
         position = tuple(a + b for a, b in zip(true, self._offset, strict=True))
@@ -102,7 +102,7 @@ class Firmware:
 
     # -- the loop -----------------------------------------------------------------------
 
-    def update(self, now_s: float, state: VehicleState) -> AttitudeTarget:
+    def update(self, now_s: float, state: PlantState) -> AttitudeTarget:
         """One stabilizer pass at ``now_s``; returns what the plant's motors get."""
         dt = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s
@@ -128,7 +128,7 @@ class Firmware:
         setpoint = self.supervisor.override(self.commander.setpoint)
         return self._control(setpoint, state, dt)
 
-    def _control(self, sp: Setpoint, state: VehicleState, dt: float) -> AttitudeTarget:
+    def _control(self, sp: Setpoint, state: PlantState, dt: float) -> AttitudeTarget:
         est = self.estimate(state)
         if sp.attitude_only:
             roll, pitch, thrust = sp.roll, sp.pitch, sp.thrust

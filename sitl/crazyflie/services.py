@@ -33,7 +33,7 @@ from sitl.crazyflie.crtp import Packet, Port
 from sitl.crazyflie.endpoint import CrtpStats
 from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.setpoints import SetpointError
-from sitl.dynamics import VehicleState
+from sitl.dynamics import PlantState
 
 PROTOCOL_VERSION = 12
 """CRTP protocol version of firmware 2026.04 / 2026.08 (``crtp.h``)."""
@@ -64,9 +64,7 @@ class Services:
         self.stats = stats
         self.estop_watchdog_s: float | None = None
 
-    def handle(
-        self, packet: Packet, now_s: float, state: VehicleState
-    ) -> tuple[list[Packet], bool]:
+    def handle(self, packet: Packet, now_s: float, state: PlantState) -> tuple[list[Packet], bool]:
         """``(replies, commands)``: the reply packets, and whether the motors' command may
         have changed (the firmware should decide again now)."""
         self.stats.packets_in += 1
@@ -76,7 +74,7 @@ class Services:
             self.stats.packets_rejected += 1
             return [], False
 
-    def _dispatch(self, p: Packet, now_s: float, state: VehicleState) -> tuple[list[Packet], bool]:
+    def _dispatch(self, p: Packet, now_s: float, state: PlantState) -> tuple[list[Packet], bool]:
         fw, d = self.firmware, p.data
         if p.port == Port.LINK:
             if p.channel == 0:
@@ -115,7 +113,7 @@ class Services:
             return []
         return [Packet(port, reply[0], reply[1])]
 
-    def _commander(self, p: Packet, now_s: float, state: VehicleState) -> tuple[list[Packet], bool]:
+    def _commander(self, p: Packet, now_s: float, state: PlantState) -> tuple[list[Packet], bool]:
         fw, d = self.firmware, p.data
         if p.port == Port.COMMANDER and p.channel == 0:
             params = fw.params
@@ -156,7 +154,7 @@ class Services:
         boundary.record(None)
 
     def _localization(
-        self, p: Packet, now_s: float, state: VehicleState
+        self, p: Packet, now_s: float, state: PlantState
     ) -> tuple[list[Packet], bool]:
         d = p.data
         if p.channel == 0:
@@ -178,7 +176,7 @@ class Services:
         self.stats.packets_unknown += 1
         return [], False
 
-    def _external(self, position, quaternion_xyzw, state: VehicleState) -> None:
+    def _external(self, position, quaternion_xyzw, state: PlantState) -> None:
         values = tuple(position) + tuple(quaternion_xyzw or ())
         if not all(math.isfinite(v) for v in values):
             raise SetpointError("non-finite external pose")

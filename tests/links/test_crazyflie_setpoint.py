@@ -35,9 +35,9 @@ class PacketRecorder:
         self.packets.append((pk.port, pk.channel, bytes(pk.data)))
 
 
-def wire(thrust_ms2: float, roll: float, pitch: float, yaw: float) -> tuple[int, int, bytes]:
+def wire(thrust_m_s2: float, roll: float, pitch: float, yaw: float) -> tuple[int, int, bytes]:
     rec = PacketRecorder()
-    sp = rpyt_from_flu(thrust_ms2, roll, pitch, yaw, CRAZYFLIE_21)
+    sp = rpyt_from_flu(thrust_m_s2, roll, pitch, yaw, CRAZYFLIE_21)
     Commander(rec).send_setpoint(sp.roll_deg, sp.pitch_deg, sp.yaw_deg, sp.thrust)
     (packet,) = rec.packets
     return packet
@@ -96,7 +96,7 @@ def test_the_eq_drone_dyna_accelerations():
     T, phi, theta, psi = 11.0, math.radians(7), math.radians(-4), math.radians(35)
     _, _, data = wire(T, phi, theta, psi)
     roll, pitch_up, yaw, thrust = firmware_attitude(data)
-    a = CRAZYFLIE_21.thrust_ms2(thrust) * thrust_direction(roll, pitch_up, yaw)
+    a = CRAZYFLIE_21.thrust_m_s2(thrust) * thrust_direction(roll, pitch_up, yaw)
     expected = T * np.array(
         [
             math.cos(phi) * math.sin(theta) * math.cos(psi) + math.sin(phi) * math.sin(psi),
@@ -104,7 +104,7 @@ def test_the_eq_drone_dyna_accelerations():
             math.cos(phi) * math.cos(theta),
         ]
     )
-    assert np.allclose(a, expected, atol=CRAZYFLIE_21.thrust_per_count_ms2)
+    assert np.allclose(a, expected, atol=CRAZYFLIE_21.thrust_per_count_m_s2)
 
 
 def test_zero_thrust_is_exactly_zero_on_the_wire():

@@ -102,7 +102,7 @@ def test_gs_run_flies_each_reference_through_cflib_with_the_defaults(tmp_path, r
     assert "flight completed" in proc.stderr
     (flight,) = sorted((tmp_path / "logs").glob("flight-*"))
     log = read_flight_log(flight)
-    assert log.meta["limits"]["thrust_max"] == pytest.approx(CRAZYFLIE_21.thrust_max_ms2)
+    assert log.meta["limits"]["thrust_max"] == pytest.approx(CRAZYFLIE_21.thrust_max_m_s2)
     report = compute_report(log)
     assert report.outside_u == 0 and report.refused == 0
     in_process = run_closed_loop(

@@ -33,30 +33,30 @@ def test_crazyflie_21_constants_are_the_firmwares():
 
 def test_t_max_is_the_force_at_the_rpyt_cap():
     m = CRAZYFLIE_21
-    assert m.thrust_max_ms2 == pytest.approx(4 * 0.12 * 60000 / 65535 / 0.029)
-    assert m.thrust_max_ms2 == pytest.approx(15.154, abs=1e-3)
-    assert m.command(m.thrust_max_ms2) == RPYT_MAX_THRUST
+    assert m.thrust_max_m_s2 == pytest.approx(4 * 0.12 * 60000 / 65535 / 0.029)
+    assert m.thrust_max_m_s2 == pytest.approx(15.154, abs=1e-3)
+    assert m.command(m.thrust_max_m_s2) == RPYT_MAX_THRUST
     # nothing beyond it: the cap of crtp_commander_rpyt.c
-    assert m.thrust_ms2(65535) == m.thrust_max_ms2
+    assert m.thrust_m_s2(65535) == m.thrust_max_m_s2
 
 
 def test_hover_command_matches_the_firmware_figure():
     # about 38 800 at 29 g (2.1+ propellers, firmware >= 2026.04)
     assert CRAZYFLIE_21.hover_command == pytest.approx(38800, abs=100)
-    assert CRAZYFLIE_21.thrust_ms2(CRAZYFLIE_21.hover_command) == pytest.approx(G, abs=3e-4)
+    assert CRAZYFLIE_21.thrust_m_s2(CRAZYFLIE_21.hover_command) == pytest.approx(G, abs=3e-4)
 
 
 @pytest.mark.parametrize("model", list(PROFILES.values()), ids=list(PROFILES))
 def test_round_trip_within_one_count(model: ThrustModel):
-    lo = max(model.thrust_min_ms2, model.thrust_ms2(1000))
+    lo = max(model.thrust_min_m_s2, model.thrust_m_s2(1000))
     for i in range(2001):
-        t = lo + (model.thrust_max_ms2 - lo) * i / 2000
+        t = lo + (model.thrust_max_m_s2 - lo) * i / 2000
         c = model.command(t)
-        assert abs(model.thrust_ms2(c) - t) <= model.thrust_per_count_ms2 / 2 + 1e-12
-        assert abs(model.command(model.thrust_ms2(c)) - c) <= 1
+        assert abs(model.thrust_m_s2(c) - t) <= model.thrust_per_count_m_s2 / 2 + 1e-12
+        assert abs(model.command(model.thrust_m_s2(c)) - c) <= 1
 
 
-@given(st.floats(0.0, CRAZYFLIE_21.thrust_max_ms2), st.floats(0.0, CRAZYFLIE_21.thrust_max_ms2))
+@given(st.floats(0.0, CRAZYFLIE_21.thrust_max_m_s2), st.floats(0.0, CRAZYFLIE_21.thrust_max_m_s2))
 def test_command_is_monotone(a: float, b: float):
     lo, hi = sorted((a, b))
     assert CRAZYFLIE_21.command(lo) <= CRAZYFLIE_21.command(hi)
@@ -70,12 +70,12 @@ def test_force_is_monotone_over_every_command():
 def test_zero_is_exactly_zero_and_the_dead_zone_is_off():
     assert CRAZYFLIE_21.command(0.0) == 0  # the thrust lock opens on exactly 0
     # motorsCompensateBatteryVoltage: below THRUST_MIN per motor the motor is off
-    assert CRAZYFLIE_21.thrust_ms2(6999) == 0.0
-    assert CRAZYFLIE_21.thrust_ms2(7001) > 0.0
-    assert CRAZYFLIE_21.thrust_ms2(999) == 0.0
+    assert CRAZYFLIE_21.thrust_m_s2(6999) == 0.0
+    assert CRAZYFLIE_21.thrust_m_s2(7001) > 0.0
+    assert CRAZYFLIE_21.thrust_m_s2(999) == 0.0
 
 
-@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, CRAZYFLIE_21.thrust_max_ms2 + 0.01])
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, CRAZYFLIE_21.thrust_max_m_s2 + 0.01])
 def test_out_of_range_thrust_raises(bad: float):
     with pytest.raises(ThrustError):
         CRAZYFLIE_21.command(bad)
@@ -83,10 +83,10 @@ def test_out_of_range_thrust_raises(bad: float):
 
 def test_old_firmware_profile_is_the_papers_two_g():
     # motors.c <= 2025.02: t = c / 65536 * 60 g; CF_MASS 0.027 kg
-    assert CRAZYFLIE_21_FW_2025_02.thrust_max_ms2 == pytest.approx(
+    assert CRAZYFLIE_21_FW_2025_02.thrust_max_m_s2 == pytest.approx(
         60000 / 65536 * 60 * GRAM_FORCE_N / 0.027
     )
-    assert CRAZYFLIE_21_FW_2025_02.thrust_max_ms2 >= 2 * G
+    assert CRAZYFLIE_21_FW_2025_02.thrust_max_m_s2 >= 2 * G
 
 
 def test_bitcraze_measurements_cover_t_max():

@@ -131,8 +131,8 @@ def test_the_ned_vehicle_accelerates_as_h_psi_says(
 ) -> None:
     """R(q)^T (0, 0, -T) + (0, 0, g) in NED, back to z-up, equals h_psi((T, roll, pitch), yaw)."""
     target = attitude_target_from_flu(t, roll, pitch, yaw)
-    thrust_ms2 = target.thrust_norm * DEFAULT_THRUST_MAX
-    accel_ned = _dcm_ned_to_body(target.q_ned_frd).T @ [0.0, 0.0, -thrust_ms2] + [0, 0, GRAVITY]
+    thrust_m_s2 = target.thrust_norm * DEFAULT_THRUST_MAX
+    accel_ned = _dcm_ned_to_body(target.q_ned_frd).T @ [0.0, 0.0, -thrust_m_s2] + [0, 0, GRAVITY]
     np.testing.assert_allclose(world_ned_to_flu(accel_ned), h_psi([t, roll, pitch], yaw), atol=1e-9)
 
 

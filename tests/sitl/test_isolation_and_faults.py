@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.battery import Battery, BatteryParams
-from sitl.dynamics import VehicleState
+from sitl.dynamics import PlantState
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.px4_modes import LAND, Commander, MavResult, Setpoint
 
@@ -37,8 +37,8 @@ def test_battery_runs_down_and_the_vehicle_lands():
     battery = Battery(BatteryParams(capacity_mah=1.0, drain_factor=1.0))
     c = Commander()
     level = (1.0, 0.0, 0.0, 0.0)
-    ground = VehicleState(0.0, np.zeros(3), np.zeros(3), level, True)
-    air = VehicleState(0.0, np.array([0.0, 0.0, -1.0]), np.zeros(3), level, False)
+    ground = PlantState(0.0, np.zeros(3), np.zeros(3), level, True)
+    air = PlantState(0.0, np.array([0.0, 0.0, -1.0]), np.zeros(3), level, False)
     assert c.on_command(0.0, 400, (1, 0, 0, 0, 0, 0, 0), ground) == MavResult.ACCEPTED
     c.on_setpoint(0.0, Setpoint(level, None, 0.5))
     c.on_command(0.0, 176, (129, 6, 0, 0, 0, 0, 0), ground)

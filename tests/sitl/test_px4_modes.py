@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from sitl.dynamics import VehicleState
+from sitl.dynamics import PlantState
 from sitl.px4_modes import HOLD, LAND, OFFBOARD, Commander, CommanderParams, MavResult, Setpoint
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 
 
-def _state(t: float, z: float = -1.0) -> VehicleState:
-    return VehicleState(t, np.array([0.0, 0.0, z]), np.zeros(3), LEVEL, on_ground=z >= 0.0)
+def _state(t: float, z: float = -1.0) -> PlantState:
+    return PlantState(t, np.array([0.0, 0.0, z]), np.zeros(3), LEVEL, on_ground=z >= 0.0)
 
 
 def _airborne_offboard(c: Commander) -> float:
