@@ -248,7 +248,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         "port": args.mocap_port,
         "host": args.mocap_host,
         "rate_hz": args.mocap_rate,
-        "body_name": args.mocap_body,
+        "body": args.mocap_body,
         "noise_pos_m": args.mocap_noise,
         "noise_rot_rad": args.mocap_rot_noise,
         "latency_s": args.mocap_latency,

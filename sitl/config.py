@@ -22,7 +22,7 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     host = "127.0.0.1"
     port = 22223
     rate_hz = 100.0
-    body_name = "cf1"
+    body = "cf1"
     noise_pos_m = 0.0003           # override the profile's mocap noise / latency
     noise_rot_rad = 0.002
     latency_s = 0.004
@@ -88,7 +88,7 @@ class MocapConfig:
     host: str = "127.0.0.1"
     port: int = 22223  # QTM's little-endian RT port
     rate_hz: float = 100.0
-    body_name: str = "cf1"
+    body: str = "cf1"
     noise_pos_m: float | None = None  # None: the profile's value
     noise_rot_rad: float | None = None
     latency_s: float | None = None
@@ -297,6 +297,10 @@ def _convert(value: Any, hint: Any, key: str) -> Any:
     return value
 
 
+_RENAMED = {"mocap.body_name": "mocap.body"}
+"""Keys of earlier releases, by their new names (the station's [mocap].body is the same)."""
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
@@ -304,6 +308,9 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
     for key, value in data.items():
         full = f"{prefix}{key}"
         if key not in names:
+            renamed = _RENAMED.get(full)
+            if renamed is not None:
+                raise SitlConfigError(f"{full!r} is now {renamed!r}")
             raise SitlConfigError(f"unknown key {full!r}")
         if prefix == "" and key in _SECTIONS:
             if not isinstance(value, dict):

@@ -107,7 +107,7 @@ class QtmServer:
     ----------
     host, port : str, int
         Where to listen (port 0 picks a free one; see :attr:`port`).
-    body_name : str
+    body : str
         Name of the one 6DOF body (QTM's ``The_6D/Body/Name``).
     rate_hz : float
         The capture rate: what ``allframes`` delivers and ``General/Frequency`` says.
@@ -117,14 +117,14 @@ class QtmServer:
         self,
         host: str = "127.0.0.1",
         port: int = 22223,
-        body_name: str = "cf1",
+        body: str = "cf1",
         rate_hz: float = 100.0,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"mocap rate_hz = {rate_hz!r} must be > 0")
-        if not body_name or "<" in body_name or "&" in body_name:
-            raise ValueError(f"mocap body name {body_name!r} is empty or not XML-safe")
-        self.body_name, self.rate_hz = body_name, rate_hz
+        if not body or "<" in body or "&" in body:
+            raise ValueError(f"mocap body name {body!r} is empty or not XML-safe")
+        self.body, self.rate_hz = body, rate_hz
         self.frames_skipped_slow_client = 0
         self.clients_dropped = 0
         """Clients cut off for a malformed or oversized packet or an unread answer backlog."""
@@ -345,7 +345,7 @@ class QtmServer:
         if "all" in which or "6d" in which:
             parts.append(
                 "<The_6D><Bodies>1</Bodies><Body>"
-                f"<Name>{self.body_name}</Name><Enabled>true</Enabled>"
+                f"<Name>{self.body}</Name><Enabled>true</Enabled>"
                 '<Color R="0" G="0" B="255"/>'
                 "</Body></The_6D>"
             )

@@ -162,7 +162,7 @@ class SimulationCore:
         self.mocap = QtmServer(
             self.config.mocap.host,
             self.config.mocap.port,
-            self.config.mocap.body_name,
+            self.config.mocap.body,
             self.config.mocap.rate_hz,
         )
 

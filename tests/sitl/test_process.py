@@ -100,3 +100,12 @@ def test_config_file_loads_and_unknown_keys_are_named(tmp_path):
         path.write_text(text)
         with pytest.raises(SitlConfigError, match=key):
             load_config(path)
+
+
+def test_a_renamed_config_key_names_its_new_name(tmp_path):
+    path = tmp_path / "old.toml"
+    path.write_text("[mocap]\nbody_name = 'cf2'\n")
+    with pytest.raises(SitlConfigError, match=r"'mocap.body_name' is now 'mocap.body'"):
+        load_config(path)
+    path.write_text("[mocap]\nbody = 'cf2'\n")
+    assert load_config(path).mocap.body == "cf2"

@@ -41,7 +41,7 @@ async def _read(port: int, frames: str, count: int) -> tuple[str, list]:
 def test_qtm_rt_client_reads_parameters_and_frames(start_sim):
     config = free_config(
         profile="ideal",
-        mocap=MocapConfig(port=0, rate_hz=200.0, body_name="cf7"),
+        mocap=MocapConfig(port=0, rate_hz=200.0, body="cf7"),
         vehicle=VehicleConfig(start_position_ned=(1.0, 2.0, 0.0), start_yaw_rad=0.5),
         speed=4.0,
     )
