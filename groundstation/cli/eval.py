@@ -14,11 +14,9 @@ from groundstation.evaluation.closed_loop import (
     EvaluationError,
     RunResult,
     RunSpec,
-    format_table,
-    paper_matrix,
     run_closed_loop,
-    suite_matrix,
 )
+from groundstation.evaluation.matrix import format_table, paper_matrix, suite_matrix
 from sitl.dynamics import PROFILES
 
 

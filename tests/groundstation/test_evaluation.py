@@ -34,11 +34,10 @@ from groundstation.evaluation.closed_loop import (
     EvaluationError,
     RunResult,
     RunSpec,
-    format_table,
     on_boundary_of_u,
-    paper_matrix,
     run_closed_loop,
 )
+from groundstation.evaluation.matrix import format_table, paper_matrix
 
 TRANSIENT_S = 5.0
 
