@@ -112,10 +112,6 @@ class AutoFlight:
         self._asked.add(key)
         return command
 
-    def new_visit(self) -> None:
-        """Forget the commands asked (used when a phase is entered again)."""
-        self._asked.clear()
-
 
 class ManualFlight(AutoFlight):
     """``--manual``: no commands of its own; ends the run when the operator's flight is over.

@@ -320,11 +320,6 @@ class FlightRecorder:
         """Where the vehicle link writes its ``.tlog``."""
         return self._directory / TLOG_FILE
 
-    @property
-    def ticks_recorded(self) -> int:
-        """Rows recorded so far."""
-        return self._n_ticks
-
     def record(self, tick: TickRecord) -> None:
         """Append one tick's row; flushed within :data:`FLUSH_INTERVAL_S` of wall time.
 
