@@ -3,22 +3,24 @@
 ``gs run --sitl`` starts ``python -m sitl`` with port 0 for MAVLink and mocap, reads the
 ``SITL READY ...`` line it prints once every socket is bound, and learns the real ports
 from it, so two runs can share a machine. :class:`SitlProcess` is a context manager that
-always stops the child (SIGTERM, then SIGKILL after a grace), also on an exception.
+always stops the child, also on an exception. Kill semantics
+(:mod:`groundstation.child_process`): its own session, SIGTERM then SIGKILL after 5 s,
+and ``--exit-with-parent`` so that it never outlives the station.
 """
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import sys
-import tempfile
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from groundstation.child_process import ChildError, ChildProcess, StopPolicy
 
-class SitlError(RuntimeError):
+SITL_STOP = StopPolicy(timeout_s=5.0, kill_group=False)
+"""SIGTERM, 5 s, then SIGKILL of the SITL alone (it starts no children)."""
+
+
+class SitlError(ChildError):
     """The SITL child did not start, or died; the message carries its last output."""
 
 
@@ -50,6 +52,17 @@ def parse_ready_line(line: str) -> SitlEndpoints:
         raise SitlError(f"cannot read the SITL's endpoints from {line.strip()!r}") from exc
 
 
+def sitl_command(options: Sequence[str]) -> list[str]:
+    """``python -m sitl --exit-with-parent`` with ``options``, on free loopback ports
+    (MAVLink ``udp:127.0.0.1:0`` and mocap port 0) unless ``options`` name them."""
+    args = [sys.executable, "-m", "sitl", "--exit-with-parent"]
+    if not _has_option(options, "--mavlink"):
+        args += ["--mavlink", "udp:127.0.0.1:0"]
+    if not _has_option(options, "--mocap-port"):
+        args += ["--mocap-port", "0"]
+    return args + list(options)
+
+
 class SitlProcess:
     """A running ``python -m sitl``; use as ``with SitlProcess([...]) as sitl:``.
 
@@ -65,11 +78,8 @@ class SitlProcess:
     def __init__(self, options: Sequence[str] = (), ready_timeout_s: float = 20.0) -> None:
         self.options = list(options)
         self.ready_timeout_s = ready_timeout_s
-        self.process: subprocess.Popen[bytes] | None = None
+        self.child = ChildProcess(sitl_command(self.options), name="the SITL", policy=SITL_STOP)
         self.endpoints: SitlEndpoints | None = None
-        # Files, not pipes: a child that writes more than a pipe holds would block.
-        self._stdout = tempfile.TemporaryFile()
-        self._stderr = tempfile.TemporaryFile()
 
     def __enter__(self) -> SitlProcess:
         self.start()
@@ -78,65 +88,32 @@ class SitlProcess:
     def __exit__(self, *exc_info: object) -> None:
         self.stop()
 
+    @property
+    def process(self):
+        """The child's :class:`subprocess.Popen` (its ``pid``, ``returncode``)."""
+        return self.child.process
+
     def start(self) -> SitlEndpoints:
         """Start the child and wait for its READY line."""
-        args = [sys.executable, "-m", "sitl", "--exit-with-parent"]
-        if not _has_option(self.options, "--mavlink"):
-            args += ["--mavlink", "udp:127.0.0.1:0"]
-        if not _has_option(self.options, "--mocap-port"):
-            args += ["--mocap-port", "0"]
-        args += self.options
-        self.process = subprocess.Popen(
-            args,
-            stdin=subprocess.DEVNULL,
-            stdout=self._stdout,
-            stderr=self._stderr,
-            start_new_session=True,  # a Ctrl-C at the terminal reaches the station only
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        line = self._read_line(self.ready_timeout_s)
+        try:
+            self.child.start()
+            line = self.child.read_line(self.ready_timeout_s)
+        except ChildError as exc:
+            raise SitlError(str(exc)) from None
         self.endpoints = parse_ready_line(line)
         return self.endpoints
 
     def alive(self) -> bool:
         """Whether the child is still running."""
-        return self.process is not None and self.process.poll() is None
+        return self.child.alive()
 
-    def stop(self, grace_s: float = 5.0) -> int | None:
+    def stop(self, grace_s: float = SITL_STOP.timeout_s) -> int | None:
         """SIGTERM, then SIGKILL after ``grace_s``; returns the exit code (idempotent)."""
-        proc = self.process
-        if proc is None:
-            return None
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(grace_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(grace_s)
-        return proc.returncode
+        return self.child.stop(timeout_s=grace_s)
 
     def stderr_tail(self, size: int = 2000) -> str:
         """The last ``size`` characters the child wrote to standard error."""
-        self._stderr.seek(0, os.SEEK_END)
-        self._stderr.seek(max(0, self._stderr.tell() - size))
-        return self._stderr.read().decode(errors="replace")
-
-    def _read_line(self, timeout_s: float) -> str:
-        assert self.process is not None
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self._stdout.seek(0)
-            text = self._stdout.read().decode(errors="replace")
-            if "\n" in text:
-                return text.split("\n", 1)[0]
-            if self.process.poll() is not None:
-                break
-            time.sleep(0.02)  # polling a file for the child's first line
-        self.stop()
-        raise SitlError(
-            f"the SITL did not get ready within {timeout_s} s: {self.stderr_tail().strip()}"
-        )
+        return self.child.stderr_tail(size)
 
 
 def _has_option(options: Sequence[str], name: str) -> bool:

@@ -1,23 +1,29 @@
-"""The runtime child of ``gs tui --sitl``: ``gs run --sitl --manual`` in a process of its own."""
+"""The runtime child of ``gs tui --sitl``: ``gs run --sitl --manual`` in a process of its own.
+
+Kill semantics (:mod:`groundstation.child_process`): a session of its own, so a Ctrl-C
+in the UI's terminal (or the UI crashing) does not reach it and it outlives the UI on
+purpose; :meth:`RuntimeProcess.stop` sends SIGTERM (the run lands first), waits up to
+:data:`STOP_TIMEOUT_S`, then SIGKILLs its process group.
+"""
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from groundstation.child_process import ChildProcess, StopPolicy
+
 STOP_TIMEOUT_S = 30.0
 """How long :meth:`RuntimeProcess.stop` waits for the run to land and end."""
+
+RUNTIME_STOP = StopPolicy(timeout_s=STOP_TIMEOUT_S, kill_group=True)
 
 
 class RuntimeProcess:
     """``gs run --sitl --manual --control-socket PATH`` started as a child process.
 
-    The child runs in a session of its own, so a Ctrl-C in the UI's terminal (or the
-    UI crashing) does not reach it; its output goes to ``runtime.log`` beside the socket.
+    Its output (standard output and error) goes to ``runtime.log`` beside the socket.
 
     Parameters
     ----------
@@ -41,18 +47,18 @@ class RuntimeProcess:
             str(self.socket_path),
             *options,
         ]
-        with open(self.log_path, "w") as log:
-            self.process = subprocess.Popen(
-                command,
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+        self.child = ChildProcess(
+            command,
+            name="the runtime",
+            policy=RUNTIME_STOP,
+            stdout_path=self.log_path,
+            merge_stderr=True,
+        ).start()
+        self.process = self.child.process
 
     def alive(self) -> bool:
         """Whether the runtime still runs."""
-        return self.process.poll() is None
+        return self.child.alive()
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S, grace_s: float = 0.0) -> int | None:
         """Ask the run to end (SIGTERM: it lands first) and wait; kill it if it hangs.
@@ -64,25 +70,8 @@ class RuntimeProcess:
         int or None
             The exit code (``None`` if it had to be killed and did not exit).
         """
-        if grace_s > 0.0:
-            try:
-                return self.process.wait(grace_s)
-            except subprocess.TimeoutExpired:
-                pass
-        if self.alive():
-            self.process.send_signal(signal.SIGTERM)
-        try:
-            return self.process.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            os.killpg(self.process.pid, signal.SIGKILL)
-            try:
-                return self.process.wait(5.0)
-            except subprocess.TimeoutExpired:
-                return None
+        return self.child.stop(timeout_s=timeout_s, grace_s=grace_s)
 
     def output(self) -> str:
         """What the runtime printed so far."""
-        try:
-            return self.log_path.read_text(errors="replace")
-        except OSError:
-            return ""
+        return self.child.stdout()
