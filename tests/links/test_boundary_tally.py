@@ -1,4 +1,4 @@
-"""The two counters the suite-wide audit (tests/conftest.py) reads: the station's tally of
+"""The two counters the suite-wide audit (tests/support/audit.py) reads: the station's tally of
 :func:`links.vehicle.check_setpoint` verdicts and the SITL's witness of what it received."""
 
 from __future__ import annotations

@@ -15,24 +15,26 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from controllers.flatness import GRAVITY
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.mocap.qualisys import QualisysSource
-from tests.links.sitl_process import LIMITS, WAIT_S, fly_lockstep, start_sitl
+from tests.support.lockstep import LIMITS, fly_lockstep
+from tests.support.processes import start_sitl
+from tests.support.waits import WAIT_S
 
-G = 9.81
 TILT = math.radians(5.0)
 
 
 def plan(t_s: float) -> tuple[float, float, float, float]:
     """Climb and stop (0-1 s), roll +5 deg (1-2 s), level, pitch +5 deg (2-3 s)."""
     if t_s < 0.5:
-        return 1.2 * G, 0.0, 0.0, 0.0
+        return 1.2 * GRAVITY, 0.0, 0.0, 0.0
     if t_s < 1.0:
-        return 0.8 * G, 0.0, 0.0, 0.0
+        return 0.8 * GRAVITY, 0.0, 0.0, 0.0
     if t_s < 2.0:
-        return G / math.cos(TILT), TILT, 0.0, 0.0
-    return G / math.cos(TILT), 0.0, TILT, 0.0
+        return GRAVITY / math.cos(TILT), TILT, 0.0, 0.0
+    return GRAVITY / math.cos(TILT), 0.0, TILT, 0.0
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +87,10 @@ def test_positive_roll_moves_towards_minus_y_and_pitch_towards_plus_x(flight):
     p1, p2, p3 = _at(run, 1.0), _at(run, 2.0), _at(run, 3.0)
     assert p1[2] > 0.3  # climbed (z up)
     # roll: 0.5 g tan(5 deg) t^2 = 0.43 m to the right (-y), nothing along x
-    assert p2[1] - p1[1] == pytest.approx(-0.5 * G * math.tan(TILT), rel=0.05)
+    assert p2[1] - p1[1] == pytest.approx(-0.5 * GRAVITY * math.tan(TILT), rel=0.05)
     assert abs(p2[0] - p1[0]) < 1e-3
     # pitch: 0.43 m forward (+x) while the sideways drift keeps going
-    assert p3[0] - p2[0] == pytest.approx(0.5 * G * math.tan(TILT), rel=0.05)
+    assert p3[0] - p2[0] == pytest.approx(0.5 * GRAVITY * math.tan(TILT), rel=0.05)
     # and the vehicle's own LOCAL_POSITION_NED says the same, in our frame
     x, y, z = telemetry.position_m
     assert x > 0.3 and y < -0.6 and z > 0.3

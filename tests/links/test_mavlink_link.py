@@ -13,13 +13,15 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from controllers.flatness import GRAVITY
 from links import frames
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.px4_mode import Px4Mode, decode_mode, mode_named
 from links.transport import LinkAddress, parse_address
 from links.vehicle import LinkError, VehicleLink
-from tests.links.sitl_process import LIMITS, WAIT_S
+from tests.support.lockstep import LIMITS
+from tests.support.waits import WAIT_S, wait_until
 
 SITL_ARGS = (
     "--lockstep",
@@ -30,18 +32,6 @@ SITL_ARGS = (
     "--mocap-port",
     "0",
 )
-G = 9.81
-
-
-def _until(predicate, timeout_s: float = WAIT_S):
-    """A bounded wait on a condition the link's thread makes true."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.002)
-    raise AssertionError(f"condition not met within {timeout_s} s")
 
 
 class FakeVehicle:
@@ -125,12 +115,14 @@ def test_every_command_acknowledged_including_denied(sitl, closing):
     denied = link.start_offboard()  # no setpoint stream yet: PX4 denies the switch
     assert (denied.accepted, denied.result, denied.attempts) == (False, "DENIED", 1)
     assert link.arm().accepted
-    assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+    assert link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)
     for command in (link.start_offboard, link.hold, link.disarm, link.arm, link.land, link.kill):
         result = command()
         assert (result.accepted, result.result, result.attempts) == (True, "ACCEPTED", 1), result
     assert link.command_long("bogus", 31999).result == "UNSUPPORTED"
-    tel = _until(lambda: (t := link.telemetry()).status_text_count >= 6 and t)
+    tel = wait_until(
+        lambda: (t := link.telemetry()).status_text_count >= 6 and t, WAIT_S, "6 STATUSTEXTs in"
+    )
     assert any("Offboard denied" in text for _, text in tel.status_texts)
     assert tel.counters.commands_sent >= 9
 
@@ -178,10 +170,11 @@ def test_a_kill_goes_out_while_another_command_waits_for_its_ack(fake, closing):
     fake.answer_heartbeat(link)
     arm = threading.Thread(target=link.arm, daemon=True)
     arm.start()
-    assert [m.param1 for m in _until(lambda: _commands(fake))] == [1.0]  # out, unanswered
+    sent = wait_until(lambda: _commands(fake), WAIT_S, "the arm sent")
+    assert [m.param1 for m in sent] == [1.0]  # out, unanswered
     kill = threading.Thread(target=link.kill, daemon=True)
     kill.start()
-    [forced] = _until(lambda: _commands(fake))
+    [forced] = wait_until(lambda: _commands(fake), WAIT_S, "the kill sent")
     assert (forced.param1, forced.param2) == (0.0, 21196.0)
     assert arm.is_alive(), "the kill went out only after the arm's wait ended"
     ack = fake.mav.command_ack_encode(
@@ -189,7 +182,8 @@ def test_a_kill_goes_out_while_another_command_waits_for_its_ack(fake, closing):
     )
     fake.sock.sendto(ack.pack(fake.mav), fake.peer)  # ends the arm's wait
     arm.join(WAIT_S)
-    [again] = _until(lambda: _commands(fake))  # the kill's own acknowledged attempt
+    # the kill's own acknowledged attempt
+    [again] = wait_until(lambda: _commands(fake), WAIT_S, "the kill re-sent")
     assert again.param2 == 21196.0
     fake.sock.sendto(ack.pack(fake.mav), fake.peer)
     kill.join(WAIT_S)
@@ -213,9 +207,9 @@ def test_in_lockstep_a_command_attempt_ends_on_the_stations_clock(fake, closing)
     result: list = []
     arm = threading.Thread(target=lambda: result.append(link.arm()), daemon=True)
     arm.start()
-    assert [m.confirmation for m in _until(lambda: _commands(fake))] == [0]
+    assert [m.confirmation for m in wait_until(lambda: _commands(fake), WAIT_S, "sent")] == [0]
     clock.set(60.0)  # a minute of simulation: the first attempt is over
-    assert [m.confirmation for m in _until(lambda: _commands(fake))] == [1]
+    assert [m.confirmation for m in wait_until(lambda: _commands(fake), WAIT_S, "re-sent")] == [1]
     clock.set(120.0)
     arm.join(WAIT_S)
     assert [(r.result, r.attempts) for r in result] == [("TIMEOUT", 2)]
@@ -226,13 +220,13 @@ def test_in_lockstep_a_command_attempt_ends_on_the_stations_clock(fake, closing)
     "setpoint,reason",
     [
         ((math.nan, 0.0, 0.0, 0.0), "thrust"),
-        ((G, math.inf, 0.0, 0.0), "roll"),
-        ((G, 0.0, -math.inf, 0.0), "pitch"),
-        ((G, 0.0, 0.0, math.nan), "yaw"),
-        ((2.5 * G, 0.0, 0.0, 0.0), "thrust"),
+        ((GRAVITY, math.inf, 0.0, 0.0), "roll"),
+        ((GRAVITY, 0.0, -math.inf, 0.0), "pitch"),
+        ((GRAVITY, 0.0, 0.0, math.nan), "yaw"),
+        ((2.5 * GRAVITY, 0.0, 0.0, 0.0), "thrust"),
         ((-0.1, 0.0, 0.0, 0.0), "thrust"),
-        ((G, math.radians(10.5), 0.0, 0.0), "roll"),
-        ((G, 0.0, -math.radians(11), 0.0), "pitch"),
+        ((GRAVITY, math.radians(10.5), 0.0, 0.0), "roll"),
+        ((GRAVITY, 0.0, -math.radians(11), 0.0), "pitch"),
     ],
 )
 def test_setpoints_outside_u_are_refused_and_counted(fake, closing, setpoint, reason):
@@ -240,7 +234,7 @@ def test_setpoints_outside_u_are_refused_and_counted(fake, closing, setpoint, re
     fake.answer_heartbeat(link)
     fake.receive(0.05)
     assert not link.send_setpoint(*setpoint, 1234)
-    assert link.send_setpoint(G, math.radians(5), math.radians(-3), 0.5, 1234)
+    assert link.send_setpoint(GRAVITY, math.radians(5), math.radians(-3), 0.5, 1234)
     tel = link.telemetry()
     assert (tel.counters.setpoints_refused, tel.counters.setpoints_sent) == (1, 1)
     assert tel.last_refusal.startswith(reason)
@@ -263,7 +257,11 @@ def test_junk_datagram_starting_with_the_v2_magic_does_not_swallow_good_ones(fak
     for _ in range(100):
         fake.sock.sendto(junk, address)
         fake.sock.sendto(fake.heartbeat_bytes(), address)
-    tel = _until(lambda: (t := link.telemetry()).counters.messages_received >= 100 and t)
+    tel = wait_until(
+        lambda: (t := link.telemetry()).counters.messages_received >= 100 and t,
+        WAIT_S,
+        "100 messages received",
+    )
     assert tel.counters.messages_received == 100
     assert tel.counters.bad_frames >= 100
     assert tel.connected and tel.system_id == 1
@@ -276,7 +274,7 @@ def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     try:
         assert link.connect(WAIT_S)
         assert link.arm().accepted
-        assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+        assert link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)
     finally:
         link.close()
     log = mavutil.mavlink_connection(str(path))

@@ -8,34 +8,17 @@ The SITL sends to MAVSDK's ``udpin`` listener (``--mavlink udpout:...``).
 from __future__ import annotations
 
 import math
-import socket
-import time
 
 import pytest
 
 pytest.importorskip("mavsdk.asyncio", reason="the MAVSDK backend needs mavsdk>=4")
 
+from controllers.flatness import GRAVITY  # noqa: E402 -- after pytest.importorskip
 from links.mavsdk_link import MavsdkLink, mavsdk_url  # noqa: E402 -- after pytest.importorskip
 from links.vehicle import VehicleLink  # noqa: E402 -- after pytest.importorskip
-from tests.links.sitl_process import LIMITS, WAIT_S  # noqa: E402 -- after pytest.importorskip
-
-G = 9.81
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _until(predicate, timeout_s: float = WAIT_S):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout_s} s")
+from tests.support.lockstep import LIMITS  # noqa: E402 -- after pytest.importorskip
+from tests.support.ports import free_udp_port  # noqa: E402 -- after pytest.importorskip
+from tests.support.waits import WAIT_S, wait_until  # noqa: E402 -- after pytest.importorskip
 
 
 def test_urls():
@@ -55,7 +38,7 @@ def test_mavsdk_link_refuses_a_setpoint_outside_u_and_counts_it():
 
 
 def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
-    port = _free_udp_port()
+    port = free_udp_port()
     sitl(
         "--profile",
         "ideal",
@@ -69,25 +52,33 @@ def test_mavsdk_link_flies_an_offboard_hover(sitl, closing):
     link = closing(MavsdkLink(f"udpin:127.0.0.1:{port}", limits=LIMITS))
     assert isinstance(link, VehicleLink)
     assert link.connect(WAIT_S)
-    tel = _until(lambda: (t := link.telemetry()).connected and t.mode == "HOLD" and t)
+    tel = wait_until(
+        lambda: (t := link.telemetry()).connected and t.mode == "HOLD" and t,
+        WAIT_S,
+        "connected in HOLD",
+    )
     assert tel.system_id == 1 and tel.counters.bad_frames is None
     # MAVSDK refuses offboard before any setpoint, without asking the vehicle
     assert link.start_offboard().result == "NO_SETPOINT_SET"
-    assert link.send_setpoint(1.2 * G, 0.0, 0.0, 0.0, 0)
+    assert link.send_setpoint(1.2 * GRAVITY, 0.0, 0.0, 0.0, 0)
     assert link.arm().accepted
     assert link.start_offboard().accepted
-    _until(lambda: link.telemetry().mode == "OFFBOARD")
-    _until(lambda: (p := link.telemetry().position_m) is not None and p[2] > 0.3)
-    assert link.send_setpoint(0.8 * G, 0.0, 0.0, 0.0, 0)  # brake the climb
-    _until(lambda: link.telemetry().velocity_m_s[2] < 0.05)
-    assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)  # hover: ideal profile, exact
+    wait_until(lambda: link.telemetry().mode == "OFFBOARD", WAIT_S, "in OFFBOARD")
+    wait_until(
+        lambda: (p := link.telemetry().position_m) is not None and p[2] > 0.3,
+        WAIT_S,
+        "above 0.3 m",
+    )
+    assert link.send_setpoint(0.8 * GRAVITY, 0.0, 0.0, 0.0, 0)  # brake the climb
+    wait_until(lambda: link.telemetry().velocity_m_s[2] < 0.05, WAIT_S, "braked")
+    assert link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)  # hover: ideal profile, exact
     hover = link.telemetry()
     assert hover.armed and hover.mode == "OFFBOARD" and hover.position_m[2] > 0.3
     assert hover.heartbeat_age_s < 1.5 and hover.counters.messages_received > 10
     assert hover.vehicle_time_boot_ms is not None and hover.attitude_rad is not None
     assert link.land().accepted
-    _until(lambda: link.telemetry().mode == "LAND")
-    _until(lambda: not link.telemetry().armed, timeout_s=20.0)
+    wait_until(lambda: link.telemetry().mode == "LAND", WAIT_S, "in LAND")
+    wait_until(lambda: not link.telemetry().armed, 20.0, "disarmed after landing")
     final = link.telemetry()
     assert final.landed_state == "ON_GROUND"
     assert final.counters.setpoints_refused == 0 and final.counters.setpoints_sent == 3

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -15,7 +14,8 @@ from links.mocap.pose import MocapError, Pose, PoseSource
 from links.mocap.qualisys import QualisysSource, body_names, pose_from_qtm
 from links.mocap.replay import COLUMNS, ReplaySource
 from links.mocap.rotation import quaternion_from_matrix
-from tests.links.sitl_process import WAIT_S
+from tests.support.ports import closed_tcp_port
+from tests.support.waits import WAIT_S
 
 SITL_ARGS = (
     "--lockstep",
@@ -56,10 +56,7 @@ def test_qualisys_unknown_body_is_named(sitl, closing):
 
 
 def test_qualisys_connect_fails_without_blocking():
-    with socket.socket() as s:  # a port with nobody listening
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    source = QualisysSource("127.0.0.1", port, "cf1")
+    source = QualisysSource("127.0.0.1", closed_tcp_port(), "cf1")
     try:
         assert not source.connect(1.0)
         assert "127.0.0.1" in source.last_error

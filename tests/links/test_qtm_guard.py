@@ -26,7 +26,7 @@ from sitl.qtm_server import (
     pack_packet,
     pack_text,
 )
-from tests.links.sitl_process import WAIT_S
+from tests.support.waits import WAIT_S
 
 HANDLED = {0, 1, 2, 3, 4, 6}  # the packet types qtm-rt 3.1.0's QTMProtocol handles
 SAMPLE = PoseSample(0.0, np.array([1.0, 2.0, -0.5]), (1.0, 0.0, 0.0, 0.0))

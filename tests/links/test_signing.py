@@ -29,19 +29,13 @@ from links.signing import (
 from links.vehicle import SetpointLimits
 from sitl.config import SitlConfig, SitlConfigError
 from sitl.px4_modes import HOLD, OFFBOARD
-from tests.sitl.conftest import WAIT_S, RunningSim, free_config
+from tests.support.sim import RunningSim, free_config
+from tests.support.waits import WAIT_S, wait_until
 
 PASSPHRASE = "correct horse battery staple"
 LIMITS = SetpointLimits(thrust_max=19.0, roll_max_rad=0.3, pitch_max_rad=0.3)
 CLIMB_MS2 = 11.0  # m/s^2: a gentle climb with the ideal profile (T_max = 2 g)
 ARM, SET_MODE, LAND = 400, 176, 21
-
-
-def _until(predicate, timeout_s: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.01)  # polling a condition, not pacing
 
 
 class Intruder:
@@ -131,35 +125,39 @@ def test_signed_station_flies_and_intruders_change_nothing(signed_sim):
         # on the ground: nobody but the station may arm or switch modes
         for intruder in intruders:
             intruder.attack(armed=False)
-        _until(lambda: sum(sim.link.signing_rejects.values()) == sum(i.sent for i in intruders))
+        wait_until(
+            lambda: sum(sim.link.signing_rejects.values()) == sum(i.sent for i in intruders),
+            WAIT_S,
+            "every intruder frame rejected",
+        )
         assert not sim.commander.armed and sim.commander.mode == HOLD
         assert sim.commander.setpoint_count == 0
         # the station flies: arm, stream, offboard, climb
         assert link.arm().accepted
         streamer = Streamer(link)
         try:
-            _until(lambda: sim.commander.setpoint_count > 3)
+            wait_until(lambda: sim.commander.setpoint_count > 3, WAIT_S, "setpoints in")
             assert link.start_offboard().accepted
-            _until(lambda: sim.state.position_ned[2] < -0.3)
+            wait_until(lambda: sim.state.position_ned[2] < -0.3, WAIT_S, "above 0.3 m")
             commands_before = sim.stats.commands
             # in the air: kill, disarm, hold, land, steer, in every disguise
             for _ in range(5):
                 for intruder in intruders:
                     intruder.attack(armed=True)
             expected = {i.how: i.sent for i in intruders} | {"replay": 0}
-            _until(lambda: sim.link.signing_rejects == expected)
+            wait_until(lambda: sim.link.signing_rejects == expected, WAIT_S, f"rejects {expected}")
             time.sleep(0.3)  # let any effect show (the vehicle ticks at 100 Hz)
             assert sim.commander.armed and sim.commander.mode == OFFBOARD
             assert sim.commander._m.sp_thrust == pytest.approx(CLIMB_MS2 / 19.62, abs=1e-6)
             assert sim.stats.commands == commands_before  # none reached the commander
             # the station still hears the vehicle and still commands it
-            _until(lambda: link.telemetry().heartbeat_age_s < 0.5)
+            wait_until(lambda: link.telemetry().heartbeat_age_s < 0.5, WAIT_S, "heartbeat fresh")
             assert link.telemetry().connected and link.telemetry().mode == "OFFBOARD"
             assert link.hold().accepted  # not locked out by the far-future timestamps
         finally:
             streamer.close()
         assert link.kill().accepted
-        _until(lambda: not sim.commander.armed)
+        wait_until(lambda: not sim.commander.armed, WAIT_S, "disarmed")
         assert link.rejected()["unsigned"] == 0  # the vehicle only sent signed frames
         assert link.telemetry().counters.bad_frames == 0
     finally:
@@ -178,12 +176,12 @@ def test_a_replayed_signed_command_is_refused(signed_sim):
         genuine = SigningMAVLink(key, 250, 190, link_id=7)
         arm = genuine.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(genuine)
         sock.sendto(arm, vehicle)
-        _until(lambda: sim.commander.armed)
+        wait_until(lambda: sim.commander.armed, WAIT_S, "armed")
         disarm = genuine.command_long_encode(1, 1, ARM, 0, 0, 0, 0, 0, 0, 0, 0).pack(genuine)
         sock.sendto(disarm, vehicle)
-        _until(lambda: not sim.commander.armed)
+        wait_until(lambda: not sim.commander.armed, WAIT_S, "disarmed")
         sock.sendto(arm, vehicle)  # the captured ARM frame, byte for byte
-        _until(lambda: sim.link.signing_rejects["replay"] == 1)
+        wait_until(lambda: sim.link.signing_rejects["replay"] == 1, WAIT_S, "the replay rejected")
         time.sleep(0.1)
         assert not sim.commander.armed
     finally:

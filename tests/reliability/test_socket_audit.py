@@ -1,6 +1,6 @@
 """Every inet socket of a running ``gs run --sitl`` and of its SITL is bound to loopback.
 
-The in-process bind audit (``tests/conftest.py``) sees the test process only; the main
+The in-process bind audit (``tests/support/audit.py``) sees the test process only; the main
 test here looks at the two real processes from outside, while both are alive: each
 socket descriptor in ``/proc/<pid>/fd`` is matched by inode against the kernel's tables
 (``/proc/net/{tcp,tcp6,udp,udp6}``), and every local address must be loopback. The

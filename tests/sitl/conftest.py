@@ -1,137 +1,15 @@
-"""Fixtures: an in-process SITL on free loopback ports, and a minimal raw MAVLink peer."""
+"""Fixtures: in-process SITLs (:mod:`tests.support.sim`) and raw MAVLink peers
+(:mod:`tests.support.raw_gcs`), stopped and closed at teardown."""
 
 from __future__ import annotations
 
-import dataclasses
-import socket
-import threading
-import time
 from collections.abc import Callable, Iterator
 
 import pytest
-from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.config import MocapConfig, SitlConfig, VehicleConfig
-from sitl.simulation import Simulation
-
-WAIT_S = 10.0
-"""Upper bound of every wait on a condition (never a pacing sleep)."""
-
-
-class RawGcs:
-    """A ground-station end of the link: one UDP socket, per-datagram parsing."""
-
-    def __init__(self, vehicle_port: int, system_id: int = 255) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.vehicle = ("127.0.0.1", vehicle_port)
-        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=190)
-        self.parser = mavlink.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.received: list[mavlink.MAVLink_message] = []
-
-    def close(self) -> None:
-        self.sock.close()
-
-    def send(self, msg: mavlink.MAVLink_message) -> None:
-        self.send_raw(msg.pack(self.mav))
-        self.mav.seq = (self.mav.seq + 1) % 256
-
-    def send_raw(self, data: bytes) -> None:
-        self.sock.sendto(data, self.vehicle)
-
-    def heartbeat(self) -> None:
-        self.send(
-            self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        )
-
-    def recv(self, timeout_s: float) -> list[mavlink.MAVLink_message]:
-        self.sock.settimeout(timeout_s)
-        try:
-            data, _ = self.sock.recvfrom(65535)
-        except TimeoutError:
-            return []
-        self.parser.buf, self.parser.buf_index = bytearray(), 0
-        self.parser.expected_length = mavlink.HEADER_LEN_V1 + 2
-        msgs = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-        self.received.extend(msgs)
-        return msgs
-
-    def wait_for(
-        self,
-        kind: str,
-        predicate: Callable[[mavlink.MAVLink_message], bool] = (lambda m: True),
-        timeout_s: float = WAIT_S,
-        poke: Callable[[], None] | None = None,
-    ) -> mavlink.MAVLink_message:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if poke is not None:
-                poke()
-            for msg in self.recv(0.05):
-                if msg.get_type() == kind and predicate(msg):
-                    return msg
-        raise AssertionError(f"no {kind} matching within {timeout_s} s")
-
-    def command(self, command: int, *params: float, timeout_s: float = WAIT_S) -> int:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
-        ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
-        return ack.result
-
-    def attitude(
-        self,
-        q: tuple[float, float, float, float],
-        thrust: float,
-        time_boot_ms: int = 0,
-        type_mask: int = 7,
-    ) -> None:
-        self.send(
-            self.mav.set_attitude_target_encode(
-                time_boot_ms, 1, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust
-            )
-        )
-
-
-def free_config(**changes) -> SitlConfig:
-    """A config on free loopback ports (mavlink and mocap port 0)."""
-    mocap = changes.pop("mocap", MocapConfig(port=0))
-    vehicle = changes.pop("vehicle", VehicleConfig())
-    return dataclasses.replace(
-        SitlConfig(mavlink=("udp:127.0.0.1:0",), mocap=mocap, vehicle=vehicle), **changes
-    )
-
-
-class RunningSim:
-    """A :class:`Simulation` running in a thread; stopped and joined by :meth:`close`."""
-
-    def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
-        self.sim = Simulation(config, record_trajectory=record_trajectory)
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, name="sitl", daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        try:
-            self.sim.run()
-        except BaseException as exc:  # surfaced by close()
-            self.error = exc
-
-    @property
-    def mavlink_port(self) -> int:
-        return int(self.sim.link.bound_uris()[0].rsplit(":", 1)[1])
-
-    @property
-    def mocap_port(self) -> int:
-        return self.sim.mocap.address[1]
-
-    def close(self) -> None:
-        self.sim.stop()
-        self.thread.join(timeout=WAIT_S)
-        assert not self.thread.is_alive(), "SITL thread did not stop"
-        self.sim.close()
-        if self.error is not None:
-            raise self.error
+from sitl.config import SitlConfig
+from tests.support.raw_gcs import RawGcs
+from tests.support.sim import RunningSim, free_config
 
 
 @pytest.fixture

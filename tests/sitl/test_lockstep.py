@@ -10,7 +10,9 @@ import pytest
 
 from sitl import quaternion as quat
 from sitl.config import FaultConfig, MocapConfig
-from tests.sitl.conftest import WAIT_S, RawGcs, RunningSim, free_config
+from tests.support.raw_gcs import RawGcs
+from tests.support.sim import RunningSim, free_config
+from tests.support.waits import WAIT_S
 
 qtm_rt = pytest.importorskip("qtm_rt", reason="qtm-rt not installed")
 

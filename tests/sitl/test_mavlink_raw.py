@@ -9,7 +9,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.px4_modes import HOLD, LAND, OFFBOARD
-from tests.sitl.conftest import WAIT_S, free_config
+from tests.support.sim import free_config
+from tests.support.waits import WAIT_S
 
 ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
 LEVEL = (1.0, 0.0, 0.0, 0.0)

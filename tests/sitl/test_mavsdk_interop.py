@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
 
 import pytest
@@ -23,24 +22,9 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402 -- aft
 from mavsdk.plugins.offboard import Attitude  # noqa: E402 -- after pytest.importorskip
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402 -- after pytest.importorskip
 
-from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402 -- after pytest.importorskip
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def _until(predicate, timeout_s: float = WAIT_S):
-    """Poll an async predicate until it returns a truthy value (bounded)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = await predicate()
-        if value:
-            return value
-        await asyncio.sleep(0.02)
-    raise AssertionError(f"condition not met within {timeout_s} s")
+from tests.support.ports import free_udp_port  # noqa: E402 -- after pytest.importorskip
+from tests.support.sim import free_config  # noqa: E402 -- after pytest.importorskip
+from tests.support.waits import WAIT_S, wait_until_async  # noqa: E402 -- after pytest.importorskip
 
 
 async def _pv(telemetry):
@@ -59,20 +43,22 @@ async def _fly(port: int) -> dict:
             ActionAsync(system),
             OffboardAsync(system),
         )
-        out["mode_before"] = await _until(telemetry.flight_mode)
+        out["mode_before"] = await wait_until_async(telemetry.flight_mode, WAIT_S, "a flight mode")
         await action.arm()
-        await _until(telemetry.armed)
+        await wait_until_async(telemetry.armed, WAIT_S, "armed")
         # take off in offboard, then let the vehicle's Hold settle it at rest
         await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
         await offboard.start()
-        out["mode_offboard"] = await _until(lambda: _mode_is(telemetry, FlightMode.OFFBOARD))
+        out["mode_offboard"] = await wait_until_async(
+            lambda: _mode_is(telemetry, FlightMode.OFFBOARD), WAIT_S, "in OFFBOARD"
+        )
 
         async def high():
             return (await _pv(telemetry)).position.down_m < -0.5
 
-        await _until(high)
+        await wait_until_async(high, WAIT_S, "high")
         await offboard.stop()
-        await _until(lambda: _mode_is(telemetry, FlightMode.HOLD))
+        await wait_until_async(lambda: _mode_is(telemetry, FlightMode.HOLD), WAIT_S, "in HOLD")
 
         async def settled():
             pv = await _pv(telemetry)
@@ -81,11 +67,13 @@ async def _fly(port: int) -> dict:
                 and abs(pv.position.down_m - out.setdefault("z", 0)) < 1e9
             )
 
-        await _until(settled)
+        await wait_until_async(settled, WAIT_S, "settled")
         # level, thrust 0.5: altitude held
         await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
         await offboard.start()
-        await _until(lambda: _mode_is(telemetry, FlightMode.OFFBOARD))
+        await wait_until_async(
+            lambda: _mode_is(telemetry, FlightMode.OFFBOARD), WAIT_S, "back in OFFBOARD"
+        )
         z0 = (await _pv(telemetry)).position.down_m
         zs = []
         t_end = time.monotonic() + 2.0
@@ -104,12 +92,12 @@ async def _fly(port: int) -> dict:
         out["v_pitch"] = (await _pv(telemetry)).velocity
         await offboard.stop()
         await action.land()
-        await _until(lambda: _mode_is(telemetry, FlightMode.LAND))
+        await wait_until_async(lambda: _mode_is(telemetry, FlightMode.LAND), WAIT_S, "in LAND")
 
         async def disarmed():
             return not await telemetry.armed()
 
-        await _until(disarmed, timeout_s=20.0)
+        await wait_until_async(disarmed, 20.0, "disarmed after landing")
         out["landed_down_m"] = (await _pv(telemetry)).position.down_m
     finally:
         mavsdk.destroy()
@@ -121,7 +109,7 @@ async def _mode_is(telemetry, mode) -> bool:
 
 
 def test_mavsdk_flies_the_sitl(start_sim):
-    port = _free_udp_port()
+    port = free_udp_port()
     config: SitlConfig = free_config(profile="ideal", mavlink=(f"udpout:127.0.0.1:{port}",))
     sim = start_sim(config)
     out = asyncio.run(_fly(port))

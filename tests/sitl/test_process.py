@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from sitl.config import SitlConfigError, load_config
-from tests.sitl.conftest import WAIT_S, RawGcs
+from tests.support.raw_gcs import RawGcs
+from tests.support.waits import WAIT_S
 
 ROOT = Path(__file__).resolve().parents[2]
 

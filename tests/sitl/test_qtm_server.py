@@ -12,7 +12,8 @@ import pytest
 from sitl.config import MocapConfig, VehicleConfig
 from sitl.dynamics import PoseSample
 from sitl.qtm_server import world_pose
-from tests.sitl.conftest import WAIT_S, free_config
+from tests.support.sim import free_config
+from tests.support.waits import WAIT_S
 
 qtm_rt = pytest.importorskip("qtm_rt", reason="qtm-rt not installed")
 

@@ -1,4 +1,4 @@
-"""The SITL started by the station's own launcher, and a lockstep flight driver.
+"""The input box the link tests fly in, and a lockstep flight driver.
 
 Every wait is bounded and on a condition; nothing paces by sleeping.
 """
@@ -9,25 +9,18 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from groundstation.flight.sitl_process import SitlProcess
+from controllers.flatness import GRAVITY
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.mocap.pose import Pose
 from links.mocap.qualisys import QualisysSource
 from links.vehicle import SetpointLimits, echo_time_boot_ms
+from tests.support.waits import WAIT_S
 
-WAIT_S = 10.0
-G = 9.81
 LIMITS = SetpointLimits(
-    thrust_max=2 * G, roll_max_rad=math.radians(10), pitch_max_rad=math.radians(10)
+    thrust_max=2 * GRAVITY, roll_max_rad=math.radians(10), pitch_max_rad=math.radians(10)
 )
-
-
-def start_sitl(*args: str) -> SitlProcess:
-    """Start the SITL with ``args`` (the station's own launcher) and wait until it is ready."""
-    sitl = SitlProcess(args)
-    sitl.start()
-    return sitl
+"""``U`` of the link tests: ``T_max = 2 g`` (the vehicle's, so hover is thrust 0.5), 10 deg."""
 
 
 Plan = Callable[[float], tuple[float, float, float, float]]

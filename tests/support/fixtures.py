@@ -1,4 +1,9 @@
-"""Fixtures: SITL processes (stopped at teardown) and links to them (closed at teardown)."""
+"""Fixtures every test may use (a plugin ``tests/conftest.py`` registers).
+
+- ``sitl(*args)``: a ``python -m sitl`` child, ready (its READY line read), stopped at
+  teardown;
+- ``closing(obj)``: ``obj``, closed (``obj.close()``) at teardown, the last first.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from tests.links.sitl_process import SitlProcess, start_sitl
+from groundstation.flight.sitl_process import SitlProcess
+from tests.support.processes import start_sitl
 
 
 @pytest.fixture
