@@ -90,6 +90,5 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Flight
         yield runs
     finally:
         for run in runs.values():
-            if run.process is not None and run.process.poll() is None:
+            if run.process is not None:
                 run.process.kill()
-                run.process.communicate()

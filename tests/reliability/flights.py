@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,8 +19,10 @@ import numpy as np
 from pymavlink import mavutil
 
 from controllers.input_sets import in_u
+from groundstation.child_process import ChildProcess
 from groundstation.logs.recorder import FlightLog, read_flight_log
 from groundstation.logs.report import limits_from_meta
+from tests.support.processes import finish, gs_command, start_station
 
 FLIGHT_TIMEOUT_S = 120.0
 """Wall-clock bound on any one flight of this folder (they take 3 to 20 s)."""
@@ -71,7 +70,7 @@ class FlightRun:
     args: list[str]
     root: Path
     lockstep: bool = True
-    process: subprocess.Popen[str] | None = None
+    process: ChildProcess | None = None
     stdout: str = ""
     stderr: str = ""
     returncode: int | None = None
@@ -82,44 +81,28 @@ class FlightRun:
         """The directory passed as ``--log-dir``."""
         return self.root / self.name
 
+    def arguments(self) -> list[str]:
+        """The ``gs`` arguments, ``run --sitl ...``."""
+        args = ["run", "--sitl", "--quiet", "--log-dir", str(self.log_dir)]
+        args += ["--control-socket", "off", *self.args]
+        return args + (["--lockstep"] if self.lockstep else [])
+
     def command(self) -> list[str]:
         """The command line."""
-        cmd = [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "run",
-            "--sitl",
-            "--quiet",
-            "--log-dir",
-            str(self.log_dir),
-            "--control-socket",
-            "off",
-            *self.args,
-        ]
-        return cmd + (["--lockstep"] if self.lockstep else [])
+        return gs_command(*self.arguments())
 
     def start(self) -> FlightRun:
         """Start the station (which starts its SITL)."""
-        self.process = subprocess.Popen(
-            self.command(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
+        self.process = start_station(self.arguments(), name=f"flight {self.name}")
         return self
 
     def wait(self, timeout_s: float = FLIGHT_TIMEOUT_S) -> FlightRun:
-        """Wait for the station's exit (SIGTERM, then SIGKILL, past ``timeout_s``)."""
+        """Wait for the station's exit (stopped, SIGTERM then SIGKILL, past ``timeout_s``)."""
         assert self.process is not None, "start() first"
-        try:
-            self.stdout, self.stderr = self.process.communicate(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.stdout, self.stderr = self.process.communicate(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.stdout, self.stderr = self.process.communicate()
+        self.returncode, stopped = finish(self.process, timeout_s)
+        self.stdout, self.stderr = self.process.stdout(), self.process.stderr()
+        if stopped:
             self.stderr += f"\n[test] flight {self.name} stopped after {timeout_s} s"
-        self.returncode = self.process.returncode
         return self
 
     @property

@@ -1,0 +1,1 @@
+"""Conformance suites: one per seam, which every backend passes unchanged."""
