@@ -57,8 +57,10 @@ from links.vehicle import (
 
 try:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.exceptions import MavsdkConnectionError
 except ImportError:  # mavsdk < 4 (gRPC API) or not installed
     Mavsdk = None
+    MavsdkConnectionError = ConnectionError  # never raised: no MAVSDK to raise it
 
 _MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL", "FOLLOW_ME": "FOLLOW_TARGET"}
 _LANDED = {
@@ -153,7 +155,10 @@ class MavsdkLink:
     # -- lifecycle --------------------------------------------------------------------
 
     def connect(self, timeout_s: float) -> bool:
-        """Start MAVSDK on its loop thread and wait for an autopilot (at most ``timeout_s``)."""
+        """Start MAVSDK on its loop thread and wait for an autopilot (at most ``timeout_s``).
+
+        Raises :class:`links.vehicle.LinkError` when MAVSDK cannot open the connection
+        (a serial device that is not there, a TCP port nobody listens on)."""
         if self._loop is None:
             self._loop = asyncio.new_event_loop()
             self._thread = threading.Thread(
@@ -164,6 +169,8 @@ class MavsdkLink:
             return bool(self._call(self._connect(timeout_s), timeout_s + 2.0))
         except (concurrent.futures.TimeoutError, TimeoutError):
             return False
+        except MavsdkConnectionError as exc:
+            raise LinkError(f"MAVSDK cannot open {self.url}: {exc}") from exc
 
     def close(self) -> None:
         """Cancel the subscriptions, destroy MAVSDK, stop the loop thread (idempotent)."""

@@ -11,7 +11,8 @@ Connection strings (pymavlink's spelling):
   too), so nothing off this machine can reach it; on every interface only for a
   vehicle configured off this machine (where an unbound sender would be bound anyway).
 - ``tcp:HOST:PORT``: a TCP client.
-- ``/dev/ttyXXX:BAUD`` or ``serial:/dev/ttyXXX:BAUD``: a serial port (needs ``pyserial``).
+- ``/dev/ttyXXX:BAUD`` or ``serial:/dev/ttyXXX:BAUD``: a serial port (through ``pyserial``,
+  a dependency of the station).
 
 UDP keeps datagram boundaries (:attr:`Transport.datagrams` is True): the link resets
 its parser at each one, so a junk datagram cannot swallow the good ones after it
@@ -203,11 +204,11 @@ class TcpTransport(_SocketTransport):
 
 
 class SerialTransport(Transport):
-    """A serial port through ``pyserial`` (an optional dependency)."""
+    """A serial port through ``pyserial``."""
 
     def __init__(self, address: LinkAddress) -> None:
         try:
-            import serial  # optional dependency, only for serial links
+            import serial  # a dependency, imported only for serial links
         except ImportError:
             raise LinkError(
                 f"serial link {address}: pyserial is not installed (pip install pyserial)"

@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
             directory = flight.recorder.directory
     except (FlightError, SitlError, FlightLogError) as exc:
         status.close()
-        print(f"gs run: {exc}", file=sys.stderr)
+        print(f"gs run: error: {exc}", file=sys.stderr)
         return 1
     finally:
         for s, handler in previous.items():

@@ -19,13 +19,19 @@ from dataclasses import dataclass
 
 from groundstation.config import StationConfig
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.first_contact import (
+    link_open_failure,
+    link_silent,
+    mocap_open_failure,
+    mocap_silent,
+)
 from groundstation.flight.runtime import Outcome, Runtime
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.sitl_process import SitlProcess
 from groundstation.logs.recorder import FlightRecorder, jsonable
 from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
 from links.clock import Clock, MonotonicClock, SettableClock
-from links.mocap.pose import PoseSource
+from links.mocap.pose import MocapError, PoseSource
 from links.vehicle import LinkError, SetpointLimits, VehicleLink
 from sitl.dynamics import PROFILES
 
@@ -163,21 +169,22 @@ def attach_flight(
         recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
         link = _make_link(config, factory, clock, recorder)
         stack.callback(link.close)
-        if not link.connect(config.link.connect_timeout_s):
-            raise FlightError(
-                f"no vehicle heartbeat on {config.link.url} within "
-                f"{config.link.connect_timeout_s} s"
-            )
+        try:
+            heard = link.connect(config.link.connect_timeout_s)
+        except LinkError as exc:  # the transport did not open: first contact failed
+            raise FlightError(link_open_failure(config.link, exc)) from exc
+        if not heard:
+            raise FlightError(link_silent(config.link))
         if lockstep and not link.telemetry().armed:  # a fresh SITL waits at t = 0 for a
             link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # setpoint once the mocap streams
         mocap = _make_mocap(config, clock)
         stack.callback(mocap.close)
-        if not mocap.connect(config.mocap.connect_timeout_s):
-            why = getattr(mocap, "last_error", None) or "no answer"
-            raise FlightError(
-                f"mocap {config.mocap.source} at {config.mocap.host}:{config.mocap.port} "
-                f"(body {config.mocap.body!r}) did not connect: {why}"
-            )
+        try:
+            streaming = mocap.connect(config.mocap.connect_timeout_s)
+        except MocapError as exc:  # e.g. no body of that name
+            raise FlightError(mocap_open_failure(config.mocap, exc)) from exc
+        if not streaming:
+            raise FlightError(mocap_silent(config.mocap, getattr(mocap, "last_error", None)))
         runtime = Runtime(config, link, mocap, clock, factory, estimator, recorder, lockstep)
         stack.callback(runtime.close)  # its actions still waiting, before the link closes
         control = None
@@ -218,13 +225,11 @@ def _make_link(
             **common,
         )
     except LinkError as exc:
-        raise FlightError(str(exc)) from exc
+        raise FlightError(link_open_failure(config.link, exc)) from exc
 
 
 def _make_mocap(config: StationConfig, clock: Clock) -> PoseSource:
     m = config.mocap
-    from links.mocap.pose import MocapError
-
     try:
         if m.source == "qualisys":
             from links.mocap.qualisys import QualisysSource
@@ -238,4 +243,4 @@ def _make_mocap(config: StationConfig, clock: Clock) -> PoseSource:
 
         return ReplaySource(m.replay_file, clock=clock)
     except MocapError as exc:
-        raise FlightError(str(exc)) from exc
+        raise FlightError(mocap_open_failure(m, exc)) from exc

@@ -19,6 +19,22 @@ class MocapError(RuntimeError):
     """A mocap source failed in a way the caller must handle (it names the cause)."""
 
 
+class MocapBodyError(MocapError):
+    """The mocap system has no rigid body of the configured name.
+
+    Attributes
+    ----------
+    body
+        The name asked for.
+    available
+        The names the system has, in its order.
+    """
+
+    def __init__(self, message: str, body: str, available: list[str]) -> None:
+        super().__init__(message)
+        self.body, self.available = body, list(available)
+
+
 @dataclass(frozen=True, eq=False)
 class Pose:
     """One mocap sample of one body.

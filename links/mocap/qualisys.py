@@ -34,7 +34,7 @@ import numpy as np
 from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mocap.buffer import PoseBuffer
-from links.mocap.pose import MocapError, Pose, PoseSourceStats
+from links.mocap.pose import MocapBodyError, MocapError, Pose, PoseSourceStats
 from links.mocap.rotation import quaternion_from_matrix
 
 try:
@@ -121,8 +121,8 @@ class QualisysSource:
 
     def connect(self, timeout_s: float) -> bool:
         """Connect, find the body, start streaming; False (``last_error`` says why) on
-        failure or after ``timeout_s``. Raises :class:`MocapError` when QTM has no
-        body of that name (it lists the names it has)."""
+        failure or after ``timeout_s``. Raises :class:`~links.mocap.pose.MocapBodyError`
+        when QTM has no body of that name (it lists the names it has)."""
         self.close()
         self._buffer.reopen()
         loop = asyncio.new_event_loop()
@@ -200,7 +200,9 @@ class QualisysSource:
             self._connection = connection
             names = body_names(await connection.get_parameters(parameters=["6d"]))
             if self.body not in names:
-                raise MocapError(f"QTM has no 6DOF body {self.body!r}; it has {names!r}")
+                raise MocapBodyError(
+                    f"QTM has no 6DOF body {self.body!r}; it has {names!r}", self.body, names
+                )
             self._index = names.index(self.body)
             await connection.stream_frames(
                 frames=self.frames_spec, components=["6d"], on_packet=self._on_packet
