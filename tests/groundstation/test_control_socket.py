@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import select
-import signal
 import socket
 import stat
 import subprocess
@@ -21,7 +20,10 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.child_process import ChildProcess
 from groundstation.operator.client import ControlClient, ControlClientError
+from tests.support.processes import finish as finish_child
+from tests.support.processes import start_station
 
 FLIGHT_TIMEOUT_S = 60.0
 CONNECT_TIMEOUT_S = 30.0
@@ -35,59 +37,34 @@ def socket_dir() -> Iterator[Path]:
         yield Path(d)
 
 
-def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> subprocess.Popen[str]:
-    command = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--lockstep",
-        "--quiet",
-        "--ref",
-        ref,
-        "--log-dir",
-        str(log_dir),
-        "--control-socket",
-        str(path),
-    ]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> ChildProcess:
+    args = ["run", "--sitl", "--lockstep", "--quiet", "--ref", ref, "--log-dir", log_dir]
+    return start_station([*args, "--control-socket", path])
 
 
-def connect_or_explain(client: ControlClient, proc: subprocess.Popen[str]) -> dict:
+def connect_or_explain(client: ControlClient, proc: ChildProcess) -> dict:
     """The hello; when no socket came, the failure says what the flight process did."""
     try:
         return client.connect(CONNECT_TIMEOUT_S)
     except ControlClientError as exc:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30.0)
-        pytest.fail(f"{exc}; the flight exited {proc.returncode}: {err[-3000:]}")
+        code = proc.stop(timeout_s=30.0)
+        pytest.fail(f"{exc}; the flight exited {code}: {proc.stderr_tail(3000)}")
 
 
-def finish(proc: subprocess.Popen[str]) -> tuple[int, str]:
+def finish(proc: ChildProcess) -> tuple[int, str]:
     """Wait for the flight (bounded); on a timeout stop it (it lands, stops the SITL)."""
-    try:
-        out, err = proc.communicate(timeout=FLIGHT_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=30.0)
-        pytest.fail(f"flight did not end in {FLIGHT_TIMEOUT_S} s: {err[-2000:]}")
-    return proc.returncode, out + err
+    code, stopped = finish_child(proc, FLIGHT_TIMEOUT_S)
+    if stopped:
+        pytest.fail(f"flight did not end in {FLIGHT_TIMEOUT_S} s: {proc.stderr_tail()}")
+    return code, proc.stdout() + proc.stderr()
 
 
 @pytest.fixture
-def flights() -> Iterator[list[subprocess.Popen[str]]]:
-    started: list[subprocess.Popen[str]] = []
+def flights() -> Iterator[list[ChildProcess]]:
+    started: list[ChildProcess] = []
     yield started
     for proc in started:  # nothing is left running, whatever the test did
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(30.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        proc.stop(timeout_s=30.0)
 
 
 def phase_order(phases: list[str]) -> bool:

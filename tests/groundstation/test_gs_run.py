@@ -18,9 +18,11 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from groundstation.child_process import ChildProcess
 from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop
 from groundstation.logs.recorder import read_flight_log
 from groundstation.logs.report import compute_report
+from tests.support.processes import start_station, wait_for_phase
 
 RUN_TIMEOUT_S = 240.0
 
@@ -103,32 +105,15 @@ def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, contr
     assert_nothing_left(flight)
 
 
-def start_tracking_flight(log_dir: Path) -> tuple[subprocess.Popen, Path]:
+def start_tracking_flight(log_dir: Path) -> tuple[ChildProcess, Path]:
     """A lockstep flight of Ref. 1 in a subprocess, returned once it is tracking."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--lockstep",
-        "--quiet",
-        "--ref",
-        "ref1",
-        "--log-dir",
-        str(log_dir),
-    ]
-    station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline:
-        events = [f / "events.jsonl" for f in log_dir.glob("flight-*")]
-        if events and events[0].exists() and '"phase_to": "tracking"' in events[0].read_text():
-            return station, events[0].parent
-        if station.poll() is not None:
-            break
-        time.sleep(0.05)  # polling a file another process writes
-    station.kill()
-    raise AssertionError(f"the flight never reached tracking: {station.communicate()[1]}")
+    args = ["run", "--sitl", "--lockstep", "--quiet", "--ref", "ref1", "--log-dir", log_dir]
+    station = start_station(args)
+    try:
+        return station, wait_for_phase(log_dir, station, "tracking", 60.0)
+    except AssertionError:
+        station.kill()
+        raise
 
 
 def read_events(flight: Path) -> list[dict]:
@@ -139,10 +124,10 @@ def test_a_killed_sitl_is_noticed_recorded_and_ends_the_run(tmp_path):
     station, flight = start_tracking_flight(tmp_path)
     try:
         os.kill(json.loads((flight / "meta.json").read_text())["sitl"]["pid"], signal.SIGKILL)
-        _, err = station.communicate(timeout=60.0)
+        station.wait(60.0)
+        err = station.stderr()
     finally:
-        if station.poll() is None:
-            station.kill()
+        station.kill()
     assert station.returncode == 1
     assert "SITL" in err and "NOT completed" in err
     outcome = read_events(flight)[-1]
@@ -155,10 +140,10 @@ def test_ctrl_c_in_the_air_lands_first_then_exits(tmp_path):
     station, flight = start_tracking_flight(tmp_path)
     try:
         station.send_signal(signal.SIGINT)
-        _, err = station.communicate(timeout=60.0)
+        station.wait(60.0)
+        err = station.stderr()
     finally:
-        if station.poll() is None:
-            station.kill()
+        station.kill()
     assert station.returncode == 1, err
     events = read_events(flight)
     phases = [
@@ -255,7 +240,6 @@ def test_a_sigkilled_station_does_not_leave_its_sitl_running(tmp_path):
     station, flight = start_tracking_flight(tmp_path)
     pid = json.loads((flight / "meta.json").read_text())["sitl"]["pid"]
     station.kill()  # SIGKILL: no cleanup code of the station runs
-    station.communicate(timeout=30.0)
     deadline = time.monotonic() + 15.0
     while time.monotonic() < deadline:
         try:

@@ -24,11 +24,10 @@ def test_sigterm_in_the_air_lands_first_then_exits(tmp_path: Path) -> None:
     station, flight = start_tracking_flight(tmp_path)
     try:
         station.send_signal(signal.SIGTERM)
-        _, err = station.communicate(timeout=60.0)
+        station.wait(60.0)
+        err = station.stderr()
     finally:
-        if station.poll() is None:
-            station.kill()
-            station.communicate()
+        station.kill()
     assert station.returncode == 1, err
     events = read_events(flight)
     phases = [e for e in events if e["kind"] == "supervisor" and e["phase_from"] != e["phase_to"]]

@@ -13,8 +13,6 @@ and disarm it again once it is down.
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ from groundstation.logs.recorder import read_flight_log
 from links.mavlink_link import MavlinkLink
 from links.vehicle import SetpointLimits
 from tests.reliability.flights import assert_setpoints_safe, waypoints_8s, write
+from tests.support.processes import start_station, wait_for_phase
 
 WALL_LIMIT_S = 40.0
 FAILSAFE_HOLD_S = 60.0
@@ -96,28 +95,13 @@ def test_a_sigkilled_station_leaves_a_vehicle_that_lands_and_a_new_station_contr
             ),
         )
         logs = tmp_path / "logs"
-        cmd = [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "run",
-            "--config",
-            str(config_file),
-            "--ref",
-            str(waypoints_8s(tmp_path)),
-            "--quiet",
-            "--control-socket",
-            "off",
-            "--log-dir",
-            str(logs),
-        ]
-        station = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        args = ["run", "--config", config_file, "--ref", waypoints_8s(tmp_path), "--quiet"]
+        station = start_station([*args, "--control-socket", "off", "--log-dir", logs])
         try:
-            flight = wait_for_tracking(logs, station)
+            flight = wait_for_phase(logs, station, "tracking", 60.0)
             time.sleep(1.0)  # a second of tracking
         finally:
             station.kill()  # SIGKILL: no cleanup code of the station runs
-            station.communicate(timeout=30.0)
         killed_at = time.monotonic()
         assert sitl.alive(), "the SITL must outlive a station it is not the child of"
 
@@ -171,16 +155,3 @@ def wait_for_failsafe(url: str, limits: InputLimits) -> None:
         while link.telemetry().mode == "OFFBOARD":
             assert time.monotonic() < deadline, "the vehicle's offboard-loss failsafe never began"
             time.sleep(0.05)  # polling another process's state
-
-
-def wait_for_tracking(logs: Path, station: subprocess.Popen[str]) -> Path:
-    """The flight directory, once its events say tracking (bounded)."""
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline:
-        events = [f / "events.jsonl" for f in logs.glob("flight-*")]
-        if events and events[0].exists() and '"phase_to": "tracking"' in events[0].read_text():
-            return events[0].parent
-        if station.poll() is not None:
-            break
-        time.sleep(0.05)  # polling a file another process writes
-    raise AssertionError(f"the flight never reached tracking: {station.stderr}")

@@ -10,6 +10,7 @@ process group; its SITL follows it (``--exit-with-parent``).
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -56,3 +57,26 @@ def finish(child: ChildProcess, timeout_s: float) -> tuple[int | None, bool]:
     if code is not None:
         return code, False
     return child.stop(), True
+
+
+def wait_for_phase(log_dir: Path, station: ChildProcess, phase: str, timeout_s: float) -> Path:
+    """The flight directory ``station`` writes under ``log_dir``, once its events say it
+    entered ``phase`` (a supervisor phase: ``"tracking"``); fails, with what the station
+    printed, when it ends first or ``timeout_s`` passes."""
+    marker = f'"phase_to": "{phase}"'
+
+    def entered() -> Path | None:
+        for events in (f / "events.jsonl" for f in log_dir.glob("flight-*")):
+            if events.exists() and marker in events.read_text():
+                return events.parent
+        return None
+
+    deadline = time.monotonic() + timeout_s
+    while (flight := entered()) is None:
+        if not station.alive() or time.monotonic() > deadline:
+            why = f"ended (code {station.returncode})" if not station.alive() else "timed out"
+            raise AssertionError(
+                f"{station.name} never reached {phase} ({why}): {station.stderr_tail(3000)}"
+            )
+        time.sleep(0.05)  # polling a file another process writes
+    return flight
