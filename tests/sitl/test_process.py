@@ -3,14 +3,13 @@ and configuration errors that name the bad key."""
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from groundstation.child_process import ChildProcess
 from sitl.config import SitlConfigError, load_config
 from tests.support.raw_gcs import RawGcs
 from tests.support.waits import WAIT_S
@@ -18,20 +17,15 @@ from tests.support.waits import WAIT_S
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", *args],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
+def _start(*args: str) -> ChildProcess:
+    """``python -m ARGS``, the way the station starts its children (own session, files)."""
+    command = [sys.executable, "-m", *args]
+    return ChildProcess(command, name=" ".join(args[:2]), env={"PYTHONPATH": str(ROOT)}).start()
 
 
-def _ready(proc: subprocess.Popen) -> dict[str, str]:
-    line = proc.stdout.readline()
-    assert line.startswith("SITL READY "), (line, proc.stderr.read() if proc.poll() else "")
+def _ready(proc: ChildProcess) -> dict[str, str]:
+    line = proc.read_line(WAIT_S)
+    assert line.startswith("SITL READY "), (line, proc.stderr_tail())
     return dict(field.split("=", 1) for field in line.split()[2:])
 
 
@@ -64,21 +58,17 @@ def test_ready_line_then_clean_exit_on_signal(entry, signum):
         finally:
             gcs.close()
         proc.send_signal(signum)
-        assert proc.wait(timeout=WAIT_S) == 0
+        assert proc.wait(WAIT_S) == 0
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+        proc.kill()
 
 
 def test_bad_option_is_a_one_line_error_with_exit_code_2(tmp_path):
     bad = tmp_path / "sitl.toml"
     bad.write_text("profile = 'ideal'\n[mocap]\nrate = 100\n")
     proc = _start("sitl", "--config", str(bad))
-    out, err = proc.communicate(timeout=WAIT_S)
-    assert proc.returncode == 2 and "mocap.rate" in err and out == ""
+    assert proc.wait(WAIT_S) == 2
+    assert "mocap.rate" in proc.stderr() and proc.stdout() == ""
 
 
 def test_config_file_loads_and_unknown_keys_are_named(tmp_path):
