@@ -15,7 +15,6 @@ import ipaddress
 import os
 import signal
 import struct
-import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -24,9 +23,11 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.child_process import ChildProcess
 from groundstation.operator.client import ControlClient
 from links.transport import UdpTransport, parse_address
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
+from tests.support.processes import start_station
 
 CONNECT_TIMEOUT_S = 30.0
 READY_TIMEOUT_S = 30.0
@@ -124,15 +125,11 @@ def cmdline(pid: int) -> bytes | None:
         return None
 
 
-def stop(proc: subprocess.Popen[str]) -> None:
+def stop(proc: ChildProcess) -> None:
     """End the run as an operator would (SIGINT), by force if it does not end."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    proc.send_signal(signal.SIGINT)
+    if proc.wait(STOP_TIMEOUT_S) is None:
+        proc.kill()
 
 
 @pytest.mark.parametrize("host", ["127.0.0.1", "localhost"])
@@ -162,22 +159,8 @@ def test_a_station_and_its_sitl_bind_every_inet_socket_to_loopback(socket_dir, t
     if backend == "mavsdk":
         pytest.importorskip("mavsdk.asyncio", reason="the MAVSDK backend needs mavsdk>=4")
     path = socket_dir / "c.sock"
-    command = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "run",
-        "--sitl",
-        "--manual",
-        "--quiet",
-        "--link-backend",
-        backend,
-        "--log-dir",
-        str(tmp_path),
-        "--control-socket",
-        str(path),
-    ]
-    station = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    args = ["run", "--sitl", "--manual", "--quiet", "--link-backend", backend]
+    station = start_station([*args, "--log-dir", tmp_path, "--control-socket", path])
     client = ControlClient(path)
     sitls: dict[int, bytes | None] = {}
     try:
@@ -200,7 +183,6 @@ def test_a_station_and_its_sitl_bind_every_inet_socket_to_loopback(socket_dir, t
     finally:
         client.close()
         stop(station)
-        station.communicate()
         for pid, started_as in sitls.items():  # the station stops its SITL; make sure
             if started_as is not None and cmdline(pid) == started_as:  # the same process
                 with contextlib.suppress(ProcessLookupError):
