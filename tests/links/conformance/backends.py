@@ -4,6 +4,11 @@ A vehicle link is tried against its own SITL child (started and stopped by the s
 fixture), a pose source against whatever streams it poses. Each entry says how to start
 its counterpart and how to make the object under test; the suites' test bodies only
 ever see :class:`links.vehicle.VehicleLink` and :class:`links.mocap.pose.PoseSource`.
+
+A new vehicle link needs a SITL option that serves it (its endpoint is then in the
+READY line: ``sitl.endpoints.fields``) and a ``make_link`` that builds it from the
+running SITL with the box :data:`tests.support.lockstep.LIMITS`; the tests use only the
+protocol's calls and ``Telemetry``'s fields (modes by PX4's names).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 Written against the protocol alone: the fixture ``vehicle_link`` hands each test a
 connected link of one backend (:data:`tests.links.conformance.backends.VEHICLE_LINKS`),
-and nothing here knows which. The vehicle starts disarmed in HOLD.
+and nothing here knows which. The vehicle starts disarmed; modes are read as the
+protocol names them (PX4's: ``"OFFBOARD"``, ``"HOLD"``, ``"LAND"``).
 """
 
 from __future__ import annotations
@@ -40,13 +41,9 @@ def start_offboard(link: VehicleLink) -> None:
 
 def test_connect_gives_fresh_telemetry_of_a_disarmed_vehicle(vehicle_link: VehicleLink) -> None:
     assert isinstance(vehicle_link, VehicleLink)
-    tel = wait_until(
-        lambda: (t := vehicle_link.telemetry()).connected and t.mode == "HOLD" and t,
-        WAIT_S,
-        "connected, in HOLD",
-    )
+    tel = wait_until(lambda: (t := vehicle_link.telemetry()).connected and t, WAIT_S, "connected")
     assert tel.link_age_s is not None and 0.0 <= tel.link_age_s < 1.5
-    assert tel.system_id == 1 and not tel.armed
+    assert not tel.armed
     assert tel.counters.setpoints_sent == 0 and tel.counters.setpoints_refused == 0
 
 
