@@ -102,6 +102,7 @@ from typing import Any
 from links.clock import Clock, MonotonicClock
 from links.crazyflie.setpoint import ZERO_THRUST, RpytSetpoint, rpyt_from_flu
 from links.crazyflie.telemetry import (
+    ARMED,
     CAN_FLY,
     FLYING,
     HL_ACTIVE,
@@ -509,7 +510,9 @@ class CrazyflieLink:
         with self._lock:
             self._commands += 1
             self._armed_intent = False
-        bits = self._confirm(lambda b: bool(b & LOCKED))
+        # In the air the firmware's supervisor locks the vehicle; on the ground the stop
+        # only takes its motors away (pre-flight checks fail): either way it cannot fly.
+        bits = self._confirm(lambda b: bool(b & LOCKED) or not b & (ARMED | CAN_FLY))
         return CommandResult(
             bits is not None, "ACCEPTED" if bits is not None else "UNCONFIRMED", 1, "kill"
         )
