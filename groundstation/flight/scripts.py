@@ -74,6 +74,11 @@ class AutoFlight:
             # an armed vehicle adopted on connecting (a restarted station): a headless
             # run does not fly a reference from wherever it is; it lands it
             self.abort(f"the vehicle was armed ({snap.phase.value}) when the station came")
+        if previous is Phase.TRACKING and snap.phase is Phase.HOVER and not self.tracked:
+            # the supervisor stopped the tracking (a failsafe such as a lost link); a
+            # headless run does not wait to be told to resume: it lands
+            why = next((e.reason for e in reversed(snap.events) if e.warning), "supervisor")
+            self.abort(f"tracking stopped: {why}")
         in_phase = snap.t_s - self._since
         phase = snap.phase
         if phase is Phase.KILLED:

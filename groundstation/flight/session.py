@@ -68,6 +68,15 @@ class Flight:
         )
 
 
+SITL_LOCKSTEP_TIMEOUT_S = 2.0
+"""How long the SITL holds a frame for the station's answer (wall s; its own default is
+0.5). A loaded machine can pause the station for longer than 0.5 s; a frame released
+without its answer lets the simulation run ahead of the station, whose link then looks
+lost in simulated time (seen as a 'vehicle link lost' hover in tests at load average
+10). Below the station's own stall bound (``pacing.LOCKSTEP_STALL_S``); a
+``--sitl-option=--lockstep-timeout=...`` after it still wins."""
+
+
 @dataclass(frozen=True)
 class SitlRequest:
     """The bundled SITL a flight starts (``gs run --sitl``'s options)."""
@@ -95,7 +104,7 @@ def sitl_options(request: SitlRequest, config: StationConfig) -> list[str]:
                 "--lockstep needs the pymavlink link: MAVSDK stamps and "
                 "re-sends setpoints itself, so it cannot echo frame times"
             )
-        options.append("--lockstep")
+        options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]
     if config.link.backend == "mavsdk":
         options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
     if config.link.backend == "crazyflie":  # the SITL as a Crazyflie, CRTP over UDP

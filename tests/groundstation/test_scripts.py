@@ -1,0 +1,79 @@
+"""The flight scripts of ``gs run`` answer snapshots: what each one asks for, and when a
+headless flight gives up and lands."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from groundstation.estimation.estimator import Estimate
+from groundstation.flight.scripts import AutoFlight
+from groundstation.flight.snapshot import Snapshot
+from groundstation.flight.supervisor import Command, Event, Phase
+from links.vehicle import Telemetry
+
+NAN3 = np.full(3, math.nan)
+
+
+def snapshot(t_s: float, phase: Phase, *events: Event, finished: bool = False) -> Snapshot:
+    estimate = Estimate(t_s, np.array([0.0, 0.0, 1.0]), NAN3, NAN3, 0.0, t_s, True, NAN3)
+    return Snapshot(
+        t_s=t_s,
+        phase=phase,
+        telemetry=Telemetry(connected=True, armed=True, mode="OFFBOARD"),
+        estimate=estimate,
+        reference_position=None,
+        segment=phase.value,
+        segment_time_s=0.0,
+        segment_finished=finished,
+        last_result=None,
+        solve_time_median_s=math.nan,
+        solve_time_p99_s=math.nan,
+        step_time_p99_s=math.nan,
+        tick_late_p99_s=math.nan,
+        deadline_misses=0,
+        fallbacks=0,
+        setpoints_refused=0,
+        pose_age_s=0.004,
+        poses_rejected=0,
+        vehicle_in_control=False,
+        events=events,
+        ticks=1,
+    )
+
+
+def flown_to_hover(script: AutoFlight) -> None:
+    """Idle, armed, take-off, hover at t = 0 (a vehicle met in the air would be adopted)."""
+    assert script(snapshot(-3.0, Phase.IDLE)) is Command.ARM
+    assert script(snapshot(-2.0, Phase.ARMED)) is Command.TAKEOFF
+    assert script(snapshot(-1.0, Phase.TAKEOFF)) is None
+    assert script(snapshot(0.0, Phase.HOVER)) is None
+
+
+def test_the_sequence_asks_track_after_the_hover_then_stop_then_land():
+    script = AutoFlight(hover_s=1.0)
+    flown_to_hover(script)
+    assert script(snapshot(1.0, Phase.HOVER)) is Command.TRACK
+    assert script(snapshot(1.1, Phase.TRACKING)) is None
+    assert script(snapshot(5.0, Phase.TRACKING, finished=True)) is Command.STOP
+    assert script(snapshot(5.1, Phase.HOVER)) is None
+    assert script(snapshot(6.1, Phase.HOVER)) is Command.LAND
+
+
+def test_a_tracking_the_supervisor_stopped_ends_in_a_landing_with_its_reason():
+    # A lost link while tracking: the supervisor hovers and resumes only when told. A
+    # headless run is told by no one, so it lands at once instead of hovering until its
+    # phase timeout.
+    script = AutoFlight(hover_s=1.0)
+    flown_to_hover(script)
+    assert script(snapshot(1.0, Phase.HOVER)) is Command.TRACK
+    script(snapshot(1.1, Phase.TRACKING))
+    lost = Event(2.0, Phase.TRACKING, Phase.HOVER, "vehicle link lost", warning=True)
+    assert script(snapshot(2.0, Phase.HOVER, lost)) is Command.LAND
+    assert script.aborted == "tracking stopped: vehicle link lost"
+    landed = dataclasses.replace(snapshot(4.0, Phase.LANDED), telemetry=Telemetry(armed=False))
+    outcome = script(landed)
+    assert outcome is not None and not outcome.completed
+    assert outcome.reason == "landed after abort: tracking stopped: vehicle link lost"
