@@ -36,7 +36,8 @@ from sitl.rotorpy_plant import (  # noqa: E402 -- after pytest.importorskip
     ned_quaternion,
     rotorpy_quaternion,
 )
-from tests.sitl.conftest import WAIT_S, free_config  # noqa: E402 -- after pytest.importorskip
+from tests.support.sim import free_config  # noqa: E402 -- after pytest.importorskip
+from tests.support.waits import WAIT_S  # noqa: E402 -- after pytest.importorskip
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 ROTORPY = PROFILES["rotorpy"]
