@@ -17,11 +17,13 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     ``locSrv.extQuatStdDev`` (Bitcraze's mocap example: 8e-3 for the quaternion). Then
     starts two log blocks at 20 Hz (:mod:`links.crazyflie.telemetry`).
 ``send_setpoint``
-    :func:`links.vehicle.check_setpoint` first (counted process-wide; a refusal sends
-    nothing, is counted in ``setpoints_refused`` and returns False). Then exactly one
-    packet: while the station streams (after :meth:`CrazyflieLink.start_offboard`),
-    ``Commander.send_setpoint`` with the legacy attitude setpoint, the first one with
-    zero thrust (the firmware's thrust lock opens on a 0, ``crtp_commander_rpyt.c``);
+    :func:`links.vehicle.check_setpoint` first, through the link's
+    :class:`links.vehicle.SetpointBook` as in both MAVLink links (counted process-wide;
+    a refusal sends nothing, is counted in ``setpoints_refused`` and returns False).
+    Then exactly one packet: while the station streams (after
+    :meth:`CrazyflieLink.start_offboard`), ``Commander.send_setpoint`` with the legacy
+    attitude setpoint, the first one with zero thrust (the firmware's thrust lock opens
+    on a 0, ``crtp_commander_rpyt.c``);
     otherwise ``Commander.send_notify_setpoint_stop()``, which flies nothing (the
     high-level commander keeps the priority: idle, landing or hovering) and keeps the
     commander watchdog fed. So setpoints outside "offboard" are not flown, as PX4
@@ -118,9 +120,9 @@ from links.vehicle import (
     CommandResult,
     LinkCounters,
     LinkError,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 URI_SCHEMES = ("radio://", "udp://", "usb://", "tcp://")
@@ -277,8 +279,8 @@ class CrazyflieLink:
         self._control = Control.IDLE
         self._unlock_pending = False
         self._armed_intent = False
-        self._sent = self._refused = self._commands = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
+        self._commands = 0
         self._last_pose: Pose | None = None
         self._cf: Any = None
         self._log_configs: list[Any] = []
@@ -381,10 +383,11 @@ class CrazyflieLink:
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` (mapping: :mod:`.telemetry`)."""
         self._finish_landing()
+        book = self._setpoints
         with self._lock:
-            counters = LinkCounters(0, None, self._sent, self._refused, self._commands)
-            refusal, control, intent = self._last_refusal, self._control, self._armed_intent
-        tel = self._tracker.snapshot(control, intent, counters, refusal)
+            counters = LinkCounters(0, None, book.sent, book.refused, self._commands)
+            control, intent = self._control, self._armed_intent
+        tel = self._tracker.snapshot(control, intent, counters, book.last_refusal)
         if self._lost is not None or self._cf is None:
             return dataclasses.replace(tel, connected=False)
         return tel
@@ -405,7 +408,7 @@ class CrazyflieLink:
         time_boot_ms: int,
     ) -> bool:
         """Check, convert and send one setpoint (module docstring); False when refused."""
-        reason = check_setpoint(self.limits, thrust_ms2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_ms2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= UINT32_MAX
         ):
@@ -440,13 +443,9 @@ class CrazyflieLink:
                         sent = True
                     except Exception as exc:  # the driver failed
                         reason = f"cflib could not send: {exc}"
-        with self._lock:
-            if sent:
-                self._sent += 1
-            else:
-                self._refused += 1
-                self._last_refusal = reason
-        return sent
+        if sent:
+            return self._setpoints.accept()
+        return self._setpoints.refuse(str(reason))
 
     def send_mocap(self, pose: Pose) -> bool:
         """Forward a valid pose as an external pose; False when not sent."""
