@@ -29,13 +29,13 @@ properly signed frames are accepted; the refused ones are counted by reason in
 the last datagram that held an accepted frame, so junk or unsigned datagrams cannot
 turn the vehicle's telemetry away from its ground station.
 
-Faults: ``loss`` drops each datagram in either direction with that probability
-(seeded, but over a wall-clock-timed peer the sequence of draws is only as
-deterministic as the peer's traffic); ``latency_s`` delays delivery in simulation
-time, in both directions; ``blackouts`` (``(start_s, duration_s)`` windows of simulation
-time) drop every datagram, both ways, sent or read inside a window: the radio out of
-range. Blacked-out datagrams are counted apart from random losses (``blackout_in``,
-``blackout_out``).
+Faults (:mod:`sitl.link_faults`, shared with the Crazyflie's CRTP endpoint): ``loss``
+drops each datagram in either direction with that probability (seeded, but over a
+wall-clock-timed peer the sequence of draws is only as deterministic as the peer's
+traffic); ``latency_s`` delays delivery in simulation time, in both directions;
+``blackouts`` (``(start_s, duration_s)`` windows of simulation time) drop every
+datagram, both ways, sent or read inside a window: the radio out of range. Blacked-out
+datagrams are counted apart from random losses (``blackout_in``, ``blackout_out``).
 
 Witness: every good ``SET_ATTITUDE_TARGET`` frame is judged by :mod:`sitl.boundary`
 (not finite, thrust outside ``[0, 1]``, quaternion not of unit norm) and counted in
@@ -46,17 +46,15 @@ Witness: every good ``SET_ATTITUDE_TARGET`` frame is judged by :mod:`sitl.bounda
 
 from __future__ import annotations
 
-import heapq
 import ipaddress
-import math
 import socket
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import boundary
+from sitl.link_faults import LinkFaults
 from sitl.signing import SigningMAVLink
 
 MAX_DATAGRAM = 65535
@@ -132,13 +130,6 @@ class _Socket:
     peer: tuple[str, int] | None = None
 
 
-@dataclass(order=True)
-class _Queued:
-    due_s: float
-    order: int
-    payload: bytes = field(compare=False)
-
-
 class MavlinkEndpoint:
     """The UDP sockets of the vehicle and its MAVLink encoder and parser.
 
@@ -172,21 +163,13 @@ class MavlinkEndpoint:
         blackouts: Sequence[tuple[float, float]] = (),
         signing_key: bytes | None = None,
     ) -> None:
-        if not 0.0 <= loss < 1.0:
-            raise ValueError(f"MAVLink loss = {loss!r} is outside [0, 1)")
-        if not (math.isfinite(latency_s) and latency_s >= 0.0):
-            raise ValueError(f"MAVLink latency_s = {latency_s!r} must be >= 0")
+        self.stats = LinkStats()
+        self.faults = LinkFaults("MAVLink", self.stats, loss, latency_s, seed, blackouts)
         if not uris:
             raise ValueError("at least one MAVLink URI is needed")
-        self.loss, self.latency_s = loss, latency_s
-        self.blackouts = tuple((float(a), float(b)) for a, b in blackouts)
-        self.stats = LinkStats()
-        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
         self._encoder = SigningMAVLink(signing_key, system_id, component_id)
         self._parser = SigningMAVLink(signing_key)
         self._parser.robust_parsing = True
-        self._out: list[_Queued] = []
-        self._order = 0
         self._sockets: list[_Socket] = []
         try:
             for uri in uris:
@@ -256,16 +239,13 @@ class MavlinkEndpoint:
             except OSError:  # e.g. ICMP port unreachable from an earlier send
                 continue
             self.stats.datagrams_in += 1
-            if self.blacked_out(now_s):
-                self.stats.blackout_in += 1
-                continue
-            if self.loss > 0.0 and self._rng.random() < self.loss:
-                self.stats.lost_in += 1
+            deliver_at_s = self.faults.inbound(now_s)
+            if deliver_at_s is None:
                 continue
             msgs = self.parse_datagram(data)
             if msgs and entry.uri.kind == "udp":
                 entry.peer = addr
-            out.extend((now_s + self.latency_s, msg) for msg in msgs)
+            out.extend((deliver_at_s, msg) for msg in msgs)
         return out
 
     @property
@@ -275,7 +255,7 @@ class MavlinkEndpoint:
 
     def blacked_out(self, now_s: float) -> bool:
         """Whether simulation time ``now_s`` is inside a blackout window."""
-        return any(start <= now_s < start + length for start, length in self.blackouts)
+        return self.faults.blacked_out(now_s)
 
     def parse_datagram(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The good frames of one datagram; bad and truncated ones are counted."""
@@ -329,32 +309,19 @@ class MavlinkEndpoint:
         """Send ``msg`` to every known peer, after ``latency_s`` and subject to ``loss``."""
         buf = msg.pack(self._encoder)
         self._encoder.seq = (self._encoder.seq + 1) % 256
-        if self.blacked_out(now_s):
-            self.stats.blackout_out += 1
-            return
-        if self.loss > 0.0 and self._rng.random() < self.loss:
-            self.stats.lost_out += 1
-            return
-        if self.latency_s > 0.0:
-            self._order += 1
-            heapq.heappush(self._out, _Queued(now_s + self.latency_s, self._order, bytes(buf)))
-        else:
-            self._transmit(bytes(buf))
+        payload = self.faults.outbound(bytes(buf), now_s)
+        if payload is not None:
+            self._transmit(payload)
 
     def next_due_s(self) -> float | None:
         """Simulation time of the next delayed datagram, or None."""
-        return self._out[0].due_s if self._out else None
+        return self.faults.next_due_s()
 
     def flush_due(self, now_s: float) -> None:
-        """Transmit the delayed datagrams due at ``now_s``.
-
-        The simulation asks at whole microseconds (``ceil(due_s * 1e6) * 1e-6``), which
-        can fall a rounding error short of ``due_s``: hence the nanosecond of slack, as
-        for incoming messages, without which a delayed datagram is never due and the
-        event loop spins on it.
-        """
-        while self._out and self._out[0].due_s <= now_s + 1e-9:
-            self._transmit(heapq.heappop(self._out).payload)
+        """Transmit the delayed datagrams due at ``now_s``
+        (:data:`sitl.link_faults.DUE_SLACK_S`)."""
+        for payload in self.faults.due(now_s):
+            self._transmit(payload)
 
     def _transmit(self, payload: bytes) -> None:
         for s in self._sockets:

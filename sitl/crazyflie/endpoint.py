@@ -8,24 +8,20 @@ come from the exact address it targets (``cflib/crtp/udpdriver.py``).
 A null packet (15:3, the single byte ``FF`` cflib's ``scan_interface`` probes ports
 19850-19859 with) is answered at once with a null packet to its sender, which does not
 become the peer. A datagram that is no CRTP packet (empty, or longer than 31 bytes) is
-counted in
-``datagrams_malformed`` and dropped. Faults as for MAVLink
-(:mod:`sitl.mavlink_endpoint`): ``loss`` drops each datagram in either direction with
-that probability (seeded); ``latency_s`` delays delivery in simulation time, both ways;
+counted in ``datagrams_malformed`` and dropped. Faults as for MAVLink, by the same code
+(:mod:`sitl.link_faults`): ``loss`` drops each datagram in either direction with that
+probability (seeded); ``latency_s`` delays delivery in simulation time, both ways;
 ``blackouts`` (windows of simulation time) drop everything, counted apart.
 """
 
 from __future__ import annotations
 
-import heapq
-import math
 import socket
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-
-import numpy as np
+from dataclasses import dataclass
 
 from sitl.crazyflie import crtp
+from sitl.link_faults import LinkFaults
 
 MAX_DATAGRAM = 2048
 NULL_ADDRESS = (15, 3)
@@ -65,13 +61,6 @@ class CrtpStats:
     """Null packets (15:3), e.g. cflib's scan probes: each answered with a null packet."""
 
 
-@dataclass(order=True)
-class _Queued:
-    due_s: float
-    order: int
-    payload: bytes = field(compare=False)
-
-
 class CrtpEndpoint:
     """The listening UDP socket, its peer and the fault knobs.
 
@@ -98,17 +87,9 @@ class CrtpEndpoint:
         seed: int = 0,
         blackouts: Sequence[tuple[float, float]] = (),
     ) -> None:
-        if not 0.0 <= loss < 1.0:
-            raise ValueError(f"CRTP loss = {loss!r} is outside [0, 1)")
-        if not (math.isfinite(latency_s) and latency_s >= 0.0):
-            raise ValueError(f"CRTP latency_s = {latency_s!r} must be >= 0")
-        self.loss, self.latency_s = loss, latency_s
-        self.blackouts = tuple((float(a), float(b)) for a, b in blackouts)
         self.stats = CrtpStats()
+        self.faults = LinkFaults("CRTP", self.stats, loss, latency_s, seed, blackouts)
         self.peer: tuple[str, int] | None = None
-        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
-        self._out: list[_Queued] = []
-        self._order = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -129,7 +110,7 @@ class CrtpEndpoint:
 
     def blacked_out(self, now_s: float) -> bool:
         """Whether simulation time ``now_s`` is inside a blackout window."""
-        return any(start <= now_s < start + length for start, length in self.blackouts)
+        return self.faults.blacked_out(now_s)
 
     def read(self, now_s: float) -> list[tuple[float, crtp.Packet]]:
         """Every waiting datagram as ``(deliver_at_s, packet)``; lost and bad ones dropped."""
@@ -142,11 +123,8 @@ class CrtpEndpoint:
             except OSError:  # ICMP port unreachable from an earlier send: the peer left
                 continue
             self.stats.datagrams_in += 1
-            if self.blacked_out(now_s):
-                self.stats.blackout_in += 1
-                continue
-            if self.loss > 0.0 and self._rng.random() < self.loss:
-                self.stats.lost_in += 1
+            deliver_at_s = self.faults.inbound(now_s)
+            if deliver_at_s is None:
                 continue
             try:
                 packet = crtp.decode(data)
@@ -157,35 +135,26 @@ class CrtpEndpoint:
                 self._answer_probe(addr)
                 continue
             self.peer = addr
-            out.append((now_s + self.latency_s, packet))
+            out.append((deliver_at_s, packet))
         return out
 
     def send(self, packet: crtp.Packet, now_s: float) -> None:
         """Send ``packet`` to the peer, after ``latency_s`` and subject to ``loss``."""
         if self.peer is None:
             return
-        if self.blacked_out(now_s):
-            self.stats.blackout_out += 1
-            return
-        if self.loss > 0.0 and self._rng.random() < self.loss:
-            self.stats.lost_out += 1
-            return
-        payload = crtp.encode(packet)
-        if self.latency_s > 0.0:
-            self._order += 1
-            heapq.heappush(self._out, _Queued(now_s + self.latency_s, self._order, payload))
-        else:
+        payload = self.faults.outbound(crtp.encode(packet), now_s)
+        if payload is not None:
             self._transmit(payload)
 
     def next_due_s(self) -> float | None:
         """Simulation time of the next delayed datagram, or None."""
-        return self._out[0].due_s if self._out else None
+        return self.faults.next_due_s()
 
     def flush_due(self, now_s: float) -> None:
-        """Transmit the delayed datagrams due at ``now_s`` (a nanosecond of slack, as for
-        MAVLink: due times are asked at whole microseconds)."""
-        while self._out and self._out[0].due_s <= now_s + 1e-9:
-            self._transmit(heapq.heappop(self._out).payload)
+        """Transmit the delayed datagrams due at ``now_s``
+        (:data:`sitl.link_faults.DUE_SLACK_S`)."""
+        for payload in self.faults.due(now_s):
+            self._transmit(payload)
 
     def _answer_probe(self, addr: tuple[str, int]) -> None:
         # cflib's scan_interface() sends a bare null packet from a socket of its own and
