@@ -25,6 +25,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--lockstep", action="store_true", help="with --sitl: lockstep SITL")
     parser.add_argument("--config", metavar="FILE", help="with --sitl: TOML configuration")
     parser.add_argument("--ref", help="with --sitl: reference, ref1..ref4 or a way-point file")
+    parser.add_argument(
+        "--vehicle",
+        choices=("px4", "crazyflie"),
+        help="with --sitl: the simulated vehicle, as gs run's (crazyflie: a Crazyflie 2.1 "
+        "flown through cflib)",
+    )
     parser.add_argument("--log-dir", help="with --sitl: where the flight is recorded")
     parser.add_argument(
         "--sitl-option",
@@ -42,6 +48,7 @@ def runtime_options(args: argparse.Namespace) -> list[str]:
     for flag, value in (
         ("--config", args.config),
         ("--ref", args.ref),
+        ("--vehicle", args.vehicle),
         ("--log-dir", args.log_dir),
     ):
         if value:
@@ -53,9 +60,11 @@ def run(args: argparse.Namespace) -> int:
     if args.sitl == bool(args.attach):
         raise UsageError("give one of --sitl (start a runtime) or --attach PATH")
     if args.attach and (
-        args.lockstep or args.config or args.ref or args.log_dir or args.sitl_option
+        args.lockstep or args.config or args.ref or args.vehicle or args.log_dir or args.sitl_option
     ):
-        raise UsageError("--lockstep, --config, --ref, --log-dir, --sitl-option: --sitl only")
+        raise UsageError(
+            "--lockstep, --config, --ref, --vehicle, --log-dir, --sitl-option: --sitl only"
+        )
     from groundstation.tui.app import GroundStationApp
 
     options = runtime_options(args)

@@ -245,6 +245,51 @@ async def quit_while_flying_lands_first(runtime) -> None:
     assert proc.wait(30.0) == 0
 
 
+def test_a_crazyflie_is_flown_by_keys_and_lands(tmp_path, monkeypatch) -> None:
+    pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # cflib's TOC cache
+    asyncio.run(a_crazyflie_is_flown_by_keys_and_lands(tmp_path))
+
+
+async def a_crazyflie_is_flown_by_keys_and_lands(tmp_path) -> None:
+    # gs tui --sitl --vehicle crazyflie: the runtime child flies the SITL as a Crazyflie
+    # through cflib (no PX4 pre-flight disarm to switch off: a brushed CF arms itself)
+    options = ["--lockstep", "--vehicle", "crazyflie", "--log-dir", str(tmp_path / "flights")]
+    app = GroundStationApp(sitl=True, runtime_options=options)
+    try:
+        async with app.run_test(size=(120, 40)) as pilot:
+            await ready(pilot, app)
+            await take_off(pilot, app)
+            await pilot.press("r")
+            await until(pilot, lambda: app.phase is Phase.TRACKING, "tracking")
+            await until(
+                pilot,
+                lambda: app.latest is not None and (app.latest.segment_time_s or 0.0) > 2.0,
+                "2 s in",
+            )
+            assert app.armed and "segment tracking" in panel_text(app, "flight")
+            await pilot.press("l")
+            await until(pilot, lambda: app.phase is Phase.LANDED and not app.armed, "landed")
+            await until(pilot, lambda: app.flight_over is not None, "the run's end seen")
+            last = app.latest
+            assert last is not None and last.estimate is not None
+            assert last.estimate.position_m[2] < 0.05  # on the floor
+            assert "disarmed" in panel_text(app, "link")
+            flown = [Command.ARM, Command.TAKEOFF, Command.TRACK, Command.LAND]
+            assert [c for c, ok, _ in app.replies if ok] == flown
+    finally:
+        app.shutdown()
+        if app.runtime is not None and app.runtime.alive():
+            app.runtime.stop()
+    assert app.runtime is not None and app.runtime.process.returncode == 0, app.runtime.output()
+    (flight,) = (tmp_path / "flights").iterdir()
+    events = [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
+    assert events[-1]["kind"] == "outcome" and events[-1]["completed"], events[-1]
+    assert json.loads((flight / "meta.json").read_text())["config"]["link"]["backend"] == (
+        "crazyflie"
+    )
+
+
 def test_gs_tui_options() -> None:
     from groundstation.cli.main import build_parser, main
     from groundstation.cli.tui import runtime_options
@@ -253,8 +298,11 @@ def test_gs_tui_options() -> None:
         ["tui", "--sitl", "--lockstep", "--ref", "ref3", "--sitl-option=--seed=3"]
     )
     assert runtime_options(args) == ["--lockstep", "--ref", "ref3", "--sitl-option=--seed=3"]
+    args = build_parser().parse_args(["tui", "--sitl", "--vehicle", "crazyflie"])
+    assert runtime_options(args) == ["--vehicle", "crazyflie"]
     assert main(["tui"]) == 2  # neither --sitl nor --attach
     assert main(["tui", "--attach", "/nonexistent", "--lockstep"]) == 2
+    assert main(["tui", "--attach", "/nonexistent", "--vehicle", "crazyflie"]) == 2
 
 
 TMUX = shutil.which("tmux")
