@@ -22,10 +22,11 @@ from groundstation.flight.segments import SegmentFactory  # noqa: E402 -- ditto
 from groundstation.flight.session import attach_flight  # noqa: E402 -- ditto
 from groundstation.flight.sitl_process import parse_ready_line  # noqa: E402 -- ditto
 from groundstation.logs.reader import read_flight_log  # noqa: E402 -- ditto
-from groundstation.logs.report import compute_report  # noqa: E402 -- ditto
+from groundstation.logs.report import compute_report, limits_from_meta  # noqa: E402 -- ditto
 from groundstation.set_cache import cached_constraint_set  # noqa: E402 -- ditto
 from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402 -- ditto
 from tests.links.crazyflie_sitl import CrazyflieSitl  # noqa: E402 -- ditto
+from tests.reliability.flights import waypoints_8s, write  # noqa: E402 -- ditto
 
 NETWORK_FACTOR, NETWORK_SLACK_M = 1.5, 0.005
 """A flight through cflib and the SITL tracks within this of the in-process run."""
@@ -87,9 +88,10 @@ def test_the_sitl_ready_line_of_a_crazyflie_names_its_cflib_uri():
     )
 
 
-def gs_run_crazyflie(tmp_path, *args: str) -> subprocess.CompletedProcess:
+def gs_run_crazyflie(tmp_path, *args: str, lockstep: bool = True) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "groundstation", "run", "--sitl", "--vehicle", "crazyflie"]
-    cmd += ["--lockstep", "--quiet", "--log-dir", str(tmp_path / "logs"), *args]
+    cmd += ["--lockstep"] if lockstep else []
+    cmd += ["--quiet", "--log-dir", str(tmp_path / "logs"), "--control-socket", "off", *args]
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}  # cflib's TOC cache
     return subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
 
@@ -111,6 +113,31 @@ def test_gs_run_flies_each_reference_through_cflib_with_the_defaults(tmp_path, r
     bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
     print(
         f"{ref}: cflib {1e3 * report.tracking.rms_total_m:.2f} mm, "
+        f"in-process {1e3 * in_process.metrics.rms_total_m:.2f} mm"
+    )
+    assert report.tracking.rms_total_m <= bound
+
+
+def test_gs_run_flies_in_real_time_through_cflib(tmp_path):
+    """Real time: the station's deadline pacer, cflib's own threads and the SITL's wall
+    clock, with no lockstep to wait for anyone. The 8 s way-point reference of the fault
+    flights (``tests/reliability/flights.py``) and a 0.5 s hover keep it to about 15 s of
+    wall time; Ref. 1 takes 45 s and proves nothing more about the timing."""
+    ref = waypoints_8s(tmp_path)
+    short = write(tmp_path / "short.toml", "[flight]\nhover_s = 0.5\n")
+    proc = gs_run_crazyflie(tmp_path, "--ref", str(ref), "--config", str(short), lockstep=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "flight completed" in proc.stderr
+    (flight,) = sorted((tmp_path / "logs").glob("flight-*"))
+    log = read_flight_log(flight)
+    assert not log.meta["lockstep"]
+    report = compute_report(log)
+    assert report.outside_u == 0 and report.refused == 0
+    limits, _ = limits_from_meta(log.meta)  # the Crazyflie's U, as flown
+    in_process = run_closed_loop(RunSpec(str(ref), "fbmpc", log.meta["set"], "crazyflie"), limits)
+    bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
+    print(
+        f"real time: cflib {1e3 * report.tracking.rms_total_m:.2f} mm, "
         f"in-process {1e3 * in_process.metrics.rms_total_m:.2f} mm"
     )
     assert report.tracking.rms_total_m <= bound
