@@ -61,7 +61,8 @@ command          in phases      flown by needs          leads to  action        
                                                                                  vehicle lands
                                                                                  itself
 ``arm``          idle, landed   station  link up, fresh armed     arm            arming
-                                         pose
+                                         pose, vehicle
+                                         armable
 ``takeoff``      armed          station  -              takeoff   start_offboard taking off
 ``track``        hover          station  link up        tracking  none           tracking
 ``stop``         tracking       station  -              hover     none           hovering

@@ -74,6 +74,16 @@ FRESH_POSE = Need(
     "no fresh mocap pose",
 )
 ON_GROUND = Need("on ground", lambda s, obs: obs.landed, "airborne: land first, or kill")
+UNARMABLE_MODES = frozenset({FlightMode.CF_LOCKED, FlightMode.CF_CRASHED, FlightMode.CF_TUMBLED})
+"""Modes in which a vehicle cannot be armed until something outside the station is done:
+a Crazyflie locked by its watchdog or an emergency stop (reboot it), crashed or tumbled
+(set it upright)."""
+ARMABLE = Need(
+    "vehicle armable",
+    lambda s, obs: obs.mode not in UNARMABLE_MODES,
+    "vehicle locked, crashed or tumbled: a locked Crazyflie needs a reboot, a crashed or "
+    "tumbled one to be set upright",
+)
 
 
 @dataclass(frozen=True)
@@ -261,7 +271,7 @@ COMMANDS: tuple[CommandRule, ...] = (
         Action.ARM,
         "arming",
         "operator arm",
-        needs=(LINK_UP, FRESH_POSE),
+        needs=(LINK_UP, FRESH_POSE, ARMABLE),
     ),
     CommandRule(
         Command.TAKEOFF,

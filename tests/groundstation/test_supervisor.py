@@ -115,6 +115,17 @@ def test_arm_needs_a_fresh_pose():
     assert reply == (False, "no fresh mocap pose")
 
 
+@pytest.mark.parametrize(
+    "mode", [FlightMode.CF_LOCKED, FlightMode.CF_CRASHED, FlightMode.CF_TUMBLED]
+)
+def test_a_locked_crashed_or_tumbled_vehicle_is_not_armed(mode):
+    f = Flight()
+    f.tick(mode=mode)
+    d = f.tick(command=Command.ARM, mode=mode)
+    assert (d.phase, d.action) == (Phase.IDLE, Action.NONE)
+    assert d.reply is not None and not d.reply[0] and "locked, crashed or tumbled" in d.reply[1]
+
+
 def test_arm_refused_by_the_vehicle_returns_to_idle():
     f = Flight()
     f.tick()
