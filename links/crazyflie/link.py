@@ -42,8 +42,13 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     DENIED while the motors run (b4) with the on-board height above
     ``disarm_max_height_m`` or unknown: the firmware would cut the motors in the air.
     Else ``send_notify_setpoint_stop()`` (streaming ends without the watchdog tripping,
-    the idle high-level commander's null setpoints stop the motors) and
-    ``send_arming_request(False)``.
+    the idle high-level commander's null setpoints stop the motors), then, once the
+    firmware no longer says "flying" (b4 clear: no motor above idle for 2 s, its state
+    Landed), ``send_arming_request(False)``. Never before: a disarm in the firmware's
+    Flying state is its free-fall exception, motors off and **locked until a reboot**
+    (``transitionsFlying`` in ``src/modules/src/supervisor_state_machine.c``), so a
+    disarm right at touch-down would lock every Crazyflie the station lands. DENIED
+    when b4 does not clear within ``motors_idle_timeout_s``.
 ``kill``
     ``Supervisor.send_emergency_stop()``: motors off at once, in the air too; the
     firmware then stays locked until a reboot. ACCEPTED once the vehicle reports locked.
@@ -207,6 +212,9 @@ class CrazyflieLink:
     disarm_max_height_m
         Highest on-board height estimate (m) at which a disarm is taken while the motors
         run (a touch-down the station judged by its estimate).
+    motors_idle_timeout_s
+        How long a disarm waits (either clock; the wall clock 5 times as long) for the
+        firmware's "flying" bit to clear after the motors stop (its hysteresis is 2 s).
     crazyflie_factory
         Makes the ``cflib.crazyflie.Crazyflie`` (tests pass a fake); default cflib's.
     rw_cache
@@ -236,6 +244,7 @@ class CrazyflieLink:
         land_speed_m_s: float = 0.3,
         hold_duration_s: float = 1.0,
         disarm_max_height_m: float = 0.1,
+        motors_idle_timeout_s: float = 3.0,
         crazyflie_factory: Callable[..., Any] | None = None,
         rw_cache: str | None = None,
     ) -> None:
@@ -267,6 +276,7 @@ class CrazyflieLink:
         self.estimate_timeout_s = estimate_timeout_s
         self.land_speed_m_s, self.hold_duration_s = land_speed_m_s, hold_duration_s
         self.disarm_max_height_m = disarm_max_height_m
+        self.motors_idle_timeout_s = motors_idle_timeout_s
         self._factory = crazyflie_factory
         self._rw_cache = default_toc_cache() if rw_cache is None else (rw_cache or None)
         self._tracker = CrazyflieTelemetry(self.clock, link_timeout_s)
@@ -495,6 +505,8 @@ class CrazyflieLink:
             self._relax(Control.IDLE)
             with self._lock:
                 self._armed_intent = False
+            if not self._motors_idle():
+                return CommandResult(False, "DENIED", 0, "disarm")
             return self._arming_request(False, "disarm")
 
     def kill(self) -> CommandResult:
@@ -589,6 +601,17 @@ class CrazyflieLink:
         with self._lock:
             self._commands += 1
             self._armed_intent = False
+
+    def _motors_idle(self) -> bool:
+        """Wait until the firmware's "flying" bit (b4) is clear (module docstring,
+        ``disarm``); False when it is still set after ``motors_idle_timeout_s``."""
+        timeout = self.motors_idle_timeout_s
+        wall, station = time.monotonic() + 5.0 * timeout, self.clock.now() + timeout
+        while (self._tracker.info or 0) & FLYING:
+            if time.monotonic() >= wall or self.clock.now() >= station:
+                return False
+            time.sleep(POLL_S)
+        return True
 
     def _deadline(self, timeout_s: float) -> tuple[float, float]:
         return time.monotonic() + timeout_s, self.clock.now() + timeout_s

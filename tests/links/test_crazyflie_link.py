@@ -4,9 +4,11 @@ sends, in which order, what it refuses and how it counts."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import struct
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -258,13 +260,40 @@ def test_disarm_is_refused_in_the_air_and_ends_the_stream_on_the_ground(link, fa
     assert link.telemetry().mode == "OFFBOARD"
     fake.log.push(300, {"stateEstimate.z": 0.02})  # on the floor, motors still running
     n = len(fake.packets())
-    assert link.disarm().accepted
-    assert fake.packets()[n] == NOTIFY_STOP
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        disarm = pool.submit(link.disarm)
+        deadline = time.monotonic() + 5.0
+        while len(fake.packets()) <= n:  # polling the fake's packets from the worker
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        assert fake.packets()[n] == NOTIFY_STOP and link.telemetry().mode == "CF_IDLE"
+        # No arming request while the firmware says flying: in its Flying state a
+        # disarm locks the vehicle. The motors ran < 2 s ago: the bit still says armed.
+        time.sleep(0.05)
+        assert len(fake.packets()) == n + 1 and not disarm.done()
+        assert link.telemetry().armed
+        fake.info = IDLE_BRUSHED  # 2 s later: no motor above idle, state Landed
+        fake.log.push(400, {"supervisor.info": fake.info})
+        assert disarm.result(5.0).accepted
     assert fake.packets()[n + 1] == (9, 1, b"\x01\x00")
-    assert link.telemetry().mode == "CF_IDLE"
-    assert link.telemetry().armed  # the motors ran < 2 s ago and the bit still says armed
-    fake.log.push(400, {"supervisor.info": fake.info})  # the vehicle's next sample
     assert not link.telemetry().armed
+
+
+def test_disarm_is_refused_when_the_motors_never_stop(link, fake):
+    _flying(link, fake)
+    fake.log.push(300, {"stateEstimate.z": 0.02})
+    link.motors_idle_timeout_s = 0.05
+    link.clock.set(1.0)
+    n = len(fake.packets())
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        disarm = pool.submit(link.disarm)
+        deadline = time.monotonic() + 5.0
+        while len(fake.packets()) <= n:  # polling the fake's packets from the worker
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        link.clock.set(2.0)  # the station's clock moves on, the bit stays set
+        assert disarm.result(5.0).result == "DENIED"
+    assert fake.packets()[n:] == [NOTIFY_STOP]  # no arming request was sent
 
 
 def test_kill_is_the_emergency_stop(link, fake):
