@@ -15,6 +15,13 @@ vehicle is down and disarmed after tracking the whole reference with no failsafe
 completed (with the reason) on a kill, a failsafe landing, a refused command or a phase
 that does not progress within its time limit. :meth:`AutoFlight.abort` (Ctrl-C) lands
 first and then ends the run.
+
+A failsafe that stopped the tracking (the link lost) leaves the vehicle hovering under
+the station, and the supervisor resumes only when told. A headless run does not tell
+it: once the link is back with the vehicle still flown by the station (a heartbeat
+newer than the loss, mode ``OFFBOARD``) it lands it with its own landing and ends, not
+completed, with the reason. A vehicle that took over itself meanwhile is left to its
+own failsafe.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ from dataclasses import dataclass, field
 
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
-from links.modes import LandedState
+from links.modes import FlightMode, LandedState
 
 
 @dataclass
@@ -40,6 +47,8 @@ class AutoFlight:
     _since: float = 0.0
     _asked: set[tuple[Phase, Command]] = field(default_factory=set)
     _failsafe: str | None = None
+    _stopped: tuple[float, str] | None = None
+    _stops: list[str] = field(default_factory=list)
 
     def abort(self, reason: str) -> None:
         """Land now and end the run (Ctrl-C, SIGTERM)."""
@@ -55,7 +64,24 @@ class AutoFlight:
             self._failsafe = next(
                 (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
             )
+        for e in snap.events:
+            stopped = e.phase_from is Phase.TRACKING and e.phase_to is Phase.HOVER
+            if e.warning and (stopped or e.phase_to is Phase.LANDED):
+                self._stops.append(e.reason)
+                if self._stopped is None:
+                    self._stopped = (snap.t_s, e.reason)
         return previous
+
+    def _station_flies_again(self, snap: Snapshot) -> bool:
+        """After a failsafe stopped the tracking: the link is back and the vehicle is
+        still flown by the station (a heartbeat newer than the stop says ``OFFBOARD``)."""
+        tel = snap.telemetry
+        if self._stopped is None or snap.vehicle_in_control or not tel.connected:
+            return False
+        fresh = tel.heartbeat_age_s is not None and (
+            snap.t_s - tel.heartbeat_age_s > self._stopped[0]
+        )
+        return fresh and tel.mode is FlightMode.OFFBOARD
 
     def _wind_down(self, phase: Phase, ended: str) -> Command | Outcome | None:
         """After :meth:`abort`: end before take-off, disarm when armed, else land."""
@@ -83,9 +109,19 @@ class AutoFlight:
                 return Outcome(False, f"landed after abort: {self.aborted}")
             if self._failsafe:
                 return Outcome(False, f"failsafe landing: {self._failsafe}")
+            if self._stops:
+                return Outcome(False, f"ended by a failsafe: {'; '.join(self._stops)}")
             if not self.tracked:
                 return Outcome(False, "landed before tracking the reference")
             return Outcome(True, "flight completed")
+        stopped = self._stopped
+        if (
+            stopped
+            and not self.aborted
+            and phase is Phase.HOVER
+            and self._station_flies_again(snap)
+        ):
+            self.abort(f"{stopped[1]}; the link is back: landing")
         command: Command | None = None  # the next command of the sequence, if any
         if self.aborted:
             step = self._wind_down(phase, "aborted")

@@ -102,6 +102,7 @@ class VehicleSession:
         self._ticks = 0
         self._poses_rejected = 0
         self._events: list[Event] = []
+        self._vehicle_state: tuple[str, bool] | None = None
         self.stop_reason: str | None = None
         """Set by :meth:`stop`: the loop ends the flight with it."""
         self._last_reply: tuple[Command, bool, str] | None = None
@@ -182,6 +183,7 @@ class VehicleSession:
         self._timing.late.add(late)
         self._take_actions()
         tel = self.link.telemetry()
+        self._note_vehicle_state(tel)
         src_now = self._source_now(now)
         est = self.estimator.estimate(src_now)
         estimate = est if est.initialised else None
@@ -319,6 +321,14 @@ class VehicleSession:
         return ok
 
     # --- bookkeeping --------------------------------------------------------------------
+
+    def _note_vehicle_state(self, tel: Telemetry) -> None:
+        """A ``vehicle`` event whenever the vehicle's own mode or arming changes (its
+        failsafes in the flight log: PX4's HOLD, a Crazyflie's CF_LOCKED)."""
+        state = (str(tel.mode), tel.armed)
+        if tel.connected and state != self._vehicle_state:
+            self._vehicle_state = state
+            self._event("vehicle", mode=state[0], armed=tel.armed)
 
     def _event(self, kind: str, **fields: object) -> None:
         if self.recorder is not None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -65,12 +66,15 @@ class FlightRun:
         Where the log directory is made.
     lockstep
         Whether to add ``--lockstep``.
+    env
+        Environment variables set for the station (and its SITL) on top of this one's.
     """
 
     name: str
     args: list[str]
     root: Path
     lockstep: bool = True
+    env: dict[str, str] = field(default_factory=dict)
     process: subprocess.Popen[str] | None = None
     stdout: str = ""
     stderr: str = ""
@@ -102,7 +106,11 @@ class FlightRun:
     def start(self) -> FlightRun:
         """Start the station (which starts its SITL)."""
         self.process = subprocess.Popen(
-            self.command(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            self.command(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, **self.env},
         )
         return self
 
@@ -166,8 +174,11 @@ def event_time(event: dict) -> float:
     return float(event["t"])
 
 
-def assert_setpoints_safe(log: FlightLog) -> dict[str, int]:
+def assert_setpoints_safe(log: FlightLog, wire: bool = True) -> dict[str, int]:
     """No setpoint refused, none non-finite or outside ``U`` sent; the counts checked.
+
+    ``wire``: also check the ``.tlog`` (a MAVLink flight; a Crazyflie's link keeps none,
+    and the simulated Crazyflie judges every setpoint it receives in the suite's audit).
 
     Returns
     -------
@@ -183,10 +194,12 @@ def assert_setpoints_safe(log: FlightLog) -> dict[str, int]:
     u_sent = u[sent]
     assert np.all(np.isfinite(u_sent)), "a non-finite setpoint was sent"
     assert np.all(in_u(u_sent, limits, tol=1e-9)), "a setpoint outside U was sent"
-    wire = 0
+    on_wire = 0
+    if not wire:
+        return {"ticks_sent": int(sent.sum()), "wire_setpoints": on_wire}
     tlog = mavutil.mavlink_connection(str(log.tlog_path))
     while (msg := tlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
-        wire += 1
+        on_wire += 1
         w, x, y, z = (float(c) for c in msg.q)
         assert all(math.isfinite(c) for c in (w, x, y, z, msg.thrust)), msg
         assert 0.0 <= msg.thrust <= 1.0, msg
@@ -194,7 +207,7 @@ def assert_setpoints_safe(log: FlightLog) -> dict[str, int]:
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         assert abs(roll) <= limits.roll_max_rad + TILT_TOLERANCE_RAD, msg
         assert abs(pitch) <= limits.pitch_max_rad + TILT_TOLERANCE_RAD, msg
-    return {"ticks_sent": int(sent.sum()), "wire_setpoints": wire}
+    return {"ticks_sent": int(sent.sum()), "wire_setpoints": on_wire}
 
 
 def downlink_loss(log: FlightLog, system_id: int = 1) -> tuple[int, int]:
