@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass, field
 
 from groundstation.flight.snapshot import Outcome, Snapshot
-from groundstation.flight.supervisor import AIRBORNE, Command, Phase
+from groundstation.flight.supervisor import AIRBORNE, Command, Event, Phase
 from links.modes import FlightMode, LandedState
 
 
@@ -49,6 +49,7 @@ class AutoFlight:
     _failsafe: str | None = None
     _stopped: tuple[float, str] | None = None
     _stops: list[str] = field(default_factory=list)
+    _seen: set[Event] = field(default_factory=set)
 
     def abort(self, reason: str) -> None:
         """Land now and end the run (Ctrl-C, SIGTERM)."""
@@ -64,12 +65,13 @@ class AutoFlight:
             self._failsafe = next(
                 (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
             )
-        for e in snap.events:
+        for e in snap.events:  # the recent events: each is seen on several ticks
             stopped = e.phase_from is Phase.TRACKING and e.phase_to is Phase.HOVER
-            if e.warning and (stopped or e.phase_to is Phase.LANDED):
+            if e.warning and (stopped or e.phase_to is Phase.LANDED) and e not in self._seen:
+                self._seen.add(e)
                 self._stops.append(e.reason)
                 if self._stopped is None:
-                    self._stopped = (snap.t_s, e.reason)
+                    self._stopped = (e.time_s, e.reason)
         return previous
 
     def _station_flies_again(self, snap: Snapshot) -> bool:

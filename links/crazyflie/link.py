@@ -503,11 +503,11 @@ class CrazyflieLink:
             return CommandResult(False, "DENIED", 0, "disarm")
         with self._command_lock:
             self._relax(Control.IDLE)
-            with self._lock:
+            idle = self._motors_idle()
+            result = self._arming_request(False, "disarm") if idle else None
+            with self._lock:  # the station sees it disarmed once the vehicle was asked
                 self._armed_intent = False
-            if not self._motors_idle():
-                return CommandResult(False, "DENIED", 0, "disarm")
-            return self._arming_request(False, "disarm")
+            return result or CommandResult(False, "DENIED", 0, "disarm")
 
     def kill(self) -> CommandResult:
         """Emergency stop: motors off at once; the vehicle stays locked until rebooted."""

@@ -284,7 +284,9 @@ async def a_crazyflie_is_flown_by_keys_and_lands(tmp_path) -> None:
     assert app.runtime is not None and app.runtime.process.returncode == 0, app.runtime.output()
     (flight,) = (tmp_path / "flights").iterdir()
     events = [json.loads(line) for line in (flight / "events.jsonl").read_text().splitlines()]
-    assert events[-1]["kind"] == "outcome" and events[-1]["completed"], events[-1]
+    outcome = next(e for e in reversed(events) if e["kind"] == "outcome")
+    assert outcome["completed"], outcome
+    assert [e["mode"] for e in events if e["kind"] == "vehicle"][-1] == "CF_IDLE"  # not locked
     assert json.loads((flight / "meta.json").read_text())["config"]["link"]["backend"] == (
         "crazyflie"
     )

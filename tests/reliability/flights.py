@@ -151,9 +151,12 @@ class FlightRun:
 
     @property
     def outcome(self) -> dict:
-        """The last event: how the flight ended."""
-        last = self.events[-1]
-        assert last["kind"] == "outcome", (self.name, last)
+        """The outcome event: how the flight ended (the last event but for the results of
+        actions that ended while the flight closed)."""
+        after = list(reversed(self.events))
+        last = next((e for e in after if e["kind"] == "outcome"), None)
+        assert last is not None, (self.name, self.events[-1])
+        assert all(e["kind"] in ("action", "vehicle") for e in after[: after.index(last)])
         return last
 
     def column(self, name: str) -> np.ndarray:
