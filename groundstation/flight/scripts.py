@@ -67,7 +67,8 @@ class AutoFlight:
             )
         for e in snap.events:  # the recent events: each is seen on several ticks
             stopped = e.phase_from is Phase.TRACKING and e.phase_to is Phase.HOVER
-            if e.warning and (stopped or e.phase_to is Phase.LANDED) and e not in self._seen:
+            downed = e.phase_to is Phase.LANDED and e.phase_from in AIRBORNE
+            if e.warning and (stopped or downed) and e not in self._seen:
                 self._seen.add(e)
                 self._stops.append(e.reason)
                 if self._stopped is None:
