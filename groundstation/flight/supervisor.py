@@ -339,7 +339,7 @@ class Supervisor:
             return Action.NONE
         self.armed_seen = True
         z = obs.position_m[2] if obs.position_m is not None else math.inf
-        flying = obs.in_air or (not obs.landed and z > self.limits.landed_height_m)
+        flying = bool(obs.in_air or (not obs.landed and z > self.limits.landed_height_m))
         rule = adoption(flying, obs.mode)
         adopted = f"vehicle link up: adopted an armed vehicle (mode {obs.mode})"
         self._go(rule.phase, f"{adopted} {rule.reason}", warning=True)
