@@ -277,6 +277,9 @@ async def a_crazyflie_is_flown_by_keys_and_lands(tmp_path) -> None:
             assert "disarmed" in panel_text(app, "link")
             flown = [Command.ARM, Command.TAKEOFF, Command.TRACK, Command.LAND]
             assert [c for c, ok, _ in app.replies if ok] == flown
+            runtime = app.runtime
+            assert runtime is not None
+            await until(pilot, lambda: not runtime.alive(), "the runtime ended by itself")
     finally:
         app.shutdown()
         if app.runtime is not None and app.runtime.alive():
