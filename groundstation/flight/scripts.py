@@ -15,6 +15,13 @@ vehicle is down and disarmed after tracking the whole reference with no failsafe
 completed (with the reason) on a kill, a failsafe landing, a refused command or a phase
 that does not progress within its time limit. :meth:`AutoFlight.abort` (Ctrl-C) lands
 first and then ends the run.
+
+A failsafe that stopped the tracking (the link lost) leaves the vehicle hovering under
+the station, and the supervisor resumes only when told. A headless run does not tell
+it: once the link is back with the vehicle still flown by the station (a heartbeat
+newer than the loss, mode ``OFFBOARD``) it lands it with its own landing and ends, not
+completed, with the reason. A vehicle that took over itself meanwhile is left to its
+own failsafe.
 """
 
 from __future__ import annotations
@@ -23,8 +30,8 @@ import math
 from dataclasses import dataclass, field
 
 from groundstation.flight.snapshot import Outcome, Snapshot
-from groundstation.flight.supervisor import AIRBORNE, Command, Phase
-from links.modes import LandedState
+from groundstation.flight.supervisor import AIRBORNE, Command, Event, Phase
+from links.modes import FlightMode, LandedState
 
 
 @dataclass
@@ -40,6 +47,9 @@ class AutoFlight:
     _since: float = 0.0
     _asked: set[tuple[Phase, Command]] = field(default_factory=set)
     _failsafe: str | None = None
+    _stopped: tuple[float, str] | None = None
+    _stops: list[str] = field(default_factory=list)
+    _seen: set[Event] = field(default_factory=set)
 
     def abort(self, reason: str) -> None:
         """Land now and end the run (Ctrl-C, SIGTERM)."""
@@ -55,7 +65,26 @@ class AutoFlight:
             self._failsafe = next(
                 (e.reason for e in reversed(snap.events) if e.warning), "vehicle failsafe"
             )
+        for e in snap.events:  # the recent events: each is seen on several ticks
+            stopped = e.phase_from is Phase.TRACKING and e.phase_to is Phase.HOVER
+            downed = e.phase_to is Phase.LANDED and e.phase_from in AIRBORNE
+            if e.warning and (stopped or downed) and e not in self._seen:
+                self._seen.add(e)
+                self._stops.append(e.reason)
+                if self._stopped is None:
+                    self._stopped = (e.time_s, e.reason)
         return previous
+
+    def _station_flies_again(self, snap: Snapshot) -> bool:
+        """After a failsafe stopped the tracking: the link is back and the vehicle is
+        still flown by the station (a heartbeat newer than the stop says ``OFFBOARD``)."""
+        tel = snap.telemetry
+        if self._stopped is None or snap.vehicle_in_control or not tel.connected:
+            return False
+        fresh = tel.heartbeat_age_s is not None and (
+            snap.t_s - tel.heartbeat_age_s > self._stopped[0]
+        )
+        return fresh and tel.mode is FlightMode.OFFBOARD
 
     def _wind_down(self, phase: Phase, ended: str) -> Command | Outcome | None:
         """After :meth:`abort`: end before take-off, disarm when armed, else land."""
@@ -74,11 +103,6 @@ class AutoFlight:
             # an armed vehicle adopted on connecting (a restarted station): a headless
             # run does not fly a reference from wherever it is; it lands it
             self.abort(f"the vehicle was armed ({snap.phase.value}) when the station came")
-        if previous is Phase.TRACKING and snap.phase is Phase.HOVER and not self.tracked:
-            # the supervisor stopped the tracking (a failsafe such as a lost link); a
-            # headless run does not wait to be told to resume: it lands
-            why = next((e.reason for e in reversed(snap.events) if e.warning), "supervisor")
-            self.abort(f"tracking stopped: {why}")
         in_phase = snap.t_s - self._since
         phase = snap.phase
         if phase is Phase.KILLED:
@@ -88,9 +112,19 @@ class AutoFlight:
                 return Outcome(False, f"landed after abort: {self.aborted}")
             if self._failsafe:
                 return Outcome(False, f"failsafe landing: {self._failsafe}")
+            if self._stops:
+                return Outcome(False, f"ended by a failsafe: {'; '.join(self._stops)}")
             if not self.tracked:
                 return Outcome(False, "landed before tracking the reference")
             return Outcome(True, "flight completed")
+        stopped = self._stopped
+        if (
+            stopped
+            and not self.aborted
+            and phase is Phase.HOVER
+            and self._station_flies_again(snap)
+        ):
+            self.abort(f"{stopped[1]}; the link is back: landing")
         command: Command | None = None  # the next command of the sequence, if any
         if self.aborted:
             step = self._wind_down(phase, "aborted")

@@ -17,11 +17,13 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     ``locSrv.extQuatStdDev`` (Bitcraze's mocap example: 8e-3 for the quaternion). Then
     starts two log blocks at 20 Hz (:mod:`links.crazyflie.telemetry`).
 ``send_setpoint``
-    :func:`links.vehicle.check_setpoint` first (counted process-wide; a refusal sends
-    nothing, is counted in ``setpoints_refused`` and returns False). Then exactly one
-    packet: while the station streams (after :meth:`CrazyflieLink.start_offboard`),
-    ``Commander.send_setpoint`` with the legacy attitude setpoint, the first one with
-    zero thrust (the firmware's thrust lock opens on a 0, ``crtp_commander_rpyt.c``);
+    :func:`links.vehicle.check_setpoint` first, through the link's
+    :class:`links.vehicle.SetpointBook` as in both MAVLink links (counted process-wide;
+    a refusal sends nothing, is counted in ``setpoints_refused`` and returns False).
+    Then exactly one packet: while the station streams (after
+    :meth:`CrazyflieLink.start_offboard`), ``Commander.send_setpoint`` with the legacy
+    attitude setpoint, the first one with zero thrust (the firmware's thrust lock opens
+    on a 0, ``crtp_commander_rpyt.c``);
     otherwise ``Commander.send_notify_setpoint_stop()``, which flies nothing (the
     high-level commander keeps the priority: idle, landing or hovering) and keeps the
     commander watchdog fed. So setpoints outside "offboard" are not flown, as PX4
@@ -40,8 +42,13 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     DENIED while the motors run (b4) with the on-board height above
     ``disarm_max_height_m`` or unknown: the firmware would cut the motors in the air.
     Else ``send_notify_setpoint_stop()`` (streaming ends without the watchdog tripping,
-    the idle high-level commander's null setpoints stop the motors) and
-    ``send_arming_request(False)``.
+    the idle high-level commander's null setpoints stop the motors), then, once the
+    firmware no longer says "flying" (b4 clear: no motor above idle for 2 s, its state
+    Landed), ``send_arming_request(False)``. Never before: a disarm in the firmware's
+    Flying state is its free-fall exception, motors off and **locked until a reboot**
+    (``transitionsFlying`` in ``src/modules/src/supervisor_state_machine.c``), so a
+    disarm right at touch-down would lock every Crazyflie the station lands. DENIED
+    when b4 does not clear within ``motors_idle_timeout_s``.
 ``kill``
     ``Supervisor.send_emergency_stop()``: motors off at once, in the air too; the
     firmware then stays locked until a reboot. ACCEPTED once the vehicle reports locked.
@@ -119,9 +126,9 @@ from links.vehicle import (
     CommandResult,
     LinkCounters,
     LinkError,
+    SetpointBook,
     SetpointLimits,
     Telemetry,
-    check_setpoint,
 )
 
 URI_SCHEMES = ("radio://", "udp://", "usb://", "tcp://")
@@ -206,6 +213,9 @@ class CrazyflieLink:
     disarm_max_height_m
         Highest on-board height estimate (m) at which a disarm is taken while the motors
         run (a touch-down the station judged by its estimate).
+    motors_idle_timeout_s
+        How long a disarm waits (either clock; the wall clock 5 times as long) for the
+        firmware's "flying" bit to clear after the motors stop (its hysteresis is 2 s).
     crazyflie_factory
         Makes the ``cflib.crazyflie.Crazyflie`` (tests pass a fake); default cflib's.
     rw_cache
@@ -235,6 +245,7 @@ class CrazyflieLink:
         land_speed_m_s: float = 0.3,
         hold_duration_s: float = 1.0,
         disarm_max_height_m: float = 0.1,
+        motors_idle_timeout_s: float = 3.0,
         crazyflie_factory: Callable[..., Any] | None = None,
         rw_cache: str | None = None,
     ) -> None:
@@ -266,6 +277,7 @@ class CrazyflieLink:
         self.estimate_timeout_s = estimate_timeout_s
         self.land_speed_m_s, self.hold_duration_s = land_speed_m_s, hold_duration_s
         self.disarm_max_height_m = disarm_max_height_m
+        self.motors_idle_timeout_s = motors_idle_timeout_s
         self._factory = crazyflie_factory
         self._rw_cache = default_toc_cache() if rw_cache is None else (rw_cache or None)
         self._tracker = CrazyflieTelemetry(self.clock, link_timeout_s)
@@ -278,8 +290,8 @@ class CrazyflieLink:
         self._control = Control.IDLE
         self._unlock_pending = False
         self._armed_intent = False
-        self._sent = self._refused = self._commands = 0
-        self._last_refusal: str | None = None
+        self._setpoints = SetpointBook(limits)
+        self._commands = 0
         self._last_pose: Pose | None = None
         self._cf: Any = None
         self._log_configs: list[Any] = []
@@ -382,10 +394,11 @@ class CrazyflieLink:
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` (mapping: :mod:`.telemetry`)."""
         self._finish_landing()
+        book = self._setpoints
         with self._lock:
-            counters = LinkCounters(0, None, self._sent, self._refused, self._commands)
-            refusal, control, intent = self._last_refusal, self._control, self._armed_intent
-        tel = self._tracker.snapshot(control, intent, counters, refusal)
+            counters = LinkCounters(0, None, book.sent, book.refused, self._commands)
+            control, intent = self._control, self._armed_intent
+        tel = self._tracker.snapshot(control, intent, counters, book.last_refusal)
         if self._lost is not None or self._cf is None:
             return dataclasses.replace(tel, connected=False)
         return tel
@@ -406,7 +419,7 @@ class CrazyflieLink:
         time_boot_ms: int,
     ) -> bool:
         """Check, convert and send one setpoint (module docstring); False when refused."""
-        reason = check_setpoint(self.limits, thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
+        reason = self._setpoints.check(thrust_m_s2, roll_rad, pitch_rad, yaw_rad)
         if reason is None and not (
             isinstance(time_boot_ms, int) and 0 <= time_boot_ms <= UINT32_MAX
         ):
@@ -441,13 +454,9 @@ class CrazyflieLink:
                         sent = True
                     except Exception as exc:  # the driver failed
                         reason = f"cflib could not send: {exc}"
-        with self._lock:
-            if sent:
-                self._sent += 1
-            else:
-                self._refused += 1
-                self._last_refusal = reason
-        return sent
+        if sent:
+            return self._setpoints.accept()
+        return self._setpoints.refuse(str(reason))
 
     def send_mocap(self, pose: Pose) -> bool:
         """Forward a valid pose as an external pose; False when not sent."""
@@ -495,9 +504,11 @@ class CrazyflieLink:
             return CommandResult(False, "DENIED", 0, "disarm")
         with self._command_lock:
             self._relax(Control.IDLE)
-            with self._lock:
+            idle = self._motors_idle()
+            result = self._arming_request(False, "disarm") if idle else None
+            with self._lock:  # the station sees it disarmed once the vehicle was asked
                 self._armed_intent = False
-            return self._arming_request(False, "disarm")
+            return result or CommandResult(False, "DENIED", 0, "disarm")
 
     def kill(self) -> CommandResult:
         """Emergency stop: motors off at once; the vehicle stays locked until rebooted."""
@@ -593,6 +604,17 @@ class CrazyflieLink:
         with self._lock:
             self._commands += 1
             self._armed_intent = False
+
+    def _motors_idle(self) -> bool:
+        """Wait until the firmware's "flying" bit (b4) is clear (module docstring,
+        ``disarm``); False when it is still set after ``motors_idle_timeout_s``."""
+        timeout = self.motors_idle_timeout_s
+        wall, station = time.monotonic() + 5.0 * timeout, self.clock.now() + timeout
+        while (self._tracker.info or 0) & FLYING:
+            if time.monotonic() >= wall or self.clock.now() >= station:
+                return False
+            time.sleep(POLL_S)
+        return True
 
     def _deadline(self, timeout_s: float) -> tuple[float, float]:
         return time.monotonic() + timeout_s, self.clock.now() + timeout_s

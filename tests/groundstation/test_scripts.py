@@ -12,6 +12,7 @@ from groundstation.estimation.estimator import Estimate
 from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.snapshot import Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
+from links.modes import FlightMode
 from links.vehicle import Telemetry
 
 NAN3 = np.full(3, math.nan)
@@ -22,7 +23,7 @@ def snapshot(t_s: float, phase: Phase, *events: Event, finished: bool = False) -
     return Snapshot(
         t_s=t_s,
         phase=phase,
-        telemetry=Telemetry(connected=True, armed=True, mode="OFFBOARD"),
+        telemetry=Telemetry(connected=True, armed=True, mode=FlightMode.OFFBOARD),
         estimate=estimate,
         reference_position=None,
         segment=phase.value,
@@ -62,18 +63,23 @@ def test_the_sequence_asks_track_after_the_hover_then_stop_then_land():
     assert script(snapshot(6.1, Phase.HOVER)) is Command.LAND
 
 
-def test_a_tracking_the_supervisor_stopped_ends_in_a_landing_with_its_reason():
+def test_a_tracking_the_supervisor_stopped_ends_in_a_landing_once_the_link_is_back():
     # A lost link while tracking: the supervisor hovers and resumes only when told. A
-    # headless run is told by no one, so it lands at once instead of hovering until its
-    # phase timeout.
+    # headless run is told by no one: once the link is back, the vehicle still flown by
+    # the station, it lands it instead of hovering until its phase timeout.
     script = AutoFlight(hover_s=1.0)
     flown_to_hover(script)
     assert script(snapshot(1.0, Phase.HOVER)) is Command.TRACK
     script(snapshot(1.1, Phase.TRACKING))
     lost = Event(2.0, Phase.TRACKING, Phase.HOVER, "vehicle link lost", warning=True)
-    assert script(snapshot(2.0, Phase.HOVER, lost)) is Command.LAND
-    assert script.aborted == "tracking stopped: vehicle link lost"
+    silent = Telemetry(connected=False, armed=True, mode=FlightMode.OFFBOARD, heartbeat_age_s=1.6)
+    assert script(dataclasses.replace(snapshot(2.0, Phase.HOVER, lost), telemetry=silent)) is None
+    back = Telemetry(connected=True, armed=True, mode=FlightMode.OFFBOARD, heartbeat_age_s=0.1)
+    assert script(dataclasses.replace(snapshot(2.5, Phase.HOVER, lost), telemetry=back)) is (
+        Command.LAND
+    )
+    assert script.aborted == "vehicle link lost; the link is back: landing"
     landed = dataclasses.replace(snapshot(4.0, Phase.LANDED), telemetry=Telemetry(armed=False))
     outcome = script(landed)
     assert outcome is not None and not outcome.completed
-    assert outcome.reason == "landed after abort: tracking stopped: vehicle link lost"
+    assert outcome.reason == "landed after abort: vehicle link lost; the link is back: landing"
