@@ -69,7 +69,7 @@ from controllers.discrete import DiscreteModel, disturbance_response, shift_for_
 from controllers.errors import ParameterError
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
-from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
+from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState
 from controllers.lag import (
     drag_disturbance_response,
     lag_drag_model,
@@ -274,7 +274,7 @@ class FBMPC:
         return cls(reference, input_set, preset.Q, preset.R, preset.ts, preset.horizon, **kwargs)
 
     @property
-    def stats(self) -> ControllerStats:
+    def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
         return self._guard.stats
 

@@ -45,7 +45,7 @@ from controllers.errors import ParameterError, SolverError
 from controllers.fbmpc import FRAMES, rotation_z
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
-from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
+from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.qp import SolveStatus
@@ -192,7 +192,7 @@ class GeometricController:
         self.reset()
 
     @property
-    def stats(self) -> ControllerStats:
+    def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
         return self._guard.stats
 

@@ -22,7 +22,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.interface import ControllerStats, FallbackKind
+from controllers.interface import ControllerCounts, FallbackKind
 from controllers.limits import InputLimits
 
 U_TOL = 1e-6
@@ -72,15 +72,15 @@ class InputGuard:
         """Forget the plan and zero the counters."""
         self._plan: NDArray[np.float64] | None = None
         self._plan_t = 0.0
-        self._counts = dict.fromkeys(ControllerStats.__dataclass_fields__, 0)
+        self._counts = dict.fromkeys(ControllerCounts.__dataclass_fields__, 0)
 
     @property
-    def stats(self) -> ControllerStats:
+    def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
-        return ControllerStats(**self._counts)
+        return ControllerCounts(**self._counts)
 
     def count(self, key: str) -> None:
-        """Add one to the counter ``key`` (a :class:`ControllerStats` field)."""
+        """Add one to the counter ``key`` (a :class:`ControllerCounts` field)."""
         self._counts[key] += 1
 
     def admit(

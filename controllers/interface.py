@@ -154,7 +154,7 @@ class ControlResult:
 
 
 @dataclass(frozen=True)
-class ControllerStats:
+class ControllerCounts:
     """Counters since the last ``reset()``.
 
     Attributes
@@ -206,6 +206,6 @@ class Controller(Protocol):
         ...
 
     @property
-    def stats(self) -> ControllerStats:
+    def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
         ...

@@ -41,7 +41,7 @@ from controllers.errors import ParameterError
 from controllers.fbmpc import BackendFactory, weight_matrix
 from controllers.flatness import h_psi, phi_psi
 from controllers.input_guard import InputGuard
-from controllers.interface import ControllerStats, ControlResult, FallbackKind, VehicleState
+from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState
 from controllers.limits import InputLimits
 from controllers.presets import MPCPreset
 from controllers.qp import DEFAULT_BACKEND, HorizonQP, SolveStatus, make_backend
@@ -173,7 +173,7 @@ class PWAMPC:
         return cls(reference, preset.Q, preset.R, preset.ts, preset.horizon, **kwargs)
 
     @property
-    def stats(self) -> ControllerStats:
+    def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
         return self._guard.stats
 

@@ -48,7 +48,7 @@ from links.tlog import TlogWriter
 from links.transport import Transport, open_transport, parse_address
 from links.vehicle import (
     CommandResult,
-    LinkCounters,
+    LinkCounts,
     SetpointBook,
     SetpointLimits,
     Telemetry,
@@ -246,7 +246,7 @@ class MavlinkLink:
         """The current :class:`links.vehicle.Telemetry` snapshot."""
         book = self._setpoints
         with self._state_lock:
-            counters = LinkCounters(0, 0, book.sent, book.refused, self._commands_sent)
+            counters = LinkCounts(0, 0, book.sent, book.refused, self._commands_sent)
         return self._tracker.snapshot(counters, book.last_refusal)
 
     def rejected(self) -> dict[str, int]:

@@ -21,7 +21,7 @@ from links.modes import (
     LandedState,
     decode_mode,
 )
-from links.vehicle import Battery, LinkCounters, Telemetry
+from links.vehicle import Battery, LinkCounts, Telemetry
 
 
 def is_vehicle_heartbeat(msg: mavlink.MAVLink_message) -> bool:
@@ -133,7 +133,7 @@ class TelemetryTracker:
             update["vehicle_time_boot_ms"] = int(time_ms)
         return update
 
-    def snapshot(self, counters: LinkCounters, last_refusal: str | None) -> Telemetry:
+    def snapshot(self, counters: LinkCounts, last_refusal: str | None) -> Telemetry:
         """The current state; ``counters`` gets this tracker's message and bad-frame counts."""
         with self._lock:
             now = self._clock.now()
@@ -145,7 +145,7 @@ class TelemetryTracker:
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
                 last_refusal=last_refusal,
-                counters=LinkCounters(
+                counters=LinkCounts(
                     self._messages,
                     self._bad,
                     counters.setpoints_sent,

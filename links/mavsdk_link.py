@@ -52,7 +52,7 @@ from links.transport import parse_address
 from links.vehicle import (
     Battery,
     CommandResult,
-    LinkCounters,
+    LinkCounts,
     LinkError,
     SetpointBook,
     SetpointLimits,
@@ -215,7 +215,7 @@ class MavsdkLink:
                 status_texts=tuple(self._texts),
                 status_text_count=self._text_count,
                 last_refusal=self._setpoints.last_refusal,
-                counters=LinkCounters(
+                counters=LinkCounts(
                     self._messages, None, self._setpoints.sent, self._setpoints.refused, None
                 ),
                 **self._fields,

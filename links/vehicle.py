@@ -260,7 +260,7 @@ class Battery:
 
 
 @dataclass(frozen=True)
-class LinkCounters:
+class LinkCounts:
     """Counters since the link was made; None where a backend cannot count.
 
     Attributes
@@ -324,7 +324,7 @@ class Telemetry:
     last_refusal
         Why the last refused setpoint was refused; None if none was.
     counters
-        The link's :class:`LinkCounters`.
+        The link's :class:`LinkCounts`.
     """
 
     connected: bool = False
@@ -344,7 +344,7 @@ class Telemetry:
     status_text_count: int = 0
     vehicle_time_boot_ms: int | None = None
     last_refusal: str | None = None
-    counters: LinkCounters = LinkCounters()
+    counters: LinkCounts = LinkCounts()
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ def sender_bind_host(peer_host: str) -> str:
 
 
 @dataclass
-class LinkStats:
+class EndpointCounts:
     """Counters of the link since start."""
 
     datagrams_in: int = 0
@@ -163,7 +163,7 @@ class MavlinkEndpoint:
         blackouts: Sequence[tuple[float, float]] = (),
         signing_key: bytes | None = None,
     ) -> None:
-        self.stats = LinkStats()
+        self.stats = EndpointCounts()
         self.faults = LinkFaults("MAVLink", self.stats, loss, latency_s, seed, blackouts)
         if not uris:
             raise ValueError("at least one MAVLink URI is needed")

@@ -56,7 +56,7 @@ IGNORE_ATTITUDE = 0b1000_0000
 
 
 @dataclass
-class FrameStats:
+class FrameCounts:
     """The vehicle-neutral counters: mocap frames and lockstep."""
 
     frames_published: int = 0
@@ -67,7 +67,7 @@ class FrameStats:
 
 
 @dataclass
-class SimulationStats(FrameStats):
+class SimulationCounts(FrameCounts):
     """Counters a test (or the operator) can read."""
 
     setpoints: int = 0
@@ -125,7 +125,7 @@ class SimulationCore:
         Keep a :class:`TrajectoryPoint` per published frame in :attr:`trajectory`.
     """
 
-    stats: FrameStats
+    stats: FrameCounts
 
     def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
         self.config = config
@@ -409,7 +409,7 @@ class Simulation(SimulationCore):
                 g=self.profile.g,
             )
         )
-        self.stats = SimulationStats()
+        self.stats = SimulationCounts()
         self._schedule = telemetry.TelemetrySchedule()
         self._target = self.commander.update(0.0, self.plant.state)
         self._incoming: list[tuple[float, int, mavlink.MAVLink_message]] = []

@@ -126,7 +126,7 @@ class PoseVerdict:
 
 
 @dataclass(frozen=True)
-class EstimatorCounters:
+class EstimatorCounts:
     """Pose counters since construction or :meth:`StateEstimator.reset`.
 
     Attributes
@@ -193,9 +193,9 @@ class StateEstimator:
         return self._config
 
     @property
-    def counters(self) -> EstimatorCounters:
+    def counters(self) -> EstimatorCounts:
         """Pose counters since construction or the last :meth:`reset`."""
-        return EstimatorCounters(**self._counts)
+        return EstimatorCounts(**self._counts)
 
     @property
     def initialised(self) -> bool:
@@ -393,7 +393,7 @@ def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
 __all__ = [
     "Estimate",
     "EstimatorConfig",
-    "EstimatorCounters",
+    "EstimatorCounts",
     "PoseVerdict",
     "StateEstimator",
     "process_noise",

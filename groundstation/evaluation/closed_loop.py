@@ -58,7 +58,7 @@ from controllers.limits import InputLimits
 from controllers.presets import retimed
 from controllers.references import Reference, get_reference
 from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
-from groundstation.estimation.estimator import EstimatorCounters, StateEstimator
+from groundstation.estimation.estimator import EstimatorCounts, StateEstimator
 from groundstation.evaluation.mocap_feed import MOCAP_RATE_HZ, PlantMocapFeed
 from groundstation.logs.metrics import (
     BOUNDARY_REL_TOL,
@@ -218,7 +218,7 @@ class RunResult:
     limits: InputLimits
     state_source: str
     offset_free: bool
-    estimator: EstimatorCounters
+    estimator: EstimatorCounts
     trace: RunTrace
     metrics: RunMetrics = field(repr=False)
 

@@ -28,7 +28,7 @@ from groundstation.operator.protocol import (
     TimingState,
     Vector3,
 )
-from links.mocap.pose import PoseSourceStats
+from links.mocap.pose import PoseSourceCounts
 from links.vehicle import Telemetry
 
 STATUS_TEXTS = 5
@@ -160,7 +160,7 @@ def state_snapshot(
     snap: Snapshot,
     seq: int,
     controller: tuple[str, str, float],
-    stats: PoseSourceStats,
+    stats: PoseSourceCounts,
     mocap_rate_hz: float | None,
 ) -> StateSnapshot:
     """The state of a tick as sent, before the parts that differ per client.

@@ -124,7 +124,7 @@ from links.mocap.pose import Pose
 from links.vehicle import (
     UINT32_MAX,
     CommandResult,
-    LinkCounters,
+    LinkCounts,
     LinkError,
     SetpointBook,
     SetpointLimits,
@@ -396,7 +396,7 @@ class CrazyflieLink:
         self._finish_landing()
         book = self._setpoints
         with self._lock:
-            counters = LinkCounters(0, None, book.sent, book.refused, self._commands)
+            counters = LinkCounts(0, None, book.sent, book.refused, self._commands)
             control, intent = self._control, self._armed_intent
         tel = self._tracker.snapshot(control, intent, counters, book.last_refusal)
         if self._lost is not None or self._cf is None:

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 from links.clock import Clock
 from links.frames import FrameError, euler_from_quaternion
 from links.modes import FlightMode, LandedState
-from links.vehicle import Battery, LinkCounters, Telemetry
+from links.vehicle import Battery, LinkCounts, Telemetry
 
 CAN_ARM = 1 << 0
 ARMED = 1 << 1
@@ -198,7 +198,7 @@ class CrazyflieTelemetry:
         return None if value is None else int(value)
 
     def snapshot(
-        self, control: str, armed_intent: bool, counters: LinkCounters, last_refusal: str | None
+        self, control: str, armed_intent: bool, counters: LinkCounts, last_refusal: str | None
     ) -> Telemetry:
         """The :class:`links.vehicle.Telemetry` for the link's ``control`` and intent."""
         now = self.clock.now()
@@ -226,7 +226,7 @@ class CrazyflieTelemetry:
             status_text_count=text_count,
             vehicle_time_boot_ms=time_ms,
             last_refusal=last_refusal,
-            counters=LinkCounters(
+            counters=LinkCounts(
                 packets,
                 None,
                 counters.setpoints_sent,

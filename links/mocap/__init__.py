@@ -6,6 +6,6 @@ the SITL's emulated stream), :mod:`links.mocap.libmotioncapture` (the optional
 (a recorded flight log).
 """
 
-from links.mocap.pose import MocapError, Pose, PoseSource, PoseSourceStats
+from links.mocap.pose import MocapError, Pose, PoseSource, PoseSourceCounts
 
-__all__ = ["MocapError", "Pose", "PoseSource", "PoseSourceStats"]
+__all__ = ["MocapError", "Pose", "PoseSource", "PoseSourceCounts"]

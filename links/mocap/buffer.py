@@ -10,7 +10,7 @@ import threading
 import time
 
 from links.clock import Clock
-from links.mocap.pose import Pose, PoseSourceStats
+from links.mocap.pose import Pose, PoseSourceCounts
 
 
 class PoseBuffer:
@@ -75,10 +75,12 @@ class PoseBuffer:
                     return None
                 self._cond.wait(remaining)
 
-    def stats(self) -> PoseSourceStats:
+    def stats(self) -> PoseSourceCounts:
         """The counters, as a snapshot."""
         with self._cond:
-            return PoseSourceStats(self._frames, self._invalid, self._dropped, self._last_receive_s)
+            return PoseSourceCounts(
+                self._frames, self._invalid, self._dropped, self._last_receive_s
+            )
 
 
 class BufferedSource:
@@ -98,6 +100,6 @@ class BufferedSource:
         """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
         return self._buffer.wait_next(after_frame, timeout_s)
 
-    def stats(self) -> PoseSourceStats:
+    def stats(self) -> PoseSourceCounts:
         """Frames, invalid and dropped counts, last receive time."""
         return self._buffer.stats()

@@ -62,7 +62,7 @@ class Pose:
 
 
 @dataclass(frozen=True)
-class PoseSourceStats:
+class PoseSourceCounts:
     """Counters of a pose source since :meth:`PoseSource.connect`.
 
     Attributes
@@ -103,6 +103,6 @@ class PoseSource(Protocol):
         """Block until a sample with ``frame > after_frame`` exists; None on timeout."""
         ...
 
-    def stats(self) -> PoseSourceStats:
+    def stats(self) -> PoseSourceCounts:
         """The counters, as a snapshot."""
         ...

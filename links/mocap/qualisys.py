@@ -85,7 +85,7 @@ class QualisysSource(BufferedSource):
     body
         The 6DOF body's name in QTM.
     clock
-        Where ``PoseSourceStats.last_receive_s`` is read (the station's clock).
+        Where ``PoseSourceCounts.last_receive_s`` is read (the station's clock).
     frames_spec
         ``"allframes"`` (lockstep and full rate) or ``"frequency:N"``.
     version

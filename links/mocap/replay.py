@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from links.clock import Clock
-from links.mocap.pose import MocapError, Pose, PoseSourceStats
+from links.mocap.pose import MocapError, Pose, PoseSourceCounts
 
 COLUMNS = ("pose_t", "pose_x", "pose_y", "pose_z", "pose_qw", "pose_qx", "pose_qy", "pose_qz")
 _POLL_S = 0.001
@@ -147,10 +147,10 @@ class ReplaySource:
                 return None
             time.sleep(_POLL_S)  # clock-paced: the clock moves in another thread
 
-    def stats(self) -> PoseSourceStats:
+    def stats(self) -> PoseSourceCounts:
         """Poses handed out, invalid ones among them (``dropped`` is always 0)."""
         with self._lock:
-            return PoseSourceStats(self._frames, self._invalid, 0, self._last_receive_s)
+            return PoseSourceCounts(self._frames, self._invalid, 0, self._last_receive_s)
 
     def _advance_to_clock(self) -> None:
         elapsed = self._clock.now() - self._start_s

@@ -31,7 +31,7 @@ MAX_DATAGRAMS_PER_READ = 256
 
 
 @dataclass
-class CrtpStats:
+class CrtpCounts:
     """Counters of the Crazyflie's link and services since start."""
 
     datagrams_in: int = 0
@@ -87,7 +87,7 @@ class CrtpEndpoint:
         seed: int = 0,
         blackouts: Sequence[tuple[float, float]] = (),
     ) -> None:
-        self.stats = CrtpStats()
+        self.stats = CrtpCounts()
         self.faults = LinkFaults("CRTP", self.stats, loss, latency_s, seed, blackouts)
         self.peer: tuple[str, int] | None = None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

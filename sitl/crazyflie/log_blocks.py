@@ -54,7 +54,7 @@ class _Block:
 
 
 @dataclass
-class LogStats:
+class LogCounts:
     """Counters of the log service."""
 
     control: int = 0
@@ -75,7 +75,7 @@ class LogBlocks:
 
     def __init__(self, variables: Sequence[Variable]) -> None:
         self.toc = Toc(variables, LOG_FORMATS)
-        self.stats = LogStats()
+        self.stats = LogCounts()
         self._blocks: dict[int, _Block] = {}
 
     @property

@@ -66,7 +66,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
 
 
 @dataclass
-class ParamStats:
+class ParamCounts:
     """Counters of the parameter service."""
 
     reads: int = 0
@@ -85,7 +85,7 @@ class ParamTable:
             [_Variable(s.group, s.name, s.type_byte) for s in specs], PARAM_FORMATS, type_mask=0x0F
         )
         self._values = [float(s.default) for s in specs]
-        self.stats = ParamStats()
+        self.stats = ParamCounts()
 
     def value(self, full_name: str) -> float:
         """The current value of ``group.name``."""

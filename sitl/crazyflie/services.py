@@ -30,7 +30,7 @@ import struct
 
 from sitl import boundary
 from sitl.crazyflie.crtp import Packet, Port
-from sitl.crazyflie.endpoint import CrtpStats
+from sitl.crazyflie.endpoint import CrtpCounts
 from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.setpoints import SetpointError
 from sitl.dynamics import PlantState
@@ -59,7 +59,7 @@ def releases_lockstep(packet: Packet) -> bool:
 class Services:
     """Dispatches packets to the firmware; :meth:`handle` returns the replies."""
 
-    def __init__(self, firmware: Firmware, stats: CrtpStats) -> None:
+    def __init__(self, firmware: Firmware, stats: CrtpCounts) -> None:
         self.firmware = firmware
         self.stats = stats
         self.estop_watchdog_s: float | None = None

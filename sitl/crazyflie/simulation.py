@@ -16,16 +16,16 @@ from dataclasses import dataclass
 
 from sitl.config import SitlConfig
 from sitl.crazyflie.crtp import Packet, Port
-from sitl.crazyflie.endpoint import CrtpEndpoint, CrtpStats
+from sitl.crazyflie.endpoint import CrtpCounts, CrtpEndpoint
 from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.log_blocks import CH_DATA
 from sitl.crazyflie.services import Services, releases_lockstep
 from sitl.crazyflie.thrust_model import THRUST_MODELS
-from sitl.simulation import TICK_US, FrameStats, SimulationCore
+from sitl.simulation import TICK_US, FrameCounts, SimulationCore
 
 
 @dataclass
-class CrazyflieStats(FrameStats):
+class CrazyflieCounts(FrameCounts):
     """The frame and lockstep counters (the link's are in :attr:`CrazyflieSimulation.link`)."""
 
 
@@ -43,7 +43,7 @@ class CrazyflieSimulation(SimulationCore):
     def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
         super().__init__(config, record_trajectory)
         f, cf = config.faults, config.crazyflie
-        self.stats = CrazyflieStats()
+        self.stats = CrazyflieCounts()
         self.firmware = Firmware(
             THRUST_MODELS[cf.thrust_model], self.profile, self.battery, auto_arm=cf.auto_arm
         )
@@ -67,7 +67,7 @@ class CrazyflieSimulation(SimulationCore):
         self._target = self.firmware.update(0.0, self.plant.state)
 
     @property
-    def crtp_stats(self) -> CrtpStats:
+    def crtp_stats(self) -> CrtpCounts:
         """The link's and the services' counters."""
         return self.link.stats
 

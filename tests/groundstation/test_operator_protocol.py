@@ -57,7 +57,7 @@ from groundstation.operator.protocol import (
     message_types,
 )
 from groundstation.operator.server import ControlServer
-from links.mocap.pose import PoseSourceStats
+from links.mocap.pose import PoseSourceCounts
 from links.vehicle import Telemetry
 
 WAIT_S = 10.0
@@ -178,7 +178,7 @@ class StandInRuntime:
             mocap=SimpleNamespace(source="qualisys", body="cf1", host="127.0.0.1", port=22223),
         )
         self.limits = SimpleNamespace(thrust_max=19.62, roll_max_rad=0.5, pitch_max_rad=0.5)
-        self.mocap = SimpleNamespace(stats=lambda: PoseSourceStats(12, 1, 0, None))
+        self.mocap = SimpleNamespace(stats=lambda: PoseSourceCounts(12, 1, 0, None))
         self.submitted: list[Command] = []
 
     def submit(self, command: Command) -> CommandTicket:
@@ -418,7 +418,7 @@ def state_line() -> bytes:
     """A good snapshot line (seq 7), as the server would send it."""
     from groundstation.operator.state import state_snapshot
 
-    stats = PoseSourceStats(1, 0, 0, None)
+    stats = PoseSourceCounts(1, 0, 0, None)
     state = state_snapshot(snapshot(), 7, ("fbmpc", "paper", 100.0), stats, None)
     return state.to_json().encode()
 

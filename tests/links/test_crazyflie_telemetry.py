@@ -24,7 +24,7 @@ from links.crazyflie.telemetry import (
     landed_state_from,
     mode_from,
 )
-from links.vehicle import LinkCounters
+from links.vehicle import LinkCounts
 
 BRUSHED_IDLE = CAN_ARM | ARMED | AUTO_ARM | CAN_FLY
 
@@ -71,7 +71,7 @@ def test_landed_state():
 def test_snapshot_from_samples():
     clock = SettableClock(10.0)
     t = CrazyflieTelemetry(clock, link_timeout_s=1.0)
-    assert t.snapshot(Control.IDLE, False, LinkCounters(), None).link_age_s is None
+    assert t.snapshot(Control.IDLE, False, LinkCounts(), None).link_age_s is None
     t.on_packet()
     # yaw 90 deg, pitch 0.1 rad nose down (ours), as the estimator's quaternion
     yaw, pitch = math.pi / 2, 0.1
@@ -108,7 +108,7 @@ def test_snapshot_from_samples():
         )
     )
     clock.set(10.25)
-    tel = t.snapshot(Control.STREAM, True, LinkCounters(0, None, 5, 1, 3), "why")
+    tel = t.snapshot(Control.STREAM, True, LinkCounts(0, None, 5, 1, 3), "why")
     assert tel.connected and tel.link_age_s == pytest.approx(0.25)
     assert tel.heartbeat_age_s == pytest.approx(0.25)
     assert tel.position_m == (1.0, -2.0, 0.5) and tel.velocity_m_s == (0.1, 0.0, -0.2)
@@ -118,10 +118,10 @@ def test_snapshot_from_samples():
     assert (roll, p, y) == pytest.approx((0.0, pitch, yaw), abs=1e-9)
     assert tel.battery.voltage_v == 3.9 and tel.battery.remaining == pytest.approx(0.8)
     assert tel.armed and tel.mode == "OFFBOARD" and tel.landed_state == "UNDEFINED"
-    assert tel.counters == LinkCounters(1, None, 5, 1, 3)
+    assert tel.counters == LinkCounts(1, None, 5, 1, 3)
     assert tel.last_refusal == "why" and t.power_state == 0
     clock.set(11.5)
-    assert not t.snapshot(Control.STREAM, True, LinkCounters(), None).connected
+    assert not t.snapshot(Control.STREAM, True, LinkCounts(), None).connected
 
 
 def test_non_finite_samples_are_ignored():
@@ -129,7 +129,7 @@ def test_non_finite_samples_are_ignored():
     t.on_sample(Sample(1, {"pm.vbat": 3.7}))
     t.on_sample(Sample(2, {"pm.vbat": math.nan}))
     assert t.value("pm.vbat") == 3.7 and t.invalid == 1
-    tel = t.snapshot(Control.IDLE, False, LinkCounters(), None)
+    tel = t.snapshot(Control.IDLE, False, LinkCounts(), None)
     assert tel.battery.voltage_v == 3.7 and tel.battery.remaining is None
     assert tel.attitude_rad is None
 
@@ -138,7 +138,7 @@ def test_console_lines_are_status_texts():
     t = CrazyflieTelemetry(SettableClock(), 1.0)
     t.on_console("SYS: Crazyflie 2.1 is up\nSUP: Locked, reb")
     t.on_console("oot required\n")
-    tel = t.snapshot(Control.IDLE, False, LinkCounters(), None)
+    tel = t.snapshot(Control.IDLE, False, LinkCounts(), None)
     assert tel.status_texts == (
         (6, "SYS: Crazyflie 2.1 is up"),
         (6, "SUP: Locked, reboot required"),

@@ -25,7 +25,7 @@ from sitl.config import (
     load_config,
 )
 from sitl.crazyflie import crtp
-from sitl.crazyflie.endpoint import CrtpStats
+from sitl.crazyflie.endpoint import CrtpCounts
 from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.services import Services
 from sitl.crazyflie.simulation import CrazyflieSimulation
@@ -193,7 +193,7 @@ def test_link_loss_alias_and_blackout_act_on_the_crtp_link(tmp_path):
 def test_services_survive_any_datagram(datagrams):
     plant = Plant(CRAZYFLIE, position_ned=(0.0, 0.0, -0.5))
     firmware = Firmware(CF21_BRUSHED, CRAZYFLIE, Battery())
-    stats = CrtpStats()
+    stats = CrtpCounts()
     services = Services(firmware, stats)
     t = 0.0
     for data in datagrams:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from sitl.crazyflie.endpoint import CrtpEndpoint, CrtpStats
+from sitl.crazyflie.endpoint import CrtpCounts, CrtpEndpoint
 from sitl.link_faults import LinkFaults
-from sitl.mavlink_endpoint import LinkStats, MavlinkEndpoint, parse_uri
+from sitl.mavlink_endpoint import EndpointCounts, MavlinkEndpoint, parse_uri
 
 
 def test_both_endpoints_drop_the_same_datagrams_for_the_same_seed() -> None:
@@ -29,7 +29,7 @@ def test_both_endpoints_drop_the_same_datagrams_for_the_same_seed() -> None:
 
 
 def test_a_blackout_drops_without_a_draw_and_latency_keeps_the_order() -> None:
-    stats = CrtpStats()
+    stats = CrtpCounts()
     faults = LinkFaults("CRTP", stats, latency_s=0.05, blackouts=[(1.0, 0.5)])
     assert faults.inbound(1.2) is None and faults.outbound(b"a", 1.49) is None
     assert (stats.blackout_in, stats.blackout_out, stats.lost_in, stats.lost_out) == (1, 1, 0, 0)
@@ -44,6 +44,6 @@ def test_a_blackout_drops_without_a_draw_and_latency_keeps_the_order() -> None:
 @pytest.mark.parametrize("protocol", ["MAVLink", "CRTP"])
 def test_bad_knobs_are_refused_naming_the_protocol(protocol: str) -> None:
     with pytest.raises(ValueError, match=f"{protocol} loss"):
-        LinkFaults(protocol, LinkStats(), loss=1.0)
+        LinkFaults(protocol, EndpointCounts(), loss=1.0)
     with pytest.raises(ValueError, match=f"{protocol} latency_s"):
-        LinkFaults(protocol, LinkStats(), latency_s=float("nan"))
+        LinkFaults(protocol, EndpointCounts(), latency_s=float("nan"))
