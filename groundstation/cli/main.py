@@ -13,10 +13,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from groundstation.cli import config, constraints, eval, report, run, sitl, tui
+from groundstation.cli import config, constraints, eval, report, run, sitl, sweep, tui
 from groundstation.errors import UsageError
 
-COMMANDS = (run, report, config, constraints, eval, sitl, tui)
+COMMANDS = (run, report, config, constraints, eval, sweep, sitl, tui)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,12 +16,14 @@ class ProgressBar:
         self.enabled = self.stream.isatty()
         self._drawn = False
 
-    def __call__(self, done: int, total: int) -> None:
+    def __call__(self, done: int, total: int, detail: str = "") -> None:
+        """Draw ``done`` of ``total``, followed by ``detail`` (e.g. failures and an ETA)."""
         if not self.enabled or total <= 0:
             return
         filled = round(self.width * done / total)
         bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {done}/{total}")
+        tail = f" {detail}" if detail else ""
+        self.stream.write(f"\r{self.label} [{bar}] {done}/{total}{tail}\x1b[K")
         self.stream.flush()
         self._drawn = True
 

@@ -50,12 +50,13 @@ from typing import Any
 
 import numpy as np
 
-from controllers.constraint_sets import SET_NAMES, SetOptions, build_constraint_set
+from controllers.constraint_sets import SET_NAMES, SetOptions
 from controllers.errors import ControllersError
 from controllers.interface import Controller, ControlResult, VehicleState
 from controllers.lag import validate_lag
 from controllers.limits import InputLimits
-from controllers.presets import retimed
+from controllers.polytope import Polytope
+from controllers.presets import MPCPreset, retimed
 from controllers.references import Reference, get_reference
 from groundstation.controller_factory import CONTROLLER_NAMES, make_controller, preset_for
 from groundstation.estimation.estimator import EstimatorCounts, StateEstimator
@@ -68,13 +69,20 @@ from groundstation.logs.metrics import (
     compute_metrics,
     on_boundary_of_u,
 )
+from groundstation.set_cache import cached_constraint_set
 from links.frames import (
     attitude_target_from_flu,
     euler_flu_from_quaternion_ned_frd,
     world_flu_to_ned,
     world_ned_to_flu,
 )
-from sitl.dynamics import PROFILES, AttitudeTarget, PlantUnavailableError, make_plant
+from sitl.dynamics import (
+    PROFILES,
+    AttitudeTarget,
+    PlantUnavailableError,
+    VehicleProfile,
+    make_plant,
+)
 
 SETTLE_S = 5.0
 """Seconds of hover on the reference's start point flown before ``t = 0`` (see above).
@@ -262,8 +270,22 @@ class RunResult:
 # ----- one run ---------------------------------------------------------------------------------
 
 
-def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResult:
+def run_closed_loop(
+    spec: RunSpec,
+    limits: InputLimits | None = None,
+    *,
+    plant_profile: VehicleProfile | None = None,
+    preset: MPCPreset | None = None,
+    input_set: Polytope | None = None,
+) -> RunResult:
     """Fly ``spec`` in-process (module docstring) and return the trace and metrics.
+
+    The keyword arguments are for sweeps (:mod:`groundstation.sweep`); each defaults to
+    what ``spec`` names. ``plant_profile`` replaces ``PROFILES[spec.profile]`` (a perturbed
+    copy: wind, thrust mismatch, noise, latency, lags); ``preset`` replaces the Table III
+    preset (scaled ``Q``, ``R``, another ``ts`` or ``Np``); ``input_set`` is FB-MPC's set
+    already built as :func:`build_controller` would build it (so a batch of runs builds
+    ``S_v`` once).
 
     Raises
     ------
@@ -275,18 +297,18 @@ def run_closed_loop(spec: RunSpec, limits: InputLimits | None = None) -> RunResu
         reference = get_reference(spec.reference)
     except ValueError as exc:
         raise EvaluationError(str(exc)) from exc
-    controller, horizon = build_controller(spec, reference, limits)
+    controller, horizon = build_controller(
+        spec, reference, limits, preset=preset, input_set=input_set
+    )
     source = spec.resolved_state_source
 
     ts = float(controller.sample_time_s)
     duration = reference.duration_s if spec.duration_s is None else spec.duration_s
     start = reference.sample(0.0).position[0]
+    profile = PROFILES[spec.profile] if plant_profile is None else plant_profile
     try:
         plant = make_plant(
-            PROFILES[spec.profile],
-            seed=spec.seed,
-            position_ned=world_flu_to_ned(start),
-            yaw_rad=0.0,
+            profile, seed=spec.seed, position_ned=world_flu_to_ned(start), yaw_rad=0.0
         )
     except PlantUnavailableError as exc:
         raise EvaluationError(str(exc)) from exc
@@ -379,16 +401,23 @@ def _trace(rows: list[tuple[Any, ...]]) -> RunTrace:
 
 
 def build_controller(
-    spec: RunSpec, reference: Reference, limits: InputLimits
+    spec: RunSpec,
+    reference: Reference,
+    limits: InputLimits,
+    *,
+    preset: MPCPreset | None = None,
+    input_set: Polytope | None = None,
 ) -> tuple[Controller, int]:
-    """The controller of ``spec`` with its Table III preset, built as the runtime builds
-    it (:func:`groundstation.controller_factory.make_controller`), and its ``Np``."""
+    """The controller of ``spec`` with its Table III preset (or ``preset``), built as the
+    runtime builds it (:func:`groundstation.controller_factory.make_controller`), and its
+    ``Np``; FB-MPC on ``input_set`` when given, else on the set ``spec`` names."""
     try:
-        preset = retimed(preset_for(reference, spec.controller), spec.rate_hz, spec.horizon_s)
-        input_set = None
-        if spec.controller in ("fbmpc", "geometric"):
+        if preset is None:
+            preset = retimed(preset_for(reference, spec.controller), spec.rate_hz, spec.horizon_s)
+        if spec.controller in ("fbmpc", "geometric") and input_set is None:
+            # from the disk cache, as gs run and gs sweep fly it: the same set, bit for bit
             options = SetOptions(n0=SET_N0)
-            input_set = build_constraint_set(spec.constraint_set, limits, options=options)
+            input_set = cached_constraint_set(spec.constraint_set, limits, options).polytope
         controller = make_controller(
             spec.controller,
             reference,
