@@ -11,7 +11,7 @@ Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process)
 optional extra), :mod:`sitl.plant_response` (step and frequency responses of a plant),
 :mod:`sitl.px4_modes` (arming, modes, failsafes),
 :mod:`sitl.onboard_control`, :mod:`sitl.battery`, :mod:`sitl.telemetry`,
-:mod:`sitl.mavlink_endpoint`, :mod:`sitl.qtm_server`, :mod:`sitl.clock`,
+:mod:`sitl.mavlink_endpoint`, :mod:`sitl.qtm_server`, :mod:`sitl.clock`, :mod:`sitl.event_loop`,
 :mod:`sitl.simulation` (the event loop, its vehicle-neutral core and the MAVLink
 vehicle), :mod:`sitl.config`, :mod:`sitl.cli`; the sub-package :mod:`sitl.crazyflie`.
 

@@ -37,8 +37,9 @@ from sitl.config import (
     load_config,
 )
 from sitl.dynamics import PlantUnavailableError
+from sitl.event_loop import SimulationCore
 from sitl.profiles import PROFILES
-from sitl.simulation import Simulation, SimulationCore
+from sitl.simulation import Simulation
 
 
 def _window(text: str) -> tuple[float, float]:

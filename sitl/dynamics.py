@@ -33,6 +33,9 @@ Profiles whose ``plant`` is ``"rotorpy"`` are simulated by :mod:`sitl.rotorpy_pl
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
 the independent check of the controller's model (``docs/architecture.md``).
+Why one module of about 450 lines: the plant's state, its model and its integrator are
+read together; the profiles are in :mod:`sitl.profiles`, rotorpy's plant in
+:mod:`sitl.rotorpy_plant`.
 """
 
 from __future__ import annotations

@@ -39,6 +39,11 @@ that stop one horizon ``Np ts`` ahead and brakes for it; the metrics of a run co
 :meth:`RunResult.metrics_between` gives the metrics of a window (e.g. the steady
 tracking between the start transient and the last horizon). The metrics are those of
 :mod:`groundstation.logs.metrics`, on the true position.
+
+Why one module of about 450 lines: the run's specification, the loop and its result
+are one concept read top to bottom; the matrices and the table are in
+:mod:`groundstation.evaluation.matrix`, the mocap feed in
+:mod:`groundstation.evaluation.mocap_feed`.
 """
 
 from __future__ import annotations

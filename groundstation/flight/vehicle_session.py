@@ -42,6 +42,7 @@ from groundstation.flight.supervisor import (
     Phase,
     Supervisor,
 )
+from groundstation.flight.tick_columns import measured_columns
 from groundstation.flight.timing import LoopTiming, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.mocap.pose import Pose, PoseSource
@@ -374,31 +375,8 @@ class VehicleSession:
             "tick_late_s": late,
             "latency_s": latency,
         }
-        if self._segment is not None:
-            ref_p, ref_v = self._segment.reference_at(now)
-            fields |= _named(("ref_x", "ref_y", "ref_z"), ref_p)
-            fields |= _named(("ref_vx", "ref_vy", "ref_vz"), ref_v)
-        if est is not None:
-            fields |= _named(("est_x", "est_y", "est_z"), est.position)
-            fields |= _named(("est_vx", "est_vy", "est_vz"), est.velocity)
-            fields |= _named(("est_dx", "est_dy", "est_dz"), est.disturbance)
-            fields["yaw"] = est.yaw_rad
-        pose = self._last_pose
-        if pose is not None:
-            fields["pose_t"] = pose.t_s
-            fields |= _named(("pose_x", "pose_y", "pose_z"), pose.position_m)
-            fields |= _named(("pose_qw", "pose_qx", "pose_qy", "pose_qz"), pose.q_wxyz)
-        if pose_age is not None:
-            fields["pose_age"] = pose_age
-        if result is not None:
-            fields |= _named(("v1", "v2", "v3"), result.v)
-            fields |= {
-                "solve_time_s": result.solve_time_s,
-                "step_time_s": result.step_time_s,
-                "status": result.status.value,
-                "iterations": result.iterations,
-                "fallback": bool(result.fallback),
-            }
+        reference = self._segment.reference_at(now) if self._segment is not None else None
+        fields |= measured_columns(reference, est, self._last_pose, pose_age, result)
         self.recorder.record(TickRecord(**fields))  # type: ignore[arg-type]
 
     def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
@@ -447,8 +425,3 @@ class VehicleSession:
             "deadline_misses": self.pacer.deadline_misses,
             **self._timing.summary(),
         }
-
-
-def _named(names: tuple[str, ...], values: object) -> dict[str, float]:
-    """``{name: value}`` for the columns of one vector (position, quaternion, ...)."""
-    return {name: float(x) for name, x in zip(names, values, strict=True)}  # type: ignore[call-overload]

@@ -22,6 +22,10 @@ The code version (:func:`code_version`) is a hash of the source of every module 
 can execute (``controllers``, ``sitl``, ``links`` and ``groundstation`` but its operator
 UI and the sweep's engine, store, statistics and plots): a run's key hashes its settings
 with it, so results of other code are never taken for this code's.
+
+Why one module of about 475 lines: the settings, their key and the function that flies
+them must change together (a new setting is a field, a column, a key input and a use),
+so they are read in one place.
 """
 
 from __future__ import annotations

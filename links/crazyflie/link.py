@@ -94,6 +94,12 @@ Counters: ``messages_received`` counts every packet from the vehicle (pings' ech
 too), ``bad_frames`` is None (cflib parses), ``commands_sent`` counts command and
 parameter packets. :attr:`CrazyflieLink.latency_ms` is cflib's link-statistics latency
 (95th percentile of the 15:0 echo round trip, ms).
+
+Why one module of about 800 lines: it is one class, and its commands, its setpoint
+stream and cflib's callbacks share one ``Crazyflie`` object, its locks and its control
+state (who flies the vehicle now); the parts that stand alone are apart: the sign chain
+(:mod:`links.crazyflie.setpoint`), the thrust model (:mod:`links.crazyflie.thrust`) and
+the telemetry from log blocks (:mod:`links.crazyflie.telemetry`).
 """
 
 from __future__ import annotations

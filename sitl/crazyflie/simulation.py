@@ -21,7 +21,7 @@ from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.log_blocks import CH_DATA
 from sitl.crazyflie.services import Services, releases_lockstep
 from sitl.crazyflie.thrust_model import THRUST_MODELS
-from sitl.simulation import TICK_US, FrameCounts, SimulationCore
+from sitl.event_loop import TICK_US, FrameCounts, SimulationCore
 
 
 @dataclass
