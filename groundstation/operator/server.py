@@ -238,7 +238,7 @@ class ControlServer:
                     self._ready(key, mask)
                     time.sleep(0)  # let the control loop have the GIL between clients
             self._answer_pending(math.inf)  # the last tick's answers, or refusals
-            self._broadcast()
+            self._broadcast(final=True)
             for client in list(self._clients.values()):
                 self._queue(client, Bye(self._bye_reason))
                 self._flush(client)
@@ -378,14 +378,16 @@ class ControlServer:
         rate_hz = self._mocap_rate.update(stats.frames, time.monotonic())
         return state_snapshot(snap, self._snapshot_seq, self._controller, stats, rate_hz)
 
-    def _broadcast(self) -> None:
+    def _broadcast(self, final: bool = False) -> None:
+        """A snapshot to every client; a slow client's is skipped, but never the ``final``
+        one: the state a flight ended in (on the floor, disarmed) is what a UI shows last."""
         self._drain_feed()
         if self._latest is None or not self._clients:
             return
         self._snapshot_seq += 1
         base = self._base_state()
         for client in list(self._clients.values()):
-            if len(client.outbuf) > SEND_BUFFER_BYTES:
+            if len(client.outbuf) > SEND_BUFFER_BYTES and not final:
                 client.dropped += 1  # the client is not reading: skip, do not buffer
             else:
                 self._queue(client, self._snapshot_message(client, base))

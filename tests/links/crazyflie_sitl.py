@@ -67,8 +67,9 @@ class CrazyflieSitl:
     def _ready_line(self) -> str:
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline:
-            self._out.seek(0)
-            text = self._out.read().decode(errors="replace")
+            # pread, not seek and read: the child writes through the same open file, and
+            # moving its offset would make it write over its own first line
+            text = _read_all(self._out)
             if "\n" in text:
                 line = text.split("\n", 1)[0]
                 assert line.startswith("SITL READY"), line
@@ -77,8 +78,7 @@ class CrazyflieSitl:
                 break
             time.sleep(0.02)  # polling the child's first line
         self.stop()
-        self._err.seek(0)
-        raise AssertionError(f"no SITL READY line: {self._err.read().decode()[-2000:]}")
+        raise AssertionError(f"no SITL READY line: {_read_all(self._err)[-2000:]}")
 
     def stop(self) -> None:
         if self.process.poll() is None:
@@ -160,3 +160,8 @@ class Flight:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
+
+
+def _read_all(file) -> str:
+    """What the child wrote to ``file`` so far (read at offset 0 without moving it)."""
+    return os.pread(file.fileno(), os.fstat(file.fileno()).st_size, 0).decode(errors="replace")
