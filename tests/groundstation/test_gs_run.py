@@ -22,6 +22,7 @@ from groundstation.child_process import ChildProcess
 from groundstation.evaluation.closed_loop import RunSpec, run_closed_loop
 from groundstation.logs.reader import read_flight_log
 from groundstation.logs.report import compute_report
+from tests.reliability.flights import waypoints_8s
 from tests.support.processes import start_station, wait_for_phase
 
 RUN_TIMEOUT_S = 240.0
@@ -253,3 +254,23 @@ def test_a_sigkilled_station_does_not_leave_its_sitl_running(tmp_path):
     log = read_flight_log(flight)
     assert log.n_ticks > 0 and {"idle", "armed", "takeoff"} <= set(log["phase"])
     assert any("not closed" in w for w in log.warnings)
+
+
+def test_a_lockstep_flight_with_the_lag_aware_mpc_on_the_rotorpy_plant(tmp_path):
+    # The lag-aware FB-MPC ([controller].lag_s, lag_z_s: the step test's mean delays on
+    # rotorpy) over MAVLink against rotorpy's Crazyflie as the SITL's plant.
+    pytest.importorskip("rotorpy", reason="the rotorpy plant needs the rotorpy extra")
+    ref = waypoints_8s(tmp_path)
+    config = tmp_path / "lag.toml"
+    config.write_text("[controller]\nlag_s = 0.18\nlag_z_s = 0.119\n[flight]\nhover_s = 0.5\n")
+    proc, flight = gs_run(
+        tmp_path / "logs", "--profile", "rotorpy", "--config", str(config), "--ref", str(ref)
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "flight completed" in proc.stderr
+    report = compute_report(read_flight_log(flight))
+    assert report.outside_u == 0 and report.refused == 0 and report.fallbacks == 0
+    spec = RunSpec(str(ref), profile="rotorpy", lag_s=(0.18, 0.18, 0.119))
+    in_process = run_closed_loop(spec)
+    bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
+    assert report.tracking.rms_total_m <= bound
