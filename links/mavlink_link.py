@@ -52,6 +52,7 @@ from links.vehicle import (
     SetpointBook,
     SetpointLimits,
     Telemetry,
+    check_command_policy,
 )
 
 FORCE_MAGIC = 21196
@@ -131,11 +132,7 @@ class MavlinkLink:
                 f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
                 f"and >= limits.thrust_max = {limits.thrust_max!r}"
             )
-        if not (command_timeout_s > 0.0 and command_attempts >= 1):
-            raise ValueError(
-                f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
-                f"command_attempts = {command_attempts!r} >= 1"
-            )
+        check_command_policy(command_timeout_s, command_attempts)
         self.limits = limits
         self.clock = clock or MonotonicClock()
         self.vehicle_thrust_max = vehicle_thrust_max

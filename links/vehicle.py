@@ -200,6 +200,16 @@ def _setpoint_refusal(
     return None, False
 
 
+def check_command_policy(command_timeout_s: float, command_attempts: int) -> None:
+    """A link's retry policy for commands: each attempt waits ``command_timeout_s`` (> 0)
+    for the vehicle's answer, at most ``command_attempts`` (>= 1) times."""
+    if not (command_timeout_s > 0.0 and command_attempts >= 1):
+        raise ValueError(
+            f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
+            f"command_attempts = {command_attempts!r} >= 1"
+        )
+
+
 class SetpointBook:
     """A link's setpoint bookkeeping: the boundary check, and what was sent and refused.
 

@@ -135,6 +135,7 @@ from links.vehicle import (
     SetpointBook,
     SetpointLimits,
     Telemetry,
+    check_command_policy,
 )
 
 URI_SCHEMES = ("radio://", "udp://", "usb://", "tcp://")
@@ -267,11 +268,7 @@ class CrazyflieLink:
                 f"{thrust_model.command_cap}): set [vehicle].thrust_max <= "
                 f"{math.floor(thrust_model.thrust_max_m_s2 * 100) / 100}"
             )
-        if not (command_timeout_s > 0.0 and command_attempts >= 1):
-            raise ValueError(
-                f"command_timeout_s = {command_timeout_s!r} must be > 0 and "
-                f"command_attempts = {command_attempts!r} >= 1"
-            )
+        check_command_policy(command_timeout_s, command_attempts)
         self.url = url
         self.limits = limits
         self.clock = clock or MonotonicClock()
