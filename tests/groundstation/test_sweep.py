@@ -4,6 +4,11 @@ Every cluster is started and closed here (a ``LocalCluster`` of 2 worker process
 127.0.0.1, no dashboard), and the one ``gs sweep`` process is started, killed and reaped
 here. Runs are 1 s of Ref. 1 (``duration_s = 1``), so a run costs about a third of a
 second plus the constraint set (built once per batch).
+
+The poison-run test once hung in a fresh-clone run: its workers idle, the client's
+``as_completed`` waiting for a future that never came back after the scheduler gave up
+on the task (``allowed-failures = 1``). Not reproduced since; it carries a 180 s
+timeout so that a recurrence fails with every thread's stack instead of stalling CI.
 """
 
 from __future__ import annotations
@@ -330,6 +335,7 @@ def die_on_seed_1(runs, version):
     return fly_batch(runs, version)
 
 
+@pytest.mark.timeout(180)  # once seen hanging in distributed (module docstring)
 def test_a_run_that_keeps_killing_its_worker_is_recorded_with_its_error(
     tmp_path: Path,
 ) -> None:
