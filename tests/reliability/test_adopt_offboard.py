@@ -106,7 +106,10 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
     assert phases == ["hover", "landing", "landed"], phases  # no reference flown
     assert "operator land" in [e["reason"] for e in supervisor]
     actions = [(e["action"], e["result"]) for e in log.events if e["kind"] == "action"]
-    assert actions == [("disarm", "ACCEPTED")], actions
+    # only disarms: the last accepted; one the vehicle denied first (its land detector
+    # not yet agreeing, on a loaded machine) is retried, as [safety].disarm_retry_s says
+    assert actions[-1] == ("disarm", "ACCEPTED"), actions
+    assert all(a == ("disarm", "DENIED") for a in actions[:-1]), actions
 
     phase = np.asarray(log["phase"])
     hover = phase == "hover"

@@ -32,10 +32,20 @@ def arm(link: VehicleLink) -> None:
 
 
 def start_offboard(link: VehicleLink) -> None:
-    """Stream a hover setpoint, switch to OFFBOARD, wait until the vehicle says so."""
-    assert link.send_setpoint(*HOVER, 0)  # PX4 takes offboard only on a setpoint stream
-    result = link.start_offboard()
-    assert result.accepted, result
+    """On a stream of hover setpoints, switch to OFFBOARD; wait until the vehicle says so.
+
+    PX4 takes offboard only once setpoints arrive, and a backend may send them
+    asynchronously (MAVSDK): the request is repeated, the stream kept up, until accepted.
+    """
+    answers = []
+
+    def accepted() -> bool:
+        assert link.send_setpoint(*HOVER, 0)
+        answers.append(link.start_offboard())
+        return answers[-1].accepted
+
+    wait_until(accepted, WAIT_S, "offboard accepted on a setpoint stream", poll_s=0.1)
+    assert all(a.result in ("ACCEPTED", "DENIED", "NO_SETPOINT_SET") for a in answers), answers
     wait_until(lambda: mode_is(link, "OFFBOARD"), WAIT_S, "in OFFBOARD")
 
 
