@@ -147,40 +147,25 @@ def run(args: argparse.Namespace) -> int:
             specs = paper_matrix(
                 args.profile, args.backend, args.seed, args.duration, state, args.offset_free
             )
-        elif args.suite:
-            specs = suite_matrix(
-                args.suite,
-                controller=args.controller,
-                constraint_set=args.constraint_set,
-                profile=args.profile,
-                backend=args.backend,
-                seed=args.seed,
-                duration_s=args.duration,
-                state_source=state,
-                offset_free=args.offset_free,
-                lag_s=(args.lag_s, args.lag_s, lag_z),
-                drag_per_s=args.drag_per_s,
-                rate_hz=args.rate_hz,
-                horizon_s=args.horizon_s,
-            )
         else:
-            specs = (
-                RunSpec(
-                    reference=args.ref,
-                    controller=args.controller,
-                    constraint_set=args.constraint_set,
-                    profile=args.profile,
-                    backend=args.backend,
-                    seed=args.seed,
-                    duration_s=args.duration,
-                    state_source=state,
-                    offset_free=args.offset_free,
-                    lag_s=(args.lag_s, args.lag_s, lag_z),
-                    drag_per_s=args.drag_per_s,
-                    rate_hz=args.rate_hz,
-                    horizon_s=args.horizon_s,
-                ),
-            )
+            fields = {
+                "controller": args.controller,
+                "constraint_set": args.constraint_set,
+                "profile": args.profile,
+                "backend": args.backend,
+                "seed": args.seed,
+                "duration_s": args.duration,
+                "state_source": state,
+                "offset_free": args.offset_free,
+                "lag_s": (args.lag_s, args.lag_s, lag_z),
+                "drag_per_s": args.drag_per_s,
+                "rate_hz": args.rate_hz,
+                "horizon_s": args.horizon_s,
+            }
+            if args.suite:
+                specs = suite_matrix(args.suite, **fields)
+            else:
+                specs = (RunSpec(reference=args.ref, **fields),)
         results: list[RunResult] = [run_closed_loop(spec) for spec in specs]
     except EvaluationError as exc:
         raise UsageError(str(exc)) from exc
