@@ -243,18 +243,20 @@ class ChildProcess:
 
     def stdout(self) -> str:
         """Everything the child wrote to standard output so far."""
-        return _read_all(self._stdout)
+        return read_written(self._stdout)
 
     def stderr(self) -> str:
         """Everything the child wrote to standard error so far."""
-        return _read_all(self._stderr)
+        return read_written(self._stderr)
 
     def stderr_tail(self, size: int = 2000) -> str:
         """The last ``size`` characters of :meth:`stderr`."""
         return self.stderr()[-size:]
 
 
-def _read_all(file: IO[bytes] | None) -> str:
+def read_written(file: IO[bytes] | None) -> str:
+    """What a child wrote so far to ``file``, read at offset 0 without moving the offset
+    the child writes through (a seek would make it write over its own output)."""
     if file is None or file.closed:
         return ""
     file.flush()

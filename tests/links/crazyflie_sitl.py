@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from groundstation.child_process import read_written
 from links.clock import SettableClock
 from links.crazyflie.link import CrazyflieLink
 from links.mocap.pose import Pose
@@ -25,7 +26,6 @@ from links.mocap.qualisys import QualisysSource
 from links.vehicle import CommandResult, SetpointLimits, Telemetry, echo_time_boot_ms
 
 WAIT_S = 10.0
-G = 9.81
 LIMITS = SetpointLimits(
     thrust_max=15.0, roll_max_rad=math.radians(10), pitch_max_rad=math.radians(10)
 )
@@ -67,9 +67,7 @@ class CrazyflieSitl:
     def _ready_line(self) -> str:
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline:
-            # pread, not seek and read: the child writes through the same open file, and
-            # moving its offset would make it write over its own first line
-            text = _read_all(self._out)
+            text = read_written(self._out)
             if "\n" in text:
                 line = text.split("\n", 1)[0]
                 assert line.startswith("SITL READY"), line
@@ -78,7 +76,7 @@ class CrazyflieSitl:
                 break
             time.sleep(0.02)  # polling the child's first line
         self.stop()
-        raise AssertionError(f"no SITL READY line: {_read_all(self._err)[-2000:]}")
+        raise AssertionError(f"no SITL READY line: {read_written(self._err)[-2000:]}")
 
     def stop(self) -> None:
         if self.process.poll() is None:
@@ -160,8 +158,3 @@ class Flight:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
-
-
-def _read_all(file) -> str:
-    """What the child wrote to ``file`` so far (read at offset 0 without moving it)."""
-    return os.pread(file.fileno(), os.fstat(file.fileno()).st_size, 0).decode(errors="replace")

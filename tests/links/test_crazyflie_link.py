@@ -13,6 +13,8 @@ import time
 import numpy as np
 import pytest
 
+from controllers.flatness import GRAVITY
+
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
 from links.clock import SettableClock  # noqa: E402 -- after pytest.importorskip
@@ -23,7 +25,6 @@ from links.mocap.pose import Pose  # noqa: E402 -- after pytest.importorskip
 from links.vehicle import LinkError, SetpointLimits, VehicleLink, boundary_counts  # noqa: E402 -- after pytest.importorskip
 from tests.links.crazyflie_fake import IDLE_BRUSHED, FakeCrazyflie  # noqa: E402 -- after pytest.importorskip
 
-G = 9.81
 LIMITS = SetpointLimits(
     thrust_max=15.0, roll_max_rad=math.radians(10), pitch_max_rad=math.radians(10)
 )
@@ -103,12 +104,12 @@ def test_refuses_a_bad_url_or_a_thrust_max_beyond_the_vehicle():
     with pytest.raises(LinkError, match="T_max = 15.154"):
         CrazyflieLink(
             "radio://0/80/2M/E7E7E7E7E7",
-            limits=SetpointLimits(2 * G, LIMITS.roll_max_rad, LIMITS.pitch_max_rad),
+            limits=SetpointLimits(2 * GRAVITY, LIMITS.roll_max_rad, LIMITS.pitch_max_rad),
         )
 
 
 def test_before_offboard_setpoints_fly_nothing(link, fake):
-    assert link.send_setpoint(G, 0.01, 0.02, 0.0, 0)
+    assert link.send_setpoint(GRAVITY, 0.01, 0.02, 0.0, 0)
     assert setpoints(fake) == [NOTIFY_STOP]
     assert link.telemetry().mode == "CF_IDLE"
     assert link.telemetry().counters.setpoints_sent == 1
@@ -130,11 +131,11 @@ def test_arm_then_offboard_unlocks_thrust_with_one_zero_packet(link, fake):
     assert link.start_offboard().accepted
     assert link.telemetry().mode == "OFFBOARD"
     before = len(setpoints(fake))
-    assert link.send_setpoint(G, math.radians(5), math.radians(10), math.radians(20), 0)
-    assert link.send_setpoint(G, math.radians(5), math.radians(10), math.radians(20), 0)
+    assert link.send_setpoint(GRAVITY, math.radians(5), math.radians(10), math.radians(20), 0)
+    assert link.send_setpoint(GRAVITY, math.radians(5), math.radians(10), math.radians(20), 0)
     first, second = setpoints(fake)[before:]
     assert first == (3, 0, struct.pack("<fffH", 0.0, -0.0, 0.0, 0))
-    assert second == (3, 0, struct.pack("<fffH", 5.0, -10.0, 20.0, CRAZYFLIE_21.command(G)))
+    assert second == (3, 0, struct.pack("<fffH", 5.0, -10.0, 20.0, CRAZYFLIE_21.command(GRAVITY)))
 
 
 def test_arm_resets_the_estimator_and_waits_for_it(link, fake):
@@ -184,12 +185,12 @@ def test_extpose_bytes(link, fake):
     "setpoint, why",
     [
         ((math.nan, 0.0, 0.0, 0.0, 0), "not finite"),
-        ((G, math.inf, 0.0, 0.0, 0), "not finite"),
+        ((GRAVITY, math.inf, 0.0, 0.0, 0), "not finite"),
         ((15.01, 0.0, 0.0, 0.0, 0), "outside"),
         ((-0.1, 0.0, 0.0, 0.0, 0), "outside"),
-        ((G, 0.2, 0.0, 0.0, 0), "outside"),
-        ((G, 0.0, -0.2, 0.0, 0), "outside"),
-        ((G, 0.0, 0.0, 0.0, -1), "uint32"),
+        ((GRAVITY, 0.2, 0.0, 0.0, 0), "outside"),
+        ((GRAVITY, 0.0, -0.2, 0.0, 0), "outside"),
+        ((GRAVITY, 0.0, 0.0, 0.0, -1), "uint32"),
     ],
 )
 def test_refused_setpoints_send_nothing_and_are_counted(link, fake, setpoint, why):
@@ -209,7 +210,7 @@ def _flying(link, fake):
     fake.log.push(100, {"supervisor.info": IDLE_BRUSHED, "stateEstimate.z": 0.9})
     assert link.start_offboard().accepted
     link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
-    link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+    link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)
     fake.info = IDLE_BRUSHED | FLYING
     fake.log.push(200, {"supervisor.info": fake.info})
 
@@ -227,7 +228,7 @@ def test_land_hands_over_to_the_high_level_commander(link, fake):
     assert (cmd, group, height) == (8, 0, 0.0) and duration == pytest.approx(3.0)
     tel = link.telemetry()
     assert tel.mode == "LAND" and tel.landed_state == "LANDING" and tel.armed
-    assert link.send_setpoint(G, 0.0, 0.0, 0.0, 0)  # the station's stream flies nothing now
+    assert link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)  # the station's stream flies nothing now
     assert fake.packets()[-1] == NOTIFY_STOP
     fake.info = IDLE_BRUSHED  # down: not flying, the planner finished
     fake.log.push(300, {"supervisor.info": fake.info})
@@ -321,7 +322,7 @@ def test_close_ends_with_notify_stop_and_no_zero_setpoint(fake, closing):
     assert fake.driver.closed and fake.closed
     assert not link.telemetry().connected
     link.close()  # idempotent
-    assert not link.send_setpoint(G, 0.0, 0.0, 0.0, 0)
+    assert not link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)
 
 
 def test_link_age_counts_every_packet(link, fake):

@@ -16,13 +16,13 @@ import struct
 import numpy as np
 import pytest
 
+from controllers.flatness import GRAVITY
+
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 from cflib.crazyflie.commander import Commander  # noqa: E402 -- after pytest.importorskip
 
 from links.crazyflie.setpoint import rpyt_from_flu, wrap_degrees  # noqa: E402 -- after pytest.importorskip
 from links.crazyflie.thrust import CRAZYFLIE_21  # noqa: E402 -- after pytest.importorskip
-
-G = 9.81
 
 
 class PacketRecorder:
@@ -58,14 +58,14 @@ def thrust_direction(roll_deg: float, pitch_up_deg: float, yaw_deg: float) -> np
 
 def test_exact_bytes_of_a_known_setpoint():
     # 5 deg roll, 10 deg pitch (nose down), 20 deg yaw, hover thrust
-    port, channel, data = wire(G, math.radians(5), math.radians(10), math.radians(20))
+    port, channel, data = wire(GRAVITY, math.radians(5), math.radians(10), math.radians(20))
     assert (port, channel) == (3, 0)
-    expected = struct.pack("<fffH", 5.0, -10.0, 20.0, CRAZYFLIE_21.command(G))
+    expected = struct.pack("<fffH", 5.0, -10.0, 20.0, CRAZYFLIE_21.command(GRAVITY))
     assert data.hex() == expected.hex() == "0000a040000020c10000a041ba97"
 
 
 def test_positive_pitch_accelerates_towards_plus_x():
-    _, _, data = wire(G, 0.0, math.radians(8), 0.0)
+    _, _, data = wire(GRAVITY, 0.0, math.radians(8), 0.0)
     roll, pitch_up, yaw, _ = firmware_attitude(data)
     assert pitch_up == pytest.approx(-8.0, abs=1e-5)  # the firmware sees nose down
     d = thrust_direction(roll, pitch_up, yaw)
@@ -73,7 +73,7 @@ def test_positive_pitch_accelerates_towards_plus_x():
 
 
 def test_positive_roll_accelerates_towards_minus_y():
-    _, _, data = wire(G, math.radians(8), 0.0, 0.0)
+    _, _, data = wire(GRAVITY, math.radians(8), 0.0, 0.0)
     roll, pitch_up, yaw, _ = firmware_attitude(data)
     assert roll == pytest.approx(8.0, abs=1e-5)
     d = thrust_direction(roll, pitch_up, yaw)
@@ -82,10 +82,10 @@ def test_positive_roll_accelerates_towards_minus_y():
 
 def test_yaw_is_absolute_and_counter_clockwise_unchanged():
     for yaw_deg in (0.0, 30.0, -45.0, 170.0):
-        _, _, data = wire(G, 0.0, 0.0, math.radians(yaw_deg))
+        _, _, data = wire(GRAVITY, 0.0, 0.0, math.radians(yaw_deg))
         assert firmware_attitude(data)[2] == pytest.approx(yaw_deg, abs=1e-4)
     # with yaw, pitch still tilts towards the body's forward axis
-    _, _, data = wire(G, 0.0, math.radians(8), math.radians(90))
+    _, _, data = wire(GRAVITY, 0.0, math.radians(8), math.radians(90))
     d = thrust_direction(*firmware_attitude(data)[:3])
     assert d[1] > 0.1 and abs(d[0]) < 1e-6  # body x = world +y at yaw 90 deg
 
@@ -115,5 +115,5 @@ def test_zero_thrust_is_exactly_zero_on_the_wire():
 def test_yaw_wraps():
     assert wrap_degrees(190.0) == pytest.approx(-170.0)
     assert wrap_degrees(-180.0) == -180.0
-    _, _, data = wire(G, 0.0, 0.0, math.radians(350))
+    _, _, data = wire(GRAVITY, 0.0, 0.0, math.radians(350))
     assert firmware_attitude(data)[2] == pytest.approx(-10.0, abs=1e-4)

@@ -16,12 +16,13 @@ import pytest
 
 pytest.importorskip("cflib", reason="the crazyflie backend needs cflib")
 
+from controllers.flatness import GRAVITY  # noqa: E402 -- after pytest.importorskip
 from links.clock import MonotonicClock, SettableClock  # noqa: E402 -- after pytest.importorskip
 from links.crazyflie.link import CrazyflieLink  # noqa: E402 -- after pytest.importorskip
 from links.crazyflie.telemetry import ARMED, AUTO_ARM, LOCKED  # noqa: E402 -- after pytest.importorskip
 from links.mocap.qualisys import QualisysSource  # noqa: E402 -- after pytest.importorskip
 from links.vehicle import VehicleLink  # noqa: E402 -- after pytest.importorskip
-from tests.links.crazyflie_sitl import LIMITS, WAIT_S, CrazyflieSitl, Flight, G  # noqa: E402 -- after pytest.importorskip
+from tests.links.crazyflie_sitl import LIMITS, WAIT_S, CrazyflieSitl, Flight  # noqa: E402 -- ditto
 
 IDLE = (0.0, 0.0, 0.0, 0.0)
 
@@ -57,7 +58,7 @@ def take_off(run: Flight, height_m: float = 0.5) -> None:
     def climb(t: float) -> tuple[float, float, float, float]:
         p = run.poses[-1]
         vz = _vz(run)
-        thrust = G + 6.0 * (z0 + height_m - p.position_m[2]) - 3.0 * vz
+        thrust = GRAVITY + 6.0 * (z0 + height_m - p.position_m[2]) - 3.0 * vz
         return (min(max(thrust, 0.0), LIMITS.thrust_max), 0.0, 0.0, 0.0)
 
     run.fly(climb, 3.0)
@@ -164,7 +165,12 @@ def _touch_down_and_stop(run: Flight) -> None:
 
     def descend(t):
         p, vz = run.poses[-1].position_m, _vz(run)
-        return (min(max(G + 6.0 * (z0 - p[2]) - 3.0 * vz, 0.0), LIMITS.thrust_max), 0.0, 0.0, 0.0)
+        return (
+            min(max(GRAVITY + 6.0 * (z0 - p[2]) - 3.0 * vz, 0.0), LIMITS.thrust_max),
+            0.0,
+            0.0,
+            0.0,
+        )
 
     run.fly(descend, 2.0)
     run.fly(lambda t: IDLE, 0.2)

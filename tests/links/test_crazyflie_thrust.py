@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from controllers.flatness import GRAVITY
 from links.crazyflie.thrust import (
     BITCRAZE_PWM_THRUST_G,
     CRAZYFLIE_21,
@@ -18,8 +19,6 @@ from links.crazyflie.thrust import (
     ThrustError,
     ThrustModel,
 )
-
-G = 9.81
 
 
 def test_crazyflie_21_constants_are_the_firmwares():
@@ -43,7 +42,7 @@ def test_t_max_is_the_force_at_the_rpyt_cap():
 def test_hover_command_matches_the_firmware_figure():
     # about 38 800 at 29 g (2.1+ propellers, firmware >= 2026.04)
     assert CRAZYFLIE_21.hover_command == pytest.approx(38800, abs=100)
-    assert CRAZYFLIE_21.thrust_m_s2(CRAZYFLIE_21.hover_command) == pytest.approx(G, abs=3e-4)
+    assert CRAZYFLIE_21.thrust_m_s2(CRAZYFLIE_21.hover_command) == pytest.approx(GRAVITY, abs=3e-4)
 
 
 @pytest.mark.parametrize("model", list(PROFILES.values()), ids=list(PROFILES))
@@ -86,7 +85,7 @@ def test_old_firmware_profile_is_the_papers_two_g():
     assert CRAZYFLIE_21_FW_2025_02.thrust_max_m_s2 == pytest.approx(
         60000 / 65536 * 60 * GRAM_FORCE_N / 0.027
     )
-    assert CRAZYFLIE_21_FW_2025_02.thrust_max_m_s2 >= 2 * G
+    assert CRAZYFLIE_21_FW_2025_02.thrust_max_m_s2 >= 2 * GRAVITY
 
 
 def test_bitcraze_measurements_cover_t_max():
