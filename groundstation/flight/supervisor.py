@@ -129,6 +129,16 @@ from links.modes import FlightMode
 _FIRST = frozenset(r.command for r in COMMANDS if r.first)
 
 
+def _took_effect(action: Action, obs: Observations) -> bool:
+    """Whether the vehicle's reported state shows ``action`` done (armed after an arm,
+    in offboard after a start): an unanswered command that still took effect."""
+    if action is Action.ARM:
+        return obs.armed
+    if action is Action.START_OFFBOARD:
+        return obs.mode is FlightMode.OFFBOARD
+    return False
+
+
 @dataclass(frozen=True)
 class Observations:
     """What the runtime saw this tick; ages are on the station's clock (s).
@@ -353,7 +363,15 @@ class Supervisor:
         if obs.failed_action is None:
             return
         action, answer = obs.failed_action
-        if action is Action.ARM and self.phase is Phase.ARMED:
+        if answer.endswith("TIMEOUT") and _took_effect(action, obs):
+            # every ack lost on a lossy link, but the vehicle's own state shows the command
+            # took effect: not a refusal
+            self._event(f"{answer}, but the vehicle reports it done: its ack was lost", True)
+        elif answer.endswith("TIMEOUT") and action is Action.ARM and self.phase is Phase.ARMED:
+            # unanswered is not refused: the armed flag of the next heartbeats decides
+            self._arm_time = self._now
+            self._event(f"{answer}: waiting {self.limits.arm_grace_s:g} s for the armed flag", True)
+        elif action is Action.ARM and self.phase is Phase.ARMED:
             self._go(Phase.IDLE, f"arm refused by the vehicle: {answer}", True)
         elif action is Action.START_OFFBOARD and self.phase is Phase.TAKEOFF:
             self._go(Phase.ARMED, f"offboard refused by the vehicle: {answer}", True)

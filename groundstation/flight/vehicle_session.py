@@ -46,7 +46,7 @@ from groundstation.flight.tick_columns import measured_columns
 from groundstation.flight.timing import LoopTiming, SourceTime
 from groundstation.logs.recorder import FlightRecorder, TickRecord
 from links.mocap.pose import Pose, PoseSource
-from links.modes import LandedState
+from links.modes import FlightMode, LandedState
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
 
 
@@ -140,7 +140,7 @@ class VehicleSession:
     def close(self) -> None:
         """Let the actions still waiting run out (bounded), before the link closes."""
         self._actions.close()
-        self._take_actions()
+        self._take_actions(self.link.telemetry().mode)
 
     # --- what the pacer calls -----------------------------------------------------------
 
@@ -182,8 +182,8 @@ class VehicleSession:
         """One control tick at ``now``, ``late`` seconds after its deadline."""
         self._ticks += 1
         self._timing.late.add(late)
-        self._take_actions()
         tel = self.link.telemetry()
+        self._take_actions(tel.mode)
         self._note_vehicle_state(tel)
         src_now = self._source_now(now)
         est = self.estimator.estimate(src_now)
@@ -277,19 +277,24 @@ class VehicleSession:
             queued = self._actions.submit(decision.action)
             self._event("action_asked", action=decision.action.value, queued=queued)
 
-    def _take_actions(self) -> None:
+    def _take_actions(self, mode: FlightMode) -> None:
         """The answers of actions that ended: recorded, a refusal told to the supervisor.
 
         The take-off's reference starts when the vehicle accepts offboard, not when it
         was asked: on a lossy link the ack may take a second, and the vehicle ignores
-        setpoints until then (it sits on the floor with the idle ones of ``armed``).
+        setpoints until then (it sits on the floor with the idle ones of ``armed``). An
+        offboard start whose acks were all lost counts as accepted when the vehicle
+        reports offboard (``mode``).
         """
         for done in self._actions.take_done():
             r = done.result
             self._event("action", action=done.action.value, result=r.result, attempts=r.attempts)
+            started = r.accepted or (r.result == "TIMEOUT" and mode is FlightMode.OFFBOARD)
             if not r.accepted:
                 self._failed_action = (done.action, f"{r.command}: {r.result}")
-            elif done.action is Action.START_OFFBOARD and self.supervisor.phase is Phase.TAKEOFF:
+            if not started or done.action is not Action.START_OFFBOARD:
+                continue
+            if self.supervisor.phase is Phase.TAKEOFF:
                 est = self.estimator.estimate(self._source_now(self.clock.now()))
                 start = est.position if est.initialised else np.zeros(3)
                 self._segment = self.factory.takeoff(start, self.clock.now())

@@ -355,3 +355,46 @@ def test_a_mode_given_by_its_name_is_the_member_and_an_unknown_name_is_refused()
     assert replace(HEALTHY, mode="OFFBOARD").mode is FlightMode.OFFBOARD
     with pytest.raises(ValueError, match="WARP"):
         replace(HEALTHY, mode="WARP")
+
+
+@pytest.mark.parametrize(
+    ("action", "state", "phase"),
+    [
+        (Action.ARM, {"armed": True}, Phase.ARMED),
+        (Action.START_OFFBOARD, {"armed": True, "mode": FlightMode.OFFBOARD}, Phase.TAKEOFF),
+    ],
+)
+def test_a_timed_out_command_the_vehicle_reports_done_is_not_a_refusal(action, state, phase):
+    """Every ack lost (20 % loss each way leaves 3 attempts unanswered in about 5 % of
+    arms): the vehicle's own state shows the command took effect, so the phase stays."""
+    f = Flight()
+    f.tick()
+    f.tick(command=Command.ARM)
+    if phase is Phase.TAKEOFF:
+        f.set(armed=True)
+        f.tick(command=Command.TAKEOFF)
+    f.set(**state)
+    d = f.tick(failed_action=(action, f"{action.value}: TIMEOUT"))
+    assert d.phase is phase
+    assert d.events[-1].warning and "its ack was lost" in d.events[-1].reason
+
+
+def test_a_timed_out_arm_waits_the_grace_for_the_armed_flag_then_returns_to_idle():
+    """Unanswered is not refused: the heartbeats' armed flag decides, within the grace."""
+    f = Flight(SafetyConfig(arm_grace_s=1.0))
+    f.tick()
+    f.tick(command=Command.ARM)
+    f.run(0.9)
+    d = f.tick(failed_action=(Action.ARM, "arm: TIMEOUT"))
+    assert d.phase is Phase.ARMED and "waiting 1 s for the armed flag" in d.events[-1].reason
+    assert f.run(0.9).phase is Phase.ARMED
+    assert f.run(0.2).phase is Phase.IDLE
+
+
+def test_a_timed_out_arm_then_reported_armed_flies_on():
+    f = Flight(SafetyConfig(arm_grace_s=1.0))
+    f.tick()
+    f.tick(command=Command.ARM)
+    f.tick(failed_action=(Action.ARM, "arm: TIMEOUT"))
+    f.set(armed=True)
+    assert f.run(2.0).phase is Phase.ARMED

@@ -185,10 +185,15 @@ def test_loss_and_latency_the_flight_completes(fleet):
     assert 0.15 <= share <= 0.25
     assert not [w for w in warnings_of(lossy) if "link lost" in w]
     # each action in the end accepted (a disarm may be DENIED once: with 50 ms of latency
-    # the last landing setpoints still reach a vehicle that touched down; it is retried)
+    # the last landing setpoints still reach a vehicle that touched down; it is retried),
+    # or unanswered with its effect reported by the vehicle: all three acks of a command
+    # are lost in about 5 % of commands at 20 % loss each way (0.36 ** 3)
     last = {e["action"]: e["result"] for e in actions}
     assert set(last) == {"arm", "start_offboard", "disarm"}, actions
-    assert set(last.values()) == {"ACCEPTED"}, actions
+    lost_acks = [r for _, _, _, r in lossy.supervisor_reasons() if "its ack was lost" in r]
+    for action in [a for a, result in last.items() if result == "TIMEOUT"]:
+        assert [r for r in lost_acks if r.startswith(f"{action}: TIMEOUT")], (actions, lost_acks)
+    assert set(last.values()) <= {"ACCEPTED", "TIMEOUT"}, actions
     # a command waiting for its ack (up to 3 x 0.5 s) never holds up a tick
     assert gaps.max() <= 1.5 * ts, gaps.max()
 
