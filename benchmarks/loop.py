@@ -1,25 +1,43 @@
-"""Timing of the control loop in real time against the SITL, with and without a client.
+"""Timing of the real-time control loop against the SITL: deadline ticks against
+pose-triggered ticks, flown side by side in one run.
 
-For each rate (50, 100, 200 Hz) the station flies the bundled SITL in real time (no
+For each rate (200 Hz by default) the station flies the bundled SITL in real time (no
 lockstep), in this process through :func:`groundstation.flight.session.open_flight`: arm, take
 off, hover, track Ref. 1, land. Its FB-MPC runs at the rate by a benchmark-only preset:
 Table III's Q, R and Np of the reference with ``ts = 1 / rate`` (``[controller].rate_hz``).
-The SITL's mocap streams at the loop's rate (at least 100 Hz). Every rate is flown
-twice, without and with a control-socket client attached: a separate process
-(``python -m groundstation.operator.client --quiet``) reading every snapshot, as the TUI
-would. Over the airborne ticks of the first ``--duration`` seconds after take-off, from
-the flight log's ``ticks.csv``:
+The SITL's mocap streams at the loop's rate (at least 100 Hz). Each rate is flown once
+per variant (``--variants``), the variants one after another and, with ``--repeat``,
+in turn again, so a load that comes and goes on the machine falls on all of them:
 
-* ``late`` p50/p99: tick lateness against its deadline (period jitter), ms;
+* ``deadline``: :class:`~groundstation.flight.pacing.RealTimePacer`, the tick on a
+  deadline schedule (``[mocap].tick_on_pose = false``): the baseline;
+* ``pose``: :class:`~groundstation.flight.pacing.PoseTriggeredPacer`, the tick on the
+  pose that completes the period, the deadline as a watchdog (the default);
+* ``pose-si``: the same with ``sys.setswitchinterval(--switch-interval)`` in this
+  process (CPython's GIL hand-over bound, 5 ms by default), restored afterwards;
+* ``deadline-si``: the baseline with that switch interval.
+
+``--client`` adds a control-socket client to every flight: a separate process
+(``python -m groundstation.operator.client --quiet``) reading every snapshot, as the
+TUI would. Over the airborne ticks of the first ``--duration`` seconds after take-off,
+from the flight log's ``ticks.csv``:
+
+* ``late`` p50/p99/max: tick lateness against its control instant, ms (deadline: the
+  deadline; pose-triggered: the instant on the station's clock, the earliest its pose
+  could arrive; see the pacers' docstrings);
 * ``miss``: missed deadlines (the runtime's count, whole flight);
-* ``latency`` p50/p99: the runtime's pose-to-setpoint latency (the last pose's arrival
-  to the setpoint's send; it includes the wait for the tick, up to one mocap period), ms;
+* ``wdog``: pose-triggered ticks that ran on the watchdog, whole flight;
+* ``latency`` p50/p99: pose-to-setpoint latency, from the moment the mocap receiver
+  handed the pose over (``Pose.received_s``) to the setpoint's send, ms;
 * ``pose age`` p50/p99: the age of the newest pose at the control instant, ms;
 * ``step`` p50/p99: the controller's step, ms.
 
-Prints a table, writes ``benchmarks/results/loop.json``. Not part of the test suite::
+Then the ratios of each variant's late p99 and latency p99 to the baseline's of the
+same round. Prints tables, writes ``benchmarks/results/loop.json``. Not part of the test
+suite; 60 s per flight by default (each flight takes about 20 s more), ``--duration 15``
+for a run under two minutes::
 
-    python benchmarks/loop.py [--duration 30] [--rates 50,100,200]
+    python benchmarks/loop.py [--duration 60] [--rates 200] [--variants deadline,pose]
 """
 
 from __future__ import annotations
@@ -28,6 +46,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -50,7 +69,9 @@ from groundstation.logs.reader import read_flight_log
 from groundstation.set_cache import cached_constraint_set
 
 OUT = Path(__file__).parent / "results" / "loop.json"
-RATES_HZ = (50, 100, 200)
+RATES_HZ = (200,)
+VARIANTS = ("deadline", "pose", "pose-si", "deadline-si")
+SWITCH_INTERVAL_S = 0.0005
 MEASURED = ("takeoff", "hover", "tracking")
 PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse")
 """Vehicle-session methods timed per call (instance attributes wrap them)."""
@@ -112,10 +133,32 @@ class BenchFlight:
         return command
 
 
-def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[str, Any]:
-    """One real-time flight at ``rate_hz``; its timing statistics."""
+def fly(
+    rate_hz: float,
+    duration_s: float,
+    client: bool,
+    log_dir: Path,
+    variant: str = "pose",
+    switch_interval_s: float = SWITCH_INTERVAL_S,
+) -> dict[str, Any]:
+    """One real-time flight at ``rate_hz`` flown as ``variant``; its timing statistics."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant {variant!r} is not one of {VARIANTS!r}")
+    previous_interval = sys.getswitchinterval()
+    if variant.endswith("-si"):
+        sys.setswitchinterval(switch_interval_s)
+    try:
+        return _fly(rate_hz, duration_s, client, log_dir, variant)
+    finally:
+        sys.setswitchinterval(previous_interval)
+
+
+def _fly(
+    rate_hz: float, duration_s: float, client: bool, log_dir: Path, variant: str
+) -> dict[str, Any]:
     config = load_config(None).replace("log", dir=str(log_dir))
     config = config.replace("controller", rate_hz=rate_hz)
+    config = config.replace("mocap", tick_on_pose=variant.startswith("pose"))
     limits = input_limits(config)
     input_set = cached_constraint_set(
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
@@ -146,6 +189,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
         outcome = flight.runtime.run(step)
         flight.finish(outcome)
         summary = flight.session.timing_summary()
+        pacer = flight.session.pacer
         directory = flight.recorder.directory
     snapshots = None
     if watcher is not None:
@@ -165,6 +209,8 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
 
     return {
         "rate_hz": rate_hz,
+        "variant": variant,
+        "switch_interval_s": sys.getswitchinterval(),
         "client": client,
         "completed": outcome.completed,
         "outcome": outcome.reason,
@@ -174,6 +220,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
         "late_p99_ms": pct("tick_late_s", 99),
         "late_max_ms": pct("tick_late_s", 100),
         "deadline_misses": int(summary["deadline_misses"]),
+        "watchdog_ticks": int(getattr(pacer, "watchdog_ticks", 0)),
         "window_misses": int(np.sum(late // ts)),
         "latency_p50_ms": pct("latency_s", 50),
         "latency_p99_ms": pct("latency_s", 99),
@@ -196,6 +243,7 @@ def fly(rate_hz: float, duration_s: float, client: bool, log_dir: Path) -> dict[
 
 
 COLUMNS = (
+    ("variant", "variant", "{:>11}"),
     ("rate", "rate_hz", "{:>4.0f}"),
     ("client", "client", "{!s:>6}"),
     ("ticks", "ticks", "{:>5d}"),
@@ -203,6 +251,7 @@ COLUMNS = (
     ("p99", "late_p99_ms", "{:>6.3f}"),
     ("max", "late_max_ms", "{:>6.2f}"),
     ("miss", "deadline_misses", "{:>4d}"),
+    ("wdog", "watchdog_ticks", "{:>4d}"),
     ("lat p50", "latency_p50_ms", "{:>7.3f}"),
     ("p99", "latency_p99_ms", "{:>6.3f}"),
     ("age p50", "pose_age_p50_ms", "{:>7.3f}"),
@@ -224,42 +273,113 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def ratios(rows: list[dict[str, Any]], baseline: str) -> list[dict[str, Any]]:
+    """Each flight's late p99 and latency p99 over the baseline variant's of the same
+    round, rate and client (flown beside it)."""
+    base = {(r["round"], r["rate_hz"], r["client"]): r for r in rows if r["variant"] == baseline}
+    out = []
+    for r in rows:
+        b = base.get((r["round"], r["rate_hz"], r["client"]))
+        if b is None or r is b:
+            continue
+        out.append(
+            {
+                "round": r["round"],
+                "variant": r["variant"],
+                "rate_hz": r["rate_hz"],
+                "client": r["client"],
+                "late_p99_ratio": r["late_p99_ms"] / b["late_p99_ms"],
+                "latency_p99_ratio": r["latency_p99_ms"] / b["latency_p99_ms"],
+                "misses": (r["deadline_misses"], b["deadline_misses"]),
+            }
+        )
+    return out
+
+
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--duration", type=float, default=30.0, help="s per flight")
-    parser.add_argument("--rates", default=",".join(map(str, RATES_HZ)), help="Hz, comma list")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
+    parser.add_argument(
+        "--duration", type=float, default=60.0, help="s measured per flight (default 60)"
+    )
+    parser.add_argument(
+        "--rates", default=",".join(map(str, RATES_HZ)), help="Hz, comma list (default 200)"
+    )
+    parser.add_argument(
+        "--variants",
+        default="deadline,pose",
+        help=f"comma list of {', '.join(VARIANTS)}; the first is the baseline of the "
+        "ratios (default deadline,pose)",
+    )
+    parser.add_argument(
+        "--switch-interval",
+        type=float,
+        default=SWITCH_INTERVAL_S,
+        help=f"s, the -si variants' sys.setswitchinterval (default {SWITCH_INTERVAL_S:g})",
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="rounds of all the variants (default 1)"
+    )
+    parser.add_argument(
+        "--client", action="store_true", help="a control-socket client reads every snapshot"
+    )
     parser.add_argument("--out", type=Path, default=OUT, help="the JSON result")
     args = parser.parse_args()
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        parser.error(f"--variants {args.variants!r}: {unknown!r} not in {VARIANTS!r}")
+    if not (0.0 < args.switch_interval <= 1.0):
+        parser.error(f"--switch-interval {args.switch_interval!r} s is not in (0, 1]")
+    if args.repeat < 1:
+        parser.error(f"--repeat {args.repeat!r} is below 1")
     rows = []
     with tempfile.TemporaryDirectory(prefix="gs-loop-", dir="/tmp") as tmp:
-        for rate in (float(r) for r in args.rates.split(",")):
-            for client in (False, True):
-                started = time.monotonic()
-                rows.append(fly(rate, args.duration, client, Path(tmp) / f"{rate:g}-{client}"))
-                print(
-                    f"  {rate:g} Hz, client {client}: {time.monotonic() - started:.0f} s",
-                    file=sys.stderr,
-                )
+        for round_ in range(args.repeat):
+            for rate in (float(r) for r in args.rates.split(",")):
+                for variant in variants:
+                    started = time.monotonic()
+                    directory = Path(tmp) / f"{round_}-{rate:g}-{variant}"
+                    row = fly(
+                        rate, args.duration, args.client, directory, variant, args.switch_interval
+                    )
+                    rows.append({"round": round_, **row})
+                    print(
+                        f"  round {round_}, {rate:g} Hz, {variant}: "
+                        f"{time.monotonic() - started:.0f} s",
+                        file=sys.stderr,
+                    )
     print(format_table(rows))
+    compared = ratios(rows, variants[0])
+    if compared:
+        print(f"\nover {variants[0]} in the same round: late p99, latency p99 (misses)")
+        for c in compared:
+            print(
+                f"  round {c['round']} {c['rate_hz']:>4.0f} Hz {c['variant']:>11}: "
+                f"{c['late_p99_ratio']:.3f}, {c['latency_p99_ratio']:.3f} "
+                f"({c['misses'][0]} vs {c['misses'][1]})"
+            )
     print("\nper call, whole flight (ms): p50 / p99 / max")
     for row in rows:
         cells = "  ".join(
             f"{n.strip('_')} {v['p50']:.3f}/{v['p99']:.3f}/{v['max']:.2f}"
             for n, v in row["profile_ms"].items()
         )
-        print(f"{row['rate_hz']:>4.0f} {row['client']!s:>5}  {cells}")
+        print(f"{row['variant']:>11} {row['rate_hz']:>4.0f}  {cells}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps(
             {
                 "benchmark": "loop",
                 "duration_s": args.duration,
+                "variants": variants,
+                "load_average": os.getloadavg(),
                 "machine": {
                     "python": platform.python_version(),
                     "platform": platform.platform(),
                     "processor": platform.processor() or platform.machine(),
                 },
                 "results": rows,
+                "ratios": compared,
             },
             indent=2,
         )

@@ -193,6 +193,22 @@ class MocapConfig:
         source=CHOICE,
         check=positive(),
     )
+    tick_on_pose: bool = setting(
+        True,
+        unit=NO_UNIT,
+        meaning="Real time: tick when the pose that completes the control period arrives "
+        "(the deadline kept as a watchdog); false: tick on the deadline schedule alone, "
+        "and a pose waits up to a period for its tick. Lockstep ignores it.",
+        source="ours: issue 15, pose-to-setpoint latency at 200 Hz",
+    )
+    tick_watchdog: float = setting(
+        0.5,
+        unit="periods",
+        meaning="With tick_on_pose: how long after its control instant a tick waits for "
+        "its pose before it runs without (the watchdog), in control periods.",
+        source=CHOICE,
+        check=interval(0.0, 1.0, closed="()"),
+    )
 
     def __post_init__(self) -> None:
         check_settings(self)

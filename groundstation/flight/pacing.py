@@ -1,14 +1,19 @@
-"""When a vehicle session ticks: two pacers, real time and lockstep.
+"""When a vehicle session ticks: three pacers, two in real time and one in lockstep.
 
 A pacer owns the loop's schedule. Between ticks it waits for mocap poses and has the
-session fuse each as it arrives (so no pose is lost and a tick never waits on the
-mocap); when a tick is due it returns it, with how late it started. The loop
-(:class:`~groundstation.flight.runtime.Runtime`) asks the pacer and ticks the session:
-it has no branch on the time base. ``docs/architecture.md`` (Timing) draws both.
+session fuse each as it arrives (so no pose is lost); when a tick is due it returns it,
+with how late it started. The loop (:class:`~groundstation.flight.runtime.Runtime`)
+asks the pacer and ticks the session: it has no branch on the time base.
+``docs/architecture.md`` (Timing) draws them.
 
 * :class:`RealTimePacer`: a deadline scheduler at ``1 / ts`` on the monotonic clock.
   Missed deadlines are counted and skipped (the next tick is the next deadline in the
-  future), never caught up in a burst.
+  future), never caught up in a burst. A pose that arrives just after a deadline waits
+  a whole period for its tick.
+* :class:`PoseTriggeredPacer` (real time, the default: ``[mocap].tick_on_pose``): the
+  tick runs as soon as the pose that completes the control period is fused, so no pose
+  waits for a deadline; the deadline stays as a watchdog, so a tick still runs on time
+  when no pose comes (and the supervisor's mocap failsafe sees the pose age).
 * :class:`LockstepPacer`: driven by the SITL's mocap frames (its ``--lockstep``
   contract, ``sitl/__init__.py``). The station's clock is the frame's simulation time;
   every frame is answered with a setpoint that echoes its time, the held one between
@@ -17,10 +22,12 @@ it has no branch on the time base. ``docs/architecture.md`` (Timing) draws both.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
+from groundstation.flight.timing import SourceTime
 from links.clock import Clock, SettableClock
 
 if TYPE_CHECKING:
@@ -34,6 +41,14 @@ LOCKSTEP_POSE_WAIT_S = 0.2
 
 REALTIME_POSE_WAIT_S = 0.05
 """Longest single wait for a pose between deadlines in real time (s)."""
+
+STAMP_TOLERANCE_S = 1e-4
+"""How far before a control instant a pose's stamp may lie and still complete its period
+(s): QTM and the SITL stamp frames on a regular grid in whole microseconds, and the
+schedule is anchored on a stamp, so this covers rounding, not jitter."""
+
+WATCHDOG_FRACTION = 0.5
+"""The default watchdog margin of :class:`PoseTriggeredPacer`, in control periods."""
 
 
 class LoopStalled(RuntimeError):
@@ -86,6 +101,141 @@ class RealTimePacer:
         self.deadline_misses += missed
         self._next += (missed + 1) * self.ts
         return Tick(now, late)
+
+
+class PoseTriggeredPacer:
+    """Ticks on the pose that completes each control period; the deadline is a watchdog.
+
+    The schedule: control instants ``c_k`` a period ``ts`` apart on the *mocap's* clock,
+    anchored on the stamp of the first pose that completes a period. Pose ``p``
+    completes period ``k`` when ``p.t_s >= c_k`` (by its stamp, not its arrival, within
+    :data:`STAMP_TOLERANCE_S`), so one pose, the first at or after the instant, ticks
+    each period; a pose of a period that already ticked (late, or after the watchdog)
+    is fused and ticks nothing. When the mocap streams at a multiple of the control
+    rate (QTM and the SITL at 100 Hz or more, the loop at 4 to 200 Hz), the instants
+    fall on frames and the tick follows its pose by the receive path alone.
+
+    The watchdog: when no pose has completed period ``k`` by ``c_k + margin`` (mapped to
+    the station's clock, ``margin = watchdog_fraction * ts``), the tick runs then, on
+    the latest pose, as :class:`RealTimePacer` would run it; watchdog deadlines missed by
+    whole periods are counted in :attr:`deadline_misses` and skipped. The watchdog
+    deadlines keep to a period apart on the station's clock whatever the mocap's stamps
+    do (a source clock that jumps cannot silence the loop, see :meth:`_advance`), and
+    before the first pose the watchdog alone ticks, at ``ts`` on the station's clock.
+
+    ``late`` is measured against the tick's control instant ``c_k`` on the station's
+    clock: the instant plus the smallest ``receive - stamp`` seen
+    (:class:`~groundstation.flight.timing.SourceTime`), that is, the earliest the
+    period's pose could have been fused. For a pose tick it is the receive path's delay
+    above its best (the mocap thread, the hand-over of the GIL, the loop's wake-up, the
+    pose's fusion), plus the wait for the pose when none falls on the instant; for a
+    watchdog tick it is at least the margin. :attr:`pose_ticks` and
+    :attr:`watchdog_ticks` count both. After the source's clock jumps back, its poses
+    complete no period until their stamps reach the schedule: the watchdog ticks.
+
+    Parameters
+    ----------
+    clock
+        The station's clock (the one the session and the mocap read).
+    ts
+        The control period, s.
+    watchdog_fraction
+        The watchdog margin in periods, in (0, 1): below a period, so a late pose
+        cannot tick a period twice, and above the receive path's jitter.
+    """
+
+    lockstep = False
+
+    def __init__(self, clock: Clock, ts: float, watchdog_fraction: float = WATCHDOG_FRACTION):
+        if not 0.0 < watchdog_fraction < 1.0:
+            raise ValueError(f"watchdog_fraction = {watchdog_fraction!r} is not in (0, 1)")
+        self.clock, self.ts = clock, ts
+        self.margin_s = watchdog_fraction * ts
+        self.deadline_misses = 0
+        self.pose_ticks = 0
+        self.watchdog_ticks = 0
+        self._source = SourceTime()
+        self._instant_src: float | None = None  # c_k on the mocap's clock, once anchored
+        self._instant: float | None = None  # c_k on the station's clock before that
+        self._watchdog = 0.0
+
+    def next_tick(self, session: VehicleSession) -> Tick | None:
+        now = self.clock.now()
+        if self._instant is None:
+            self._instant = now
+            self._watchdog = now + self.margin_s
+        # past the watchdog, a pose already there is taken first: it may complete a period
+        wait = max(0.0, min(self._watchdog - now, REALTIME_POSE_WAIT_S))
+        pose = session.next_pose(wait)
+        if pose is not None:
+            session.fuse(pose)
+            now = self.clock.now()
+            self._source.observe(pose.t_s, now)
+            if self._completes_period(pose.t_s):
+                return self._pose_tick(pose.t_s, now)
+        if now < self._watchdog:
+            return None
+        return self._watchdog_tick(now)
+
+    def _completes_period(self, stamp_s: float) -> bool:
+        if self._instant_src is None:  # not anchored: the station's schedule
+            return self._source.to_station(stamp_s) >= self._instant - STAMP_TOLERANCE_S
+        return stamp_s >= self._instant_src - STAMP_TOLERANCE_S
+
+    def _pose_tick(self, stamp_s: float, now: float) -> Tick:
+        instant = self._instant_src
+        if instant is None:
+            instant, skipped = stamp_s, 0  # the anchor
+        else:  # a stamp periods ahead: the period it completes (see _missed)
+            skipped = math.floor((stamp_s - instant + STAMP_TOLERANCE_S) / self.ts)
+            instant += skipped * self.ts
+        self.deadline_misses += min(skipped, self._missed(now))
+        self.pose_ticks += 1
+        late = now - self._source.to_station(instant)
+        self._advance(instant, now + self.ts + self.margin_s, now)
+        return Tick(now, late)
+
+    def _missed(self, now: float) -> int:
+        """Periods whose watchdog deadline passed with no tick, as of ``now``: the bound
+        on the periods a pose may skip (frames lost in a stall; a source clock that
+        jumps ahead skips without counting)."""
+        return 0 if now < self._watchdog else int((now - self._watchdog) // self.ts) + 1
+
+    def _watchdog_tick(self, now: float) -> Tick:
+        missed = int((now - self._watchdog) // self.ts)
+        self.deadline_misses += missed
+        self.watchdog_ticks += 1
+        if self._instant_src is None:
+            late = now - self._instant
+            self._instant += (missed + 1) * self.ts
+            self._watchdog += (missed + 1) * self.ts
+            return Tick(now, late)
+        late = now - self._source.to_station(self._instant_src)
+        self._advance(
+            self._instant_src + missed * self.ts, self._watchdog + (missed + 1) * self.ts, now
+        )
+        return Tick(now, late)
+
+    def _advance(self, instant_src: float, latest_s: float, now: float) -> None:
+        """From the period of the tick just run (its instant on the mocap's clock) to
+        the next, whose watchdog deadline is no later than ``latest_s``.
+
+        That deadline is the next instant mapped to the station's clock plus the margin,
+        but never later than ``latest_s``: a period and the margin after a pose tick,
+        the old deadline moved on by whole periods after a watchdog tick. So after the
+        source's clock jumps back, when the mapping puts instants in the future (once
+        the old offsets leave its window), the station's own schedule keeps the loop
+        ticking at its rate. Instants that passed already (a tick that ran periods
+        late) are skipped and counted as missed, never caught up in a burst.
+        """
+        instant_src += self.ts
+        watchdog = min(self._source.to_station(instant_src) + self.margin_s, latest_s)
+        if watchdog <= now:
+            behind = int((now - watchdog) // self.ts) + 1
+            self.deadline_misses += behind
+            instant_src += behind * self.ts
+            watchdog += behind * self.ts
+        self._instant_src, self._watchdog = instant_src, watchdog
 
 
 class LockstepPacer:

@@ -24,7 +24,7 @@ from groundstation.flight.first_contact import (
     mocap_open_failure,
     mocap_silent,
 )
-from groundstation.flight.pacing import LockstepPacer, RealTimePacer
+from groundstation.flight.pacing import LockstepPacer, Pacer, PoseTriggeredPacer, RealTimePacer
 from groundstation.flight.runtime import Runtime
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.sitl_process import SitlProcess
@@ -214,11 +214,7 @@ def attach_flight(
             raise FlightError(mocap_open_failure(config.mocap, exc)) from exc
         if not streaming:
             raise FlightError(mocap_silent(config.mocap, getattr(mocap, "last_error", None)))
-        pacer = (
-            LockstepPacer(clock, factory.sample_time_s)
-            if lockstep
-            else RealTimePacer(clock, factory.sample_time_s)
-        )
+        pacer = make_pacer(config, clock, factory.sample_time_s, lockstep)
         session = VehicleSession(config, link, mocap, pacer, factory, estimator, recorder)
         stack.callback(session.close)  # its actions still waiting, before the link closes
         control = None
@@ -230,6 +226,16 @@ def attach_flight(
             except ControlSocketError as exc:
                 raise FlightError(str(exc)) from exc
         yield Flight(session, Runtime(session), recorder, link, mocap, sitl, control)
+
+
+def make_pacer(config: StationConfig, clock: Clock, ts: float, lockstep: bool) -> Pacer:
+    """The flight's pacer: lockstep's, else pose-triggered or on deadlines alone as
+    ``[mocap].tick_on_pose`` says (:mod:`groundstation.flight.pacing`)."""
+    if lockstep:
+        return LockstepPacer(clock, ts)
+    if config.mocap.tick_on_pose:
+        return PoseTriggeredPacer(clock, ts, config.mocap.tick_watchdog)
+    return RealTimePacer(clock, ts)
 
 
 def _make_link(

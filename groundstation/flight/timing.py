@@ -44,6 +44,11 @@ class SourceTime:
         """The source's time at station time ``station_s`` (NaN before any sample)."""
         return station_s - self._offset
 
+    def to_station(self, source_s: float) -> float:
+        """The station's time at source time ``source_s``: the earliest a sample stamped
+        then can be received (NaN before any sample)."""
+        return source_s + self._offset
+
 
 class RollingStats:
     """The last ``window`` values of a quantity: median, p99, max, count."""

@@ -29,7 +29,7 @@ from controllers.interface import ControlResult, VehicleState
 from groundstation.config import StationConfig
 from groundstation.estimation.estimator import Estimate, StateEstimator
 from groundstation.flight.actions import ActionRunner
-from groundstation.flight.pacing import Pacer
+from groundstation.flight.pacing import Pacer, PoseTriggeredPacer
 from groundstation.flight.segments import Segment, SegmentFactory
 from groundstation.flight.snapshot import CommandTicket, Snapshot
 from groundstation.flight.supervisor import (
@@ -152,7 +152,9 @@ class VehicleSession:
         """Fuse one pose into the estimator, at its capture time."""
         self._last_frame = max(self._last_frame, pose.frame)
         receive = self.clock.now()
-        self._pose_wall_s = time.perf_counter()
+        # the latency starts when the receiver had the pose, not when this thread took it
+        wall = time.perf_counter()
+        self._pose_wall_s = pose.received_s if math.isfinite(pose.received_s) else wall
         if not self.lockstep:  # in lockstep both clocks are the simulation's
             self._source_time.observe(pose.t_s, receive)
         stamp = pose.t_s - self.config.mocap.latency_s  # the capture time
@@ -424,9 +426,15 @@ class VehicleSession:
         return (ticket.command, *ticket.reply)
 
     def timing_summary(self) -> dict[str, float]:
-        """Loop timing over the flight so far (seconds)."""
+        """Loop timing over the flight so far (seconds); with a pose-triggered pacer, its
+        ticks on a pose and on the watchdog."""
+        triggers = {}
+        if isinstance(self.pacer, PoseTriggeredPacer):
+            triggers = {"pose_ticks": self.pacer.pose_ticks}
+            triggers["watchdog_ticks"] = self.pacer.watchdog_ticks
         return {
             "ticks": self._ticks,
             "deadline_misses": self.pacer.deadline_misses,
+            **triggers,
             **self._timing.summary(),
         }

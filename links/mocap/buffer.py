@@ -10,7 +10,7 @@ import threading
 import time
 
 from links.clock import Clock
-from links.mocap.pose import Pose, PoseSourceCounts
+from links.mocap.pose import Pose, PoseSourceCounts, received
 
 
 class PoseBuffer:
@@ -33,7 +33,9 @@ class PoseBuffer:
         self._closed = False
 
     def publish(self, pose: Pose) -> None:
-        """Make ``pose`` the newest and count it; wakes every :meth:`wait_next`."""
+        """Make ``pose`` the newest and count it; wakes every :meth:`wait_next`. The pose
+        kept is stamped with the moment it was handed over (:attr:`Pose.received_s`)."""
+        pose = received(pose, time.perf_counter())
         with self._cond:
             previous = self._latest
             if previous is not None and pose.frame > previous.frame + 1:

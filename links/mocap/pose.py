@@ -8,7 +8,8 @@ own time. Every adapter (:mod:`links.mocap.qualisys`, :mod:`links.mocap.libmotio
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -52,6 +53,10 @@ class Pose:
         (its matrix maps body to world coordinates); NaN when not tracked.
     valid
         False when the body was not tracked in this frame (or the sample is not finite).
+    received_s
+        When the station's receiver handed the sample over (``time.perf_counter()``, s;
+        set by :class:`links.mocap.buffer.PoseBuffer`): where the pose-to-setpoint
+        latency starts. NaN from a source that does not say (a replay).
     """
 
     t_s: float
@@ -59,6 +64,12 @@ class Pose:
     position_m: NDArray[np.float64]
     q_wxyz: NDArray[np.float64]
     valid: bool
+    received_s: float = math.nan
+
+
+def received(pose: Pose, received_s: float) -> Pose:
+    """``pose`` stamped with its receive time (:attr:`Pose.received_s`)."""
+    return replace(pose, received_s=received_s)
 
 
 @dataclass(frozen=True)
