@@ -77,8 +77,10 @@ PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse")
 """Vehicle-session methods timed per call (instance attributes wrap them)."""
 
 
-def instrument(runtime: object) -> dict[str, list[float]]:
-    """Time every call of :data:`PROFILED` on ``runtime``; durations in s, per method."""
+def instrument(runtime: Any) -> dict[str, list[float]]:
+    """Time every call of :data:`PROFILED` on ``runtime``; durations in s, per method.
+    Under ``"handover"``: from the mocap receiver's hand-over of each pose
+    (``Pose.received_s``) to the start of its ``fuse`` on the loop's thread."""
     durations: dict[str, list[float]] = {name: [] for name in PROFILED}
     for name in PROFILED:
         method = getattr(runtime, name)
@@ -92,6 +94,13 @@ def instrument(runtime: object) -> dict[str, list[float]]:
                 _s.append(time.perf_counter() - t0)
 
         setattr(runtime, name, timed)
+    fuse, handover = runtime.fuse, durations.setdefault("handover", [])
+
+    def fuse_on_arrival(pose: Any) -> None:
+        handover.append(time.perf_counter() - pose.received_s)
+        fuse(pose)
+
+    runtime.fuse = fuse_on_arrival
     return durations
 
 
@@ -140,6 +149,7 @@ def fly(
     log_dir: Path,
     variant: str = "pose",
     switch_interval_s: float = SWITCH_INTERVAL_S,
+    watchdog: float | None = None,
 ) -> dict[str, Any]:
     """One real-time flight at ``rate_hz`` flown as ``variant``; its timing statistics."""
     if variant not in VARIANTS:
@@ -148,17 +158,24 @@ def fly(
     if variant.endswith("-si"):
         sys.setswitchinterval(switch_interval_s)
     try:
-        return _fly(rate_hz, duration_s, client, log_dir, variant)
+        return _fly(rate_hz, duration_s, client, log_dir, variant, watchdog)
     finally:
         sys.setswitchinterval(previous_interval)
 
 
 def _fly(
-    rate_hz: float, duration_s: float, client: bool, log_dir: Path, variant: str
+    rate_hz: float,
+    duration_s: float,
+    client: bool,
+    log_dir: Path,
+    variant: str,
+    watchdog: float | None,
 ) -> dict[str, Any]:
     config = load_config(None).replace("log", dir=str(log_dir))
     config = config.replace("controller", rate_hz=rate_hz)
     config = config.replace("mocap", tick_on_pose=variant.startswith("pose"))
+    if watchdog is not None:
+        config = config.replace("mocap", tick_watchdog=watchdog)
     limits = input_limits(config)
     input_set = cached_constraint_set(
         config.controller.set, limits, SetOptions(n0=config.controller.n0)
@@ -211,6 +228,7 @@ def _fly(
         "rate_hz": rate_hz,
         "variant": variant,
         "switch_interval_s": sys.getswitchinterval(),
+        "tick_watchdog": config.mocap.tick_watchdog if config.mocap.tick_on_pose else None,
         "client": client,
         "completed": outcome.completed,
         "outcome": outcome.reason,
@@ -317,6 +335,11 @@ def main() -> int:
         help=f"s, the -si variants' sys.setswitchinterval (default {SWITCH_INTERVAL_S:g})",
     )
     parser.add_argument(
+        "--watchdog",
+        type=float,
+        help="periods, the pose variants' [mocap].tick_watchdog (default: the configuration's)",
+    )
+    parser.add_argument(
         "--repeat", type=int, default=1, help="rounds of all the variants (default 1)"
     )
     parser.add_argument(
@@ -340,7 +363,13 @@ def main() -> int:
                     started = time.monotonic()
                     directory = Path(tmp) / f"{round_}-{rate:g}-{variant}"
                     row = fly(
-                        rate, args.duration, args.client, directory, variant, args.switch_interval
+                        rate,
+                        args.duration,
+                        args.client,
+                        directory,
+                        variant,
+                        args.switch_interval,
+                        args.watchdog,
                     )
                     rows.append({"round": round_, **row})
                     print(
