@@ -212,7 +212,9 @@ def _fly(
     if watcher is not None:
         _, err = watcher.communicate(timeout=30.0)
         snapshots = int(err.split()[0]) if err.split() else 0
-    ticks = read_flight_log(directory).ticks
+    log = read_flight_log(directory)
+    ticks = log.ticks
+    warnings = [e["reason"] for e in log.events if e["kind"] == "supervisor" and e.get("warning")]
     t = ticks["t"]
     t0 = script.takeoff_t if script.takeoff_t is not None else math.inf
     window = np.isin(ticks["phase"], MEASURED) & (t >= t0) & (t < t0 + duration_s)
@@ -232,6 +234,7 @@ def _fly(
         "client": client,
         "completed": outcome.completed,
         "outcome": outcome.reason,
+        "supervisor_warnings": warnings,
         "ticks": int(window.sum()),
         "mocap_rate_hz": mocap_hz,
         "late_p50_ms": pct("tick_late_s", 50),
@@ -288,6 +291,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         lines.append(" ".join(f.format(row[k]) for _, k, f in COLUMNS))
         if not row["completed"]:
             lines.append(f"     (flight not completed: {row['outcome']})")
+        if row["supervisor_warnings"]:  # e.g. a failsafe landing cut the window short
+            lines.append(f"     (supervisor warnings: {'; '.join(row['supervisor_warnings'])})")
     return "\n".join(lines)
 
 

@@ -117,9 +117,13 @@ class TickRecord:
     refused
         Whether the link refused the setpoint (outside U or not finite).
     tick_late_s
-        How late the tick started against its deadline schedule (s).
+        How late the tick started against its control instant (s): the deadline, or for
+        a pose-triggered tick the instant on the station's clock
+        (:class:`~groundstation.flight.pacing.PoseTriggeredPacer`).
     latency_s
-        Pose-to-setpoint latency (s): from the pose's arrival to the setpoint's send.
+        Pose-to-setpoint latency (s): from the pose's hand-over by the mocap receiver
+        (``Pose.received_s``; its fusion, for a source that does not say) to the
+        setpoint's send.
     """
 
     t: float
