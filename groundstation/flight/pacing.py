@@ -173,6 +173,8 @@ class PoseTriggeredPacer:
             self._source.observe(pose.t_s, now)
             if self._completes_period(pose.t_s):
                 return self._pose_tick(pose.t_s, now)
+        else:
+            now = self.clock.now()
         if now < self._watchdog:
             return None
         return self._watchdog_tick(now)
