@@ -25,6 +25,8 @@ from the flight log's ``ticks.csv``:
 * ``late`` p50/p99/max: tick lateness against its control instant, ms (deadline: the
   deadline; pose-triggered: the instant on the station's clock, the earliest its pose
   could arrive; see the pacers' docstrings);
+* ``pose-tick p99``: the late p99 of the ticks run on a pose alone (whole flight):
+  without the watchdog's ticks, whose lateness is at least the margin;
 * ``miss``: missed deadlines (the runtime's count, whole flight);
 * ``wdog``: pose-triggered ticks that ran on the watchdog, whole flight;
 * ``latency`` p50/p99: pose-to-setpoint latency, from the moment the mocap receiver
@@ -61,6 +63,7 @@ from controllers.constraint_sets import SetOptions
 from groundstation.config import load_config
 from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.pacing import PoseTriggeredPacer
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.session import SitlRequest, open_flight
 from groundstation.flight.snapshot import Outcome, Snapshot
@@ -102,6 +105,22 @@ def instrument(runtime: Any) -> dict[str, list[float]]:
 
     runtime.fuse = fuse_on_arrival
     return durations
+
+
+def on_pose_ticks(pacer: Any) -> list[float]:
+    """The lateness (s) of each tick a :class:`PoseTriggeredPacer` runs on a pose, whole
+    flight (none for another pacer): the late column without the watchdog's ticks."""
+    late: list[float] = []
+    if isinstance(pacer, PoseTriggeredPacer):
+        pose_tick = pacer._pose_tick
+
+        def recorded(stamp_s: float, now: float) -> Any:
+            tick = pose_tick(stamp_s, now)
+            late.append(tick.late_s)
+            return tick
+
+        pacer._pose_tick = recorded
+    return late
 
 
 @dataclasses.dataclass
@@ -203,6 +222,7 @@ def _fly(
             )
         step = script if flight.control is None else flight.control.wrap(script)
         durations = instrument(flight.session)
+        pose_late = on_pose_ticks(flight.session.pacer)
         outcome = flight.runtime.run(step)
         flight.finish(outcome)
         summary = flight.session.timing_summary()
@@ -240,6 +260,9 @@ def _fly(
         "late_p50_ms": pct("tick_late_s", 50),
         "late_p99_ms": pct("tick_late_s", 99),
         "late_max_ms": pct("tick_late_s", 100),
+        "pose_tick_late_p99_ms": (
+            float(np.percentile(pose_late, 99) * 1e3) if pose_late else math.nan
+        ),
         "deadline_misses": int(summary["deadline_misses"]),
         "watchdog_ticks": int(getattr(pacer, "watchdog_ticks", 0)),
         "window_misses": int(np.sum(late // ts)),
@@ -271,6 +294,7 @@ COLUMNS = (
     ("late p50", "late_p50_ms", "{:>8.3f}"),
     ("p99", "late_p99_ms", "{:>6.3f}"),
     ("max", "late_max_ms", "{:>6.2f}"),
+    ("pose-tick p99", "pose_tick_late_p99_ms", "{:>13.3f}"),
     ("miss", "deadline_misses", "{:>4d}"),
     ("wdog", "watchdog_ticks", "{:>4d}"),
     ("lat p50", "latency_p50_ms", "{:>7.3f}"),
