@@ -20,8 +20,19 @@ The attitude delay is a dead time on the attitude command, a whole number of int
 steps (``round(attitude_delay_s / internal_step_s)``): the lag follows the command of
 that many steps before.
 The gust is an Ornstein-Uhlenbeck process held constant over one internal step.
-Integration is classical RK4 at ``profile.internal_step_s`` on a fixed time grid
-``t = n * internal_step_s``, whatever durations the caller asks for.
+Integration runs on a fixed time grid ``t = n * internal_step_s``, whatever durations
+the caller asks for. While the vehicle is airborne and there are no gusts, a held
+command is integrated over many steps at once (numpy, one call per run rather than
+Python per step; ``gs eval`` spends most of its time here): under a constant command
+the attitude lag has a closed form, the geodesic
+``q(t) = q0 (x) exp(s(t) log(conj(q0) (x) q_cmd) / 2)`` with ``s = 1 - exp(-t / tau)``,
+the thrust lag is the exponential ``thrust_cmd + (thrust0 - thrust_cmd) exp(-t / tau)``,
+and position and velocity take the classical RK4 step at ``internal_step_s`` with these
+exact values at the stage times (linear in the stage forces, so a run is a cumulative
+sum). On the ground, in gusts and on touching down, each internal step is classical RK4
+of the whole state. The two agree to a few nanometres over 40 s of flight
+(``tests/sitl/test_dynamics.py`` holds them together): the closed form is the exact
+solution that RK4 approximates to ``O(h^4)``.
 
 The floor: the vehicle cannot go below ``z_ned = 0``. On the ground it rests (velocity
 zero, friction holds it horizontally) as long as the net vertical force does not lift
@@ -33,7 +44,7 @@ Profiles whose ``plant`` is ``"rotorpy"`` are simulated by :mod:`sitl.rotorpy_pl
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
 the independent check of the controller's model (``docs/architecture.md``).
-Why one module of about 450 lines: the plant's state, its model and its integrator are
+Why one module of about 650 lines: the plant's state, its model and its integrator are
 read together; the profiles are in :mod:`sitl.profiles`, rotorpy's plant in
 :mod:`sitl.rotorpy_plant`.
 """
@@ -42,6 +53,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -62,6 +74,12 @@ __all__ = [
     "PlantState",
     "make_plant",
 ]
+
+INTEGRATORS = ("runs", "rk4")
+"""How a :class:`Plant` integrates (its ``integrator``; module docstring)."""
+
+MAX_RUN_STEPS = 4096
+"""Most internal steps integrated at once (bounds a run's arrays)."""
 
 _GRID_TOLERANCE = 1e-9
 """Fraction of a step by which a requested time may fall short of a grid point."""
@@ -174,6 +192,10 @@ class PlantModel(Protocol):
 
     def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState: ...
 
+    def step_to_measuring(
+        self, target: AttitudeTarget, time_s: float, pose_times_s: Sequence[float]
+    ) -> list[PoseSample]: ...
+
     def measure_pose(self) -> PoseSample: ...
 
 
@@ -239,6 +261,15 @@ class MocapSensor:
         """Remember the true pose at ``time_s`` (after each internal step)."""
         self._history.append((time_s, position_ned, q_ned_frd))
 
+    @property
+    def latency_steps(self) -> int:
+        """The latency in internal steps."""
+        return self._latency_steps
+
+    def history(self) -> list[tuple[float, tuple[float, float, float], quat.Quaternion]]:
+        """The true poses kept, oldest first: ``(time_s, position_ned, q_ned_frd)``."""
+        return list(self._history)
+
     def measure(self) -> PoseSample:
         """The pose ``pose_latency_s`` ago (the oldest kept, early on), noisy."""
         t, p, q = (
@@ -246,6 +277,13 @@ class MocapSensor:
             if len(self._history) <= self._latency_steps
             else (self._history[-1 - self._latency_steps])
         )
+        return self.noisy(t, p, q)
+
+    def noisy(
+        self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
+    ) -> PoseSample:
+        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise."""
+        p, q = position_ned, q_ned_frd
         prof = self._profile
         if prof.pose_noise_pos_m > 0.0:
             noise = self._rng.normal(0.0, prof.pose_noise_pos_m, 3)
@@ -254,7 +292,7 @@ class MocapSensor:
             r = self._rng.normal(0.0, prof.pose_noise_rot_rad, 3)
             kick = (float(r[0]), float(r[1]), float(r[2]))
             q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
-        return PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q)
+        return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
 
 
 def check_start(
@@ -268,6 +306,30 @@ def check_start(
     if p[2] > 0.0:
         raise ValueError(f"position_ned z = {p[2]!r} is below the ground (z_ned > 0)")
     return p  # type: ignore[return-value]
+
+
+def rk4_linear_coefficients(
+    h: float, drag_per_s: float
+) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """One classical RK4 step of ``p' = v, v' = F(t) - drag v`` as the linear map it is:
+    ``v1 = a v + b0 F(0) + bm F(h/2) + b1 F(h)`` and
+    ``p1 - p = c v + e0 F(0) + em F(h/2) + e1 F(h)``; returns ``(a, b0, bm, b1), (c, e0, em, e1)``.
+    """
+
+    def step(v: float, f0: float, fm: float, f1: float) -> tuple[float, float]:
+        k1 = f0 - drag_per_s * v
+        k2 = fm - drag_per_s * (v + 0.5 * h * k1)
+        k3 = fm - drag_per_s * (v + 0.5 * h * k2)
+        k4 = f1 - drag_per_s * (v + h * k3)
+        dv = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        dp = h / 6.0 * (v + 2.0 * (v + 0.5 * h * k1) + 2.0 * (v + 0.5 * h * k2) + (v + h * k3))
+        return v + dv, dp
+
+    basis = [step(*unit) for unit in ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))]
+    return (
+        (basis[0][0], basis[1][0], basis[2][0], basis[3][0]),
+        (basis[0][1], basis[1][1], basis[2][1], basis[3][1]),
+    )
 
 
 def grid_steps(time_s: float, step_s: float) -> int:
@@ -288,6 +350,10 @@ class Plant:
         Initial position, m; ``z_ned`` must be ``<= 0`` (0 = on the ground).
     yaw_rad : float
         Initial heading, rad (level attitude).
+    integrator : str
+        ``"runs"`` (default): held commands integrated over many steps at once;
+        ``"rk4"``: every internal step by classical RK4 of the whole state (module
+        docstring; the reference the runs are tested against).
     """
 
     def __init__(
@@ -296,7 +362,12 @@ class Plant:
         seed: int = 0,
         position_ned: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
         yaw_rad: float = 0.0,
+        *,
+        integrator: str = "runs",
     ) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator = {integrator!r}: use one of {', '.join(INTEGRATORS)}")
+        self._vectorised = integrator == "runs" and profile.gust_std == 0.0
         p = check_start(position_ned)
         self._profile = profile
         gust_seed, pose_seed = np.random.SeedSequence(seed).spawn(2)
@@ -314,6 +385,13 @@ class Plant:
         # the attitude commands of the last ``delay_steps`` steps, oldest first
         self._q_pending: deque[quat.Quaternion] = deque([self._q] * delay_steps)
         self._sensor = MocapSensor(profile, np.random.default_rng(pose_seed), 0.0, self._p, self._q)
+        self._run: _LagRun | None = None
+        self._rk4_linear = rk4_linear_coefficients(self._h, profile.drag_per_s)
+        # a run's a^-m (a ~ exp(-drag h)) at most e: the recurrence keeps its precision
+        drag_h = profile.drag_per_s * self._h
+        self._max_run = (
+            MAX_RUN_STEPS if drag_h == 0.0 else max(1, min(MAX_RUN_STEPS, int(1.0 / drag_h)))
+        )
 
     @property
     def profile(self) -> VehicleProfile:
@@ -350,26 +428,109 @@ class Plant:
 
     def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState:
         """Hold ``target`` until simulation time ``time_s`` (see :meth:`step`)."""
+        self.step_to_measuring(target, time_s, ())
+        return self.state
+
+    def step_to_measuring(
+        self, target: AttitudeTarget, time_s: float, pose_times_s: Sequence[float]
+    ) -> list[PoseSample]:
+        """Hold ``target`` until ``time_s``, measuring a pose on the way at each of
+        ``pose_times_s`` (ascending, none after ``time_s``).
+
+        The poses, their noise included, are those of ``step_to(target, t)`` followed by
+        :meth:`measure_pose` for each ``t`` in turn, then ``step_to(target, time_s)``; in
+        one call the plant integrates the whole interval at once (the mocap instants of a
+        control period cost no more than the period).
+        """
         if time_s < self._requested_s:
             raise ValueError(
                 f"time_s = {time_s!r} is before the plant's time {self._requested_s!r}"
             )
+        previous = self._requested_s
+        for pose_s in pose_times_s:
+            if not previous <= pose_s <= time_s:
+                raise ValueError(
+                    f"pose time {pose_s!r} is not in order within [{previous!r}, {time_s!r}]"
+                )
+            previous = pose_s
         self._requested_s = time_s
-        n_target = grid_steps(time_s, self._h)
-        q_cmd = quat.normalize(target.q_ned_frd)
-        while self._n < n_target:
-            if self._q_pending:
-                self._q_pending.append(q_cmd)
-                self._internal_step(self._q_pending.popleft(), target.thrust)
+        n0 = self._n
+        history = self._sensor.history()  # the poses of steps n0 - len + 1 .. n0
+        oldest = n0 - len(history) + 1
+        p_new, q_new = self._advance(
+            quat.normalize(target.q_ned_frd), target.thrust, grid_steps(time_s, self._h)
+        )
+        latency = self._sensor.latency_steps
+        poses = []
+        for pose_s in pose_times_s:
+            n = max(oldest, grid_steps(pose_s, self._h) - latency)
+            if n <= n0:
+                poses.append(self._sensor.noisy(*history[n - oldest]))
             else:
-                self._internal_step(q_cmd, target.thrust)
-        return self.state
+                row = n - n0 - 1
+                p = (float(p_new[row, 0]), float(p_new[row, 1]), float(p_new[row, 2]))
+                q = tuple(float(c) for c in q_new[row])
+                poses.append(self._sensor.noisy(n * self._h, p, q))  # type: ignore[arg-type]
+        for n in range(max(n0 + 1, self._n - latency), self._n + 1):
+            row = n - n0 - 1
+            p = (float(p_new[row, 0]), float(p_new[row, 1]), float(p_new[row, 2]))
+            self._sensor.record(n * self._h, p, tuple(float(c) for c in q_new[row]))
+        return poses
 
     def measure_pose(self) -> PoseSample:
         """A mocap sample: the pose ``pose_latency_s`` ago, with the profile's noise."""
         return self._sensor.measure()
 
     # -- integration ---------------------------------------------------------------
+
+    def _advance(
+        self, q_cmd: quat.Quaternion, thrust_cmd: float, n_target: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate to the grid point ``n_target``; the positions ``(m, 3)`` and attitudes
+        ``(m, 4)`` reached at the ``m`` grid points after the current one."""
+        m = n_target - self._n
+        if m <= 0:
+            return np.empty((0, 3)), np.empty((0, 4))
+        vectorised = self._vectorised
+        positions, attitudes = [], []
+        for q_run, steps in self._command_runs(q_cmd, m):
+            while steps > 0:
+                if vectorised and not self._on_ground:
+                    run = self._run
+                    if run is None or run.command != (q_run, thrust_cmd) or run.full:
+                        run = self._run = _LagRun(self, q_run, thrust_cmd)
+                    p_rows, q_rows = run.advance(self, min(steps, run.room))
+                    if len(p_rows):
+                        positions.append(p_rows)
+                        attitudes.append(q_rows)
+                        steps -= len(p_rows)
+                        continue
+                self._run = None  # the floor (or gusts): one step at a time
+                self._internal_step(q_run, thrust_cmd)
+                positions.append(np.array([self._p]))
+                attitudes.append(np.array([self._q]))
+                steps -= 1
+        return np.concatenate(positions), np.concatenate(attitudes)
+
+    def _command_runs(self, q_cmd: quat.Quaternion, m: int) -> list[tuple[quat.Quaternion, int]]:
+        """The attitude commands applied over the next ``m`` steps (the dead time's queue,
+        then ``q_cmd``) as ``(command, steps)`` runs; the queue moves on by ``m``."""
+        pending = self._q_pending
+        runs: list[tuple[quat.Quaternion, int]] = []
+        for q in list(pending)[:m]:
+            if runs and runs[-1][0] == q:
+                runs[-1] = (q, runs[-1][1] + 1)
+            else:
+                runs.append((q, 1))
+        if m > len(pending):
+            if runs and runs[-1][0] == q_cmd:
+                runs[-1] = (q_cmd, runs[-1][1] + m - len(pending))
+            else:
+                runs.append((q_cmd, m - len(pending)))
+        for _ in range(min(m, len(pending))):
+            pending.popleft()
+            pending.append(q_cmd)
+        return runs
 
     def _internal_step(self, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
         prof = self._profile
@@ -422,7 +583,6 @@ class Plant:
             self._on_ground = False
         self._p, self._v, self._q, self._thrust = p1, v1, q1, thrust1
         self._n += 1
-        self._sensor.record(self.time_s, self._p, self._q)
 
     def _derivative(
         self,
@@ -452,3 +612,105 @@ class Plant:
             dq = (0.0, 0.0, 0.0, 0.0)
         dthrust = (thrust_cmd - thrust_norm) / prof.thrust_time_constant_s if lag_thr else 0.0
         return (x[3], x[4], x[5], ax, ay, az, *dq, dthrust)
+
+
+class _LagRun:
+    """Steps of a :class:`Plant` under one held command, airborne and without gusts,
+    computed in closed form from the run's first state (module docstring: the attitude
+    and thrust lags exactly, translation by RK4 on them).
+
+    Every value of step ``j`` is a function of the first state and ``j`` alone, and the
+    running sums are accumulated in the same order however the run is cut into calls:
+    one long call and many short ones reach the same states, bit for bit.
+    """
+
+    def __init__(self, plant: Plant, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
+        prof = plant.profile
+        self.command = (q_cmd, thrust_cmd)
+        self.room = plant._max_run  # steps left in this run
+        self.full = False
+        self._j = 0
+        self._q0 = plant._q
+        self._thrust0 = plant._thrust
+        self._p0 = np.array(plant._p)
+        self._v0 = np.array(plant._v)
+        self._sum_v = np.zeros((1, 3))  # sum_{i<j} a^-(i+1) u_i
+        self._sum_p = np.zeros((1, 3))  # sum_{i<j} (c v_i + y_i)
+        self._e: tuple[float, float, float] | None = None
+        if prof.attitude_time_constant_s > 0.0:
+            e = quat.to_rotation_vector(quat.multiply(quat.conjugate(self._q0), q_cmd))
+            self._theta = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            if self._theta > 0.0:
+                self._e = e
+        else:
+            self._q0 = q_cmd  # applied at once
+        self._h = plant._h
+        self._prof = prof
+        self._coefficients = plant._rk4_linear
+
+    def advance(self, plant: Plant, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Up to ``m`` more steps: the positions and attitudes reached (fewer rows if the
+        floor would be reached: the plant stops before it); the plant's state follows."""
+        prof, h, j0 = self._prof, self._h, self._j
+        stage = np.arange(2 * j0, 2 * (j0 + m) + 1)
+        tau = stage * (0.5 * h)  # RK4's stage times from the run's start
+        w0, x0, y0, z0 = self._q0
+        if self._e is not None:
+            # q(t) = q0 exp(s(t) e / 2), s = 1 - exp(-t / tau_att): the lag's geodesic
+            half = (0.5 * self._theta) * -np.expm1(tau * (-1.0 / prof.attitude_time_constant_s))
+            c, s = np.cos(half), np.sin(half) / self._theta
+            ex, ey, ez = s * self._e[0], s * self._e[1], s * self._e[2]
+            w = w0 * c - x0 * ex - y0 * ey - z0 * ez
+            x = w0 * ex + x0 * c + y0 * ez - z0 * ey
+            y = w0 * ey - x0 * ez + y0 * c + z0 * ex
+            z = w0 * ez + x0 * ey - y0 * ex + z0 * c
+        else:
+            w, x, y, z = (np.full(tau.size, c) for c in self._q0)
+        thrust_cmd = self.command[1]
+        if prof.thrust_time_constant_s > 0.0:
+            decay = np.exp(tau * (-1.0 / prof.thrust_time_constant_s))
+            thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * decay
+        else:
+            thrust = np.full(tau.size, thrust_cmd)
+        accel = thrust * (prof.thrust_max * prof.thrust_gain)
+        drag = prof.drag_per_s
+        F = np.empty((tau.size, 3))  # v' = F - drag v
+        F[:, 0] = (-2.0 * accel) * (x * z + w * y) + drag * prof.wind_ned[0]
+        F[:, 1] = (-2.0 * accel) * (y * z - w * x) + drag * prof.wind_ned[1]
+        F[:, 2] = -accel * (1.0 - 2.0 * (x * x + y * y)) + (prof.g + drag * prof.wind_ned[2])
+        (a, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
+        F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
+        powers = a ** np.arange(j0, j0 + m + 1, dtype=float)
+        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
+        sum_v = np.cumsum(
+            np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]]), axis=0
+        )
+        V = (sum_v + self._v0) * powers[:, None]
+        sum_p = np.cumsum(
+            np.concatenate([self._sum_p, cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1]), axis=0
+        )
+        P = sum_p[1:] + self._p0
+        below = np.flatnonzero(P[:, 2] >= 0.0)
+        n = m if below.size == 0 else int(below[0])  # steps kept
+        if n == 0:
+            return P[:0], np.empty((0, 4))
+        Q = np.stack(
+            [
+                w[2 : 2 * n + 1 : 2],
+                x[2 : 2 * n + 1 : 2],
+                y[2 : 2 * n + 1 : 2],
+                z[2 : 2 * n + 1 : 2],
+            ],
+            axis=1,
+        )
+        self._j = j0 + n
+        self._sum_v, self._sum_p = sum_v[n : n + 1], sum_p[n : n + 1]
+        self.room -= n
+        self.full = self.room == 0 or n < m
+        last = Q[n - 1]
+        plant._p = (float(P[n - 1, 0]), float(P[n - 1, 1]), float(P[n - 1, 2]))
+        plant._v = (float(V[n, 0]), float(V[n, 1]), float(V[n, 2]))
+        plant._q = quat.normalize((float(last[0]), float(last[1]), float(last[2]), float(last[3])))
+        plant._thrust = min(1.0, max(0.0, float(thrust[2 * n])))
+        plant._n += n
+        return P[:n], Q

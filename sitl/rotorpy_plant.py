@@ -44,6 +44,7 @@ motors still integrating their lag), and touching down stops it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -243,6 +244,20 @@ class RotorpyPlant:
         while self._n < n_target:
             self._internal_step(control)
         return self.state
+
+    def step_to_measuring(
+        self, target: AttitudeTarget, time_s: float, pose_times_s: Sequence[float]
+    ) -> list[PoseSample]:
+        """Hold ``target`` until ``time_s``, measuring a pose at each of ``pose_times_s``
+        (as :meth:`sitl.dynamics.Plant.step_to_measuring`)."""
+        if any(t > time_s for t in pose_times_s):
+            raise ValueError(f"pose times {list(pose_times_s)!r} go beyond time_s = {time_s!r}")
+        poses = []
+        for pose_s in pose_times_s:
+            self.step_to(target, pose_s)
+            poses.append(self.measure_pose())
+        self.step_to(target, time_s)
+        return poses
 
     def measure_pose(self) -> PoseSample:
         """A mocap sample: the pose ``pose_latency_s`` ago, with the profile's noise."""

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from groundstation.estimation.estimator import StateEstimator
 from links.frames import world_ned_to_flu
-from sitl.dynamics import AttitudeTarget, Plant
+from sitl.dynamics import AttitudeTarget, PlantModel, PoseSample
 
 MOCAP_RATE_HZ = 100.0
 """Rate of the emulated mocap poses (Hz), that of the SITL's QTM stream."""
@@ -43,7 +43,7 @@ class PlantMocapFeed:
     """
 
     def __init__(
-        self, plant: Plant, estimator: StateEstimator, rate_hz: float = MOCAP_RATE_HZ
+        self, plant: PlantModel, estimator: StateEstimator, rate_hz: float = MOCAP_RATE_HZ
     ) -> None:
         assert math.isfinite(rate_hz) and rate_hz > 0.0, f"rate_hz = {rate_hz!r} must be > 0"
         self._plant = plant
@@ -55,21 +55,26 @@ class PlantMocapFeed:
 
     def advance_to(self, target: AttitudeTarget, time_s: float) -> None:
         """Hold ``target`` until plant time ``time_s``, fusing every pose on the way."""
+        pose_times = []
         while (pose_s := self._next * self._period_s) <= time_s + 1e-9:
-            self._plant.step_to(target, max(pose_s, self._at_s))
             self._at_s = max(pose_s, self._at_s)
-            self._fuse_next()
+            pose_times.append(self._at_s)
+            self._next += 1
         # a pose instant within round-off after time_s may already have been reached
         self._at_s = max(time_s, self._at_s)
-        self._plant.step_to(target, self._at_s)
+        # the poses do not act on the plant: one call integrates the interval at once
+        for pose in self._plant.step_to_measuring(target, self._at_s, pose_times):
+            self._fuse(pose)
 
     def _fuse_next(self) -> None:
-        pose = self._plant.measure_pose()
+        self._fuse(self._plant.measure_pose())
+        self._next += 1
+
+    def _fuse(self, pose: PoseSample) -> None:
         # a rejected pose is counted by the estimator (``counters``)
         self._estimator.update(
             pose.time_s, world_ned_to_flu(pose.position_ned), quaternion_flu(pose.q_ned_frd)
         )
-        self._next += 1
 
 
 def quaternion_flu(q_ned_frd: ArrayLike) -> NDArray[np.float64]:

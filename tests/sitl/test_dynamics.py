@@ -167,3 +167,81 @@ def test_bad_inputs_name_the_value():
         VehicleProfile(name="x", drag_per_s=-1.0)
     with pytest.raises(ValueError, match="below the ground"):
         Plant(IDEAL, position_ned=(0, 0, 1))
+
+
+def _script(seed: int, hover: float = 0.512) -> list[tuple[AttitudeTarget, float]]:
+    """Take-off from the floor, 10 s of attitude and thrust steps every 0.1 s, a fall."""
+    rng = np.random.default_rng(seed)
+    script = [(AttitudeTarget.from_euler(0.0, 0.0, 0.3, 0.8), 0.6)]
+    for k in range(100):
+        roll, pitch = rng.normal(0.0, 0.15, 2)
+        thrust = hover + (0.05 if k % 20 < 10 else -0.05) + rng.normal(0.0, 0.02)
+        script.append((AttitudeTarget.from_euler(roll, pitch, 0.3, thrust), 0.6 + 0.1 * (k + 1)))
+    script.append((AttitudeTarget.from_euler(0.0, 0.0, 0.3, 0.0), 16.0))  # falls to the floor
+    return script
+
+
+def _fly(plant: Plant, script: list[tuple[AttitudeTarget, float]], every_s: float):
+    """Fly ``script``, a pose every ``every_s``; the poses and the states at each command."""
+    poses, states, k = [], [], 1
+    for target, until in script:
+        times = []
+        while k * every_s <= until + 1e-9:
+            times.append(min(k * every_s, until))
+            k += 1
+        poses += plant.step_to_measuring(target, until, times)
+        states.append(plant.state)
+    return poses, states
+
+
+@pytest.mark.parametrize("profile", ["crazyflie", "ideal"])
+def test_runs_agree_with_stepwise_rk4(profile):
+    """The runs (closed-form lags, RK4 on translation, many steps at once) against classical
+    RK4 of the whole state step by step, from the floor through 12 s of steps and back
+    down: positions within 1 um, attitudes within 1e-8, the same noise draws."""
+    prof = PROFILES[profile]
+    runs = Plant(prof, seed=5, position_ned=(0.0, 0.0, 0.0))
+    rk4 = Plant(prof, seed=5, position_ned=(0.0, 0.0, 0.0), integrator="rk4")
+    script = _script(1, hover=0.5 / prof.thrust_gain)
+    poses_runs, states_runs = _fly(runs, script, 0.01)
+    poses_rk4, states_rk4 = _fly(rk4, script, 0.01)
+    assert states_rk4[-1].on_ground  # it started and ended on the floor
+    assert max(-s.position_ned[2] for s in states_rk4) > 0.5  # and flew
+    for a, b in zip(states_runs, states_rk4, strict=True):
+        assert a.time_s == b.time_s and a.on_ground == b.on_ground
+        np.testing.assert_allclose(a.position_ned, b.position_ned, rtol=0.0, atol=1e-6)
+        np.testing.assert_allclose(a.velocity_ned, b.velocity_ned, rtol=0.0, atol=1e-6)
+        np.testing.assert_allclose(a.q_ned_frd, b.q_ned_frd, rtol=0.0, atol=1e-8)
+    assert len(poses_runs) == len(poses_rk4) == 1600
+    for a, b in zip(poses_runs, poses_rk4, strict=True):
+        assert a.time_s == b.time_s
+        np.testing.assert_allclose(a.position_ned, b.position_ned, rtol=0.0, atol=1e-6)
+
+
+def test_measuring_in_one_call_is_stepping_and_measuring():
+    """``step_to_measuring`` gives, bit for bit, the poses and state of ``step_to`` then
+    ``measure_pose`` at each pose time, however the interval is cut."""
+    script = _script(2)
+    one = Plant(PROFILES["crazyflie"], seed=9, position_ned=(0.0, 0.0, -1.0))
+    poses_one, _ = _fly(one, script, 0.01)
+    many = Plant(PROFILES["crazyflie"], seed=9, position_ned=(0.0, 0.0, -1.0))
+    poses_many, k = [], 1
+    for target, until in script:
+        while k * 0.01 <= until + 1e-9:
+            many.step_to(target, min(k * 0.01, until))
+            poses_many.append(many.measure_pose())
+            k += 1
+        many.step_to(target, until)
+    assert [(p.time_s, p.position_ned.tolist(), p.q_ned_frd) for p in poses_one] == [
+        (p.time_s, p.position_ned.tolist(), p.q_ned_frd) for p in poses_many
+    ]
+    assert one.state.position_ned.tolist() == many.state.position_ned.tolist()
+
+
+def test_measuring_refuses_pose_times_out_of_order():
+    plant = Plant(PROFILES["crazyflie"], position_ned=(0.0, 0.0, -1.0))
+    target = AttitudeTarget.from_euler(0.0, 0.0, 0.0, 0.5)
+    with pytest.raises(ValueError, match="pose time 0.2"):
+        plant.step_to_measuring(target, 0.1, [0.05, 0.2])
+    with pytest.raises(ValueError, match="integrator = 'euler'"):
+        Plant(PROFILES["crazyflie"], integrator="euler")
