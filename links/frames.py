@@ -33,6 +33,7 @@ broadcasts over leading axes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,6 +154,22 @@ def euler_from_quaternion(q_wxyz: ArrayLike) -> NDArray[np.float64]:
         np.arctan2(R[..., 1, 0], R[..., 0, 0]),
     )
     return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
+    """The yaw (rad) of :func:`euler_from_quaternion` for one quaternion ``(w, x, y, z)``,
+    in plain floats (the estimator needs it per pose, where numpy's per-call cost is most
+    of the work); raises :class:`FrameError` for a zero or non-finite ``q``."""
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm):
+        raise FrameError(f"quaternion {[w, x, y, z]!r} is not finite")
+    if norm < 1e-12:
+        raise FrameError(f"quaternion {[w, x, y, z]!r} has zero norm")
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    r00, r10 = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z)
+    if math.hypot(r00, r10) < GIMBAL_LOCK_TOL:
+        return math.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
+    return math.atan2(r10, r00)
 
 
 def rotation_matrix(q_wxyz: ArrayLike) -> NDArray[np.float64]:

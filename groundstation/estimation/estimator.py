@@ -70,7 +70,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.estimation.estimator_config import EstimatorConfig
-from links.frames import FrameError, euler_from_quaternion
+from links.frames import FrameError, yaw_from_quaternion
+
+Vector3 = tuple[float, float, float]
+Vector9 = tuple[float, float, float, float, float, float, float, float, float]
+Sym3 = tuple[float, float, float, float, float, float]
+"""A symmetric 3 x 3 matrix by its upper triangle ``(p00, p01, p02, p11, p12, p22)``."""
 
 INPUT_HISTORY = 4096
 """Inputs kept after the last fused pose (20 s at 200 Hz); beyond that the oldest are
@@ -170,6 +175,10 @@ def process_noise(dt: float, q_a: float, q_d: float) -> NDArray[np.float64]:
     return qa + qd
 
 
+_FUSED = PoseVerdict(True, "fused")
+_INITIALISED = PoseVerdict(True, "initialised")
+
+
 class StateEstimator:
     """The Kalman filter of the module docstring.
 
@@ -205,16 +214,19 @@ class StateEstimator:
     @property
     def covariance(self) -> NDArray[np.float64]:
         """``(3, 3)`` covariance of ``(p, v, d)`` of every axis at the last fused pose."""
-        return self._P.copy()
+        p00, p01, p02, p11, p12, p22 = self._P
+        return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
 
     def reset(self) -> None:
         """Forget everything: state, inputs, counters; the next valid pose initialises."""
-        self._x: NDArray[np.float64] | None = None  # (3 states, 3 axes) at self._t
-        self._P = np.eye(3)
+        # (p, v, d) of the three axes at self._t, as 9 floats: the filter works on plain
+        # floats, where numpy's per-call cost would be most of the work (100 poses/s)
+        self._x: Vector9 | None = None
+        self._P: Sym3 = (1.0, 0.0, 0.0, 1.0, 0.0, 1.0)  # p00, p01, p02, p11, p12, p22
         self._t = -math.inf
         self._yaw = math.nan
-        self._inputs: deque[tuple[float, NDArray[np.float64]]] = deque()
-        self._before = np.zeros(3)  # the input in force before the first kept note
+        self._inputs: deque[tuple[float, Vector3]] = deque()
+        self._before: Vector3 = (0.0, 0.0, 0.0)  # the input in force before the first note
         self._jump_streak = 0
         self._counts = dict.fromkeys(
             ("accepted", "non_finite", "jumps", "out_of_order", "reinitialised"), 0
@@ -232,7 +244,7 @@ class StateEstimator:
         ValueError
             ``t_s`` or ``accel`` not finite, or ``accel`` not of shape ``(3,)``.
         """
-        a = np.array(accel, dtype=float)
+        a = np.asarray(accel, dtype=float)
         if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
             raise ValueError(
                 f"note_input(t_s={t_s!r}, accel={a.tolist()!r}): need a finite "
@@ -242,7 +254,8 @@ class StateEstimator:
             self._inputs.pop()
         if len(self._inputs) >= INPUT_HISTORY:
             self._before = self._inputs.popleft()[1]
-        self._inputs.append((float(t_s), a))
+        ax, ay, az = a.tolist()
+        self._inputs.append((float(t_s), (ax, ay, az)))
 
     # ----- poses -------------------------------------------------------------------------------
 
@@ -258,31 +271,34 @@ class StateEstimator:
                 f"non-finite: t_s={t_s!r}, position shape {z.shape}, quaternion shape {q.shape}",
             )
         try:
-            yaw = float(euler_from_quaternion(q)[2])
+            yaw = yaw_from_quaternion(*q.tolist())
         except FrameError as exc:
             self._counts["non_finite"] += 1
             return PoseVerdict(False, f"non-finite: {exc}")
-        if not np.all(np.isfinite(z)):
+        zx, zy, zz = z.tolist()
+        if not (math.isfinite(zx) and math.isfinite(zy) and math.isfinite(zz)):
             self._counts["non_finite"] += 1
             return PoseVerdict(False, f"non-finite: position {z.tolist()!r}")
         if self._x is None:
-            self._initialise(t_s, z, yaw)
-            return PoseVerdict(True, "initialised")
+            self._initialise(t_s, (zx, zy, zz), yaw)
+            return _INITIALISED
         if t_s <= self._t:
             self._counts["out_of_order"] += 1
             return PoseVerdict(False, f"out-of-order: t_s={t_s!r} <= last fused {self._t!r}")
 
         x, P = self._predict(t_s)
-        innovation = z - x[0]
-        s = P[0, 0] + self._r
+        ix, iy, iz = zx - x[0], zy - x[1], zz - x[2]  # the innovation
+        p00, p01, p02, p11, p12, p22 = P
+        r = self._r
+        s = p00 + r
         c = self._config
         gate = min(c.max_jump_m, max(c.gate_sigma * math.sqrt(s), c.min_gate_m))
-        size = math.sqrt(float(innovation @ innovation))
+        size = math.sqrt(ix * ix + iy * iy + iz * iz)
         if size > gate:
             self._counts["jumps"] += 1
             self._jump_streak += 1
             if self._jump_streak >= c.reinit_after:
-                self._initialise(t_s, z, yaw)
+                self._initialise(t_s, (zx, zy, zz), yaw)
                 self._counts["reinitialised"] += 1
                 return PoseVerdict(
                     True,
@@ -291,17 +307,27 @@ class StateEstimator:
             return PoseVerdict(False, f"jump: innovation {size:.4g} m > gate {gate:.4g} m")
         self._jump_streak = 0
 
-        k = P[:, 0] / s  # Kalman gain, the same for every axis
-        self._x = x + k[:, None] * innovation[None, :]
-        ikh = np.eye(3)
-        ikh[:, 0] -= k
-        P = ikh @ P @ ikh.T + self._r * (k[:, None] * k[None, :])  # Joseph form
-        self._P = 0.5 * (P + P.T)
+        k0, k1, k2 = p00 / s, p01 / s, p02 / s  # Kalman gain, the same for every axis
+        self._x = (
+            x[0] + k0 * ix, x[1] + k0 * iy, x[2] + k0 * iz,
+            x[3] + k1 * ix, x[4] + k1 * iy, x[5] + k1 * iz,
+            x[6] + k2 * ix, x[7] + k2 * iy, x[8] + k2 * iz,
+        )  # fmt: skip
+        # Joseph form (I - K H) P (I - K H)^T + r K K^T with H = (1, 0, 0), written out:
+        # entry ij = P_ij - k_i P_0j - k_j P_0i + k_i k_j (P_00 + r); symmetric by construction
+        self._P = (
+            p00 - 2.0 * k0 * p00 + k0 * k0 * s,
+            p01 - k0 * p01 - k1 * p00 + k0 * k1 * s,
+            p02 - k0 * p02 - k2 * p00 + k0 * k2 * s,
+            p11 - 2.0 * k1 * p01 + k1 * k1 * s,
+            p12 - k1 * p02 - k2 * p01 + k1 * k2 * s,
+            p22 - 2.0 * k2 * p02 + k2 * k2 * s,
+        )
         self._t = float(t_s)
         self._yaw = yaw
         self._counts["accepted"] += 1
         self._prune_inputs()
-        return PoseVerdict(True, "fused")
+        return _FUSED
 
     def estimate(self, t_s: float) -> Estimate:
         """The state predicted to ``t_s`` (s) with the inputs noted since the last pose.
@@ -314,36 +340,37 @@ class StateEstimator:
             nan3 = _frozen(np.full(3, np.nan))
             return Estimate(float(t_s), nan3, nan3, nan3, math.nan, math.nan, False, nan3)
         x, P = self._predict(max(float(t_s), self._t))
-        std = math.sqrt(P[0, 0])
+        std = math.sqrt(P[0])
         return Estimate(
             t_s=float(t_s),
-            position=_frozen(x[0]),
-            velocity=_frozen(x[1]),
-            disturbance=_frozen(x[2]),
+            position=_frozen(x[0:3]),
+            velocity=_frozen(x[3:6]),
+            disturbance=_frozen(x[6:9]),
             yaw_rad=self._yaw,
             pose_t_s=self._t,
             initialised=True,
-            position_std_m=_frozen(np.full(3, std)),
+            position_std_m=_frozen((std, std, std)),
         )
 
     # ----- internals ---------------------------------------------------------------------------
 
-    def _initialise(self, t_s: float, z: NDArray[np.float64], yaw: float) -> None:
+    def _initialise(self, t_s: float, z: Vector3, yaw: float) -> None:
         c = self._config
-        self._x = np.vstack([z, np.zeros(3), np.zeros(3)])
-        self._P = np.diag(
-            [self._r, c.initial_velocity_std_m_s**2, c.initial_disturbance_std_m_s2**2]
-        )
+        self._x = (z[0], z[1], z[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._P = (
+            self._r, 0.0, 0.0, c.initial_velocity_std_m_s**2, 0.0,
+            c.initial_disturbance_std_m_s2**2,
+        )  # fmt: skip
         self._t = float(t_s)
         self._yaw = yaw
         self._jump_streak = 0
         self._counts["accepted"] += 1
         self._prune_inputs()
 
-    def _predict(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _predict(self, t_s: float) -> tuple[Vector9, Sym3]:
         """Mean and covariance at ``t_s >= self._t``, not stored."""
         assert self._x is not None
-        x = self._x.copy()
+        x = self._x
         t = self._t
         a = self._input_at(t)
         for t_in, a_in in self._inputs:
@@ -354,12 +381,9 @@ class StateEstimator:
             x = _propagate(x, a, t_in - t)
             t, a = t_in, a_in
         x = _propagate(x, a, t_s - t)
-        dt = t_s - self._t
-        F = transition(dt)
-        P = F @ self._P @ F.T + process_noise(dt, self._q_a, self._q_d)
-        return x, 0.5 * (P + P.T)
+        return x, predicted_covariance(self._P, t_s - self._t, self._q_a, self._q_d)
 
-    def _input_at(self, t_s: float) -> NDArray[np.float64]:
+    def _input_at(self, t_s: float) -> Vector3:
         """The input in force at ``t_s``: the last note at or before it (zero before the
         first note)."""
         current = self._before
@@ -375,13 +399,36 @@ class StateEstimator:
             self._before = self._inputs.popleft()[1]
 
 
-def _propagate(x: NDArray[np.float64], a: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
-    """Mean of ``(p, v, d)`` (rows) per axis (columns) after ``dt`` with input ``a`` held."""
-    out = x.copy()
-    accel = x[2] + a
-    out[0] += dt * x[1] + (0.5 * dt * dt) * accel
-    out[1] += dt * accel
-    return out
+def predicted_covariance(P: Sym3, dt: float, q_a: float, q_d: float) -> Sym3:
+    """``F(dt) P F(dt)^T + Q(dt)`` (:func:`transition`, :func:`process_noise`) for the
+    symmetric ``P`` given by its upper triangle ``(p00, p01, p02, p11, p12, p22)``."""
+    p00, p01, p02, p11, p12, p22 = P
+    h2 = 0.5 * dt * dt
+    dt3, dt4 = h2 * dt * 2.0, h2 * h2 * 4.0
+    r00 = p00 + dt * p01 + h2 * p02  # rows of F P
+    r01 = p01 + dt * p11 + h2 * p12
+    r02 = p02 + dt * p12 + h2 * p22
+    r11 = p11 + dt * p12
+    r12 = p12 + dt * p22
+    return (
+        r00 + dt * r01 + h2 * r02 + q_a * dt3 / 3.0 + q_d * dt4 * dt / 20.0,
+        r01 + dt * r02 + q_a * h2 + q_d * dt4 / 8.0,
+        r02 + q_d * dt3 / 6.0,
+        r11 + dt * r12 + q_a * dt + q_d * dt3 / 3.0,
+        r12 + q_d * h2,
+        p22 + q_d * dt,
+    )
+
+
+def _propagate(x: Vector9, a: Vector3, dt: float) -> Vector9:
+    """Mean of ``(p, v, d)`` of the three axes after ``dt`` with input ``a`` held."""
+    ax, ay, az = x[6] + a[0], x[7] + a[1], x[8] + a[2]
+    h2 = 0.5 * dt * dt
+    return (
+        x[0] + dt * x[3] + h2 * ax, x[1] + dt * x[4] + h2 * ay, x[2] + dt * x[5] + h2 * az,
+        x[3] + dt * ax, x[4] + dt * ay, x[5] + dt * az,
+        x[6], x[7], x[8],
+    )  # fmt: skip
 
 
 def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -396,6 +443,7 @@ __all__ = [
     "EstimatorCounts",
     "PoseVerdict",
     "StateEstimator",
+    "predicted_covariance",
     "process_noise",
     "transition",
 ]

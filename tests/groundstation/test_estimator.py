@@ -12,7 +12,13 @@ from hypothesis import strategies as st
 from controllers.interface import VehicleState
 from controllers.limits import InputLimits
 from controllers.references import get_reference
-from groundstation.estimation.estimator import EstimatorConfig, StateEstimator
+from groundstation.estimation.estimator import (
+    EstimatorConfig,
+    StateEstimator,
+    predicted_covariance,
+    process_noise,
+    transition,
+)
 from groundstation.evaluation.closed_loop import RunSpec, build_controller
 from links.frames import (
     attitude_target_from_flu,
@@ -235,3 +241,25 @@ def test_closed_loop_on_the_crazyflie_plant_tracks_the_true_state() -> None:
     # the thrust shortfall (2.3 % of ~g) plus drag shows in d_z
     assert np.mean(disturbance[:, 2]) == pytest.approx(-0.23, abs=0.05)
     assert counters.jumps == 0 and counters.non_finite == 0
+
+
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+    st.lists(st.floats(1e-4, 2.0), min_size=3, max_size=3),
+    st.floats(0.0, 0.5),
+)
+@settings(max_examples=100, deadline=None)
+def test_scalar_covariance_prediction_is_the_matrix_one(corr, std, dt) -> None:
+    """``predicted_covariance`` (plain floats) is ``F P F^T + Q`` of the matrices."""
+    c01, c02, c12 = (0.9 * c for c in corr)
+    C = np.array([[1.0, c01, c02], [c01, 1.0, c12], [c02, c12, 1.0]])
+    if np.min(np.linalg.eigvalsh(C)) <= 0.0:
+        return
+    P = C * np.outer(std, std)
+    q_a, q_d = 4.0, 0.3
+    F = transition(dt)
+    expected = F @ P @ F.T + process_noise(dt, q_a, q_d)
+    upper = (P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2])
+    got = predicted_covariance(upper, dt, q_a, q_d)
+    want = (expected[0, 0], expected[0, 1], expected[0, 2], expected[1, 1], expected[1, 2])
+    np.testing.assert_allclose(got, (*want, expected[2, 2]), rtol=1e-12, atol=1e-15)

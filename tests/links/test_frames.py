@@ -30,6 +30,7 @@ from links.frames import (
     thrust_to_norm,
     world_flu_to_ned,
     world_ned_to_flu,
+    yaw_from_quaternion,
 )
 
 vectors = st.lists(st.floats(-100, 100), min_size=3, max_size=3).map(np.array)
@@ -195,3 +196,24 @@ def test_target_is_a_value_object() -> None:
     assert isinstance(target, MavlinkAttitudeTarget)
     with pytest.raises(AttributeError):
         target.thrust_norm = 0.7  # type: ignore[misc]
+
+
+quaternions = st.lists(
+    st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False), min_size=4, max_size=4
+).filter(lambda q: math.sqrt(sum(c * c for c in q)) > 1e-6)
+
+
+@given(quaternions)
+@example([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0])  # pitch +90 deg: gimbal lock
+@example([0.5, 0.5, -0.5, 0.5])  # pitch -90 deg, yawed
+@settings(max_examples=300, deadline=None)
+def test_scalar_yaw_is_the_yaw_of_euler_from_quaternion(q):
+    assert yaw_from_quaternion(*q) == pytest.approx(float(euler_from_quaternion(q)[2]), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "q", [[0.0, 0.0, 0.0, 0.0], [math.nan, 0.0, 0.0, 1.0], [1.0, math.inf, 0.0, 0.0]]
+)
+def test_scalar_yaw_refuses_a_zero_or_non_finite_quaternion(q):
+    with pytest.raises(FrameError, match="quaternion"):
+        yaw_from_quaternion(*q)
