@@ -117,8 +117,31 @@ def timed(fn, items) -> tuple[np.ndarray, list]:
     return times, outs
 
 
-def bare_daqp(backend: DAQPBackend, params: list[tuple]) -> tuple[np.ndarray, list]:
-    """The condensed QP solved by a fresh hot-started daqp.Model, f precomputed."""
+def interleaved(methods: dict[str, tuple]) -> dict[str, tuple[np.ndarray, list]]:
+    """Each method ``name: (fn, items)`` called on its items in turn, item ``i`` of every
+    method one after the other (GC off), so that all of them see the same machine load;
+    per method the wall times (s) of its calls and their return values."""
+    names = list(methods)
+    n = len(methods[names[0]][1])
+    times = {name: np.empty(n) for name in names}
+    outs: dict[str, list] = {name: [] for name in names}
+    gc.collect()
+    gc.disable()
+    try:
+        for i in range(n):
+            for name in names:
+                fn, items = methods[name]
+                start = time.perf_counter()
+                outs[name].append(fn(items[i]))
+                times[name][i] = time.perf_counter() - start
+    finally:
+        gc.enable()
+    return {name: (times[name], outs[name]) for name in names}
+
+
+def bare_daqp_solver(backend: DAQPBackend, params: list[tuple]):
+    """The condensed QP solved by a fresh hot-started daqp.Model, f precomputed: the
+    solve function and its items."""
     import daqp
 
     c = backend.condensed
@@ -130,7 +153,12 @@ def bare_daqp(backend: DAQPBackend, params: list[tuple]) -> tuple[np.ndarray, li
         model.update(f=f)
         return model.solve()
 
-    return timed(solve, fs)
+    return solve, fs
+
+
+def bare_daqp(backend: DAQPBackend, params: list[tuple]) -> tuple[np.ndarray, list]:
+    """:func:`bare_daqp_solver` timed alone."""
+    return timed(*bare_daqp_solver(backend, params))
 
 
 def bare_osqp(backend: OSQPBackend, params: list[tuple]) -> tuple[np.ndarray, list]:
@@ -199,8 +227,39 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     times_s = [k * TS for k in range(STEPS)]
     items = list(zip(states, times_s, strict=True))
     rows: dict[str, dict] = {}
-    fb_params = []
-    for name in ("daqp", "osqp"):
+    # FB-MPC with DAQP, the same step solving from the references (the formulation
+    # before the precomputed linear term) and the bare solve, side by side per step
+    ctrl = FBMPC(ref, S, Q, R_V, TS, Np)
+    refs_ctrl = FBMPC(ref, S, Q, R_V, TS, Np, precompute=False)
+    params = []
+    for state, t in items:
+        xr, vr = ctrl.window.window(t)
+        params.append((state.xi, np.array(xr), np.array(vr)))
+    bare_fn, bare_items = bare_daqp_solver(ctrl.backend, params)
+    side = interleaved(
+        {
+            "fbmpc-daqp": (lambda it: ctrl.step(*it), items),
+            "fbmpc-daqp-refs": (lambda it: refs_ctrl.step(*it), items),
+            "bare-daqp": (bare_fn, bare_items),
+        }
+    )
+    daqp_ctrl, daqp_results = ctrl, side["fbmpc-daqp"][1]
+    active = [bool(np.min(S.b - r.plan @ S.A.T) < 1e-7) for r in daqp_results]
+    v0_on_boundary = [bool(S.margin(r.v) < 1e-7) for r in daqp_results]
+    for name in ("fbmpc-daqp", "fbmpc-daqp-refs"):
+        results = side[name][1]
+        rows[name] = {
+            **summary(side[name][0]),
+            "iterations_mean": float(np.mean([r.iterations for r in results])),
+            "fallbacks": (ctrl if name == "fbmpc-daqp" else refs_ctrl).stats.fallbacks,
+        }
+    rows["bare-daqp"] = {
+        **summary(side["bare-daqp"][0]),
+        "iterations_mean": float(
+            np.mean([info["iterations"] for *_, info in side["bare-daqp"][1]])
+        ),
+    }
+    for name in ("osqp",):
         ctrl = FBMPC(ref, S, Q, R_V, TS, Np, backend=name)
         t, results = timed(lambda it, c=ctrl: c.step(*it), items)
         rows[f"fbmpc-{name}"] = {
@@ -208,14 +267,9 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
             "iterations_mean": float(np.mean([r.iterations for r in results])),
             "fallbacks": ctrl.stats.fallbacks,
         }
-        if name == "daqp":
-            active = [bool(np.min(S.b - r.plan @ S.A.T) < 1e-7) for r in results]
-            v0_on_boundary = [bool(S.margin(r.v) < 1e-7) for r in results]
-            daqp_ctrl, daqp_results = ctrl, results
-        else:
-            v0_gap = max(
-                float(np.max(np.abs(a.v - b.v))) for a, b in zip(daqp_results, results, strict=True)
-            )
+        v0_gap = max(
+            float(np.max(np.abs(a.v - b.v))) for a, b in zip(daqp_results, results, strict=True)
+        )
     for name in ("daqp", "osqp"):  # the lag-aware step: 9 states, the same Np inputs
         lagged = FBMPC(ref, S, Q, R_V, TS, Np, backend=name, lag_s=LAG_S, drag_per_s=DRAG)
         t, results = timed(lambda it, c=lagged: c.step(*it), items)
@@ -224,11 +278,7 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
             "iterations_mean": float(np.mean([r.iterations for r in results])),
             "fallbacks": lagged.stats.fallbacks,
         }
-    for state, t in items:
-        xr, vr = daqp_ctrl.window.window(t)
-        fb_params.append((state.xi, np.array(xr), np.array(vr)))
-    t, _ = bare_daqp(daqp_ctrl.backend, fb_params)
-    rows["bare-daqp"] = summary(t)
+    fb_params = params
     t, _ = bare_osqp(FBMPC(ref, S, Q, R_V, TS, Np, backend="osqp").backend, fb_params)
     rows["bare-osqp"] = summary(t)
     t = cvxpy_rebuilt(daqp_ctrl, fb_params)

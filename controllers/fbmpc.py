@@ -60,6 +60,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -69,7 +70,7 @@ from controllers.discrete import DiscreteModel, disturbance_response, shift_for_
 from controllers.errors import ParameterError
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
-from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState
+from controllers.interface import ControllerCounts, ControlResult, VehicleState
 from controllers.lag import (
     drag_disturbance_response,
     lag_drag_model,
@@ -80,7 +81,15 @@ from controllers.lag import (
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.presets import MPCPreset
-from controllers.qp import DEFAULT_BACKEND, HorizonQP, QPBackend, SolveStatus, make_backend
+from controllers.qp import (
+    DEFAULT_BACKEND,
+    HorizonQP,
+    QPBackend,
+    QPResult,
+    SolveStatus,
+    condense,
+    make_backend,
+)
 from controllers.reference_window import ReferenceWindow
 from controllers.references.base import Reference
 
@@ -191,6 +200,7 @@ class FBMPC:
         lag_weight: float = 0.0,
         drag_per_s: float = 0.0,
         lead_max_m_s2: float = LEAD_MAX_M_S2,
+        precompute: bool = True,
         name: str = "fbmpc",
     ) -> None:
         if frame not in FRAMES:
@@ -201,37 +211,19 @@ class FBMPC:
             raise ParameterError(
                 f"input_set does not contain v = 0 (hover); margin {input_set.margin(np.zeros(3))}"
             )
+        if not (math.isfinite(lead_max_m_s2) and lead_max_m_s2 >= 0.0):
+            raise ParameterError(f"lead_max_m_s2 = {lead_max_m_s2!r} must be >= 0")
         self.limits = limits if limits is not None else InputLimits()
         self.model = DiscreteModel(ts)
-        Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
-        if frame == "yaw":
-            check_yaw_invariant(Qm, Rm)
-        self.lag_s = validate_lag(lag_s)
-        self.lagged = bool(np.any(self.lag_s > 0.0))
-        A, B = self.model.A, self.model.B
-        if self.lagged:
-            if frame == "yaw" and self.lag_s[0] != self.lag_s[1]:
-                raise ParameterError(
-                    f"the yaw frame needs equal x and y lags; got lag_s = {self.lag_s.tolist()}"
-                )
-            if not (math.isfinite(lag_weight) and lag_weight >= 0.0):
-                raise ParameterError(f"lag_weight = {lag_weight!r} must be >= 0")
-            A, B = lag_drag_model(self.model.ts, self.lag_s, drag_per_s)
-            Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
-        self.problem = HorizonQP(
-            A=A,
-            B=B,
-            r=np.zeros(A.shape[0]),
-            Q=Qm,
-            R=Rm,
-            horizon=horizon,
-            G=input_set.A,
-            h=input_set.b,
-        )
         self.input_set = input_set
         self.frame = frame
         self.name = name
         self.sample_time_s = self.model.ts
+        self.lag_s = validate_lag(lag_s)
+        self.lagged = bool(np.any(self.lag_s > 0.0))
+        self.drag_per_s = float(drag_per_s) if self.lagged else 0.0
+        self.lead_max_m_s2 = float(lead_max_m_s2)
+        self.problem = self._horizon_qp(Q, R, horizon, lag_weight)
         self.horizon = self.problem.horizon
         if isinstance(backend, str):
             self.backend = make_backend(backend, self.problem, backend_settings)
@@ -239,10 +231,6 @@ class FBMPC:
             self.backend = backend(self.problem)
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
-        self.drag_per_s = float(drag_per_s) if self.lagged else 0.0
-        if not (math.isfinite(lead_max_m_s2) and lead_max_m_s2 >= 0.0):
-            raise ParameterError(f"lead_max_m_s2 = {lead_max_m_s2!r} must be >= 0")
-        self.lead_max_m_s2 = float(lead_max_m_s2)
         if self.lagged:  # input reference led by the lag; achieved-acceleration reference
             self._disturbance_response = drag_disturbance_response(
                 self.sample_time_s, self.horizon, self.drag_per_s
@@ -262,6 +250,63 @@ class FBMPC:
             self.horizon,
             lambda w, yaw: phi_psi_scalar(w[0], w[1], w[2], yaw, g),
             np.zeros(3),
+        )
+        self._ones = np.ones(self.problem.n_variables)  # the plan's finiteness check
+        self._linear: _LinearTerm | None = None
+        if precompute and callable(getattr(self.backend, "solve_linear", None)):
+            self._linear = self._precompute_linear_term()
+
+    def _horizon_qp(self, Q: ArrayLike, R: ArrayLike, horizon: int, lag_weight: float) -> HorizonQP:
+        """The horizon QP of the prediction model (the paper's, or the lag-aware one)."""
+        Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
+        if self.frame == "yaw":
+            check_yaw_invariant(Qm, Rm)
+        A, B = self.model.A, self.model.B
+        if self.lagged:
+            if self.frame == "yaw" and self.lag_s[0] != self.lag_s[1]:
+                raise ParameterError(
+                    f"the yaw frame needs equal x and y lags; got lag_s = {self.lag_s.tolist()}"
+                )
+            if not (math.isfinite(lag_weight) and lag_weight >= 0.0):
+                raise ParameterError(f"lag_weight = {lag_weight!r} must be >= 0")
+            A, B = lag_drag_model(self.model.ts, self.lag_s, self.drag_per_s)
+            Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
+        return HorizonQP(
+            A=A,
+            B=B,
+            r=np.zeros(A.shape[0]),
+            Q=Qm,
+            R=Rm,
+            horizon=horizon,
+            G=self.input_set.A,
+            h=self.input_set.b,
+        )
+
+    def _precompute_linear_term(self) -> _LinearTerm:
+        r"""The QP's linear term :math:`f = M p + f_c` (:mod:`controllers.qp.problem`) in
+        the parts it is made of: :math:`M_{\xi_0}` on the measured state, the part of the
+        references at each grid sample (the state-independent bulk of ``M p``, computed
+        here once for the whole reference) and the response to the disturbance ``d``
+        (``f`` is linear in it); per step ``f = M_xi0 xi_0 + f_ref[k] + M_d d``. The
+        same step inputs as from the references, to round-off (``tests/controllers``)."""
+        condensed = condense(self.problem)
+        M, Np = condensed.M, self.horizon
+        nx = self.problem.nx
+        M_x0, M_xref, M_wref = M[:, :nx], M[:, nx : nx + Np * nx], M[:, nx + Np * nx :]
+        n_grid = self.window.times.size - Np
+        xi_refs = np.stack([self._references(k)[0] for k in range(n_grid)])
+        w_refs = np.stack([self._references(k)[1] for k in range(n_grid)])
+        f_ref = xi_refs.reshape(n_grid, -1) @ M_xref.T + w_refs.reshape(n_grid, -1) @ M_wref.T
+        f_ref += condensed.f_const
+        M_d = np.empty((M.shape[0], 3))
+        zeros = (np.zeros((Np, 6)), np.zeros((Np, 3)), np.zeros((Np, 3)))
+        for j in range(3):
+            xi_ref, v_ref, a_ref = self._shifted(*zeros, np.eye(3)[j])
+            if self.lagged:
+                xi_ref = np.hstack([xi_ref, a_ref])
+            M_d[:, j] = M_xref @ xi_ref.reshape(-1) + M_wref @ v_ref.reshape(-1)
+        return _LinearTerm(
+            M_x0=np.ascontiguousarray(M_x0), f_ref=f_ref, M_d=M_d, f=np.empty(M.shape[0])
         )
 
     @classmethod
@@ -314,67 +359,128 @@ class FBMPC:
     def step(self, state: VehicleState, t: float) -> ControlResult:
         """One MPC step at time ``t`` (s) from the measured ``state``."""
         start = time.perf_counter()
-        guard = self._guard
-        guard.count("steps")
-        yaw = state.yaw_rad
+        self._guard.count("steps")
+        a_now = self._achieved_acceleration(t, state.disturbance) if self.lagged else None
+        Rz = rotation_z(state.yaw_rad) if self.frame == "yaw" else None
+        k = None if self._linear is None else self.window.index(t)
+        if k is not None:
+            qp = self._solve_precomputed(self._linear, k, state, a_now, Rz)
+        else:
+            qp = self._solve_from_references(state, t, a_now, Rz)
+        return self._result(state, t, qp, a_now, Rz, start)
+
+    def _references(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The state (``(Np, nx)``, the achieved-acceleration reference appended with a
+        lag) and input references of the grid sample ``k``, for ``d = 0``."""
+        Np = self.horizon
+        xi_ref = self.window.xi[k + 1 : k + 1 + Np]
+        if not self.lagged:
+            return xi_ref, self.window.acceleration[k : k + Np]
+        return np.hstack([xi_ref, self._a_point[k + 1 : k + 1 + Np]]), self._lead[k : k + Np]
+
+    def _shifted(
+        self,
+        xi_ref: NDArray[np.float64],
+        v_ref: NDArray[np.float64],
+        a_ref: NDArray[np.float64] | None,
+        d: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
+        """The references under the disturbance ``d`` (module docstring): ``sigma'' = v +
+        d``, so command ``v_ref - d`` and predict the shift of ``d``."""
+        xi_ref = shift_for_disturbance(xi_ref, self._disturbance_response, d)
+        return xi_ref, v_ref - d, None if a_ref is None else a_ref - d
+
+    def _solve_from_references(
+        self,
+        state: VehicleState,
+        t: float,
+        a_now: NDArray[np.float64] | None,
+        Rz: NDArray[np.float64] | None,
+    ) -> QPResult:
+        """The QP from the reference window at ``t``: any time, any backend."""
         xi_ref, v_ref = self.window.window(t)
-        xi0 = state.xi
-        d = state.disturbance
-        a_now = None
-        if self.lagged:
-            a_now = self._achieved_acceleration(t, d)
+        a_ref = None
+        if a_now is not None:
             v_ref, a_ref = self._lag_window(t, v_ref)
-        if d.any():  # sigma'' = v + d: command v_ref - d, predict the shift of d
-            xi_ref = shift_for_disturbance(xi_ref, self._disturbance_response, d)
-            v_ref = v_ref - d
-            if a_now is not None:
-                a_ref = a_ref - d
+        d = state.disturbance
+        if d.any():
+            xi_ref, v_ref, a_ref = self._shifted(xi_ref, v_ref, a_ref, d)
+        xi0 = state.xi
         if a_now is not None:  # (sigma, sigma', a): the lag-aware state
             xi0 = np.concatenate([xi0, a_now])
             xi_ref = np.hstack([xi_ref, a_ref])
-        nx = xi0.shape[0]
-        if self.frame == "yaw":
-            Rz = rotation_z(yaw)  # a = Rz(-psi) v, i.e. rows a = v @ Rz(psi)
+        if Rz is not None:  # a = Rz(-psi) v, i.e. rows a = v @ Rz(psi)
+            nx = xi0.shape[0]
             xi0 = (xi0.reshape(-1, 3) @ Rz).reshape(nx)
             xi_ref = (xi_ref.reshape(-1, 3) @ Rz).reshape(self.horizon, nx)
             v_ref = v_ref @ Rz
-        qp = self.backend.solve(xi0, xi_ref, v_ref)
+        return self.backend.solve(xi0, xi_ref, v_ref)
+
+    def _solve_precomputed(
+        self,
+        linear: _LinearTerm,
+        k: int,
+        state: VehicleState,
+        a_now: NDArray[np.float64] | None,
+        Rz: NDArray[np.float64] | None,
+    ) -> QPResult:
+        """The QP of the grid sample ``k`` from the precomputed parts of its linear term
+        (:meth:`_precompute_linear_term`). The yaw frame rotates ``f`` itself: ``A``,
+        ``B``, ``Q``, ``R`` commute with the rotation of every 3-block (the constructor's
+        check), so rotating the state and the references rotates ``f`` alike."""
+        xi0 = state.xi if a_now is None else np.concatenate([state.xi, a_now])
+        f = linear.f
+        np.dot(linear.M_x0, xi0, out=f)
+        f += linear.f_ref[k]
+        d = state.disturbance
+        dx, dy, dz = d.tolist()  # floats: cheaper to test than d.any()
+        if dx or dy or dz:
+            f += linear.M_d @ d
+        if Rz is not None:
+            f = (f.reshape(-1, 3) @ Rz).reshape(-1)
+        return self.backend.solve_linear(f)  # type: ignore[attr-defined]
+
+    def _result(
+        self,
+        state: VehicleState,
+        t: float,
+        qp: QPResult,
+        a_now: NDArray[np.float64] | None,
+        Rz: NDArray[np.float64] | None,
+        start: float,
+    ) -> ControlResult:
+        """The step's result from the solve: ``u = phi_psi(v_0)`` if it is usable and in
+        ``U``, else the guard's fallback."""
+        guard = self._guard
+        yaw = state.yaw_rad
         status = qp.status
-        reason = ""
         if status is SolveStatus.SOLVED:
             plan = qp.x
-            if not math.isfinite(float(plan.sum())):  # NaN/inf propagate (1 us, not 2)
+            if not math.isfinite(plan.ravel().dot(self._ones)):  # NaN/inf propagate
                 status, reason = SolveStatus.NON_FINITE, "solver returned a non-finite plan"
                 guard.count("non_finite")
             else:
-                if self.frame == "yaw":
+                if Rz is not None:
                     plan = plan @ Rz.T  # v = Rz(psi) a
-                v1, v2, v3 = plan[0]
+                v1, v2, v3 = plan[0].tolist()  # floats: phi_psi on numpy scalars is slower
                 admitted = guard.admit(phi_psi_scalar(v1, v2, v3, yaw, self.limits.g))
                 if admitted is not None:
                     u, clipped = admitted
                     if clipped:
                         guard.count("clipped")
                     guard.remember(t, plan)
-                    predicted = None
-                    if a_now is not None:
-                        self._remember_command(t, a_now, plan[0])
-                        predicted = mean_lagged(a_now, plan[0], self.sample_time_s, self.lag_s)
-                        predicted = predicted - self.drag_per_s * state.velocity
-                    return ControlResult(
+                    return ControlResult.solved(
                         v=plan[0].copy(),
                         u=u,
                         status=status,
                         iterations=qp.iterations,
                         solve_time_s=qp.solve_time_s,
                         step_time_s=time.perf_counter() - start,
-                        fallback=False,
-                        fallback_kind=FallbackKind.NONE,
-                        reason="",
                         plan=plan,
-                        plan_space="v",
                         clipped=clipped,
-                        predicted_acceleration=predicted,
+                        predicted_acceleration=None
+                        if a_now is None
+                        else self._predicted(state, t, a_now, plan[0]),
                     )
                 status = SolveStatus.OUTSIDE_U
                 reason = f"phi_psi(v0 = {plan[0].tolist()}) is outside U"
@@ -382,11 +488,6 @@ class FBMPC:
         else:
             reason = f"solver status {status.value} ({self.backend.name} flag {qp.raw_status})"
         v, u, kind, fallback_plan = guard.fallback(t, yaw)
-        predicted = None
-        if a_now is not None:
-            self._remember_command(t, a_now, v)
-            predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
-            predicted = predicted - self.drag_per_s * state.velocity
         return ControlResult(
             v=v,
             u=u,
@@ -399,5 +500,30 @@ class FBMPC:
             reason=reason,
             plan=fallback_plan,
             plan_space="v",
-            predicted_acceleration=predicted,
+            predicted_acceleration=self._predicted(state, t, a_now, v),
         )
+
+    def _predicted(
+        self,
+        state: VehicleState,
+        t: float,
+        a_now: NDArray[np.float64] | None,
+        v: NDArray[np.float64],
+    ) -> NDArray[np.float64] | None:
+        """With the lag: remember the command ``v`` and return the filter's mean
+        acceleration over the next sample (module docstring); else ``None``."""
+        if a_now is None:
+            return None
+        self._remember_command(t, a_now, v)
+        predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
+        return predicted - self.drag_per_s * state.velocity
+
+
+@dataclass(frozen=True, eq=False)
+class _LinearTerm:
+    """The parts of the QP's linear term (:meth:`FBMPC._precompute_linear_term`)."""
+
+    M_x0: NDArray[np.float64]  # (n, nx) on the measured state
+    f_ref: NDArray[np.float64]  # (K, n) of the references at each grid sample, d = 0
+    M_d: NDArray[np.float64]  # (n, 3) on the disturbance
+    f: NDArray[np.float64]  # (n,) the step's buffer

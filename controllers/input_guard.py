@@ -92,6 +92,12 @@ class InputGuard:
             return None
         thrust, roll, pitch = u
         thrust_max, roll_max, pitch_max = self._bounds
+        if (  # inside U (false for NaN): the usual case, nothing to clip
+            0.0 <= thrust <= thrust_max
+            and -roll_max <= roll <= roll_max
+            and -pitch_max <= pitch <= pitch_max
+        ):
+            return np.array(u), False
         if not (math.isfinite(thrust) and math.isfinite(roll) and math.isfinite(pitch)):
             return None
         if (

@@ -145,6 +145,40 @@ class ControlResult:
     clipped: bool = False
     predicted_acceleration: NDArray[np.float64] | None = None
 
+    @classmethod
+    def solved(
+        cls,
+        v: NDArray[np.float64],
+        u: NDArray[np.float64],
+        status: SolveStatus,
+        iterations: int,
+        solve_time_s: float,
+        step_time_s: float,
+        plan: NDArray[np.float64],
+        clipped: bool,
+        predicted_acceleration: NDArray[np.float64] | None,
+    ) -> ControlResult:
+        """The result of a step whose own solution is used (``fallback=False``, plan in
+        ``"v"``): the object the constructor builds, its fields set at once rather than
+        one frozen ``__setattr__`` each (2 us of the 7 us an MPC step adds to its solve)."""
+        result = object.__new__(cls)
+        result.__dict__.update(
+            v=v,
+            u=u,
+            status=status,
+            iterations=iterations,
+            solve_time_s=solve_time_s,
+            step_time_s=step_time_s,
+            fallback=False,
+            fallback_kind=FallbackKind.NONE,
+            reason="",
+            plan=plan,
+            plan_space="v",
+            clipped=clipped,
+            predicted_acceleration=predicted_acceleration,
+        )
+        return result
+
     @property
     def acceleration(self) -> NDArray[np.float64]:
         """``(3,)`` what the vehicle is expected to achieve over the next sample (m/s^2):

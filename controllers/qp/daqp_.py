@@ -111,11 +111,21 @@ class DAQPBackend:
         np.dot(self._M, p, out=self._f)
         if self._has_affine:
             self._f += self._f_const
-        self._model.update(f=self._f)
+        return self._solve(self._f, start)
+
+    def solve_linear(self, f: NDArray[np.float64]) -> QPResult:
+        """One hot-started solve for the linear term ``f = M p + f_c`` ``(Np nu,)``
+        computed by the caller (:class:`~controllers.fbmpc.FBMPC` adds up its parts, most
+        of them precomputed per reference sample); the same solve as :meth:`solve` with
+        the ``p`` that gives this ``f``."""
+        return self._solve(f, time.perf_counter())
+
+    def _solve(self, f: NDArray[np.float64], start: float) -> QPResult:
+        self._model.update(f=f)
         x, _, exitflag, info = self._model.solve()
         elapsed = time.perf_counter() - start
         status = SolveStatus.SOLVED if exitflag > 0 else _STATUS.get(exitflag, SolveStatus.FAILED)
-        return QPResult(
+        return QPResult.of(
             status=status,
             x=np.asarray(x).reshape(self._shape),
             iterations=int(info["iterations"]),

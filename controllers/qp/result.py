@@ -49,6 +49,27 @@ class QPResult:
     solve_time_s: float
     raw_status: int | str
 
+    @classmethod
+    def of(
+        cls,
+        status: SolveStatus,
+        x: NDArray[np.float64],
+        iterations: int,
+        solve_time_s: float,
+        raw_status: int | str,
+    ) -> QPResult:
+        """The object the constructor builds, its fields set at once rather than one
+        frozen ``__setattr__`` each (for the backends' per-step path)."""
+        result = object.__new__(cls)
+        result.__dict__.update(
+            status=status,
+            x=x,
+            iterations=iterations,
+            solve_time_s=solve_time_s,
+            raw_status=raw_status,
+        )
+        return result
+
     @property
     def found(self) -> bool:
         """Whether the status is :attr:`SolveStatus.SOLVED`."""

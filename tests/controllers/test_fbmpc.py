@@ -265,3 +265,59 @@ def test_u_is_in_U_far_from_the_reference() -> None:
         result = controller.step(VehicleState(xi, rng.uniform(-3, 3)), 0.1 * k)
         assert in_U(result.u) and not result.fallback
         assert B_V.contains(result.v, tol=1e-6)
+
+
+PRECOMPUTE_CASES = {
+    "world": {},
+    "yaw-frame": {"frame": "yaw"},
+    "lag-aware": {"lag_s": (0.177, 0.177, 0.073), "drag_per_s": 0.24},
+    "lag-aware-weighted": {"lag_s": (0.15, 0.15, 0.07), "lag_weight": 0.5},
+    "lag-aware-yaw-frame": {"frame": "yaw", "lag_s": (0.177, 0.177, 0.073), "drag_per_s": 0.24},
+}
+
+
+@pytest.mark.parametrize("case", list(PRECOMPUTE_CASES))
+def test_precomputed_linear_term_gives_the_inputs_of_the_references(case) -> None:
+    """The step from the precomputed parts of the QP's linear term gives the inputs of the
+    step that builds it from the references (the paper's formulation), to 1e-9 m/s^2, on
+    states around and off the reference, with and without a disturbance (offset-free), at
+    any yaw, in every step of a sequence (hot starts and the lag filter evolve alike)."""
+    options = PRECOMPUTE_CASES[case]
+    input_set = YAW_SET if options.get("frame") == "yaw" else B_V
+    ref = SinusoidReference()
+    fast = FBMPC(ref, input_set, Q_REF1, R_REF1, 0.1, 20, **options)
+    slow = FBMPC(ref, input_set, Q_REF1, R_REF1, 0.1, 20, precompute=False, **options)
+    assert fast._linear is not None and slow._linear is None
+    rng = np.random.default_rng(4)
+    active = 0
+    for k in range(120):
+        t = 0.1 * k
+        xi = fast.window.xi[k] + np.concatenate([rng.normal(0, 0.4, 3), rng.normal(0, 1.0, 3)])
+        d = rng.normal(0.0, 0.5, 3) if k % 3 else np.zeros(3)
+        state = VehicleState(xi, yaw_rad=float(rng.uniform(-math.pi, math.pi)), disturbance=d)
+        a, b = fast.step(state, t), slow.step(state, t)
+        assert a.status == b.status and a.fallback == b.fallback
+        np.testing.assert_allclose(a.v, b.v, rtol=0.0, atol=1e-9)
+        np.testing.assert_allclose(a.u, b.u, rtol=0.0, atol=1e-9)
+        np.testing.assert_allclose(a.plan, b.plan, rtol=0.0, atol=1e-9)
+        if a.predicted_acceleration is not None:
+            np.testing.assert_allclose(
+                a.predicted_acceleration, b.predicted_acceleration, rtol=0.0, atol=1e-9
+            )
+        active += int(input_set.margin(a.v) < 1e-7)
+    assert active > 10  # the constraint shaped a share of the steps
+
+
+def test_off_grid_times_solve_from_the_references() -> None:
+    """A time off the grid has no precomputed sample: it is solved from the reference
+    itself, and gives what the step without precomputation gives."""
+    fast = FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 20)
+    slow = FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 20, precompute=False)
+    state = VehicleState(np.array([0.1, 0.2, 0.9, 0.0, 0.1, 0.0]), 0.3)
+    for t in (0.05, 1.234, 25.0):  # off the grid, and past the reference's end
+        np.testing.assert_allclose(fast.step(state, t).v, slow.step(state, t).v, atol=1e-9)
+
+
+def test_osqp_backend_has_no_precomputed_term() -> None:
+    """OSQP's QP is not condensed: its step always solves from the references."""
+    assert FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 10, backend="osqp")._linear is None
