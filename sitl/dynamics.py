@@ -468,13 +468,12 @@ class Plant:
                 poses.append(self._sensor.noisy(*history[n - oldest]))
             else:
                 row = n - n0 - 1
-                p = (float(p_new[row, 0]), float(p_new[row, 1]), float(p_new[row, 2]))
-                q = tuple(float(c) for c in q_new[row])
+                p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
                 poses.append(self._sensor.noisy(n * self._h, p, q))  # type: ignore[arg-type]
         for n in range(max(n0 + 1, self._n - latency), self._n + 1):
             row = n - n0 - 1
-            p = (float(p_new[row, 0]), float(p_new[row, 1]), float(p_new[row, 2]))
-            self._sensor.record(n * self._h, p, tuple(float(c) for c in q_new[row]))
+            p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
+            self._sensor.record(n * self._h, p, q)  # type: ignore[arg-type]
         return poses
 
     def measure_pose(self) -> PoseSample:

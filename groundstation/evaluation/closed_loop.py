@@ -84,6 +84,7 @@ from links.frames import (
 from sitl.dynamics import (
     PROFILES,
     AttitudeTarget,
+    PlantModel,
     PlantUnavailableError,
     VehicleProfile,
     make_plant,
@@ -305,10 +306,6 @@ def run_closed_loop(
     controller, horizon = build_controller(
         spec, reference, limits, preset=preset, input_set=input_set
     )
-    source = spec.resolved_state_source
-
-    ts = float(controller.sample_time_s)
-    duration = reference.duration_s if spec.duration_s is None else spec.duration_s
     start = reference.sample(0.0).position[0]
     profile = PROFILES[spec.profile] if plant_profile is None else plant_profile
     try:
@@ -320,7 +317,35 @@ def run_closed_loop(
     estimator = StateEstimator()
     feed = PlantMocapFeed(plant, estimator, MOCAP_RATE_HZ)
     controller.reset()
+    duration = reference.duration_s if spec.duration_s is None else spec.duration_s
+    rows = _fly(spec, controller, plant, estimator, feed, limits, duration)
+    trace = _trace(rows, reference)
+    return RunResult(
+        spec=spec,
+        sample_time_s=float(controller.sample_time_s),
+        horizon=horizon,
+        limits=limits,
+        state_source=spec.resolved_state_source,
+        offset_free=spec.offset_free,
+        estimator=estimator.counters,
+        trace=trace,
+        metrics=compute_metrics(trace, limits),
+    )
 
+
+def _fly(
+    spec: RunSpec,
+    controller: Controller,
+    plant: PlantModel,
+    estimator: StateEstimator,
+    feed: PlantMocapFeed,
+    limits: InputLimits,
+    duration: float,
+) -> list[tuple[Any, ...]]:
+    """The loop: settling, then the run proper; one row per control step of the run
+    proper (the columns of :class:`RunTrace` but the reference, which :func:`_trace` adds)."""
+    ts = float(controller.sample_time_s)
+    true_state = spec.resolved_state_source == "true"
     n_settle = int(round(SETTLE_S / ts))
     n_run = int(math.floor(duration / ts + 1e-9)) + 1
     rows: list[tuple[Any, ...]] = []
@@ -331,7 +356,7 @@ def run_closed_loop(
         position = world_ned_to_flu(true.position_ned)
         velocity = world_ned_to_flu(true.velocity_ned)
         est = estimator.estimate(now)
-        if source == "true":
+        if true_state:
             yaw = float(euler_flu_from_quaternion_ned_frd(np.asarray(true.q_ned_frd))[2])
             state_p, state_v = position, velocity
         else:
@@ -341,18 +366,12 @@ def run_closed_loop(
         tic = time.perf_counter()
         result: ControlResult = controller.step(state, t)
         step_time = time.perf_counter() - tic
-        thrust, roll, pitch = (float(c) for c in result.u)
-        command = attitude_target_from_flu(
-            thrust, roll, pitch, COMMANDED_YAW_RAD, thrust_max=limits.thrust_max
-        )
-        target = AttitudeTarget(tuple(float(c) for c in command.q_ned_frd), command.thrust_norm)
         if k >= 0:
             rows.append(
                 (
                     t,
                     position,
                     velocity,
-                    reference.sample(t).position[0],
                     est.position,
                     est.velocity,
                     est.disturbance,
@@ -366,39 +385,37 @@ def run_closed_loop(
             )
         estimator.note_input(now, result.acceleration)  # v, or the lag model's a
         if k < n_run - 1:
-            feed.advance_to(target, now + ts)
+            feed.advance_to(_attitude_target(result, limits), now + ts)
+    return rows
 
-    trace = _trace(rows)
-    return RunResult(
-        spec=spec,
-        sample_time_s=ts,
-        horizon=horizon,
-        limits=limits,
-        state_source=source,
-        offset_free=spec.offset_free,
-        estimator=estimator.counters,
-        trace=trace,
-        metrics=compute_metrics(trace, limits),
+
+def _attitude_target(result: ControlResult, limits: InputLimits) -> AttitudeTarget:
+    """The step's ``u`` and the commanded yaw as ``SET_ATTITUDE_TARGET`` carries them."""
+    thrust, roll, pitch = (float(c) for c in result.u)
+    command = attitude_target_from_flu(
+        thrust, roll, pitch, COMMANDED_YAW_RAD, thrust_max=limits.thrust_max
     )
+    return AttitudeTarget(tuple(float(c) for c in command.q_ned_frd), command.thrust_norm)
 
 
-def _trace(rows: list[tuple[Any, ...]]) -> RunTrace:
-    """The columns of the loop's rows (in :class:`RunTrace`'s field order) as arrays."""
+def _trace(rows: list[tuple[Any, ...]], reference: Reference) -> RunTrace:
+    """The columns of the loop's rows as arrays, with the reference's position at each
+    step (sampled at once: the same values as one step at a time)."""
     c = [np.array(column) for column in zip(*rows, strict=True)]
     return RunTrace(
         t=c[0],
         position=c[1],
         velocity=c[2],
-        position_ref=c[3],
-        position_est=c[4],
-        velocity_est=c[5],
-        disturbance=c[6],
-        v=c[7],
-        u=c[8],
-        yaw=c[9],
-        step_time_s=c[10],
-        fallback=c[11].astype(bool),
-        status=c[12],
+        position_ref=np.asarray(reference.sample(c[0]).position, dtype=float),
+        position_est=c[3],
+        velocity_est=c[4],
+        disturbance=c[5],
+        v=c[6],
+        u=c[7],
+        yaw=c[8],
+        step_time_s=c[9],
+        fallback=c[10].astype(bool),
+        status=c[11],
     )
 
 
