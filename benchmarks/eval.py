@@ -8,7 +8,8 @@ cache of the constraint sets, the reference's spline) and then ``--repeats`` tim
 and reports the fastest. A run is :func:`groundstation.evaluation.closed_loop.run_closed_loop`
 of ``RunSpec(reference, profile=...)``: the settling period (5 s) and the reference,
 all simulated. Prints, per tree, the simulated seconds per wall-clock second (the
-median over the rounds) and their ratio, and the runs' RMS tracking errors with the
+median over the rounds; also per CPU second of the child, less sensitive to a
+loaded machine) and their ratio, and the runs' RMS tracking errors with the
 largest difference between the trees (mm): the speed-up must not move the results.
 Writes ``benchmarks/results/eval.json``. Not part of the test suite; under a minute with
 the defaults::
@@ -40,16 +41,18 @@ from groundstation.evaluation.closed_loop import SETTLE_S, RunSpec, run_closed_l
 spec = RunSpec(reference=sys.argv[1], profile=sys.argv[2])
 repeats = int(sys.argv[3])
 result = run_closed_loop(spec)  # warm-up: imports, the set cache, the reference
-walls = []
+walls, cpus = [], []
 for _ in range(repeats):
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     result = run_closed_loop(spec)
     walls.append(time.perf_counter() - start)
+    cpus.append(time.process_time() - cpu)
 sim_s = SETTLE_S + float(result.trace.t[-1]) + result.sample_time_s
 print(json.dumps({
     "package": __import__("groundstation").__file__,
     "sim_s": sim_s,
     "wall_s": min(walls),
+    "cpu_s": min(cpus),
     "rms_mm": [1e3 * c for c in result.metrics.rms_m],
     "rms_total_mm": 1e3 * result.metrics.rms_total_m,
     "max_error_mm": 1e3 * result.metrics.max_error_m,
@@ -103,10 +106,13 @@ def main() -> int:
     rows = {}
     for name, runs in reports.items():
         speed = [run["sim_s"] / run["wall_s"] for run in runs]
+        cpu_speed = [run["sim_s"] / run["cpu_s"] for run in runs]
         rows[name] = {
             "sim_s": runs[0]["sim_s"],
             "wall_s": [run["wall_s"] for run in runs],
+            "cpu_s": [run["cpu_s"] for run in runs],
             "sim_s_per_wall_s": float(np.median(speed)),
+            "sim_s_per_cpu_s": float(np.median(cpu_speed)),
             "rms_mm": runs[0]["rms_mm"],
             "rms_total_mm": runs[0]["rms_total_mm"],
             "max_error_mm": runs[0]["max_error_mm"],
@@ -118,13 +124,20 @@ def main() -> int:
         f"gs eval --ref {args.ref} --profile {args.profile}: {base['sim_s']:.1f} simulated s "
         f"(5 s settling + the reference); {args.rounds} rounds, fastest of {args.repeats} runs"
     )
-    print(f"{'tree':<12} {'sim s / wall s':>15} {'wall s (rounds)':>24} {'RMS x, y, z mm':>26}")
+    print(
+        f"{'tree':<12} {'sim s / wall s':>15} {'sim s / CPU s':>14} {'wall s (rounds)':>24} "
+        f"{'RMS x, y, z mm':>26}"
+    )
     for name, row in rows.items():
         walls = ", ".join(f"{w:.3f}" for w in row["wall_s"])
         rms = ", ".join(f"{c:.4f}" for c in row["rms_mm"])
-        print(f"{name:<12} {row['sim_s_per_wall_s']:>15.1f} {walls:>24} {rms:>26}")
+        print(
+            f"{name:<12} {row['sim_s_per_wall_s']:>15.1f} {row['sim_s_per_cpu_s']:>14.1f} "
+            f"{walls:>24} {rms:>26}"
+        )
     ratio = new["sim_s_per_wall_s"] / base["sim_s_per_wall_s"]
-    print(f"speed-up (this tree / {args.baseline}): {ratio:.2f}x")
+    cpu_ratio = new["sim_s_per_cpu_s"] / base["sim_s_per_cpu_s"]
+    print(f"speed-up (this tree / {args.baseline}): {ratio:.2f}x wall, {cpu_ratio:.2f}x CPU")
     print(f"largest RMS difference {rms_gap:.2e} mm, max-error difference {max_gap:.2e} mm")
     report = {
         "python": sys.version.split()[0],
@@ -134,6 +147,7 @@ def main() -> int:
         "profile": args.profile,
         "trees": rows,
         "speedup": ratio,
+        "speedup_cpu": cpu_ratio,
         "rms_gap_mm": rms_gap,
         "max_error_gap_mm": max_gap,
     }

@@ -294,6 +294,30 @@ class MocapSensor:
             q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
         return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
 
+    def noisy_many(
+        self,
+        times_s: list[float],
+        positions_ned: list[tuple[float, float, float]],
+        qs_ned_frd: list[quat.Quaternion],
+    ) -> list[PoseSample]:
+        """:meth:`noisy` of each true pose in turn, the noise drawn in one call: the same
+        draws in the same order, so the same poses."""
+        prof = self._profile
+        n_pos = 3 if prof.pose_noise_pos_m > 0.0 else 0
+        n_rot = 3 if prof.pose_noise_rot_rad > 0.0 else 0
+        draws = self._rng.standard_normal((len(times_s), n_pos + n_rot)).tolist()
+        poses = []
+        for t, p, q, z in zip(times_s, positions_ned, qs_ned_frd, draws, strict=True):
+            if n_pos:
+                sigma = prof.pose_noise_pos_m
+                p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
+            if n_rot:
+                sigma = prof.pose_noise_rot_rad
+                kick = (sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2])
+                q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
+            poses.append(PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q))
+        return poses
+
 
 def check_start(
     position_ned: tuple[float, float, float] | np.ndarray,
@@ -461,15 +485,18 @@ class Plant:
             quat.normalize(target.q_ned_frd), target.thrust, grid_steps(time_s, self._h)
         )
         latency = self._sensor.latency_steps
-        poses = []
+        times, positions, attitudes = [], [], []
         for pose_s in pose_times_s:
             n = max(oldest, grid_steps(pose_s, self._h) - latency)
             if n <= n0:
-                poses.append(self._sensor.noisy(*history[n - oldest]))
+                t, p, q = history[n - oldest]
             else:
                 row = n - n0 - 1
-                p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
-                poses.append(self._sensor.noisy(n * self._h, p, q))  # type: ignore[arg-type]
+                t, p, q = n * self._h, tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
+            times.append(t)
+            positions.append(p)
+            attitudes.append(q)
+        poses = self._sensor.noisy_many(times, positions, attitudes)  # type: ignore[arg-type]
         for n in range(max(n0 + 1, self._n - latency), self._n + 1):
             row = n - n0 - 1
             p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
