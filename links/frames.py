@@ -266,8 +266,46 @@ def attitude_target_from_flu(
     thrust_max
         The vehicle's ``T_max`` (m/s^2).
     """
-    q = quaternion_ned_frd_from_flu(np.array([roll_rad, pitch_rad, yaw_rad], dtype=float))
-    return MavlinkAttitudeTarget(q_ned_frd=q, thrust_norm=float(thrust_to_norm(thrust, thrust_max)))
+    thrust, roll_rad, pitch_rad, yaw_rad = (
+        float(c) for c in (thrust, roll_rad, pitch_rad, yaw_rad)
+    )
+    norm = thrust / thrust_max if thrust_max > 0.0 and math.isfinite(thrust_max) else math.nan
+    if not (
+        math.isfinite(roll_rad)
+        and math.isfinite(pitch_rad)
+        and math.isfinite(yaw_rad)
+        and -THRUST_NORM_TOL <= norm <= 1.0 + THRUST_NORM_TOL
+    ):  # the array functions raise the error that names the bad value
+        q = quaternion_ned_frd_from_flu(np.array([roll_rad, pitch_rad, yaw_rad], dtype=float))
+        norm = float(thrust_to_norm(thrust, thrust_max))
+        raise AssertionError(f"no error for thrust {thrust!r}, angles {q!r}")  # pragma: no cover
+    # quaternion_ned_frd_from_flu in plain floats (a setpoint per control step): the ZYX
+    # quaternion of the NED/FRD angles (roll, -pitch, -yaw), with w >= 0
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(-0.5 * pitch_rad), math.sin(-0.5 * pitch_rad)
+    cy, sy = math.cos(-0.5 * yaw_rad), math.sin(-0.5 * yaw_rad)
+    q = (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+    if q[0] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    return MavlinkAttitudeTarget(q_ned_frd=np.array(q), thrust_norm=min(max(norm, 0.0), 1.0))
+
+
+def pose_ned_frd_to_flu(
+    position_ned: tuple[float, float, float], q_ned_frd: tuple[float, float, float, float]
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """A pose from LOCAL_NED / BODY_FRD to the z-up world and body FLU, in plain floats:
+    :func:`world_ned_to_flu` of the position, and the quaternion with ``w`` kept and its
+    vector part mapped as any world vector (both frame changes are the half turn
+    ``F = diag(1, -1, -1)`` about x, so the rotation becomes ``F R F``). Not checked for
+    finiteness: for a consumer that checks (the estimator, 100 poses per second)."""
+    x, y, z = position_ned
+    w, qx, qy, qz = q_ned_frd
+    return (x, -y, -z), (w, qx, -qy, -qz)
 
 
 def attitude_target_to_flu(

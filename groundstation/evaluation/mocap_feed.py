@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.estimation.estimator import StateEstimator
-from links.frames import world_ned_to_flu
+from links.frames import pose_ned_frd_to_flu, world_ned_to_flu
 from sitl.dynamics import AttitudeTarget, PlantModel, PoseSample
 
 MOCAP_RATE_HZ = 100.0
@@ -72,9 +72,8 @@ class PlantMocapFeed:
 
     def _fuse(self, pose: PoseSample) -> None:
         # a rejected pose is counted by the estimator (``counters``)
-        self._estimator.update(
-            pose.time_s, world_ned_to_flu(pose.position_ned), quaternion_flu(pose.q_ned_frd)
-        )
+        position, q = pose_ned_frd_to_flu(pose.position_ned.tolist(), pose.q_ned_frd)
+        self._estimator.update(pose.time_s, position, q)
 
 
 def quaternion_flu(q_ned_frd: ArrayLike) -> NDArray[np.float64]:

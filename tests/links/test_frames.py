@@ -23,6 +23,7 @@ from links.frames import (
     euler_from_quaternion,
     euler_ned_to_flu,
     mocap_pose_to_world,
+    pose_ned_frd_to_flu,
     quaternion_from_euler,
     quaternion_ned_frd_from_flu,
     rotation_matrix,
@@ -217,3 +218,42 @@ def test_scalar_yaw_is_the_yaw_of_euler_from_quaternion(q):
 def test_scalar_yaw_refuses_a_zero_or_non_finite_quaternion(q):
     with pytest.raises(FrameError, match="quaternion"):
         yaw_from_quaternion(*q)
+
+
+@given(
+    st.floats(0.0, 2.0 * GRAVITY),
+    st.floats(-1.5, 1.5),
+    st.floats(-1.5, 1.5),
+    st.floats(-4.0, 4.0),
+)
+@settings(max_examples=300, deadline=None)
+def test_attitude_target_is_the_array_conversion(thrust, roll, pitch, yaw):
+    """The setpoint's scalar arithmetic gives the array functions' quaternion and thrust."""
+    target = attitude_target_from_flu(thrust, roll, pitch, yaw, thrust_max=2.0 * GRAVITY)
+    q = quaternion_ned_frd_from_flu(np.array([roll, pitch, yaw]))
+    np.testing.assert_allclose(target.q_ned_frd, q, rtol=0.0, atol=1e-15)
+    assert target.thrust_norm == pytest.approx(
+        float(thrust_to_norm(thrust, 2.0 * GRAVITY)), abs=1e-16
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((math.nan, 0.0, 0.0, 0.0), "thrust"),
+        ((25.0, 0.0, 0.0, 0.0), "outside"),
+        ((5.0, math.inf, 0.0, 0.0), "not finite"),
+        ((5.0, 0.0, math.nan, 0.0), "not finite"),
+    ],
+)
+def test_attitude_target_names_the_bad_value(args, match):
+    with pytest.raises(FrameError, match=match):
+        attitude_target_from_flu(*args, thrust_max=2.0 * GRAVITY)
+
+
+@given(st.lists(st.floats(-10.0, 10.0), min_size=7, max_size=7))
+def test_scalar_pose_conversion_is_the_vector_one(values):
+    position, q = pose_ned_frd_to_flu(tuple(values[:3]), tuple(values[3:]))
+    np.testing.assert_array_equal(position, world_ned_to_flu(values[:3]))
+    np.testing.assert_array_equal(q[1:], world_ned_to_flu(values[4:]))
+    assert q[0] == values[3]
