@@ -662,14 +662,31 @@ class _LagRun:
         self._v0 = np.array(plant._v)
         self._sum_v = np.zeros((1, 3))  # sum_{i<j} a^-(i+1) u_i
         self._sum_p = np.zeros((1, 3))  # sum_{i<j} (c v_i + y_i)
-        self._e: tuple[float, float, float] | None = None
+        # attitude along the run: q(t) = q0 (x) (cos(phi/2), n sin(phi/2)), the geodesic to
+        # q_cmd = q0 (x) exp(theta n / 2), phi = theta s(t), s = 1 - exp(-t / tau_att)
+        q0 = self._q0 if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
+        self._q0 = q0
+        self._theta = 0.0
+        R = quat.to_matrix(q0)
+        bz = (R[0][2], R[1][2], R[2][2])  # body z (FRD, down) in NED
+        self._bz = (bz, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._qn = (0.0, 0.0, 0.0, 0.0)
         if prof.attitude_time_constant_s > 0.0:
-            e = quat.to_rotation_vector(quat.multiply(quat.conjugate(self._q0), q_cmd))
-            self._theta = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-            if self._theta > 0.0:
-                self._e = e
-        else:
-            self._q0 = q_cmd  # applied at once
+            e = quat.to_rotation_vector(quat.multiply(quat.conjugate(q0), q_cmd))
+            theta = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            if theta > 0.0:
+                nx, ny, nz = e[0] / theta, e[1] / theta, e[2] / theta
+                # Rodrigues: R(phi) e3 = nz n + cos(phi) (e3 - nz n) + sin(phi) (n x e3),
+                # in the world through R(q0)
+                k0 = (nz * nx, nz * ny, nz * nz)
+                kc = (-nz * nx, -nz * ny, 1.0 - nz * nz)
+                ks = (ny, -nx, 0.0)
+                self._bz = tuple(  # type: ignore[assignment]
+                    tuple(R[i][0] * k[0] + R[i][1] * k[1] + R[i][2] * k[2] for i in range(3))
+                    for k in (k0, kc, ks)
+                )
+                self._theta = theta
+                self._qn = quat.multiply(q0, (0.0, nx, ny, nz))
         self._h = plant._h
         self._prof = prof
         self._coefficients = plant._rk4_linear
@@ -680,30 +697,29 @@ class _LagRun:
         prof, h, j0 = self._prof, self._h, self._j
         stage = np.arange(2 * j0, 2 * (j0 + m) + 1)
         tau = stage * (0.5 * h)  # RK4's stage times from the run's start
-        w0, x0, y0, z0 = self._q0
-        if self._e is not None:
-            # q(t) = q0 exp(s(t) e / 2), s = 1 - exp(-t / tau_att): the lag's geodesic
-            half = (0.5 * self._theta) * -np.expm1(tau * (-1.0 / prof.attitude_time_constant_s))
-            c, s = np.cos(half), np.sin(half) / self._theta
-            ex, ey, ez = s * self._e[0], s * self._e[1], s * self._e[2]
-            w = w0 * c - x0 * ex - y0 * ey - z0 * ez
-            x = w0 * ex + x0 * c + y0 * ez - z0 * ey
-            y = w0 * ey - x0 * ez + y0 * c + z0 * ex
-            z = w0 * ez + x0 * ey - y0 * ex + z0 * c
+        b0_, bc_, bs_ = self._bz
+        if self._theta > 0.0:
+            phi = self._theta * -np.expm1(tau * (-1.0 / prof.attitude_time_constant_s))
+            bz = np.multiply.outer(np.cos(phi), bc_)
+            bz += np.multiply.outer(np.sin(phi), bs_)
+            bz += b0_
+            half = 0.5 * phi[2::2]
+            Q = np.multiply.outer(np.cos(half), self._q0)
+            Q += np.multiply.outer(np.sin(half), self._qn)
         else:
-            w, x, y, z = (np.full(tau.size, c) for c in self._q0)
+            bz = np.broadcast_to(b0_, (tau.size, 3))
+            Q = np.broadcast_to(self._q0, (m, 4))
         thrust_cmd = self.command[1]
         if prof.thrust_time_constant_s > 0.0:
             decay = np.exp(tau * (-1.0 / prof.thrust_time_constant_s))
             thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * decay
         else:
             thrust = np.full(tau.size, thrust_cmd)
-        accel = thrust * (prof.thrust_max * prof.thrust_gain)
         drag = prof.drag_per_s
-        F = np.empty((tau.size, 3))  # v' = F - drag v
-        F[:, 0] = (-2.0 * accel) * (x * z + w * y) + drag * prof.wind_ned[0]
-        F[:, 1] = (-2.0 * accel) * (y * z - w * x) + drag * prof.wind_ned[1]
-        F[:, 2] = -accel * (1.0 - 2.0 * (x * x + y * y)) + (prof.g + drag * prof.wind_ned[2])
+        wind = prof.wind_ned
+        # v' = F - drag v, F = -T bz + g e3 + drag wind
+        F = bz * (thrust * (-prof.thrust_max * prof.thrust_gain))[:, None]
+        F += (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
         (a, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
         powers = a ** np.arange(j0, j0 + m + 1, dtype=float)
@@ -720,15 +736,7 @@ class _LagRun:
         n = m if below.size == 0 else int(below[0])  # steps kept
         if n == 0:
             return P[:0], np.empty((0, 4))
-        Q = np.stack(
-            [
-                w[2 : 2 * n + 1 : 2],
-                x[2 : 2 * n + 1 : 2],
-                y[2 : 2 * n + 1 : 2],
-                z[2 : 2 * n + 1 : 2],
-            ],
-            axis=1,
-        )
+        Q = Q[:n]
         self._j = j0 + n
         self._sum_v, self._sum_p = sum_v[n : n + 1], sum_p[n : n + 1]
         self.room -= n
