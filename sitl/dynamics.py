@@ -416,6 +416,17 @@ class Plant:
         self._max_run = (
             MAX_RUN_STEPS if drag_h == 0.0 else max(1, min(MAX_RUN_STEPS, int(1.0 / drag_h)))
         )
+        # what a run needs at its stage times (multiples of h / 2 from its start), once
+        stage_s = np.arange(2 * self._max_run + 1) * (0.5 * self._h)
+        self._tables = _RunTables(
+            attitude=-np.expm1(stage_s * (-1.0 / profile.attitude_time_constant_s))
+            if profile.attitude_time_constant_s > 0.0
+            else None,
+            thrust_decay=np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
+            if profile.thrust_time_constant_s > 0.0
+            else None,
+            powers=self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float),
+        )
 
     @property
     def profile(self) -> VehicleProfile:
@@ -640,6 +651,16 @@ class Plant:
         return (x[3], x[4], x[5], ax, ay, az, *dq, dthrust)
 
 
+@dataclass(frozen=True, eq=False)
+class _RunTables:
+    """A plant's runs' values at the stage times ``k h / 2`` of a run (its index ``k``)
+    and at its steps ``j`` (``powers``): computed once, sliced by every run."""
+
+    attitude: np.ndarray | None  # s = 1 - exp(-t / tau_att), the share of the way
+    thrust_decay: np.ndarray | None  # exp(-t / tau_thrust)
+    powers: np.ndarray  # a^j, a the RK4 step's velocity factor (rk4_linear_coefficients)
+
+
 class _LagRun:
     """Steps of a :class:`Plant` under one held command, airborne and without gusts,
     computed in closed form from the run's first state (module docstring: the attitude
@@ -687,19 +708,18 @@ class _LagRun:
                 )
                 self._theta = theta
                 self._qn = quat.multiply(q0, (0.0, nx, ny, nz))
-        self._h = plant._h
+        self._tables = plant._tables
         self._prof = prof
         self._coefficients = plant._rk4_linear
 
     def advance(self, plant: Plant, m: int) -> tuple[np.ndarray, np.ndarray]:
         """Up to ``m`` more steps: the positions and attitudes reached (fewer rows if the
         floor would be reached: the plant stops before it); the plant's state follows."""
-        prof, h, j0 = self._prof, self._h, self._j
-        stage = np.arange(2 * j0, 2 * (j0 + m) + 1)
-        tau = stage * (0.5 * h)  # RK4's stage times from the run's start
+        prof, tables, j0 = self._prof, self._tables, self._j
+        stages = slice(2 * j0, 2 * (j0 + m) + 1)  # RK4's stage times from the run's start
         b0_, bc_, bs_ = self._bz
         if self._theta > 0.0:
-            phi = self._theta * -np.expm1(tau * (-1.0 / prof.attitude_time_constant_s))
+            phi = self._theta * tables.attitude[stages]  # type: ignore[index]
             bz = np.multiply.outer(np.cos(phi), bc_)
             bz += np.multiply.outer(np.sin(phi), bs_)
             bz += b0_
@@ -707,22 +727,21 @@ class _LagRun:
             Q = np.multiply.outer(np.cos(half), self._q0)
             Q += np.multiply.outer(np.sin(half), self._qn)
         else:
-            bz = np.broadcast_to(b0_, (tau.size, 3))
+            bz = np.broadcast_to(b0_, (2 * m + 1, 3))
             Q = np.broadcast_to(self._q0, (m, 4))
         thrust_cmd = self.command[1]
-        if prof.thrust_time_constant_s > 0.0:
-            decay = np.exp(tau * (-1.0 / prof.thrust_time_constant_s))
-            thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * decay
+        if tables.thrust_decay is not None:
+            thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * tables.thrust_decay[stages]
         else:
-            thrust = np.full(tau.size, thrust_cmd)
+            thrust = np.full(2 * m + 1, thrust_cmd)
         drag = prof.drag_per_s
         wind = prof.wind_ned
         # v' = F - drag v, F = -T bz + g e3 + drag wind
         F = bz * (thrust * (-prof.thrust_max * prof.thrust_gain))[:, None]
         F += (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
-        (a, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
+        (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
-        powers = a ** np.arange(j0, j0 + m + 1, dtype=float)
+        powers = tables.powers[j0 : j0 + m + 1]
         # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
         sum_v = np.cumsum(
             np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]]), axis=0
@@ -741,10 +760,9 @@ class _LagRun:
         self._sum_v, self._sum_p = sum_v[n : n + 1], sum_p[n : n + 1]
         self.room -= n
         self.full = self.room == 0 or n < m
-        last = Q[n - 1]
-        plant._p = (float(P[n - 1, 0]), float(P[n - 1, 1]), float(P[n - 1, 2]))
-        plant._v = (float(V[n, 0]), float(V[n, 1]), float(V[n, 2]))
-        plant._q = quat.normalize((float(last[0]), float(last[1]), float(last[2]), float(last[3])))
+        plant._p = tuple(P[n - 1].tolist())  # type: ignore[assignment]
+        plant._v = tuple(V[n].tolist())  # type: ignore[assignment]
+        plant._q = quat.normalize(tuple(Q[n - 1].tolist()))  # type: ignore[arg-type]
         plant._thrust = min(1.0, max(0.0, float(thrust[2 * n])))
         plant._n += n
         return P[:n], Q

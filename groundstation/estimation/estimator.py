@@ -262,23 +262,34 @@ class StateEstimator:
     def update(self, t_s: float, position: ArrayLike, quaternion: ArrayLike) -> PoseVerdict:
         """Fuse the pose captured at ``t_s`` (s): position ``(3,)`` (m) and the body FLU
         attitude in the world, ``(w, x, y, z)``; see the module docstring for the rules."""
-        z = np.asarray(position, dtype=float).reshape(-1)
-        q = np.asarray(quaternion, dtype=float).reshape(-1)
-        if z.shape != (3,) or q.shape != (4,) or not math.isfinite(t_s):
-            self._counts["non_finite"] += 1
-            return PoseVerdict(
-                False,
-                f"non-finite: t_s={t_s!r}, position shape {z.shape}, quaternion shape {q.shape}",
-            )
+        if (
+            type(position) is tuple
+            and len(position) == 3
+            and type(quaternion) is tuple
+            and len(quaternion) == 4
+            and math.isfinite(t_s)
+        ):  # plain numbers: no arrays needed
+            z_list, q_list = list(position), list(quaternion)
+        else:
+            z = np.asarray(position, dtype=float).reshape(-1)
+            q = np.asarray(quaternion, dtype=float).reshape(-1)
+            if z.shape != (3,) or q.shape != (4,) or not math.isfinite(t_s):
+                self._counts["non_finite"] += 1
+                return PoseVerdict(
+                    False,
+                    f"non-finite: t_s={t_s!r}, position shape {z.shape}, "
+                    f"quaternion shape {q.shape}",
+                )
+            z_list, q_list = z.tolist(), q.tolist()
         try:
-            yaw = yaw_from_quaternion(*q.tolist())
+            yaw = yaw_from_quaternion(*(float(c) for c in q_list))
         except FrameError as exc:
             self._counts["non_finite"] += 1
             return PoseVerdict(False, f"non-finite: {exc}")
-        zx, zy, zz = z.tolist()
+        zx, zy, zz = (float(c) for c in z_list)
         if not (math.isfinite(zx) and math.isfinite(zy) and math.isfinite(zz)):
             self._counts["non_finite"] += 1
-            return PoseVerdict(False, f"non-finite: position {z.tolist()!r}")
+            return PoseVerdict(False, f"non-finite: position {z_list!r}")
         if self._x is None:
             self._initialise(t_s, (zx, zy, zz), yaw)
             return _INITIALISED
@@ -302,7 +313,7 @@ class StateEstimator:
                 self._counts["reinitialised"] += 1
                 return PoseVerdict(
                     True,
-                    f"reinitialised after {c.reinit_after} consecutive jumps, at {z.tolist()!r}",
+                    f"reinitialised after {c.reinit_after} consecutive jumps, at {z_list!r}",
                 )
             return PoseVerdict(False, f"jump: innovation {size:.4g} m > gate {gate:.4g} m")
         self._jump_streak = 0
