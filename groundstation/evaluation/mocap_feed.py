@@ -4,11 +4,14 @@ In a flight, :mod:`groundstation.flight.runtime` fuses every pose of the mocap s
 :class:`groundstation.estimation.estimator.StateEstimator` at the pose's capture time, notes each
 commanded flat input, and asks for the estimate at each control instant. In-process
 (:mod:`groundstation.evaluation.closed_loop`), :class:`PlantMocapFeed` plays the mocap's part: while
-the plant holds an attitude target it is stopped on every mocap instant (a grid of
-``1 / rate_hz`` from the plant's time 0) and its :meth:`sitl.dynamics.Plant.measure_pose`
-(the profile's noise; the pose of ``pose_latency_s`` before, stamped with that capture
-time) is fused. The quaternion is converted from MAVLink's NED/FRD to the estimator's
-z-up FLU (:func:`quaternion_flu`).
+the plant holds an attitude target, its pose is measured at every mocap instant (a grid
+of ``1 / rate_hz`` from the plant's time 0; the profile's noise; the pose of
+``pose_latency_s`` before, stamped with that capture time) and fused. The poses do not
+act on the plant, so one call (:meth:`sitl.dynamics.Plant.step_to_measuring`) integrates
+the control period and returns them all: the poses of stopping at each instant and
+calling :meth:`~sitl.dynamics.Plant.measure_pose`, bit for bit. The pose is converted
+from MAVLink's NED/FRD to the estimator's z-up FLU (:func:`quaternion_flu`, in floats
+:func:`links.frames.pose_ned_frd_to_flu`).
 """
 
 from __future__ import annotations
