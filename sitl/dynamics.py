@@ -743,16 +743,14 @@ class _LagRun:
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
         powers = tables.powers[j0 : j0 + m + 1]
         # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
-        sum_v = np.cumsum(
-            np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]]), axis=0
-        )
+        sum_v = np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]])
+        sum_v.cumsum(axis=0, out=sum_v)
         V = (sum_v + self._v0) * powers[:, None]
-        sum_p = np.cumsum(
-            np.concatenate([self._sum_p, cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1]), axis=0
-        )
+        sum_p = np.concatenate([self._sum_p, cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1])
+        sum_p.cumsum(axis=0, out=sum_p)
         P = sum_p[1:] + self._p0
-        below = np.flatnonzero(P[:, 2] >= 0.0)
-        n = m if below.size == 0 else int(below[0])  # steps kept
+        below = P[:, 2] >= 0.0  # on or under the floor
+        n = int(below.argmax()) if below.any() else m  # steps kept
         if n == 0:
             return P[:0], np.empty((0, 4))
         Q = Q[:n]
