@@ -64,6 +64,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.discrete import DiscreteModel, disturbance_response, shift_for_disturbance
@@ -102,6 +103,10 @@ central difference spikes and an uncapped lead kicks the vehicle. On ``crazyflie
 25 Hz: Ref. 4 5.4 mm RMS uncapped, 3.6 mm capped at 0.75 or 1.5; the bounce 18.9 mm
 capped at 0.75, 13.0 mm at 1.5; the figure-eight 20.2 mm without any lead, 3.7 mm
 with it."""
+
+_BLAS_SINGLE_THREAD = 200_000
+"""Multiply-adds below which OpenBLAS runs a matrix product on the calling thread (its
+threshold is 4 x 65536): the block size of :meth:`FBMPC._precompute_linear_term`."""
 
 FRAMES = ("world", "yaw")
 """Coordinates the input set is given in."""
@@ -294,9 +299,30 @@ class FBMPC:
         nx = self.problem.nx
         M_x0, M_xref, M_wref = M[:, :nx], M[:, nx : nx + Np * nx], M[:, nx + Np * nx :]
         n_grid = self.window.times.size - Np
-        xi_refs = np.stack([self._references(k)[0] for k in range(n_grid)])
-        w_refs = np.stack([self._references(k)[1] for k in range(n_grid)])
-        f_ref = xi_refs.reshape(n_grid, -1) @ M_xref.T + w_refs.reshape(n_grid, -1) @ M_wref.T
+
+        def windows(rows: NDArray[np.float64], first: int) -> NDArray[np.float64]:
+            """``(n_grid, Np, :)``: ``rows[first + k : first + k + Np]`` for every grid
+            sample ``k``: the state references from ``first = 1`` (``t + ts`` on), the
+            input references from ``first = 0``, as :meth:`ReferenceWindow.window` and
+            :meth:`_lag_window` slice them, for ``d = 0``."""
+            view = sliding_window_view(rows[first : first + n_grid + Np - 1], Np, axis=0)
+            return view.transpose(0, 2, 1)
+
+        xi_refs = windows(self.window.xi, 1)
+        if self.lagged:
+            xi_refs = np.concatenate([xi_refs, windows(self._a_point, 1)], axis=2)
+            w_refs = windows(self._lead, 0)
+        else:
+            w_refs = windows(self.window.acceleration, 0)
+        refs = np.concatenate([xi_refs.reshape(n_grid, -1), w_refs.reshape(n_grid, -1)], axis=1)
+        M_refs = np.ascontiguousarray(M[:, nx:].T)
+        # in blocks small enough for OpenBLAS to stay on this thread: one product of this
+        # size is threaded, and on a loaded machine waiting for the threads took 20 to
+        # 30 ms (a whole gs eval run is 200 ms) instead of 0.1
+        f_ref = np.empty((n_grid, M.shape[0]))
+        rows = max(1, _BLAS_SINGLE_THREAD // M_refs.size)
+        for k in range(0, n_grid, rows):
+            np.matmul(refs[k : k + rows], M_refs, out=f_ref[k : k + rows])
         f_ref += condensed.f_const
         M_d = np.empty((M.shape[0], 3))
         zeros = (np.zeros((Np, 6)), np.zeros((Np, 3)), np.zeros((Np, 3)))
@@ -368,15 +394,6 @@ class FBMPC:
         else:
             qp = self._solve_from_references(state, t, a_now, Rz)
         return self._result(state, t, qp, a_now, Rz, start)
-
-    def _references(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The state (``(Np, nx)``, the achieved-acceleration reference appended with a
-        lag) and input references of the grid sample ``k``, for ``d = 0``."""
-        Np = self.horizon
-        xi_ref = self.window.xi[k + 1 : k + 1 + Np]
-        if not self.lagged:
-            return xi_ref, self.window.acceleration[k : k + Np]
-        return np.hstack([xi_ref, self._a_point[k + 1 : k + 1 + Np]]), self._lead[k : k + Np]
 
     def _shifted(
         self,
