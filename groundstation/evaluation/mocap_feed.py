@@ -4,11 +4,14 @@ In a flight, :mod:`groundstation.flight.runtime` fuses every pose of the mocap s
 :class:`groundstation.estimation.estimator.StateEstimator` at the pose's capture time, notes each
 commanded flat input, and asks for the estimate at each control instant. In-process
 (:mod:`groundstation.evaluation.closed_loop`), :class:`PlantMocapFeed` plays the mocap's part: while
-the plant holds an attitude target it is stopped on every mocap instant (a grid of
-``1 / rate_hz`` from the plant's time 0) and its :meth:`sitl.dynamics.Plant.measure_pose`
-(the profile's noise; the pose of ``pose_latency_s`` before, stamped with that capture
-time) is fused. The quaternion is converted from MAVLink's NED/FRD to the estimator's
-z-up FLU (:func:`quaternion_flu`).
+the plant holds an attitude target, its pose is measured at every mocap instant (a grid
+of ``1 / rate_hz`` from the plant's time 0; the profile's noise; the pose of
+``pose_latency_s`` before, stamped with that capture time) and fused. The poses do not
+act on the plant, so one call (:meth:`sitl.dynamics.Plant.step_to_measuring`) integrates
+the control period and returns them all: the poses of stopping at each instant and
+calling :meth:`~sitl.dynamics.Plant.measure_pose`, bit for bit. The pose is converted
+from MAVLink's NED/FRD to the estimator's z-up FLU (:func:`quaternion_flu`, in floats
+:func:`links.frames.pose_ned_frd_to_flu`).
 """
 
 from __future__ import annotations
@@ -19,8 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.estimation.estimator import StateEstimator
-from links.frames import world_ned_to_flu
-from sitl.dynamics import AttitudeTarget, Plant
+from links.frames import pose_ned_frd_to_flu, world_ned_to_flu
+from sitl.dynamics import AttitudeTarget, PlantModel, PoseSample
 
 MOCAP_RATE_HZ = 100.0
 """Rate of the emulated mocap poses (Hz), that of the SITL's QTM stream."""
@@ -43,7 +46,7 @@ class PlantMocapFeed:
     """
 
     def __init__(
-        self, plant: Plant, estimator: StateEstimator, rate_hz: float = MOCAP_RATE_HZ
+        self, plant: PlantModel, estimator: StateEstimator, rate_hz: float = MOCAP_RATE_HZ
     ) -> None:
         assert math.isfinite(rate_hz) and rate_hz > 0.0, f"rate_hz = {rate_hz!r} must be > 0"
         self._plant = plant
@@ -55,21 +58,25 @@ class PlantMocapFeed:
 
     def advance_to(self, target: AttitudeTarget, time_s: float) -> None:
         """Hold ``target`` until plant time ``time_s``, fusing every pose on the way."""
+        pose_times = []
         while (pose_s := self._next * self._period_s) <= time_s + 1e-9:
-            self._plant.step_to(target, max(pose_s, self._at_s))
             self._at_s = max(pose_s, self._at_s)
-            self._fuse_next()
+            pose_times.append(self._at_s)
+            self._next += 1
         # a pose instant within round-off after time_s may already have been reached
         self._at_s = max(time_s, self._at_s)
-        self._plant.step_to(target, self._at_s)
+        # the poses do not act on the plant: one call integrates the interval at once
+        for pose in self._plant.step_to_measuring(target, self._at_s, pose_times):
+            self._fuse(pose)
 
     def _fuse_next(self) -> None:
-        pose = self._plant.measure_pose()
-        # a rejected pose is counted by the estimator (``counters``)
-        self._estimator.update(
-            pose.time_s, world_ned_to_flu(pose.position_ned), quaternion_flu(pose.q_ned_frd)
-        )
+        self._fuse(self._plant.measure_pose())
         self._next += 1
+
+    def _fuse(self, pose: PoseSample) -> None:
+        # a rejected pose is counted by the estimator (``counters``)
+        position, q = pose_ned_frd_to_flu(pose.position_ned.tolist(), pose.q_ned_frd)
+        self._estimator.update(pose.time_s, position, q)
 
 
 def quaternion_flu(q_ned_frd: ArrayLike) -> NDArray[np.float64]:

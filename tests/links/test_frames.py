@@ -23,6 +23,7 @@ from links.frames import (
     euler_from_quaternion,
     euler_ned_to_flu,
     mocap_pose_to_world,
+    pose_ned_frd_to_flu,
     quaternion_from_euler,
     quaternion_ned_frd_from_flu,
     rotation_matrix,
@@ -30,6 +31,7 @@ from links.frames import (
     thrust_to_norm,
     world_flu_to_ned,
     world_ned_to_flu,
+    yaw_from_quaternion,
 )
 
 vectors = st.lists(st.floats(-100, 100), min_size=3, max_size=3).map(np.array)
@@ -195,3 +197,63 @@ def test_target_is_a_value_object() -> None:
     assert isinstance(target, MavlinkAttitudeTarget)
     with pytest.raises(AttributeError):
         target.thrust_norm = 0.7  # type: ignore[misc]
+
+
+quaternions = st.lists(
+    st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False), min_size=4, max_size=4
+).filter(lambda q: math.sqrt(sum(c * c for c in q)) > 1e-6)
+
+
+@given(quaternions)
+@example([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0])  # pitch +90 deg: gimbal lock
+@example([0.5, 0.5, -0.5, 0.5])  # pitch -90 deg, yawed
+@settings(max_examples=300, deadline=None)
+def test_scalar_yaw_is_the_yaw_of_euler_from_quaternion(q):
+    assert yaw_from_quaternion(*q) == pytest.approx(float(euler_from_quaternion(q)[2]), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "q", [[0.0, 0.0, 0.0, 0.0], [math.nan, 0.0, 0.0, 1.0], [1.0, math.inf, 0.0, 0.0]]
+)
+def test_scalar_yaw_refuses_a_zero_or_non_finite_quaternion(q):
+    with pytest.raises(FrameError, match="quaternion"):
+        yaw_from_quaternion(*q)
+
+
+@given(
+    st.floats(0.0, 2.0 * GRAVITY),
+    st.floats(-1.5, 1.5),
+    st.floats(-1.5, 1.5),
+    st.floats(-4.0, 4.0),
+)
+@settings(max_examples=300, deadline=None)
+def test_attitude_target_is_the_array_conversion(thrust, roll, pitch, yaw):
+    """The setpoint's scalar arithmetic gives the array functions' quaternion and thrust."""
+    target = attitude_target_from_flu(thrust, roll, pitch, yaw, thrust_max=2.0 * GRAVITY)
+    q = quaternion_ned_frd_from_flu(np.array([roll, pitch, yaw]))
+    np.testing.assert_allclose(target.q_ned_frd, q, rtol=0.0, atol=1e-15)
+    assert target.thrust_norm == pytest.approx(
+        float(thrust_to_norm(thrust, 2.0 * GRAVITY)), abs=1e-16
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((math.nan, 0.0, 0.0, 0.0), "thrust"),
+        ((25.0, 0.0, 0.0, 0.0), "outside"),
+        ((5.0, math.inf, 0.0, 0.0), "not finite"),
+        ((5.0, 0.0, math.nan, 0.0), "not finite"),
+    ],
+)
+def test_attitude_target_names_the_bad_value(args, match):
+    with pytest.raises(FrameError, match=match):
+        attitude_target_from_flu(*args, thrust_max=2.0 * GRAVITY)
+
+
+@given(st.lists(st.floats(-10.0, 10.0), min_size=7, max_size=7))
+def test_scalar_pose_conversion_is_the_vector_one(values):
+    position, q = pose_ned_frd_to_flu(tuple(values[:3]), tuple(values[3:]))
+    np.testing.assert_array_equal(position, world_ned_to_flu(values[:3]))
+    np.testing.assert_array_equal(q[1:], world_ned_to_flu(values[4:]))
+    assert q[0] == values[3]
