@@ -373,6 +373,59 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class FleetConfig:
+    """The fleet's safety and sequencing (used only by a file with [[vehicle]] tables)."""
+
+    min_separation_m: float = setting(
+        0.5,
+        unit="m",
+        meaning="Least distance between two vehicles' centres, estimated or planned; "
+        "closer estimates make the vehicles involved hold (then land, hold_then_land_s).",
+        source="ours: two Crazyflie-sized vehicles (0.1 m spheres) with a margin for "
+        "their tracking error and downwash",
+        check=positive(),
+    )
+    separation: str = setting(
+        "plans",
+        unit=NO_UNIT,
+        meaning="How separation is kept: plans (the estimated positions are watched and "
+        "the MPCs' predicted plans are kept apart by reference time-shifting: a vehicle "
+        "whose plan comes within min_separation_m of an earlier vehicle's plan pauses its "
+        "reference, holding its point, until the conflict clears), positions (only the "
+        "estimated positions are watched), or off (nothing is watched).",
+        source=CHOICE,
+        check=one_of("plans", "positions", "off"),
+    )
+    hold_then_land_s: float = setting(
+        3.0,
+        unit="s",
+        meaning="How long a separation below min_separation_m, or a paused reference, may "
+        "last before the vehicles involved land.",
+        source=CHOICE,
+        check=positive(),
+    )
+    on_failsafe: str = setting(
+        "hold",
+        unit=NO_UNIT,
+        meaning="What the other vehicles do when one vehicle's failsafe lands it: hold "
+        "(hover where they are, tracking stopped) or land.",
+        source=CHOICE,
+        check=one_of("hold", "land"),
+    )
+    takeoff_stagger_s: float = setting(
+        1.0,
+        unit="s",
+        meaning="Take-offs start this long apart, in the order of the [[vehicle]] tables "
+        "(landings too), so that no two vehicles climb or descend side by side at once.",
+        source=CHOICE,
+        check=non_negative(),
+    )
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+@dataclass(frozen=True)
 class StationConfig:
     """The whole configuration: one section per field."""
 
@@ -385,6 +438,7 @@ class StationConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    fleet: FleetConfig = field(default_factory=FleetConfig)
 
     def replace(self, section: str, **changes: Any) -> StationConfig:
         """A copy with some keys of one section changed (validated like the file)."""
@@ -414,6 +468,10 @@ def config_from_dict(data: dict[str, Any]) -> StationConfig:
     hints = typing.get_type_hints(StationConfig)
     sections = [f.name for f in dataclasses.fields(StationConfig)]
     built = {}
+    if isinstance(data.get("vehicle"), list):
+        raise ConfigError(
+            "this is a fleet file ([[vehicle]] tables): fly it with gs run --fleet FILE"
+        )
     for name, table in data.items():
         if name not in sections:
             raise ConfigError(f"unknown section [{name}]; known: {', '.join(sections)}")

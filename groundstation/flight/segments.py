@@ -20,6 +20,7 @@ from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.presets import MPCPreset, get_preset, retimed
 from controllers.references import Reference, get_reference
+from controllers.references.offset import offset_reference
 from controllers.references.transfer import hold, transfer
 from groundstation.config import StationConfig
 from groundstation.controller_factory import make_controller, preset_for
@@ -67,14 +68,22 @@ class SegmentFactory:
         The vehicle's input limits.
     input_set
         The constraint set of FB-MPC (computed once, possibly from the cache).
+    offset_m
+        Added to the reference's positions (m): a fleet's formation member.
     """
 
-    def __init__(self, config: StationConfig, limits: InputLimits, input_set: Polytope) -> None:
+    def __init__(
+        self,
+        config: StationConfig,
+        limits: InputLimits,
+        input_set: Polytope,
+        offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
         self.config = config
         self.limits = limits
         self.input_set = input_set
         try:
-            self.reference = get_reference(config.reference.name)
+            self.reference = offset_reference(get_reference(config.reference.name), offset_m)
             self.preset = self._preset()
         except ControllersError as exc:
             raise SegmentError(str(exc)) from exc
