@@ -8,6 +8,8 @@ import math
 import sys
 
 from groundstation.errors import UsageError
+from groundstation.fleet.log import is_fleet_directory
+from groundstation.fleet.report import compute_fleet_report, format_fleet_report
 from groundstation.logs.reader import read_flight_log
 from groundstation.logs.recorder import FlightLogError
 from groundstation.logs.report import (
@@ -28,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "tracking error per axis and in total, the maximum error (mocap position "
             "against the reference), the controller's computation time, the share of "
             "inputs on the boundary of U, fallbacks and refused setpoints, deadline and "
-            "latency statistics, and the supervisor events."
+            "latency statistics, and the supervisor events. A fleet flight's directory (gs run "
+            "--fleet) gives every vehicle's report and the fleet's summary (minimum "
+            "separation, per-vehicle RMS)."
         ),
     )
     parser.add_argument("log", metavar="LOG", help="flight directory or its ticks.csv")
@@ -66,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--{name[:-2]} {value!r} is not a finite number of seconds")
     if args.from_s is not None and args.to_s is not None and args.to_s < args.from_s:
         raise UsageError(f"--to {args.to_s!r} is before --from {args.from_s!r}")
+    if is_fleet_directory(args.log):
+        return _fleet_report(args)
     try:
         log = read_flight_log(args.log)
         report = compute_report(log, args.phase, args.from_s, args.to_s)
@@ -80,4 +86,18 @@ def run(args: argparse.Namespace) -> int:
                 print(f"wrote {path}", file=sys.stderr if args.json else sys.stdout)
     except FlightLogError as exc:
         raise UsageError(str(exc)) from exc
+    return 0
+
+
+def _fleet_report(args: argparse.Namespace) -> int:
+    """A fleet directory: every vehicle's report and the fleet's summary."""
+    if args.plot or args.json or args.phase != "tracking" or args.from_s or args.to_s:
+        raise UsageError(
+            f"{args.log} is a fleet flight: --plot, --json, --phase, --from and --to apply "
+            f"to one vehicle's log (gs report {args.log}/NAME)"
+        )
+    try:
+        print(format_fleet_report(compute_fleet_report(args.log)))
+    except (FlightLogError, KeyError) as exc:
+        raise UsageError(f"{args.log}: {exc}") from exc
     return 0

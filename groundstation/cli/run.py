@@ -44,6 +44,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("--sitl", action="store_true", help="fly the bundled SITL vehicle")
+    parser.add_argument(
+        "--fleet",
+        metavar="FILE",
+        help="fly every vehicle of a fleet file (a TOML with one [[vehicle]] table per "
+        "vehicle; the shared sections are their defaults) headless in this one process, "
+        "take-offs staggered, separation kept by [fleet]; prints a report per vehicle and "
+        "the fleet's summary. With --sitl the fleet SITL (python -m sitl --vehicles N) is "
+        "flown; --lockstep, --profile, --seed, --sitl-option, --log-dir and --quiet apply",
+    )
     parser.add_argument("--config", metavar="FILE", help="TOML configuration (gs config)")
     parser.add_argument("--ref", help="reference: ref1..ref4 or a way-point file")
     parser.add_argument(
@@ -163,6 +172,10 @@ def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.fleet:
+        from groundstation.cli.fleet_run import run_fleet
+
+        return run_fleet(args)
     config = _configure(args)
     limits = input_limits(config)
     try:

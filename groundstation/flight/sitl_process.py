@@ -25,6 +25,17 @@ class SitlError(ChildError):
 
 
 @dataclass(frozen=True)
+class SitlVehicle:
+    """One vehicle of a fleet SITL (its READY line's ``vehicles=`` field)."""
+
+    body: str
+    """Its rigid body's name in the mocap stream."""
+    mavlink_url: str
+    """For the station: ``udpout:127.0.0.1:PORT`` for the SITL's ``udp:`` listener."""
+    system_id: int
+
+
+@dataclass(frozen=True)
 class SitlEndpoints:
     """Where the running SITL listens (from its READY line)."""
 
@@ -32,6 +43,33 @@ class SitlEndpoints:
     mocap_host: str
     mocap_port: int
     fields: dict[str, str]
+    vehicles: tuple[SitlVehicle, ...] = ()
+    """A fleet SITL's vehicles (``--vehicles N``), in order; empty for one vehicle."""
+
+
+def _station_url(uri: str) -> str:
+    """The station's URL for a SITL's MAVLink URI: its ``udp:`` listener is reached with
+    ``udpout:``; a SITL sending to a listener (``udpout:``, for MAVSDK) is heard with
+    ``udpin:`` on the same address."""
+    kind, host, port = uri.split(":")
+    station = {"udp": "udpout", "udpout": "udpin"}[kind]
+    return f"{station}:{host}:{int(port)}"
+
+
+def parse_fleet_vehicles(field: str) -> tuple[SitlVehicle, ...]:
+    """``v1@udp:127.0.0.1:40001#1,v2@...`` (a fleet SITL's ``vehicles=``) into vehicles."""
+    vehicles = []
+    for item in field.split(","):
+        try:
+            body, rest = item.split("@", 1)
+            uri, system_id = rest.rsplit("#", 1)
+            vehicles.append(SitlVehicle(body, _station_url(uri), int(system_id)))
+        except (KeyError, ValueError) as exc:
+            raise SitlError(
+                f"cannot read a vehicle from {item!r} of the SITL's vehicles= field "
+                "(BODY@URI#SYSID)"
+            ) from exc
+    return tuple(vehicles)
 
 
 def parse_ready_line(line: str) -> SitlEndpoints:
@@ -47,10 +85,9 @@ def parse_ready_line(line: str) -> SitlEndpoints:
         # The SITL listening (udp:) is reached with udpout:; the SITL sending to a
         # listener (udpout:, for MAVSDK) is heard with udpin: on the same address.
         uri = next((u for u in uris if u.startswith("udp:")), uris[0])
-        kind, host, port = uri.split(":")
-        station = {"udp": "udpout", "udpout": "udpin"}[kind]
         mocap_host, mocap_port = fields["mocap"].rsplit(":", 1)
-        return SitlEndpoints(f"{station}:{host}:{int(port)}", mocap_host, int(mocap_port), fields)
+        vehicles = parse_fleet_vehicles(fields["vehicles"]) if "vehicles" in fields else ()
+        return SitlEndpoints(_station_url(uri), mocap_host, int(mocap_port), fields, vehicles)
     except (KeyError, StopIteration, ValueError) as exc:
         raise SitlError(f"cannot read the SITL's endpoints from {line.strip()!r}") from exc
 

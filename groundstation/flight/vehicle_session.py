@@ -133,6 +133,17 @@ class VehicleSession:
         with self._snapshot_lock:
             return self._snapshot
 
+    def delay_reference(self, delay_s: float) -> bool:
+        """Hold the tracking reference's time back by ``delay_s`` (a fleet's reference
+        time-shifting: the reference stands at its point while the delays go on); True
+        when tracking. Call it between ticks, from the loop's thread. A whole number of
+        samples keeps the MPC on its precomputed grid."""
+        seg = self._segment
+        if seg is None or seg.name != "tracking":
+            return False
+        seg.start_s += delay_s
+        return True
+
     def stop(self, reason: str) -> None:
         """Ask the loop to end after the current tick (used on fatal errors)."""
         self.stop_reason = reason

@@ -266,9 +266,15 @@ class FlightRecorder:
 
     @classmethod
     def open(
-        cls, log_dir: str | Path, meta: Mapping[str, Any], now: datetime | None = None
+        cls,
+        log_dir: str | Path,
+        meta: Mapping[str, Any],
+        now: datetime | None = None,
+        *,
+        name: str | None = None,
     ) -> FlightRecorder:
-        """Create ``log_dir/flight-YYYYmmdd-HHMMSS[-N]/`` and start its files.
+        """Create ``log_dir/flight-YYYYmmdd-HHMMSS[-N]/`` (or ``log_dir/name/``) and
+        start its files.
 
         Parameters
         ----------
@@ -279,6 +285,9 @@ class FlightRecorder:
             ``rate_hz``, controller, reference, ...), written to ``meta.json``.
         now
             The start time (local); default: the wall clock.
+        name
+            The directory's own name (a fleet's vehicle in the fleet's directory); it
+            must not exist yet.
 
         Raises
         ------
@@ -286,7 +295,7 @@ class FlightRecorder:
             The directory cannot be created or written.
         """
         now = datetime.now().astimezone() if now is None else now
-        base = Path(log_dir) / f"flight-{now:%Y%m%d-%H%M%S}"
+        base = Path(log_dir) / (name or f"flight-{now:%Y%m%d-%H%M%S}")
         try:
             base.parent.mkdir(parents=True, exist_ok=True)
             directory = base
@@ -295,6 +304,8 @@ class FlightRecorder:
                     directory.mkdir()
                     break
                 except FileExistsError:
+                    if name is not None:
+                        raise FlightLogError(f"{base}: exists already") from None
                     directory = base.with_name(f"{base.name}-{n}")
             else:
                 raise FlightLogError(f"{base}: too many flights in one second")

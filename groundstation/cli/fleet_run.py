@@ -1,0 +1,115 @@
+"""``gs run --fleet FILE``: fly every vehicle of a fleet file headless and report them.
+
+One station process flies every vehicle (:mod:`groundstation.fleet`): each its own
+``AutoFlight`` (take-offs staggered by ``[fleet].takeoff_stagger_s``), the fleet
+supervisor above them. With ``--sitl`` the fleet SITL (``python -m sitl --vehicles N``)
+is started and stopped with the run. At the end it prints one report per vehicle and
+the fleet's summary (minimum separation, per-vehicle RMS) from the fleet's directory,
+as ``gs report DIR`` does. Exit code 0 when every vehicle completed its flight, 1
+otherwise (the reasons are printed), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import signal
+import sys
+from pathlib import Path
+
+from groundstation.config import ConfigError
+from groundstation.config.fleet_file import FleetFile, load_fleet
+from groundstation.errors import UsageError
+from groundstation.fleet.report import compute_fleet_report, format_fleet_report
+from groundstation.fleet.runtime import FleetRuntime
+from groundstation.fleet.scripts import auto_flights
+from groundstation.fleet.session import open_fleet
+from groundstation.flight.session import FlightError, SitlRequest
+from groundstation.flight.sitl_process import SitlError
+from groundstation.flight.snapshot import Outcome
+from groundstation.logs.recorder import FlightLogError
+
+NOT_WITH_FLEET = (
+    ("config", "--config (the fleet file is the configuration)"),
+    ("ref", "--ref (set [reference] or each [[vehicle]]'s reference)"),
+    ("controller", "--controller (set [controller] or each [[vehicle]]'s controller)"),
+    ("constraint_set", "--set (set [controller] or each [[vehicle]]'s set)"),
+    ("backend", "--backend (set [controller].backend)"),
+    ("vehicle", "--vehicle (the fleet flies MAVLink vehicles)"),
+    ("link_backend", "--link-backend (set [link].backend)"),
+    ("manual", "--manual (a fleet flies headless; the TUI's fleet table is not there yet)"),
+)
+
+
+def _fleet(args: argparse.Namespace) -> FleetFile:
+    for attr, what in NOT_WITH_FLEET:
+        if getattr(args, attr, None):
+            raise UsageError(f"--fleet does not take {what}")
+    try:
+        fleet = load_fleet(args.fleet)
+        if args.log_dir:  # the fleet's directory is made in the shared [log].dir
+            fleet = dataclasses.replace(fleet, shared=fleet.shared.replace("log", dir=args.log_dir))
+    except ConfigError as exc:
+        raise UsageError(f"{args.fleet}: {exc}") from exc
+    return fleet
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    """``gs run --fleet``'s handler (module docstring)."""
+    fleet = _fleet(args)
+    if args.lockstep and not args.sitl:
+        raise UsageError("--lockstep needs --sitl: only the SITL steps with the station")
+    request = (
+        SitlRequest(args.profile, args.seed, args.lockstep, tuple(args.sitl_option))
+        if args.sitl
+        else None
+    )
+    scripts = auto_flights(list(fleet.vehicles))
+
+    def script(vehicle, _k):
+        return scripts[vehicle.name]
+
+    runtimes: list[FleetRuntime] = []
+    interrupts: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        interrupts.append(signum)
+        if len(interrupts) > 1 and runtimes:  # a second Ctrl-C: the fleet e-stop
+            runtimes[0].estop(f"second {signal.Signals(signum).name}")
+            return
+        for s in scripts.values():
+            s.abort(f"{signal.Signals(signum).name} received")
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with open_fleet(fleet, script, request) as flight:
+            runtimes.append(flight.runtime)
+            print(f"gs run: fleet log {flight.log.directory}", file=sys.stderr)
+
+            def observe(runtime: FleetRuntime, now: float) -> Outcome | None:
+                if flight.sitl is not None and not flight.sitl.alive():
+                    return Outcome(
+                        False, f"the SITL exited (code {flight.sitl.process.returncode})"
+                    )
+                return None
+
+            outcome = flight.runtime.run(observe)
+            directory = flight.log.directory
+    except (FlightError, SitlError, FlightLogError) as exc:
+        print(f"gs run: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print_fleet_report(directory)
+    verdict = "completed" if outcome.completed else "NOT completed"
+    print(f"gs run: fleet flight {verdict}: {outcome.reason}", file=sys.stderr)
+    return 0 if outcome.completed else 1
+
+
+def print_fleet_report(directory: Path) -> None:
+    """The fleet's report (``gs report DIR``), on standard output."""
+    try:
+        print(format_fleet_report(compute_fleet_report(directory)))
+    except (FlightLogError, OSError, ValueError, KeyError) as exc:
+        print(f"gs run: no report from {directory}: {exc}", file=sys.stderr)
