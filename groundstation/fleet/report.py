@@ -37,12 +37,15 @@ class FleetSummary:
         Each vehicle's total RMS tracking error (m; NaN: it did not track).
     outcome
         The fleet's outcome event (``completed``, ``reason``), or ``None``.
+    sitl
+        The fleet SITL's own report (``collisions``, ``min_separation_m``), or ``None``.
     """
 
     min_separation_m: float
     closest: tuple[str, str, float] | None
     rms_m: dict[str, float]
     outcome: dict | None
+    sitl: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,9 @@ def compute_fleet_report(directory: str | Path) -> FleetReport:
         for name, r in reports.items()
     }
     outcome = next((e for e in reversed(events) if e["kind"] == "fleet_outcome"), None)
-    return FleetReport(directory, reports, FleetSummary(best, where, rms, outcome), events)
+    sitl = next((e["report"] for e in reversed(events) if e["kind"] == "sitl_report"), None)
+    summary = FleetSummary(best, where, rms, outcome, sitl)
+    return FleetReport(directory, reports, summary, events)
 
 
 def format_fleet_report(report: FleetReport) -> str:
@@ -110,7 +115,7 @@ def format_fleet_report(report: FleetReport) -> str:
         parts += [f"=== vehicle {name} ===", format_report(r), ""]
     parts.append(f"=== fleet {report.directory} ===")
     for e in report.events:
-        if e["kind"] in ("fleet_outcome",):
+        if e["kind"] in ("fleet_outcome", "sitl_report"):
             continue
         who = ",".join(e.get("vehicles", []))
         parts.append(f"  t {e['t']:8.3f}  {e['kind']:<14} {who:<12} {e.get('reason', '')}")
@@ -122,6 +127,13 @@ def format_fleet_report(report: FleetReport) -> str:
         parts.append(f"minimum separation: {s.min_separation_m:.3f} m ({a}, {b} at t = {t:.2f} s)")
     rms = "  ".join(f"{n} {'-' if math.isnan(v) else f'{1e3 * v:.1f}'}" for n, v in s.rms_m.items())
     parts.append(f"RMS tracking error (mm): {rms}")
+    if s.sitl is not None:
+        hits = s.sitl.get("collisions", [])
+        shown = "; ".join(
+            f"{'-'.join(c['bodies'])} at t = {c['t_s']:.2f} s ({c['distance_m']:.3f} m)"
+            for c in hits
+        )
+        parts.append(f"SITL: {len(hits)} collisions{': ' + shown if hits else ''}")
     if s.outcome is not None:
         verdict = "completed" if s.outcome.get("completed") else "NOT completed"
         parts.append(f"fleet flight {verdict}: {s.outcome.get('reason', '')}")

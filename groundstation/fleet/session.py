@@ -62,6 +62,8 @@ class FleetFlight:
     log: FleetLog
     sitl: SitlProcess | None
     factories: dict[str, SegmentFactory]
+    sitl_report: dict | None = None
+    """The fleet SITL's report (``collisions``, ``min_separation_m``), once it stopped."""
 
     @property
     def sessions(self) -> dict[str, VehicleSession]:
@@ -164,6 +166,9 @@ def open_fleet(
             "sitl": None if process is None else dict(process.endpoints.fields),
         }
         log = stack.enter_context(FleetLog.open(fleet.shared.log.dir, meta))
+        flight_box: list[FleetFlight] = []
+        if process is not None:  # after every vehicle is closed, before the log is
+            stack.callback(_record_sitl_report, process, log, clock, flight_box)
         members = []
         for k, v in enumerate(fleet.vehicles):
             config = v.config
@@ -185,7 +190,20 @@ def open_fleet(
             )
             members.append(Member(v.name, session, scripts(v, k)))
         supervisor = FleetSupervisor(fleet.shared.fleet, tuple(fleet.names))
-        yield FleetFlight(FleetRuntime(members, pacer, supervisor, log), log, process, factories)
+        flight = FleetFlight(FleetRuntime(members, pacer, supervisor, log), log, process, factories)
+        flight_box.append(flight)
+        yield flight
+
+
+def _record_sitl_report(
+    process: SitlProcess, log: FleetLog, clock: Clock, flights: list[FleetFlight]
+) -> None:
+    """Stop the fleet SITL and keep its report (collisions) in the fleet's events."""
+    process.stop()
+    report = process.fleet_report()
+    if flights:
+        flights[0].sitl_report = report
+    log.event(clock.now(), "sitl_report", report=report)
 
 
 def _open_vehicle(

@@ -10,11 +10,15 @@ and ``--exit-with-parent`` so that it never outlives the station.
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from groundstation.child_process import ChildError, ChildProcess, StopPolicy
+
+FLEET_REPORT = "SITL FLEET REPORT "
+"""How the fleet SITL's last line starts: its JSON report follows."""
 
 SITL_STOP = StopPolicy(timeout_s=5.0, kill_group=False)
 """SIGTERM, 5 s, then SIGKILL of the SITL alone (it starts no children)."""
@@ -150,6 +154,17 @@ class SitlProcess:
     def stop(self, grace_s: float = SITL_STOP.timeout_s) -> int | None:
         """SIGTERM, then SIGKILL after ``grace_s``; returns the exit code (idempotent)."""
         return self.child.stop(timeout_s=grace_s)
+
+    def fleet_report(self) -> dict | None:
+        """A fleet SITL's ``SITL FLEET REPORT {json}`` (collisions, minimum separation),
+        printed when it exits; ``None`` before, or from a single-vehicle SITL."""
+        for line in reversed(self.child.stdout().splitlines()):
+            if line.startswith(FLEET_REPORT):
+                try:
+                    return json.loads(line[len(FLEET_REPORT) :])
+                except json.JSONDecodeError as exc:
+                    raise SitlError(f"the SITL's fleet report is not JSON: {line!r}") from exc
+        return None
 
     def stderr_tail(self, size: int = 2000) -> str:
         """The last ``size`` characters the child wrote to standard error."""
