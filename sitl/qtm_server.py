@@ -1,4 +1,4 @@
-"""An emulated Qualisys QTM real-time (RT) server: one 6DOF body over TCP, little endian.
+"""An emulated Qualisys QTM real-time (RT) server: 6DOF bodies over TCP, little endian.
 
 Enough of the QTM RT protocol (version 1.25, as the ``qtm-rt`` 3.1.0 client speaks
 it) for the official SDK to connect, read the 6DOF body parameters and stream 6D
@@ -24,7 +24,9 @@ frames. Written from the client's source (``qtm_rt/protocol.py``, ``packet.py``,
 Frames: the mocap's world is z-up with ``x_world = x_ned``, ``y_world = -y_ned``,
 ``z_world = -z_ned``; the body frame is FLU (x forward, y left, z up). Both are the
 NED/FRD frames turned by pi about x, so ``R_world_flu = C R_ned_frd C`` with
-``C = diag(1, -1, -1)``. The one body is named ``cf1`` unless configured otherwise.
+``C = diag(1, -1, -1)``. The one body is named ``cf1`` unless configured otherwise; a
+fleet (:mod:`sitl.fleet`) serves several bodies, every frame carrying all of them in the
+order of the parameters, an untracked one as NaN (as QTM sends a body it lost).
 
 The server owns no clock and no thread: the simulation calls :meth:`QtmServer.publish`
 at each frame time and feeds it socket events from its own ``select`` loop.
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import socket
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from sitl import quaternion as quat
@@ -79,9 +82,22 @@ def world_pose(sample: PoseSample) -> tuple[tuple[float, float, float], tuple[fl
     return position_mm, rotation
 
 
-def pack_6d_frame(timestamp_us: int, frame_number: int, bodies: list[PoseSample]) -> bytes:
-    """A data packet with one 6D component holding ``bodies``."""
-    body_bytes = b"".join(SIXD_BODY.pack(*pos, *rot) for pos, rot in map(world_pose, bodies))
+UNTRACKED_BODY = SIXD_BODY.pack(*([float("nan")] * 12))
+"""A body QTM does not see in a frame: position and rotation all NaN."""
+
+
+def _pack_body(sample: PoseSample | None) -> bytes:
+    if sample is None:
+        return UNTRACKED_BODY
+    position_mm, rotation = world_pose(sample)
+    return SIXD_BODY.pack(*position_mm, *rotation)
+
+
+def pack_6d_frame(
+    timestamp_us: int, frame_number: int, bodies: Sequence[PoseSample | None]
+) -> bytes:
+    """A data packet with one 6D component holding ``bodies`` (None: untracked, NaN)."""
+    body_bytes = b"".join(map(_pack_body, bodies))
     component = SIXD_HEADER.pack(len(bodies), 0, 0) + body_bytes
     payload = (
         DATA_HEADER.pack(timestamp_us, frame_number & 0xFFFFFFFF, 1)
@@ -111,6 +127,8 @@ class QtmServer:
         Name of the one 6DOF body (QTM's ``The_6D/Body/Name``).
     rate_hz : float
         The capture rate: what ``allframes`` delivers and ``General/Frequency`` says.
+    bodies : sequence of str, optional
+        Several bodies instead of ``body`` (a fleet), in the order every frame holds them.
     """
 
     def __init__(
@@ -119,12 +137,17 @@ class QtmServer:
         port: int = 22223,
         body: str = "cf1",
         rate_hz: float = 100.0,
+        bodies: Sequence[str] | None = None,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"mocap rate_hz = {rate_hz!r} must be > 0")
-        if not body or "<" in body or "&" in body:
-            raise ValueError(f"mocap body name {body!r} is empty or not XML-safe")
-        self.body, self.rate_hz = body, rate_hz
+        names = (body,) if bodies is None else tuple(bodies)
+        if not names or len(set(names)) != len(names):
+            raise ValueError(f"mocap body names {names!r}: need at least one, each once")
+        for name in names:
+            if not name or "<" in name or "&" in name:
+                raise ValueError(f"mocap body name {name!r} is empty or not XML-safe")
+        self.bodies, self.body, self.rate_hz = names, names[0], rate_hz
         self.frames_skipped_slow_client = 0
         self.clients_dropped = 0
         """Clients cut off for a malformed or oversized packet or an unread answer backlog."""
@@ -140,7 +163,7 @@ class QtmServer:
         except OSError as exc:
             self._listener.close()
             raise OSError(f"mocap {host}:{port}: {exc.strerror or exc}") from exc
-        self._latest: tuple[int, int, PoseSample] | None = None
+        self._latest: tuple[int, int, tuple[PoseSample | None, ...]] | None = None
 
     @property
     def address(self) -> tuple[str, int]:
@@ -231,8 +254,21 @@ class QtmServer:
     # -- frames -----------------------------------------------------------------------
 
     def publish(self, timestamp_us: int, frame_number: int, sample: PoseSample) -> int:
-        """Send frame ``frame_number`` to the clients that stream it; return how many."""
-        self._latest = (timestamp_us, frame_number, sample)
+        """Send frame ``frame_number`` of the one body to the clients that stream it; return
+        how many."""
+        return self.publish_bodies(timestamp_us, frame_number, [sample])
+
+    def publish_bodies(
+        self, timestamp_us: int, frame_number: int, samples: Sequence[PoseSample | None]
+    ) -> int:
+        """Send frame ``frame_number`` with every body (in :attr:`bodies` order; None:
+        untracked) to the clients that stream it; return how many."""
+        if len(samples) != len(self.bodies):
+            raise ValueError(
+                f"frame {frame_number}: {len(samples)} poses for {len(self.bodies)} bodies"
+            )
+        samples = tuple(samples)
+        self._latest = (timestamp_us, frame_number, samples)
         packet = None
         sent = 0
         for client in list(self._clients.values()):
@@ -241,7 +277,7 @@ class QtmServer:
             if len(client.outbuf) > MAX_OUTPUT_BYTES:
                 self.frames_skipped_slow_client += 1
                 continue
-            packet = packet or pack_6d_frame(timestamp_us, frame_number, [sample])
+            packet = packet or pack_6d_frame(timestamp_us, frame_number, samples)
             self._queue(client, packet)
             sent += 1
         return sent
@@ -295,8 +331,8 @@ class QtmServer:
             if self._latest is None:
                 self._queue(client, pack_text(PACKET_ERROR, "No current frame"))
             else:
-                t_us, number, sample = self._latest
-                self._queue(client, pack_6d_frame(t_us, number, [sample]))
+                t_us, number, samples = self._latest
+                self._queue(client, pack_6d_frame(t_us, number, samples))
         elif verb == "streamframes" and len(words) >= 2 and words[1].lower() == "stop":
             client.divisor = None
         elif verb == "streamframes" and len(words) >= 3:
@@ -343,12 +379,12 @@ class QtmServer:
                 "</Start_On_External_Trigger></General>"
             )
         if "all" in which or "6d" in which:
-            parts.append(
-                "<The_6D><Bodies>1</Bodies><Body>"
-                f"<Name>{self.body}</Name><Enabled>true</Enabled>"
-                '<Color R="0" G="0" B="255"/>'
-                "</Body></The_6D>"
+            bodies = "".join(
+                f"<Body><Name>{name}</Name><Enabled>true</Enabled>"
+                '<Color R="0" G="0" B="255"/></Body>'
+                for name in self.bodies
             )
+            parts.append(f"<The_6D><Bodies>{len(self.bodies)}</Bodies>{bodies}</The_6D>")
         tag = "QTM_Parameters_Ver_" + client.version
         return f'<?xml version="1.0" encoding="UTF-8"?><{tag}>{"".join(parts)}</{tag}>'
 
