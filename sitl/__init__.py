@@ -13,7 +13,9 @@ optional extra), :mod:`sitl.plant_response` (step and frequency responses of a p
 :mod:`sitl.onboard_control`, :mod:`sitl.battery`, :mod:`sitl.telemetry`,
 :mod:`sitl.mavlink_endpoint`, :mod:`sitl.qtm_server`, :mod:`sitl.clock`, :mod:`sitl.event_loop`,
 :mod:`sitl.simulation` (the event loop, its vehicle-neutral core and the MAVLink
-vehicle), :mod:`sitl.config`, :mod:`sitl.cli`; the sub-package :mod:`sitl.crazyflie`.
+vehicle), :mod:`sitl.fleet`, :mod:`sitl.fleet_config`, :mod:`sitl.fleet_collisions` (N
+MAVLink vehicles in one process, ``--vehicles N``), :mod:`sitl.config`, :mod:`sitl.cli`;
+the sub-package :mod:`sitl.crazyflie`.
 
 Lockstep contract (``--lockstep``; the ground station is written against this)
 -------------------------------------------------------------------------------
@@ -38,4 +40,17 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    and land timers; outgoing ``time_boot_ms`` is simulation time in ms.
 7. With the same seed and a peer that only answers frames, two runs are identical bit
    for bit. MAVLink loss draws are seeded but depend on the peer's traffic.
+
+A fleet (``--vehicles N``, :mod:`sitl.fleet`) keeps this contract with one clock for all
+vehicles and these changes:
+
+8. Frame ``i`` carries every vehicle's body (an untracked one, inside its own vehicle's
+   dropout, as NaN); only when every body is inside a dropout is no frame published.
+9. The world moves on past frame ``i`` once every vehicle *waited for* has its answer
+   (rule 3, on that vehicle's own endpoint and for its system id or 0), or after the
+   timeout (counted once per frame). A vehicle is waited for in frame ``i`` when its body
+   is tracked in it and some MAVLink frame has ever arrived on its endpoint: vehicles no
+   station has talked to do not hold the others back (when none is waited for, the
+   frames run on unanswered, the sockets read once per frame).
+10. Rule 7 holds for the whole fleet; vehicle ``k`` draws from ``seed + k - 1``.
 """

@@ -13,6 +13,19 @@ With ``--vehicle crazyflie`` the vehicle is a Crazyflie over CRTP/UDP instead
     SITL READY crtp=udp://127.0.0.1:19850 mocap=127.0.0.1:22223 profile=crazyflie \
         clock=realtime:1 seed=0 vehicle=crazyflie
 
+With ``--vehicles N`` (a fleet, :mod:`sitl.fleet`) the line goes on with every
+vehicle's body, MAVLink URI and system id::
+
+    SITL READY mavlink=udp:127.0.0.1:14550 mocap=127.0.0.1:22223 profile=crazyflie \
+        clock=lockstep seed=0 vehicles=v1@udp:127.0.0.1:14550#1,v2@udp:127.0.0.1:14551#2
+
+each collision is printed to stderr as it happens (``SITL COLLISION t=12.340 v1 v2
+d=0.153``, simulation time in s, distance of the centres in m), and on exit one line to
+stdout says what happened::
+
+    SITL FLEET REPORT {"collisions": [{"t_s": 12.34, "bodies": ["v1", "v2"],
+        "distance_m": 0.153}], "min_separation_m": 0.153, "vehicles": 2}   (one line)
+
 SIGINT and SIGTERM end it cleanly with exit code 0; a bad option or file prints one
 line naming it and exits with 2.
 """
@@ -21,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import signal
 import sys
@@ -38,6 +52,15 @@ from sitl.config import (
 )
 from sitl.dynamics import PlantUnavailableError
 from sitl.event_loop import SimulationCore
+from sitl.fleet import FleetSimulation
+from sitl.fleet_collisions import Collision
+from sitl.fleet_config import (
+    DEFAULT_COLLISION_RADIUS_M,
+    DEFAULT_SPACING_M,
+    FleetConfig,
+    fleet_config,
+    parse_starts,
+)
 from sitl.profiles import PROFILES
 from sitl.simulation import Simulation
 
@@ -218,6 +241,60 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="after an offboard loss, hold level this long before landing, s (default 1)",
     )
+    f = parser.add_argument_group(
+        "fleet",
+        "several PX4-like vehicles in this one process, on one clock and one mocap stream. "
+        "Vehicle k (1..N) has MAVLink system id k, listens where --mavlink says with the "
+        "port moved on by k-1 (0 stays a free port), has the seed SEED+k-1 and its own "
+        "rigid body in the one QTM stream. In lockstep the world waits for every vehicle "
+        "a station talks to. --vehicles 1 alone is the single vehicle; with any other "
+        "fleet option it is a fleet of one (the fleet's ready line and report)",
+    ).add_argument
+    f(
+        "--vehicles",
+        type=int,
+        metavar="N",
+        help="simulate N vehicles (default 1); the ready line then lists them as "
+        "vehicles=BODY@URI#SYSID,...",
+    )
+    f(
+        "--spacing",
+        type=float,
+        metavar="M",
+        help=f"vehicle k starts on the floor at x = (k-1) * M, y = 0 of the mocap's world, "
+        f"from the single vehicle's start (default {DEFAULT_SPACING_M:g} m)",
+    )
+    f(
+        "--starts",
+        metavar="X,Y;X,Y;...",
+        help="every vehicle's start on the floor instead, m in the mocap's world (z up, "
+        "x north, y west), one X,Y per vehicle",
+    )
+    f(
+        "--bodies",
+        metavar="A,B,...",
+        help="the rigid bodies' names, one per vehicle (default v1,...,vN; --mocap-body "
+        "names the single vehicle's)",
+    )
+    f(
+        "--collision-radius",
+        type=float,
+        metavar="M",
+        help="every vehicle is a sphere of this radius: two closer than twice it, one of "
+        "them airborne, collide, and both are disarmed and fall (default "
+        f"{DEFAULT_COLLISION_RADIUS_M:g} m)",
+    )
+    f(
+        "--fault-vehicle",
+        type=int,
+        action="append",
+        metavar="K",
+        help="give the fault options on this command line (--mocap-dropout, "
+        "--mocap-glitch, --mocap-noise, --mocap-rot-noise, --mocap-latency, --mavlink-loss, "
+        "--mavlink-latency, --mavlink-blackout, --wind, --gust-std, --battery-drain, "
+        "--battery-capacity) to vehicle K only; the others keep the --config file's "
+        "(repeatable; default: every vehicle gets them)",
+    )
     a(
         "--exit-with-parent",
         action="store_true",
@@ -288,6 +365,68 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         raise SitlConfigError(str(exc)) from None
 
 
+FAULT_OPTIONS = (
+    "mocap_dropout",
+    "mocap_glitch",
+    "mocap_noise",
+    "mocap_rot_noise",
+    "mocap_latency",
+    "mavlink_loss",
+    "mavlink_latency",
+    "mavlink_blackout",
+    "wind",
+    "gust_std",
+    "battery_drain",
+    "battery_capacity",
+)
+"""The options ``--fault-vehicle`` restricts (``argparse`` destinations)."""
+
+FLEET_ONLY_OPTIONS = ("spacing", "starts", "bodies", "collision_radius", "fault_vehicle")
+"""Options that make even ``--vehicles 1`` a fleet."""
+
+
+def is_fleet(args: argparse.Namespace) -> bool:
+    """Whether the options ask for a fleet (:mod:`sitl.fleet`) rather than one vehicle."""
+    count = getattr(args, "vehicles", None)
+    if count is not None and count != 1:
+        return True
+    return any(getattr(args, name, None) is not None for name in FLEET_ONLY_OPTIONS)
+
+
+def fleet_config_from_args(args: argparse.Namespace) -> FleetConfig:
+    """The fleet the options describe (:func:`sitl.fleet_config.fleet_config`)."""
+    if args.mocap_body is not None:
+        raise SitlConfigError("--mocap-body names the single vehicle's body: use --bodies")
+    faulty = config_from_args(args)
+    world = faulty
+    if args.fault_vehicle:
+        world = config_from_args(
+            argparse.Namespace(**{**vars(args), **dict.fromkeys(FAULT_OPTIONS)})
+        )
+    return fleet_config(
+        world,
+        1 if args.vehicles is None else args.vehicles,
+        spacing_m=DEFAULT_SPACING_M if args.spacing is None else args.spacing,
+        starts_xy=None if args.starts is None else parse_starts(args.starts),
+        bodies=None if args.bodies is None else args.bodies.split(","),
+        collision_radius_m=(
+            DEFAULT_COLLISION_RADIUS_M if args.collision_radius is None else args.collision_radius
+        ),
+        faulty=faulty,
+        fault_vehicles=frozenset(args.fault_vehicle or ()),
+    )
+
+
+def print_collision(collision: Collision) -> None:
+    """``SITL COLLISION t=12.340 v1 v2 d=0.153`` on stderr, as it happens."""
+    a, b = collision.bodies
+    print(
+        f"SITL COLLISION t={collision.t_s:.3f} {a} {b} d={collision.distance_m:.3f}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def make_simulation(config: SitlConfig) -> SimulationCore:
     """The simulation of ``config.vehicle_type`` (its sockets bound)."""
     if config.vehicle_type == "crazyflie":
@@ -299,9 +438,12 @@ def make_simulation(config: SitlConfig) -> SimulationCore:
 
 def run_from_args(args: argparse.Namespace) -> int:
     """Run the vehicle until SIGINT/SIGTERM; raises :class:`SitlConfigError` on bad input."""
-    config = config_from_args(args)
+    fleet = is_fleet(args)
     try:
-        sim = make_simulation(config)
+        if fleet:
+            sim = FleetSimulation(fleet_config_from_args(args), on_collision=print_collision)
+        else:
+            sim = make_simulation(config_from_args(args))
     except (OSError, PlantUnavailableError) as exc:
         raise SitlConfigError(str(exc)) from None
     previous = {}
@@ -312,6 +454,8 @@ def run_from_args(args: argparse.Namespace) -> int:
             _watch_parent(sim.stop)
         print(sim.ready_line(), flush=True)
         sim.run()
+        if fleet:
+            print(f"SITL FLEET REPORT {json.dumps(sim.report())}", flush=True)
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
