@@ -4,8 +4,9 @@ Per fleet tick: the pacer (:mod:`groundstation.fleet.pacing`) says when; each li
 session ticks (its own supervisor, MPC step, setpoint, record) in the fleet file's
 order; the fleet supervisor (:mod:`groundstation.fleet.supervisor`) sees them all and
 answers with commands (handed to the sessions, taken on their next tick, which is the
-fleet's next tick: an e-stop kills every vehicle on the same tick) and the references
-to pause; each vehicle's flight script runs unless the fleet flies that vehicle now.
+fleet's next tick) and the references to pause; an e-stop is decided before the sessions
+tick, so every vehicle is killed in the first tick after it was asked. Each vehicle's
+flight script runs unless the fleet flies that vehicle now.
 
 Why one thread and not one per session: the sessions' work is Python (the QP in DAQP
 releases little), so threads would only add GIL hand-overs (CPython's switch interval
@@ -113,6 +114,8 @@ class FleetRuntime:
             if tick is None:
                 continue
             self.ticks += 1
+            if self.supervisor.estop_pending(len(self.members)):
+                self._supervise(tick.now_s)  # its kills taken in this very tick
             for m in live:
                 self._tick(m, tick.now_s, tick.late_s)
             decision = self._supervise(tick.now_s)

@@ -145,6 +145,10 @@ class FleetSupervisor:
         """Whether the e-stop was asked for."""
         return self._estop is not None
 
+    def estop_pending(self, vehicles: int) -> bool:
+        """Whether an e-stop was asked and not every one of ``vehicles`` was told yet."""
+        return self._estop is not None and len(self._killed) < vehicles
+
     def update(self, now: float, views: list[VehicleView]) -> FleetDecision:
         """The decision for this tick (module docstring)."""
         by_name = {v.name: v for v in views}
