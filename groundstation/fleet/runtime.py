@@ -116,8 +116,7 @@ class FleetRuntime:
             self.ticks += 1
             if self.supervisor.estop_pending(len(self.members)):
                 self._supervise(tick.now_s)  # its kills taken in this very tick
-            for m in live:
-                self._tick(m, tick.now_s, tick.late_s)
+            self.tick_members(live, tick.now_s, tick.late_s)
             decision = self._supervise(tick.now_s)
             for m in self.members:
                 if m.outcome is None:
@@ -130,6 +129,12 @@ class FleetRuntime:
         return self._end(Outcome(not failed, "; ".join(failed) or "every vehicle completed"))
 
     # --- one tick ----------------------------------------------------------------------
+
+    def tick_members(self, live: list[Member], now: float, late: float) -> None:
+        """Tick every live member in priority order, on this thread (module docstring;
+        ``benchmarks/fleet.py`` overrides it to compare with threads)."""
+        for m in live:
+            self._tick(m, now, late)
 
     def _tick(self, m: Member, now: float, late: float) -> None:
         try:

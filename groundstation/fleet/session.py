@@ -116,10 +116,8 @@ def fleet_sitl_options(
         str(request.seed),
         "--vehicles",
         str(len(fleet.vehicles)),
-        "--bodies",
-        ",".join(v.config.mocap.body for v in fleet.vehicles),
-        "--starts",
-        starts,
+        "--bodies=" + ",".join(v.config.mocap.body for v in fleet.vehicles),
+        f"--starts={starts}",  # one "=": a start at x < 0 reads as an option otherwise
     ]
     if request.lockstep:
         options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]

@@ -1,0 +1,224 @@
+"""A fleet flown in real time: vehicles against control rate, tick lateness and misses.
+
+For each configuration (vehicles N, rate Hz) the station flies N vehicles of the fleet
+SITL (``python -m sitl --vehicles N``, real time, its mocap at the control rate, at
+least 50 Hz) in this one process (:func:`groundstation.fleet.session.open_fleet`), every
+vehicle its own FB-MPC on Ref. 3 with an offset (a grid 1.2 m apart), take-offs 0.25 s
+apart, for ``--duration`` seconds of wall time after the first tick; then the run is
+cut (the SITL and the vehicles stop with it). The FB-MPC runs at the rate by
+``[controller].rate_hz`` with the preset's Np (Table III's Q, R and Np, ``ts = 1/rate``).
+
+Measured per configuration, over the whole run:
+
+* ``late`` p50/p99/max: how late the fleet tick started against its deadline, ms (the
+  pacer's);
+* ``done`` p99/max: how late the *last* vehicle's tick ended against the deadline, ms:
+  the setpoint of the last vehicle in the sequence leaves this late;
+* ``miss``: missed deadlines (a whole period late: the tick skipped);
+* ``over``: ticks whose last vehicle finished more than one period after its deadline;
+* ``step`` p50/p99: one vehicle's controller step, ms.
+
+Each configuration is flown twice side by side, ``seq`` (every session ticked in turn on
+the loop's thread, the station's way) and ``threads`` (the live sessions ticked by a
+thread pool, one worker per vehicle, the loop waiting for all), so the two are compared
+on the same machine at the same time. The machine is shared: numbers under load are
+upper bounds; re-run on a quiet one. Not part of the test suite::
+
+    python benchmarks/fleet.py [--duration 30] [--configs 8@50,16@10] [--modes seq,threads]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.config.fleet_file import load_fleet
+from groundstation.fleet.runtime import FleetRuntime, Member
+from groundstation.fleet.scripts import auto_flights
+from groundstation.fleet.session import open_fleet
+from groundstation.flight.session import SitlRequest
+from groundstation.flight.snapshot import Outcome
+
+OUT = Path(__file__).parent / "results" / "fleet.json"
+CONFIGS = ((8, 50.0), (16, 10.0))
+SPACING_M = 1.2
+
+
+def fleet_text(n: int, rate_hz: float, log_dir: Path) -> str:
+    """N vehicles on Ref. 3 in a square grid ``SPACING_M`` apart, at ``rate_hz``."""
+    side = math.ceil(math.sqrt(n))
+    half = SPACING_M * (side - 1) / 2 + 1.5
+    lines = [
+        f'[log]\ndir = "{log_dir}"',
+        f'[reference]\nname = "ref3"\n[controller]\nrate_hz = {rate_hz:g}',
+        "[flight]\nhover_s = 1.0",
+        "[fleet]\ntakeoff_stagger_s = 0.25",
+        f"[safety]\ngeofence_min_m = [{-half}, {-half}, -0.2]\n"
+        f"geofence_max_m = [{half}, {half}, 2.5]",
+    ]
+    for k in range(n):
+        x = SPACING_M * (k % side) - SPACING_M * (side - 1) / 2
+        y = SPACING_M * (k // side) - SPACING_M * (side - 1) / 2
+        lines.append(f'[[vehicle]]\nname = "v{k + 1}"\noffset_m = [{x:.3f}, {y:.3f}, 0.0]')
+    return "\n".join(lines) + "\n"
+
+
+class Timed(FleetRuntime):
+    """The fleet runtime, its ticks timed; ``threads``: the sessions ticked by a pool."""
+
+    def __init__(self, base: FleetRuntime, threads: bool) -> None:
+        super().__init__(base.members, base.pacer, base.supervisor, base.log)
+        self.threads = threads
+        self.pool = ThreadPoolExecutor(len(base.members)) if threads else None
+        self.done_late_s: list[float] = []
+        self.start_late_s: list[float] = []
+        self.step_s: list[float] = []
+
+    def tick_members(self, live: list[Member], now: float, late: float) -> None:
+        deadline = now - late
+        if self.pool is not None:
+            list(self.pool.map(lambda m: self._tick(m, now, late), live))
+        else:
+            for m in live:
+                self._tick(m, now, late)
+        self.start_late_s.append(late)
+        self.done_late_s.append(self.pacer.clock.now() - deadline)
+        for m in live:
+            r = m.last.last_result if m.last is not None else None
+            if r is not None and m.last.t_s == now:
+                self.step_s.append(r.step_time_s)
+
+
+def fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
+    """One configuration, one mode; its numbers (module docstring)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fleet.toml"
+        path.write_text(fleet_text(n, rate_hz, Path(tmp) / "flights"))
+        fleet = load_fleet(path)
+        scripts = auto_flights(list(fleet.vehicles))
+        mocap_hz = max(50.0, rate_hz)
+        request = SitlRequest(extra_options=(f"--mocap-rate={mocap_hz:g}",))
+        with open_fleet(fleet, lambda v, _k: scripts[v.name], request) as flight:
+            runtime = Timed(flight.runtime, threads)
+            start = time.monotonic()
+
+            def until(_rt: FleetRuntime, _now: float) -> Outcome | None:
+                if time.monotonic() - start > duration_s:
+                    return Outcome(True, "benchmark duration")
+                return None
+
+            try:
+                runtime.run(until)
+            finally:
+                if runtime.pool is not None:
+                    runtime.pool.shutdown()
+            phases = [m.last.phase.value if m.last else "-" for m in runtime.members]
+            failed = [m.name for m in runtime.members if not m.live]
+    period = 1.0 / rate_hz
+    late = np.asarray(runtime.start_late_s)
+    done = np.asarray(runtime.done_late_s)
+    step = np.asarray(runtime.step_s)
+    return {
+        "vehicles": n,
+        "rate_hz": rate_hz,
+        "mode": "threads" if threads else "seq",
+        "duration_s": duration_s,
+        "ticks": int(late.size),
+        "late_p50_ms": 1e3 * float(np.percentile(late, 50)),
+        "late_p99_ms": 1e3 * float(np.percentile(late, 99)),
+        "late_max_ms": 1e3 * float(late.max()),
+        "done_p99_ms": 1e3 * float(np.percentile(done, 99)),
+        "done_max_ms": 1e3 * float(done.max()),
+        "misses": int(runtime.pacer.deadline_misses),
+        "over_period": int(np.sum(done > period)),
+        "step_p50_ms": 1e3 * float(np.percentile(step, 50)) if step.size else math.nan,
+        "step_p99_ms": 1e3 * float(np.percentile(step, 99)) if step.size else math.nan,
+        "phases_at_end": sorted(set(phases)),
+        "failed_sessions": failed,
+    }
+
+
+def parse_configs(text: str) -> list[tuple[int, float]]:
+    """``8@50,16@10`` -> ``[(8, 50.0), (16, 10.0)]``."""
+    out = []
+    for item in text.split(","):
+        try:
+            n, rate = item.split("@")
+            out.append((int(n), float(rate)))
+        except ValueError:
+            raise SystemExit(f"--configs: {item!r} is not N@HZ (e.g. 8@50)") from None
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--duration", type=float, default=30.0, help="wall seconds per run (default 30)"
+    )
+    parser.add_argument(
+        "--configs",
+        default=",".join(f"{n}@{r:g}" for n, r in CONFIGS),
+        help="vehicles@rate_hz, comma-separated (default 8@50,16@10)",
+    )
+    parser.add_argument(
+        "--modes",
+        default="seq,threads",
+        help="seq (one thread, the station's way), threads (a pool), or both",
+    )
+    parser.add_argument("--out", type=Path, default=OUT, help=f"JSON results (default {OUT})")
+    args = parser.parse_args()
+    modes = [m.strip() for m in args.modes.split(",")]
+    if not set(modes) <= {"seq", "threads"}:
+        raise SystemExit(f"--modes: {args.modes!r}: choose seq, threads or both")
+    rows = []
+    header = (
+        f"{'N':>3} {'Hz':>4} {'mode':<7} {'ticks':>6} {'late p50':>9} {'p99':>7} {'max':>7} "
+        f"{'done p99':>9} {'max':>7} {'miss':>5} {'over':>5} {'step p50':>9} {'p99':>6}"
+    )
+    print(header)
+    for n, rate in parse_configs(args.configs):
+        for mode in modes:
+            r = fly(n, rate, args.duration, mode == "threads")
+            rows.append(r)
+            print(
+                f"{n:>3} {rate:>4g} {r['mode']:<7} {r['ticks']:>6} {r['late_p50_ms']:>9.3f} "
+                f"{r['late_p99_ms']:>7.3f} {r['late_max_ms']:>7.2f} {r['done_p99_ms']:>9.3f} "
+                f"{r['done_max_ms']:>7.2f} {r['misses']:>5} {r['over_period']:>5} "
+                f"{r['step_p50_ms']:>9.3f} {r['step_p99_ms']:>6.3f}  "
+                + ",".join(r["phases_at_end"]),
+                flush=True,
+            )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg()
+    args.out.write_text(
+        json.dumps(
+            {
+                "machine": {
+                    "python": sys.version.split()[0],
+                    "platform": platform.platform(),
+                    "cpus": os.cpu_count(),
+                    "loadavg_at_end": load,
+                },
+                "runs": rows,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
