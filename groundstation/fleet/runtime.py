@@ -35,6 +35,7 @@ from groundstation.flight.pacing import LoopStalled
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Phase
 from groundstation.flight.vehicle_session import VehicleSession
+from links.modes import LandedState
 from links.vehicle import LinkError, echo_time_boot_ms
 
 Script = Callable[[Snapshot], Command | Outcome | None]
@@ -192,7 +193,7 @@ class FleetRuntime:
         if est is not None and est.initialised:
             position = np.asarray(est.position, dtype=float)
             plan = planned_positions(est.position, est.velocity, snap.last_result, self.pacer.ts)
-        phase = snap.phase if m.live else Phase.LANDING  # a failed session: landing itself
+        phase = snap.phase if m.live else _failed_phase(m)
         return VehicleView(m.name, phase, position, plan, m.failsafe)
 
     def _script(self, m: Member, decision: FleetDecision) -> None:
@@ -264,3 +265,14 @@ def _withdraw(script: Script) -> None:
     withdraw = getattr(script, "withdraw", None)
     if withdraw is not None:
         withdraw()
+
+
+def _failed_phase(m: Member) -> Phase:
+    """A failed session's vehicle, landing itself: landed once its link, if it still
+    hears it, says it is disarmed or on the ground."""
+    try:
+        tel = m.session.link.telemetry()
+    except (LinkError, OSError):
+        return Phase.LANDING
+    down = tel.connected and (not tel.armed or tel.landed_state is LandedState.ON_GROUND)
+    return Phase.LANDED if down else Phase.LANDING

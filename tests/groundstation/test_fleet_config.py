@@ -11,6 +11,12 @@ from groundstation.config import ConfigError, StationConfig, config_from_dict, l
 from groundstation.config.fleet_file import fleet_from_dict, is_fleet_file, load_fleet
 from groundstation.controller_factory import input_limits
 from groundstation.flight.segments import SegmentFactory
+from groundstation.flight.sitl_process import (
+    SitlError,
+    SitlVehicle,
+    parse_fleet_vehicles,
+    parse_ready_line,
+)
 
 FLEET = """
 [controller]
@@ -150,3 +156,19 @@ def test_an_offset_moves_the_reference_and_nothing_else():
     np.testing.assert_array_equal(b.acceleration, a.acceleration)
     assert moved.preset == plain.preset and moved.sample_time_s == plain.sample_time_s
     assert plain.reference is not moved.reference and plain.reference.name == "ref3"
+
+
+def test_the_fleet_sitls_ready_line_gives_every_vehicles_endpoint_and_system_id():
+    line = (
+        "SITL READY mavlink=udp:127.0.0.1:40001 mocap=127.0.0.1:22223 profile=crazyflie "
+        "clock=lockstep seed=0 vehicles=v1@udp:127.0.0.1:40001#1,cf2@udp:127.0.0.1:40002#2"
+    )
+    ep = parse_ready_line(line)
+    assert ep.mavlink_url == "udpout:127.0.0.1:40001"
+    assert ep.vehicles == (
+        SitlVehicle("v1", "udpout:127.0.0.1:40001", 1),
+        SitlVehicle("cf2", "udpout:127.0.0.1:40002", 2),
+    )
+    assert parse_ready_line(line.split(" vehicles=")[0]).vehicles == ()
+    with pytest.raises(SitlError, match="'v3@udp:127.0.0.1:9' of the SITL's vehicles="):
+        parse_fleet_vehicles("v3@udp:127.0.0.1:9")

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 from controllers.constraint_sets import SetOptions
+from groundstation.cli.main import main
 from groundstation.config import load_config
 from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.fleet.log import read_fleet_events
 from groundstation.fleet.report import compute_fleet_report, min_separation
 from groundstation.flight.scripts import AutoFlight
 from groundstation.flight.segments import SegmentFactory
@@ -124,17 +126,34 @@ def test_crossing_references_collide_in_the_sitl_without_the_monitor(tmp_path):
     assert not run.outcome.completed
 
 
-def test_crossing_references_keep_the_minimum_separation_with_the_plans_kept_apart(tmp_path):
-    run = _crossing(tmp_path, "plans")
-    assert run.sitl_report["collisions"] == [], run.sitl_report
-    assert run.outcome.completed, run.outcome
-    min_sep = run.logs["v1"].meta["config"]["fleet"]["min_separation_m"]
-    assert run.sitl_report["min_separation_m"] >= min_sep, run.sitl_report
-    assert min_separation(run.logs)[0] >= min_sep
+def test_crossing_references_keep_the_minimum_separation_with_the_plans_kept_apart(
+    tmp_path, capsys
+):
+    """Flown by ``gs run --fleet`` itself: its reports, its exit code, its directory."""
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("t,x,y,z\n0,0,0,0.5\n6,1.5,1.2,0.5\n")
+    b.write_text("t,x,y,z\n0,1.5,0,0.5\n6,0,1.2,0.5\n")
+    fleet = write_fleet(tmp_path, CROSSING.format(separation="plans", a=a, b=b))
+    path = tmp_path / "fleet.toml"
+    assert main(["run", "--fleet", str(path), "--sitl", "--lockstep", "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    directory = Path(err.split("gs run: fleet log ", 1)[1].split("\n", 1)[0])
+    assert "=== vehicle v1 ===" in out and "=== vehicle v2 ===" in out
+    assert "SITL: 0 collisions" in out and "fleet flight completed" in out
+    events = read_fleet_events(directory)
+    sitl = next(e["report"] for e in events if e["kind"] == "sitl_report")
+    assert sitl["collisions"] == [] and sitl["vehicles"] == 2, sitl
+    min_sep = fleet.shared.fleet.min_separation_m
+    assert sitl["min_separation_m"] >= min_sep, sitl
+    logs = {name: read_flight_log(directory / name) for name in fleet.names}
+    assert min_separation(logs)[0] >= min_sep
     # the lower-priority vehicle waited for the other: its reference was paused
-    pauses = run.kinds("pause")
+    pauses = [e for e in events if e["kind"] == "pause"]
     assert pauses and all(e["vehicles"][0] == "v2" for e in pauses), pauses
-    assert not run.kinds("separation"), "the plans kept apart, the estimates never came close"
+    assert not [e for e in events if e["kind"] == "separation"], "estimates never came close"
+    # gs report reads the fleet directory back into the same reports
+    assert main(["report", str(directory)]) == 0
+    assert capsys.readouterr().out.strip() == out.strip()
 
 
 SHORT = """
@@ -206,4 +225,33 @@ def test_the_fleet_e_stop_kills_every_vehicle_within_one_tick(tmp_path):
         assert run.outcomes[name].reason.startswith("killed"), run.outcomes[name]
         kills = [e for e in log.events if e["kind"] == "action_asked" and e["action"] == "kill"]
         assert [e["t"] for e in kills] == [killed[0]], kills
+    assert run.sitl_report["collisions"] == []
+
+
+def test_a_session_that_fails_is_contained_and_the_others_fly_on(tmp_path):
+    fleet = write_fleet(tmp_path, SHORT.format(ref=waypoints_8s(tmp_path), policy="hold"))
+    broken: list[float] = []
+
+    def break_v2_while_tracking(runtime, now: float) -> Outcome | None:
+        v2 = runtime.members[1]
+        if not broken and v2.last is not None and v2.last.phase is Phase.TRACKING:
+
+            def tick(now_s: float, late_s: float):
+                raise RuntimeError("a bug in v2's tick")
+
+            v2.session.tick = tick  # the next tick of v2 raises
+            broken.append(now)
+        return None
+
+    run = fly_fleet(fleet, observer=break_v2_while_tracking)
+    assert broken
+    failed = run.kinds("session_failed")
+    assert [e["vehicles"] for e in failed] == [["v2"]] and "a bug in v2" in failed[0]["reason"]
+    assert "RuntimeError" in failed[0]["trace"]
+    assert run.outcomes["v2"].reason.startswith("session failed")
+    # v1 ticked on: it held (the failsafe policy), then landed once v2 was down
+    v1 = run.logs["v1"]
+    assert v1["t"][-1] > failed[0]["t"] + 1.0
+    assert [e["vehicles"] for e in run.kinds("hold")] == [["v1"]]
+    assert run.phases("v1")[-1] == "landed"
     assert run.sitl_report["collisions"] == []
