@@ -200,9 +200,12 @@ def armed_after_statustext(peer: FleetPeer, text: str) -> list[bool]:
     return out or []
 
 
-def start_sitl_process(*args: str) -> tuple[ChildProcess, dict[str, str]]:
-    """``python -m sitl ARGS`` as the station starts its children; its READY line's fields."""
-    command = [sys.executable, "-m", "sitl", *args]
+def start_sitl_process(
+    *args: str, entry: tuple[str, ...] = ("sitl",)
+) -> tuple[ChildProcess, dict[str, str]]:
+    """``python -m sitl ARGS`` (or ``-m ENTRY ARGS``) as the station starts its children;
+    its READY line's fields."""
+    command = [sys.executable, "-m", *entry, *args]
     proc = ChildProcess(command, name="sitl fleet", env={"PYTHONPATH": str(ROOT)}).start()
     line = proc.read_line(WAIT_S)
     assert line.startswith("SITL READY "), (line, proc.stderr_tail())

@@ -26,7 +26,7 @@ from tests.sitl.fleet_support import (
     fly_fleet,
     start_sitl_process,
 )
-from tests.support.waits import WAIT_S
+from tests.support.waits import WAIT_S, wait_until
 
 
 def _world(**changes) -> SitlConfig:
@@ -285,6 +285,21 @@ def test_a_mocap_dropout_of_one_vehicle_leaves_the_other_bodies(fleets):
     assert fleet.sim.stats.lockstep_timeouts == 0  # vehicle 2 was not waited for meanwhile
 
 
+def test_a_link_blackout_of_one_vehicle_leaves_the_others(fleets):
+    args = _parse(
+        *("--vehicles", "2", "--fault-vehicle", "2", "--mavlink-blackout", "0:100"),
+        *("--lockstep", "--mavlink", "udp:127.0.0.1:0", "--mocap-port", "0"),
+    )
+    fleet = fleets(cli.fleet_config_from_args(args))
+    p1, p2 = fleets.peer(fleet.port(1), 1), fleets.peer(fleet.port(2), 2)
+    p2.heartbeat()
+    assert p1.command(400, 1) == 0  # vehicle 1 hears and answers
+    v1, v2 = fleet.sim.vehicles
+    wait_until(lambda: v2.link.stats.blackout_in >= 1, WAIT_S, "blacked out on vehicle 2")
+    assert v1.link.stats.blackout_in == 0 and v2.stats.commands == 0
+    assert v1.commander.armed and not v2.commander.armed
+
+
 # -- collisions, through the process ---------------------------------------------------------
 
 
@@ -372,6 +387,25 @@ def test_two_vehicles_side_by_side_at_a_safe_distance_do_not_collide():
         armed = armed_after_statustext(peer, "Mode: Offboard")
         assert armed and armed[-1]
     assert frames[-1].positions_mm[0][2] > 300.0  # still flying
+
+
+def test_gs_sitl_passes_the_fleet_options_through():
+    proc, fields = start_sitl_process(
+        *("--vehicles", "3", "--bodies", "a,b,c", "--mavlink", "udp:127.0.0.1:0"),
+        *("--mocap-port", "0", "--lockstep"),
+        entry=("groundstation", "sitl"),
+    )
+    try:
+        assert [(b, s) for b, _, s in _vehicles_field(fields["vehicles"])] == [
+            ("a", 1),
+            ("b", 2),
+            ("c", 3),
+        ]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(WAIT_S) == 0
+        assert '"vehicles": 3' in proc.stdout()
+    finally:
+        proc.kill()
 
 
 def test_vehicles_1_is_todays_ready_line():
