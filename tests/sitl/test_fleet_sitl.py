@@ -113,6 +113,33 @@ def test_fault_options_go_to_the_fault_vehicle_only():
     assert [v.mocap.dropouts for v in everyone.vehicles] == [((1.0, 0.5),)] * 2
 
 
+def test_the_fault_options_fault_vehicle_restricts_are_options_and_faults():
+    destinations = vars(_parse())
+    assert set(cli.FAULT_OPTIONS) <= set(destinations)
+    # each one changes the vehicle it is given to, and only that one
+    values = {
+        "--mocap-dropout": "1:1",
+        "--mocap-glitch": "1:1:nan",
+        "--mocap-noise": "0.01",
+        "--mocap-rot-noise": "0.01",
+        "--mocap-latency": "0.01",
+        "--mavlink-loss": "0.1",
+        "--mavlink-latency": "0.01",
+        "--mavlink-blackout": "1:1",
+        "--wind": "1,0,0",
+        "--gust-std": "0.1",
+        "--battery-drain": "2",
+        "--battery-capacity": "100",
+    }
+    assert len(values) == len(cli.FAULT_OPTIONS)
+    plain = cli.fleet_config_from_args(_parse("--vehicles", "2")).vehicles
+    for option, value in values.items():
+        args = _parse("--vehicles", "2", "--fault-vehicle", "2", option, value)
+        v1, v2 = cli.fleet_config_from_args(args).vehicles
+        assert v1 == plain[0], option
+        assert v2 != plain[1], option
+
+
 @pytest.mark.parametrize(
     "argv,named",
     [
