@@ -273,6 +273,26 @@ def test_same_seed_same_trajectories_and_each_vehicle_its_own_noise(fleets):
     assert [p.velocity_ned for p in v1] != [p.velocity_ned for p in v2]
 
 
+def test_vehicle_1_of_a_fleet_flies_exactly_as_the_single_vehicle(fleets, start_sim):
+    world = _world(seed=5, faults=FaultConfig(gust_std=0.2))
+    single = start_sim(world, record_trajectory=True)
+    fleet = fleets(fleet_config(world, 2), record_trajectory=True)
+    for running, ports in (
+        (single, [single.mavlink_port]),
+        (fleet, [fleet.port(1), fleet.port(2)]),
+    ):
+        peers = [fleets.peer(port, k) for k, port in enumerate(ports, start=1)]
+        for peer in peers:
+            peer.arm_offboard()
+        qtm = fleets.qtm(running.mocap_port)
+        fly_fleet(qtm, dict.fromkeys(peers, climb_and_pitch(-0.05)), 2.0)
+        qtm.stop()
+    alone = [p for p in single.sim.trajectory if p.time_us <= 2_000_000]
+    first = [p for p in fleet.sim.vehicles[0].trajectory if p.time_us <= 2_000_000]
+    assert len(alone) == 201 and first == alone  # exact: its seed, start, id and plant
+    assert min(p.position_ned[2] for p in alone) < -0.3
+
+
 def test_a_vehicle_no_station_talks_to_is_not_waited_for_until_it_is(fleets):
     config = fleet_config(_world(profile="ideal", lockstep_timeout_s=0.2), 3)
     fleet = fleets(config)
