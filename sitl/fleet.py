@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 
 from sitl import telemetry
-from sitl.dynamics import PoseSample
+from sitl.dynamics import PlantState, PoseSample
 from sitl.event_loop import FrameCounts, SimulationCore, TrajectoryPoint
 from sitl.fleet_collisions import Collision, CollisionMonitor
 from sitl.fleet_config import FleetConfig
@@ -153,6 +153,12 @@ class FleetSimulation(SimulationCore):
     def _open_mocap(self) -> None:
         m = self.config.mocap
         self.mocap = QtmServer(m.host, m.port, rate_hz=m.rate_hz, bodies=self.fleet_config.bodies)
+
+    @property
+    def state(self) -> PlantState:
+        """Not one state: each vehicle has its own (``vehicles[k - 1].state``); the core's
+        own plant stands unused."""
+        raise AttributeError("a fleet has one state per vehicle: use vehicles[k - 1].state")
 
     def ready_line(self) -> str:
         """The single vehicle's ready line for vehicle 1, then
