@@ -26,7 +26,7 @@ from tests.sitl.fleet_support import (
     fly_fleet,
     start_sitl_process,
 )
-from tests.support.waits import WAIT_S
+from tests.support.waits import WAIT_S, wait_until
 
 
 def _world(**changes) -> SitlConfig:
@@ -111,6 +111,33 @@ def test_fault_options_go_to_the_fault_vehicle_only():
     assert [v.mocap.dropouts for v in fleet.vehicles] == [(), ((1.0, 0.5),), ()]
     everyone = cli.fleet_config_from_args(_parse("--vehicles", "2", "--mocap-dropout", "1:0.5"))
     assert [v.mocap.dropouts for v in everyone.vehicles] == [((1.0, 0.5),)] * 2
+
+
+def test_the_fault_options_fault_vehicle_restricts_are_options_and_faults():
+    destinations = vars(_parse())
+    assert set(cli.FAULT_OPTIONS) <= set(destinations)
+    # each one changes the vehicle it is given to, and only that one
+    values = {
+        "--mocap-dropout": "1:1",
+        "--mocap-glitch": "1:1:nan",
+        "--mocap-noise": "0.01",
+        "--mocap-rot-noise": "0.01",
+        "--mocap-latency": "0.01",
+        "--mavlink-loss": "0.1",
+        "--mavlink-latency": "0.01",
+        "--mavlink-blackout": "1:1",
+        "--wind": "1,0,0",
+        "--gust-std": "0.1",
+        "--battery-drain": "2",
+        "--battery-capacity": "100",
+    }
+    assert len(values) == len(cli.FAULT_OPTIONS)
+    plain = cli.fleet_config_from_args(_parse("--vehicles", "2")).vehicles
+    for option, value in values.items():
+        args = _parse("--vehicles", "2", "--fault-vehicle", "2", option, value)
+        v1, v2 = cli.fleet_config_from_args(args).vehicles
+        assert v1 == plain[0], option
+        assert v2 != plain[1], option
 
 
 @pytest.mark.parametrize(
@@ -246,6 +273,26 @@ def test_same_seed_same_trajectories_and_each_vehicle_its_own_noise(fleets):
     assert [p.velocity_ned for p in v1] != [p.velocity_ned for p in v2]
 
 
+def test_vehicle_1_of_a_fleet_flies_exactly_as_the_single_vehicle(fleets, start_sim):
+    world = _world(seed=5, faults=FaultConfig(gust_std=0.2))
+    single = start_sim(world, record_trajectory=True)
+    fleet = fleets(fleet_config(world, 2), record_trajectory=True)
+    for running, ports in (
+        (single, [single.mavlink_port]),
+        (fleet, [fleet.port(1), fleet.port(2)]),
+    ):
+        peers = [fleets.peer(port, k) for k, port in enumerate(ports, start=1)]
+        for peer in peers:
+            peer.arm_offboard()
+        qtm = fleets.qtm(running.mocap_port)
+        fly_fleet(qtm, dict.fromkeys(peers, climb_and_pitch(-0.05)), 2.0)
+        qtm.stop()
+    alone = [p for p in single.sim.trajectory if p.time_us <= 2_000_000]
+    first = [p for p in fleet.sim.vehicles[0].trajectory if p.time_us <= 2_000_000]
+    assert len(alone) == 201 and first == alone  # exact: its seed, start, id and plant
+    assert min(p.position_ned[2] for p in alone) < -0.3
+
+
 def test_a_vehicle_no_station_talks_to_is_not_waited_for_until_it_is(fleets):
     config = fleet_config(_world(profile="ideal", lockstep_timeout_s=0.2), 3)
     fleet = fleets(config)
@@ -283,6 +330,21 @@ def test_a_mocap_dropout_of_one_vehicle_leaves_the_other_bodies(fleets):
         assert (f.tracked(0), f.tracked(1), f.tracked(2)) == (True, not inside, True), f.t_us
     assert [v.stats.frames_dropped for v in fleet.sim.vehicles] == [0, 25, 0]
     assert fleet.sim.stats.lockstep_timeouts == 0  # vehicle 2 was not waited for meanwhile
+
+
+def test_a_link_blackout_of_one_vehicle_leaves_the_others(fleets):
+    args = _parse(
+        *("--vehicles", "2", "--fault-vehicle", "2", "--mavlink-blackout", "0:100"),
+        *("--lockstep", "--mavlink", "udp:127.0.0.1:0", "--mocap-port", "0"),
+    )
+    fleet = fleets(cli.fleet_config_from_args(args))
+    p1, p2 = fleets.peer(fleet.port(1), 1), fleets.peer(fleet.port(2), 2)
+    p2.heartbeat()
+    assert p1.command(400, 1) == 0  # vehicle 1 hears and answers
+    v1, v2 = fleet.sim.vehicles
+    wait_until(lambda: v2.link.stats.blackout_in >= 1, WAIT_S, "blacked out on vehicle 2")
+    assert v1.link.stats.blackout_in == 0 and v2.stats.commands == 0
+    assert v1.commander.armed and not v2.commander.armed
 
 
 # -- collisions, through the process ---------------------------------------------------------
@@ -372,6 +434,25 @@ def test_two_vehicles_side_by_side_at_a_safe_distance_do_not_collide():
         armed = armed_after_statustext(peer, "Mode: Offboard")
         assert armed and armed[-1]
     assert frames[-1].positions_mm[0][2] > 300.0  # still flying
+
+
+def test_gs_sitl_passes_the_fleet_options_through():
+    proc, fields = start_sitl_process(
+        *("--vehicles", "3", "--bodies", "a,b,c", "--mavlink", "udp:127.0.0.1:0"),
+        *("--mocap-port", "0", "--lockstep"),
+        entry=("groundstation", "sitl"),
+    )
+    try:
+        assert [(b, s) for b, _, s in _vehicles_field(fields["vehicles"])] == [
+            ("a", 1),
+            ("b", 2),
+            ("c", 3),
+        ]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(WAIT_S) == 0
+        assert '"vehicles": 3' in proc.stdout()
+    finally:
+        proc.kill()
 
 
 def test_vehicles_1_is_todays_ready_line():
