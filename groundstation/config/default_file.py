@@ -1,8 +1,9 @@
 """The commented default configuration file, written from the sections' field metadata.
 
 ``gs config --print-default`` prints it: every section with its class's summary, every
-key with its meaning, unit, source and rule above it and its default as the value. The
-file loads back to the defaults (``tests/groundstation/test_config.py``).
+key with its meaning, unit, source and rule above it and its default as the value, and
+at its end a fleet file's ``[[vehicle]]`` table, commented out. The file loads back to
+the defaults (``tests/groundstation/test_config.py``).
 """
 
 from __future__ import annotations
@@ -32,7 +33,27 @@ def default_config_text() -> str:
         default = cls()
         for f in dataclasses.fields(cls):
             lines += ["", *_comment(f), f"{f.name} = {_toml_value(getattr(default, f.name))}"]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _fleet_comment()) + "\n"
+
+
+def _fleet_comment() -> list[str]:
+    """The ``[[vehicle]]`` table of a fleet file, all commented out (a default file is
+    one vehicle's; a fleet file cannot also hold ``[vehicle]``)."""
+    from groundstation.config.fleet_file import VehicleEntry
+
+    lines = [
+        "",
+        "# A fleet file (gs run --fleet FILE) has no [vehicle] section but one [[vehicle]]",
+        "# table per vehicle; the sections above are every vehicle's defaults, and a table's",
+        "# [vehicle.SECTION] sub-table overrides one for that vehicle. [vehicle]'s thrust_max,",
+        "# roll_max_deg and pitch_max_deg may be given in the table. Its own keys:",
+        "#",
+        "# [[vehicle]]",
+    ]
+    for f in dataclasses.fields(VehicleEntry):
+        value = "v1" if f.name == "name" else f.default  # a name has no default
+        lines += ["#", *_comment(f), f"# {f.name} = {_toml_value(value)}"]
+    return lines
 
 
 def _comment(f: dataclasses.Field) -> list[str]:
