@@ -16,7 +16,9 @@ Measured per configuration, over the whole run:
   the setpoint of the last vehicle in the sequence leaves this late;
 * ``miss``: missed deadlines (a whole period late: the tick skipped);
 * ``over``: ticks whose last vehicle finished more than one period after its deadline;
-* ``step`` p50/p99: one vehicle's controller step, ms.
+* ``step`` p50/p99: one vehicle's controller step, ms;
+* the vehicles' failsafes (when the loop or the links could not keep up), if any: when
+  every flight ended early, ``ticks`` is short of ``duration * rate``.
 
 Each configuration is flown twice side by side, ``seq`` (every session ticked in turn on
 the loop's thread, the station's way) and ``threads`` (the live sessions ticked by a
@@ -46,7 +48,8 @@ from groundstation.config.fleet_file import load_fleet
 from groundstation.fleet.runtime import FleetRuntime, Member
 from groundstation.fleet.scripts import auto_flights
 from groundstation.fleet.session import open_fleet
-from groundstation.flight.session import SitlRequest
+from groundstation.flight.session import FlightError, SitlRequest
+from groundstation.flight.sitl_process import SitlError
 from groundstation.flight.snapshot import Outcome
 
 OUT = Path(__file__).parent / "results" / "fleet.json"
@@ -124,6 +127,7 @@ def fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
                     runtime.pool.shutdown()
             phases = [m.last.phase.value if m.last else "-" for m in runtime.members]
             failed = [m.name for m in runtime.members if not m.live]
+            ended = sorted({f"{m.name}: {m.failsafe}" for m in runtime.members if m.failsafe})
     period = 1.0 / rate_hz
     late = np.asarray(runtime.start_late_s)
     done = np.asarray(runtime.done_late_s)
@@ -145,6 +149,8 @@ def fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
         "step_p99_ms": 1e3 * float(np.percentile(step, 99)) if step.size else math.nan,
         "phases_at_end": sorted(set(phases)),
         "failed_sessions": failed,
+        "ended_early": ended,
+        "wall_s": time.monotonic() - start,
     }
 
 
@@ -188,14 +194,24 @@ def main() -> int:
     print(header)
     for n, rate in parse_configs(args.configs):
         for mode in modes:
-            r = fly(n, rate, args.duration, mode == "threads")
+            try:
+                r = fly(n, rate, args.duration, mode == "threads")
+            except (FlightError, SitlError) as exc:  # e.g. a pose source that never streamed
+                print(f"{n:>3} {rate:>4g} {mode:<7} could not start: {exc}", flush=True)
+                rows.append({"vehicles": n, "rate_hz": rate, "mode": mode, "error": str(exc)})
+                continue
             rows.append(r)
             print(
                 f"{n:>3} {rate:>4g} {r['mode']:<7} {r['ticks']:>6} {r['late_p50_ms']:>9.3f} "
                 f"{r['late_p99_ms']:>7.3f} {r['late_max_ms']:>7.2f} {r['done_p99_ms']:>9.3f} "
                 f"{r['done_max_ms']:>7.2f} {r['misses']:>5} {r['over_period']:>5} "
                 f"{r['step_p50_ms']:>9.3f} {r['step_p99_ms']:>6.3f}  "
-                + ",".join(r["phases_at_end"]),
+                + ",".join(r["phases_at_end"])
+                + (
+                    f"  failsafes: {len(r['ended_early'])}, {r['ended_early'][0]}"
+                    if r["ended_early"]
+                    else ""
+                ),
                 flush=True,
             )
     args.out.parent.mkdir(parents=True, exist_ok=True)

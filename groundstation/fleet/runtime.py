@@ -133,9 +133,11 @@ class FleetRuntime:
 
     def tick_members(self, live: list[Member], now: float, late: float) -> None:
         """Tick every live member in priority order, on this thread (module docstring;
-        ``benchmarks/fleet.py`` overrides it to compare with threads)."""
+        ``benchmarks/fleet.py`` overrides it to compare with threads). Each is told its
+        own lateness: the ones before it in the tick made it later (in real time)."""
+        deadline = now - late
         for m in live:
-            self._tick(m, now, late)
+            self._tick(m, now, max(late, self.pacer.clock.now() - deadline))
 
     def _tick(self, m: Member, now: float, late: float) -> None:
         try:
