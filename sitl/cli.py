@@ -41,6 +41,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from sitl.config import (
     GLITCH_KINDS,
@@ -112,6 +113,42 @@ def _vector(text: str) -> tuple[float, float, float]:
     if len(values) != 3:
         raise argparse.ArgumentTypeError(f"{text!r}: expected N,E,D (three numbers)")
     return values  # type: ignore[return-value]
+
+
+def _vehicle_faults(namespace: argparse.Namespace) -> dict[int, dict[str, Any]]:
+    """The fault options given after each ``--fault-vehicle K``, by K (made on first use)."""
+    faults = getattr(namespace, "vehicle_faults", None)
+    if faults is None:
+        faults = {}
+        namespace.vehicle_faults = faults
+    return faults
+
+
+class _FaultVehicle(argparse.Action):
+    """``--fault-vehicle K``: the fault options after it, up to the next one, are K's."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        namespace.fault_vehicle = [*(namespace.fault_vehicle or []), values]
+        _vehicle_faults(namespace).setdefault(values, {})
+
+
+class _Fault(argparse.Action):
+    """A fault option: every vehicle's, or, after a ``--fault-vehicle K``, vehicle K's."""
+
+    repeatable = False
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        scope = getattr(namespace, "fault_vehicle", None)
+        target = vars(namespace) if not scope else _vehicle_faults(namespace)[scope[-1]]
+        if self.repeatable:
+            values = [*(target.get(self.dest) or []), values]
+        target[self.dest] = values
+
+
+class _RepeatableFault(_Fault):
+    """A fault window option (``--mocap-dropout`` and the like): each use adds one."""
+
+    repeatable = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -186,19 +223,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--mocap-host", metavar="HOST", help="QTM RT bind address (default 127.0.0.1)")
     a("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (default 100)")
     a("--mocap-body", metavar="NAME", help="the 6DOF body's name (default cf1)")
-    a("--mocap-noise", type=float, metavar="M", help="mocap position noise std, m")
-    a("--mocap-rot-noise", type=float, metavar="RAD", help="mocap attitude noise std, rad")
-    a("--mocap-latency", type=float, metavar="S", help="mocap pose age, s")
+    a("--mocap-noise", action=_Fault, type=float, metavar="M", help="mocap position noise std, m")
+    a(
+        "--mocap-rot-noise",
+        action=_Fault,
+        type=float,
+        metavar="RAD",
+        help="mocap attitude noise std, rad",
+    )
+    a("--mocap-latency", action=_Fault, type=float, metavar="S", help="mocap pose age, s")
     a(
         "--mocap-dropout",
-        action="append",
+        action=_RepeatableFault,
         type=_window,
         metavar="START:DURATION",
         help="no mocap frames in this window of simulation time, s (repeatable)",
     )
     a(
         "--mocap-glitch",
-        action="append",
+        action=_RepeatableFault,
         type=_glitch,
         metavar="START:DURATION:KIND",
         help="bad poses in this window of simulation time: KIND nan (an untracked body) or "
@@ -208,6 +251,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink-loss",
         "--link-loss",
         dest="mavlink_loss",
+        action=_Fault,
         type=float,
         metavar="P",
         help="vehicle link (MAVLink or CRTP) datagram loss probability",
@@ -216,6 +260,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink-latency",
         "--link-latency",
         dest="mavlink_latency",
+        action=_Fault,
         type=float,
         metavar="S",
         help="added one-way vehicle link latency, s",
@@ -224,16 +269,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink-blackout",
         "--link-blackout",
         dest="mavlink_blackout",
-        action="append",
+        action=_RepeatableFault,
         type=_blackout,
         metavar="START:DURATION",
         help="every vehicle link datagram lost, both ways, in this window of simulation "
         "time, s (repeatable)",
     )
-    a("--wind", type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
-    a("--gust-std", type=float, metavar="M_S", help="gust standard deviation, m/s")
-    a("--battery-drain", type=float, metavar="X", help="battery current multiplier")
-    a("--battery-capacity", type=float, metavar="MAH", help="battery capacity, mAh")
+    a("--wind", action=_Fault, type=_vector, metavar="N,E,D", help="mean wind, m/s NED")
+    a("--gust-std", action=_Fault, type=float, metavar="M_S", help="gust standard deviation, m/s")
+    a("--battery-drain", action=_Fault, type=float, metavar="X", help="battery current multiplier")
+    a("--battery-capacity", action=_Fault, type=float, metavar="MAH", help="battery capacity, mAh")
     a("--offboard-loss-timeout", type=float, metavar="S", help="COM_OF_LOSS_T, s (default 1)")
     a(
         "--failsafe-hold",
@@ -287,13 +332,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     f(
         "--fault-vehicle",
         type=int,
-        action="append",
+        action=_FaultVehicle,
         metavar="K",
-        help="give the fault options on this command line (--mocap-dropout, "
-        "--mocap-glitch, --mocap-noise, --mocap-rot-noise, --mocap-latency, --mavlink-loss, "
-        "--mavlink-latency, --mavlink-blackout, --wind, --gust-std, --battery-drain, "
-        "--battery-capacity) to vehicle K only; the others keep the --config file's "
-        "(repeatable; default: every vehicle gets them)",
+        help="the fault options after it, up to the next --fault-vehicle, are vehicle K's "
+        "alone (--mocap-dropout, --mocap-glitch, --mocap-noise, --mocap-rot-noise, "
+        "--mocap-latency, --mavlink-loss, --mavlink-latency, --mavlink-blackout, --wind, "
+        "--gust-std, --battery-drain, --battery-capacity); those before any --fault-vehicle "
+        "are every vehicle's, and a window option (dropout, glitch, blackout) of K's adds "
+        "to them. E.g. --fault-vehicle 2 --mocap-dropout 8:30 --fault-vehicle 3 "
+        "--mavlink-loss 0.2",
     )
     a(
         "--exit-with-parent",
@@ -379,7 +426,10 @@ FAULT_OPTIONS = (
     "battery_drain",
     "battery_capacity",
 )
-"""The options ``--fault-vehicle`` restricts (``argparse`` destinations)."""
+"""The options ``--fault-vehicle`` scopes (``argparse`` destinations)."""
+
+REPEATABLE_FAULT_OPTIONS = ("mocap_dropout", "mocap_glitch", "mavlink_blackout")
+"""Of those, the windows: a vehicle's own add to every vehicle's."""
 
 FLEET_ONLY_OPTIONS = ("spacing", "starts", "bodies", "collision_radius", "fault_vehicle")
 """Options that make even ``--vehicles 1`` a fleet."""
@@ -397,12 +447,16 @@ def fleet_config_from_args(args: argparse.Namespace) -> FleetConfig:
     """The fleet the options describe (:func:`sitl.fleet_config.fleet_config`)."""
     if args.mocap_body is not None:
         raise SitlConfigError("--mocap-body names the single vehicle's body: use --bodies")
-    faulty = config_from_args(args)
-    world = faulty
-    if args.fault_vehicle:
-        world = config_from_args(
-            argparse.Namespace(**{**vars(args), **dict.fromkeys(FAULT_OPTIONS)})
-        )
+    world = config_from_args(args)  # with the fault options every vehicle gets
+    own = {}
+    for k, options in (getattr(args, "vehicle_faults", None) or {}).items():
+        if not options:
+            raise SitlConfigError(f"--fault-vehicle {k}: no fault option follows it")
+        merged = dict(vars(args))
+        for dest, value in options.items():
+            common = merged.get(dest) if dest in REPEATABLE_FAULT_OPTIONS else None
+            merged[dest] = [*common, *value] if common else value
+        own[k] = config_from_args(argparse.Namespace(**merged))
     return fleet_config(
         world,
         1 if args.vehicles is None else args.vehicles,
@@ -412,8 +466,7 @@ def fleet_config_from_args(args: argparse.Namespace) -> FleetConfig:
         collision_radius_m=(
             DEFAULT_COLLISION_RADIUS_M if args.collision_radius is None else args.collision_radius
         ),
-        faulty=faulty,
-        fault_vehicles=frozenset(args.fault_vehicle or ()),
+        own=own,
     )
 
 

@@ -13,15 +13,15 @@ vehicle 1's configuration with:
 - its start: on the floor at ``x = (k - 1) * spacing_m``, ``y = 0`` of the mocap's world
   (z up, x = north, y = west), from vehicle 1's start (the single vehicle's, by default
   the origin), or where ``starts_xy`` puts it;
-- its faults: the ``faulty`` configuration's for the vehicles in ``fault_vehicles`` (all
-  of them when that is empty), the ``world`` configuration's for the others.
+- its faults: those of its own configuration in ``own`` (the options after
+  ``--fault-vehicle k``), else the ``world`` configuration's (every vehicle's).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from sitl.config import SitlConfig, SitlConfigError
@@ -119,10 +119,10 @@ def fleet_config(
     starts_xy: Sequence[tuple[float, float]] | None = None,
     bodies: Sequence[str] | None = None,
     collision_radius_m: float = DEFAULT_COLLISION_RADIUS_M,
-    faulty: SitlConfig | None = None,
-    fault_vehicles: Collection[int] = (),
+    own: Mapping[int, SitlConfig] | None = None,
 ) -> FleetConfig:
-    """The fleet of ``count`` vehicles around ``world`` (module docstring for the rules).
+    """The fleet of ``count`` vehicles around ``world`` (module docstring for the rules);
+    ``own[k]``, when given, is vehicle ``k``'s configuration (its faults) instead of ``world``.
 
     Raises
     ------
@@ -139,15 +139,14 @@ def fleet_config(
         raise SitlConfigError(f"--bodies {','.join(names)!r}: {len(names)} names for {count}")
     if starts_xy is not None and len(starts_xy) != count:
         raise SitlConfigError(f"--starts: {len(starts_xy)} positions for {count} vehicles")
-    wrong = sorted(k for k in fault_vehicles if not 1 <= k <= count)
+    own = own or {}
+    wrong = sorted(k for k in own if not 1 <= k <= count)
     if wrong:
         raise SitlConfigError(f"--fault-vehicle {wrong[0]}: vehicles are 1..{count}")
     north, east, down = world.vehicle.start_position_ned
     vehicles = []
     for k in range(1, count + 1):
-        source = world
-        if faulty is not None and (not fault_vehicles or k in fault_vehicles):
-            source = faulty
+        source = own.get(k, world)
         if starts_xy is None:
             start = (north + (k - 1) * spacing_m, east, down)
         else:

@@ -113,9 +113,35 @@ def test_fault_options_go_to_the_fault_vehicle_only():
     assert [v.mocap.dropouts for v in everyone.vehicles] == [((1.0, 0.5),)] * 2
 
 
+def test_each_fault_vehicle_gets_the_options_after_it_on_top_of_everyones():
+    args = _parse(
+        *("--vehicles", "3", "--mocap-dropout", "1:0.5", "--mavlink-loss", "0.1"),
+        *("--fault-vehicle", "2", "--mocap-dropout", "3:1", "--mocap-dropout", "5:1"),
+        *("--fault-vehicle", "3", "--mavlink-loss", "0.3", "--wind", "1,0,0"),
+    )
+    v1, v2, v3 = cli.fleet_config_from_args(args).vehicles
+    assert v1.mocap.dropouts == v3.mocap.dropouts == ((1.0, 0.5),)
+    assert v2.mocap.dropouts == ((1.0, 0.5), (3.0, 1.0), (5.0, 1.0))  # added to everyone's
+    assert (v1.faults.mavlink_loss, v2.faults.mavlink_loss, v3.faults.mavlink_loss) == (
+        0.1,
+        0.1,
+        0.3,  # instead of everyone's
+    )
+    assert (v1.faults.wind_ned, v2.faults.wind_ned, v3.faults.wind_ned) == (
+        None,
+        None,
+        (1.0, 0.0, 0.0),
+    )
+    # and the single vehicle reads the same options as before
+    single = cli.config_from_args(_parse("--mocap-dropout", "1:0.5", "--mocap-dropout", "2:1"))
+    assert single.mocap.dropouts == ((1.0, 0.5), (2.0, 1.0))
+
+
 def test_the_fault_options_fault_vehicle_restricts_are_options_and_faults():
-    destinations = vars(_parse())
-    assert set(cli.FAULT_OPTIONS) <= set(destinations)
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    scoped = {a.dest for a in parser._actions if isinstance(a, cli._Fault)}
+    assert scoped == set(cli.FAULT_OPTIONS)
     # each one changes the vehicle it is given to, and only that one
     values = {
         "--mocap-dropout": "1:1",
@@ -147,7 +173,8 @@ def test_the_fault_options_fault_vehicle_restricts_are_options_and_faults():
         (["--vehicles", "2", "--bodies", "a"], "--bodies 'a'"),
         (["--vehicles", "2", "--bodies", "a,a"], "each name once"),
         (["--vehicles", "2", "--bodies", "a,b<"], "'b<'"),
-        (["--vehicles", "2", "--fault-vehicle", "3"], "--fault-vehicle 3"),
+        (["--vehicles", "2", "--fault-vehicle", "3", "--wind", "1,0,0"], "--fault-vehicle 3"),
+        (["--vehicles", "2", "--fault-vehicle", "2"], "no fault option follows it"),
         (["--vehicles", "2", "--starts", "0,0;1"], "'1'"),
         (["--vehicles", "2", "--starts", "0,0"], "1 positions for 2"),
         (["--vehicles", "2", "--collision-radius", "0"], "collision radius"),
