@@ -27,6 +27,12 @@ on the same machine at the same time. The machine is shared: numbers under load 
 upper bounds; re-run on a quiet one. Not part of the test suite::
 
     python benchmarks/fleet.py [--duration 30] [--configs 8@50,16@10] [--modes seq,threads]
+
+``--capacity 1,2,4,8`` measures instead what the loop costs, independent of deadlines:
+each fleet size flown in lockstep at each ``--configs`` rate, the process's CPU time
+(all its threads) per fleet tick and per vehicle, and the vehicles one core could tick
+at that rate at that cost (an upper bound: the SITL and the operating system need the
+rest of the machine).
 """
 
 from __future__ import annotations
@@ -154,6 +160,43 @@ def fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
     }
 
 
+def capacity(n: int, rate_hz: float, sim_s: float) -> dict:
+    """The station's CPU per fleet tick, flown in lockstep (no waiting on a deadline):
+    the process's CPU time (every thread: sessions, links' and mocap's receivers) over the
+    ticks from ``sim_s / 3`` to ``sim_s`` of simulation time, per tick and per vehicle,
+    and the vehicles one core could tick at ``rate_hz`` at that cost."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fleet.toml"
+        path.write_text(fleet_text(n, rate_hz, Path(tmp) / "flights"))
+        fleet = load_fleet(path)
+        scripts = auto_flights(list(fleet.vehicles))
+        request = SitlRequest(
+            lockstep=True, extra_options=(f"--mocap-rate={max(50.0, rate_hz):g}",)
+        )
+        marks: list[tuple[float, float, int]] = []
+
+        def until(runtime: FleetRuntime, now: float) -> Outcome | None:
+            if now >= sim_s / 3 and not marks:
+                marks.append((time.process_time(), time.monotonic(), runtime.ticks))
+            if now >= sim_s:
+                marks.append((time.process_time(), time.monotonic(), runtime.ticks))
+                return Outcome(True, "benchmark duration")
+            return None
+
+        with open_fleet(fleet, lambda v, _k: scripts[v.name], request) as flight:
+            flight.runtime.run(until)
+    (c0, w0, k0), (c1, w1, k1) = marks
+    per_tick = (c1 - c0) / (k1 - k0)
+    return {
+        "vehicles": n,
+        "rate_hz": rate_hz,
+        "cpu_ms_per_tick": 1e3 * per_tick,
+        "cpu_ms_per_vehicle": 1e3 * per_tick / n,
+        "cpu_share": (c1 - c0) / (w1 - w0),
+        "vehicles_per_core": (1.0 / rate_hz) / (per_tick / n),
+    }
+
+
 def parse_configs(text: str) -> list[tuple[int, float]]:
     """``8@50,16@10`` -> ``[(8, 50.0), (16, 10.0)]``."""
     out = []
@@ -181,8 +224,22 @@ def main() -> int:
         default="seq,threads",
         help="seq (one thread, the station's way), threads (a pool), or both",
     )
+    parser.add_argument(
+        "--capacity",
+        metavar="N,N,...",
+        help="instead: the station's CPU per tick in lockstep for these fleet sizes, at "
+        "each --configs rate, and the vehicles one core could tick at that cost",
+    )
+    parser.add_argument(
+        "--sim",
+        type=float,
+        default=15.0,
+        help="with --capacity: simulated seconds per run (default 15)",
+    )
     parser.add_argument("--out", type=Path, default=OUT, help=f"JSON results (default {OUT})")
     args = parser.parse_args()
+    if args.capacity:
+        return capacity_table(args)
     modes = [m.strip() for m in args.modes.split(",")]
     if not set(modes) <= {"seq", "threads"}:
         raise SystemExit(f"--modes: {args.modes!r}: choose seq, threads or both")
@@ -233,6 +290,30 @@ def main() -> int:
     )
     print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print(f"wrote {args.out}")
+    return 0
+
+
+def capacity_table(args: argparse.Namespace) -> int:
+    """``--capacity``: one lockstep run per fleet size and rate; a table and its JSON."""
+    sizes = [int(x) for x in args.capacity.split(",")]
+    rates = sorted({rate for _, rate in parse_configs(args.configs)}, reverse=True)
+    print(f"{'N':>3} {'Hz':>4} {'cpu/tick ms':>12} {'cpu/vehicle ms':>15} {'vehicles/core':>14}")
+    rows = []
+    for rate in rates:
+        for n in sizes:
+            r = capacity(n, rate, args.sim)
+            rows.append(r)
+            print(
+                f"{n:>3} {rate:>4g} {r['cpu_ms_per_tick']:>12.3f} "
+                f"{r['cpu_ms_per_vehicle']:>15.3f} {r['vehicles_per_core']:>14.1f}",
+                flush=True,
+            )
+    out = args.out.with_name(args.out.stem + "_capacity.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg()
+    out.write_text(json.dumps({"loadavg_at_end": load, "runs": rows}, indent=2) + "\n")
+    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print(f"wrote {out}")
     return 0
 
 
