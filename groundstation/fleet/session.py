@@ -9,8 +9,10 @@ pacer (:mod:`groundstation.fleet.pacing`), and builds the
 :class:`~groundstation.fleet.runtime.FleetRuntime`. Leaving the ``with`` block closes
 every session, link and pose source and stops the SITL, whatever happened.
 
-With ``--sitl`` the simulated vehicles are placed on the floor under their references'
-start points (``--starts``), so every take-off is a vertical climb in its own column.
+Every vehicle has its own QTM client asking for its body (the fleet SITL's server serves
+them all the same frames). With ``--sitl`` the simulated vehicles are placed on
+the floor under their references' start points (``--starts``), so every take-off is a
+vertical climb in its own column.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from groundstation.logs.recorder import FlightRecorder, jsonable
 from groundstation.set_cache import cached_constraint_set
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import MocapError
-from links.vehicle import LinkError
+from links.vehicle import LinkError, VehicleLink
 from sitl.dynamics import PROFILES
 
 
@@ -167,7 +169,7 @@ def open_fleet(
         flight_box: list[FleetFlight] = []
         if process is not None:  # after every vehicle is closed, before the log is
             stack.callback(_record_sitl_report, process, log, clock, flight_box)
-        members = []
+        configs = []
         for k, v in enumerate(fleet.vehicles):
             config = v.config
             if process is not None:
@@ -183,8 +185,18 @@ def open_fleet(
                     body=sv.body,
                     latency_s=PROFILES[sitl.profile].pose_latency_s,
                 )
-            session = _open_vehicle(
-                stack, v.name, config, factories[v.name], clock, pacer, log, lockstep
+            configs.append(config)
+        # Every link first: a lockstep SITL waits only for vehicles a station talked to,
+        # so the world must not run while the later ones connect.
+        links = [
+            _open_link(stack, v.name, c, factories[v.name], clock, log, lockstep)
+            for v, c in zip(fleet.vehicles, configs, strict=True)
+        ]
+        members = []
+        for k, (v, config) in enumerate(zip(fleet.vehicles, configs, strict=True)):
+            recorder, link = links[k]
+            session = _open_session(
+                stack, v.name, config, factories[v.name], clock, pacer, recorder, link
             )
             members.append(Member(v.name, session, scripts(v, k)))
         supervisor = FleetSupervisor(fleet.shared.fleet, tuple(fleet.names))
@@ -204,17 +216,16 @@ def _record_sitl_report(
     log.event(clock.now(), "sitl_report", report=report)
 
 
-def _open_vehicle(
+def _open_link(
     stack: contextlib.ExitStack,
     name: str,
     config,
     factory: SegmentFactory,
     clock: Clock,
-    pacer,
     log: FleetLog,
     lockstep: bool,
-) -> VehicleSession:
-    """One vehicle's log, link, pose source and session; :class:`FlightError` names it."""
+) -> tuple[FlightRecorder, VehicleLink]:
+    """One vehicle's flight log and connected link; :class:`FlightError` names it."""
     meta = {
         "vehicle": name,
         "config": jsonable(dataclasses.asdict(config)),
@@ -239,6 +250,22 @@ def _open_vehicle(
         raise FlightError(f"{who}: {link_silent(config.link)}")
     if lockstep and not link.telemetry().armed:  # the SITL waits for its first answer
         link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
+    return recorder, link
+
+
+def _open_session(
+    stack: contextlib.ExitStack,
+    name: str,
+    config,
+    factory: SegmentFactory,
+    clock: Clock,
+    pacer,
+    recorder: FlightRecorder,
+    link: VehicleLink,
+) -> VehicleSession:
+    """One vehicle's pose source (its own QTM client, asking for its body) and session;
+    :class:`FlightError` names the vehicle."""
+    who = f'vehicle "{name}"'
     mocap = _make_mocap(config, clock)
     stack.callback(mocap.close)
     try:
