@@ -8,9 +8,13 @@ fleet's next tick) and the references to pause; an e-stop is decided before the 
 tick, so every vehicle is killed in the first tick after it was asked. Each vehicle's
 flight script runs unless the fleet flies that vehicle now.
 
-Why one thread and not one per session: the sessions' work is Python (the QP in DAQP
-releases little), so threads would only add GIL hand-overs (CPython's switch interval
-is 5 ms, longer than a 50 Hz tick's budget); ``benchmarks/fleet.py`` measures it.
+Why one thread and not a pool: the ticks run in the fleet file's order in every tick,
+so a lockstep flight repeats with its events in one order, and a session's work is
+mostly Python under the GIL. Under heavy foreign load on 2 cores (load 9 to 13),
+``benchmarks/fleet.py`` measured a thread pool missing fewer deadlines than the
+sequence in most paired runs (the links' ``sendto`` and the recorders' writes overlap),
+but not in all; :meth:`FleetRuntime.tick_members` is the one place to change if a quiet
+machine confirms it.
 
 A vehicle's failure is contained: an exception in its tick stops its session, is
 recorded in the fleet's events, asks the vehicle to land itself (its own LAND mode, off
