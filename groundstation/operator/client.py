@@ -8,7 +8,14 @@ plot samples of the last seconds, and sends commands, each answered with a
 :mod:`groundstation.operator.protocol`. A line from the server it cannot read is kept
 (:meth:`ControlClient.take_errors`), never fatal. The TUI and the tests use it; run as a
 module it prints the messages as JSON lines (``python -m groundstation.operator.client
-PATH``), or sends one command (``--command land``).
+PATH``), or sends one command (``--command land``; to a fleet's vehicles with
+``--vehicle NAME`` or ``--all``, or the fleet's e-stop with ``--estop``).
+
+Attached to a fleet (``gs run --fleet``), the hello is a
+:class:`~groundstation.operator.protocol.FleetHello`, the snapshots
+:class:`~groundstation.operator.protocol.FleetSnapshot`, the samples kept per vehicle
+(:meth:`ControlClient.samples` with the vehicle's name); :meth:`ControlClient.fleet_command`
+and :meth:`ControlClient.estop` send the fleet's requests.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 from groundstation.flight.supervisor import Command
 from groundstation.operator.codec import Message, ProtocolError, RequestId
@@ -32,6 +40,11 @@ from groundstation.operator.protocol import (
     CommandReply,
     CommandRequest,
     Error,
+    EstopRequest,
+    FleetCommandReply,
+    FleetCommandRequest,
+    FleetHello,
+    FleetSnapshot,
     Hello,
     HelloRequest,
     Sample,
@@ -41,6 +54,15 @@ from groundstation.operator.protocol import (
     decode_server_message,
     encode_line,
 )
+
+AnyHello = Hello | FleetHello
+"""A server's hello: one vehicle's, or a fleet's."""
+AnySnapshot = StateSnapshot | FleetSnapshot
+"""A server's snapshot: one vehicle's, or a fleet's."""
+Answer = Hello | FleetHello | CommandReply | FleetCommandReply | Error
+"""What answers a request."""
+Request = HelloRequest | CommandRequest | FleetCommandRequest | EstopRequest
+"""What a client asks."""
 
 PENDING_SNAPSHOTS = 256
 """Snapshots kept for :meth:`ControlClient.snapshots` (the oldest are dropped)."""
@@ -69,13 +91,15 @@ class ControlClient:
         self._sock: socket.socket | None = None
         self._reader: threading.Thread | None = None
         self._cond = threading.Condition()
-        self._hello: Hello | None = None
+        self._hello: AnyHello | None = None
         self._refused: str | None = None  # why the server's hello was not taken
-        self._latest: StateSnapshot | None = None
-        self._queue: collections.deque[StateSnapshot] = collections.deque(maxlen=PENDING_SNAPSHOTS)
-        self._replies: dict[RequestId, Hello | CommandReply | Error] = {}
+        self._latest: AnySnapshot | None = None
+        self._queue: collections.deque[AnySnapshot] = collections.deque(maxlen=PENDING_SNAPSHOTS)
+        self._replies: dict[RequestId, Answer] = {}
         self._errors: collections.deque[str] = collections.deque(maxlen=ERRORS_KEPT)
+        self._sample_window = sample_window
         self._samples: collections.deque[Sample] = collections.deque(maxlen=sample_window)
+        self._fleet_samples: dict[str, collections.deque[Sample]] = {}
         self._ids = itertools.count(1)
         self._send_lock = threading.Lock()
         self.bye: str | None = None
@@ -87,7 +111,7 @@ class ControlClient:
 
     # --- connection -------------------------------------------------------------------
 
-    def connect(self, timeout_s: float = 5.0) -> Hello:
+    def connect(self, timeout_s: float = 5.0) -> AnyHello:
         """Connect (retrying while the socket does not exist yet) and return the hello.
 
         Raises
@@ -153,9 +177,7 @@ class ControlClient:
         """Send one message (a request; see :meth:`request` to wait for its answer)."""
         self.send_line(encode_line(message))
 
-    def request(
-        self, message: HelloRequest | CommandRequest, timeout_s: float = 5.0
-    ) -> Hello | CommandReply | Error:
+    def request(self, message: Request, timeout_s: float = 5.0) -> Answer:
         """Send ``message`` with a fresh ``id`` and return the server's answer to it.
 
         Raises
@@ -169,7 +191,7 @@ class ControlClient:
 
     def wait_reply(
         self, request_id: RequestId, timeout_s: float = 5.0, what: str = "request"
-    ) -> Hello | CommandReply | Error:
+    ) -> Answer:
         """The answer with this ``id`` (``None``: to a line the server could not read).
 
         Raises
@@ -198,7 +220,38 @@ class ControlClient:
             raise ControlClientError(f"{command.value}: the server refused it: {why}")
         return answer
 
-    def hello(self) -> Hello | None:
+    def fleet_command(
+        self, command: Command, vehicles: tuple[str, ...], timeout_s: float = 5.0
+    ) -> FleetCommandReply:
+        """Send an operator command to a fleet's ``vehicles``; every one's answer.
+
+        Raises
+        ------
+        ControlClientError
+            No answer, or the server refused the request itself (an unknown vehicle, a
+            server that flies one vehicle).
+        """
+        answer = self.request(FleetCommandRequest(command, tuple(vehicles)), timeout_s)
+        if not isinstance(answer, FleetCommandReply):
+            why = answer.reason if isinstance(answer, Error) else f"answered {answer.TYPE}"
+            raise ControlClientError(f"{command.value}: the server refused it: {why}")
+        return answer
+
+    def estop(self, reason: str = "operator e-stop", timeout_s: float = 5.0) -> FleetCommandReply:
+        """The fleet's e-stop: every vehicle killed on the fleet's next tick.
+
+        Raises
+        ------
+        ControlClientError
+            No answer, or the server refused it (it flies one vehicle: send ``kill``).
+        """
+        answer = self.request(EstopRequest(reason), timeout_s)
+        if not isinstance(answer, FleetCommandReply):
+            why = answer.reason if isinstance(answer, Error) else f"answered {answer.TYPE}"
+            raise ControlClientError(f"e-stop: the server refused it: {why}")
+        return answer
+
+    def hello(self) -> AnyHello | None:
         """The server's static facts (from the hello on connect)."""
         return self._hello
 
@@ -212,11 +265,11 @@ class ControlClient:
 
     # --- snapshots --------------------------------------------------------------------
 
-    def latest(self) -> StateSnapshot | None:
+    def latest(self) -> AnySnapshot | None:
         """The latest snapshot received (``None`` before the first)."""
         return self._latest
 
-    def snapshots(self, timeout_s: float | None = None) -> Iterator[StateSnapshot]:
+    def snapshots(self, timeout_s: float | None = None) -> Iterator[AnySnapshot]:
         """Every snapshot from now on, in order; ends when the connection closes (or
         after ``timeout_s`` without one)."""
         while True:
@@ -227,9 +280,7 @@ class ControlClient:
                 snap = self._queue.popleft()
             yield snap
 
-    def wait_for(
-        self, predicate: Callable[[StateSnapshot], bool], timeout_s: float
-    ) -> StateSnapshot | None:
+    def wait_for(self, predicate: Callable[[Any], bool], timeout_s: float) -> AnySnapshot | None:
         """The first new snapshot for which ``predicate`` holds, or ``None`` (timeout,
         connection closed)."""
         deadline = time.monotonic() + timeout_s
@@ -240,10 +291,13 @@ class ControlClient:
                 break
         return None
 
-    def samples(self) -> list[Sample]:
-        """The plot samples received, oldest first: ``(t_s, position, reference, u)``."""
+    def samples(self, vehicle: str | None = None) -> list[Sample]:
+        """The plot samples received, oldest first: ``(t_s, position, reference, u)``;
+        of a fleet's ``vehicle`` (by name) when attached to a fleet."""
         with self._cond:
-            return list(self._samples)
+            if vehicle is None:
+                return list(self._samples)
+            return list(self._fleet_samples.get(vehicle, ()))
 
     # --- the reader thread ------------------------------------------------------------
 
@@ -290,13 +344,23 @@ class ControlClient:
                 self._queue.append(message)
                 self.snapshot_count += 1
                 self._samples.extend(message.samples.rows())
-            elif isinstance(message, CommandReply):
+            elif isinstance(message, FleetSnapshot):
+                self._latest = message
+                self._queue.append(message)
+                self.snapshot_count += 1
+                for v in message.vehicles:
+                    ring = self._fleet_samples.get(v.name)
+                    if ring is None:
+                        ring = collections.deque(maxlen=self._sample_window)
+                        self._fleet_samples[v.name] = ring
+                    ring.extend(v.state.samples.rows())
+            elif isinstance(message, CommandReply | FleetCommandReply):
                 self._replies[message.id] = message
             elif isinstance(message, Error):
                 self._replies[message.id] = message
                 if message.id is None:
                     self._errors.append(f"the server: {message.reason}")
-            elif isinstance(message, Hello):
+            elif isinstance(message, Hello | FleetHello):
                 if self._hello is None or message.id is None:
                     self._hello = message
                 if message.id is not None:
@@ -311,6 +375,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m groundstation.operator.client")
     parser.add_argument("path", help="the control socket (gs run prints it)")
     parser.add_argument("--command", help="send this command, print the reply, exit")
+    parser.add_argument(
+        "--vehicle",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a fleet: send --command to this vehicle (repeatable)",
+    )
+    parser.add_argument("--all", action="store_true", help="a fleet: send --command to all")
+    parser.add_argument(
+        "--estop", action="store_true", help="a fleet: its e-stop (kill every vehicle), exit"
+    )
     parser.add_argument("--count", type=int, default=0, help="stop after N snapshots")
     parser.add_argument("--timeout", type=float, default=10.0, help="connect timeout (s)")
     parser.add_argument("--quiet", action="store_true", help="count snapshots, print none")
@@ -322,6 +397,14 @@ def main(argv: list[str] | None = None) -> int:
         print(exc, file=sys.stderr)
         return 1
     with client:
+        if isinstance(hello, FleetHello) and (args.command or args.estop):
+            return _fleet_request(client, hello, args)
+        if args.estop or args.vehicle or args.all:
+            print(
+                "--estop, --vehicle and --all are for a fleet; this server flies one vehicle",
+                file=sys.stderr,
+            )
+            return 2
         if args.command:
             try:
                 reply = client.command(Command(args.command))
@@ -353,6 +436,32 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _fleet_request(client: ControlClient, hello: FleetHello, args: argparse.Namespace) -> int:
+    """``--estop``, or ``--command`` to ``--vehicle``s or ``--all``, on a fleet."""
+    try:
+        if args.estop:
+            reply = client.estop()
+        else:
+            if bool(args.vehicle) == args.all:
+                names = ", ".join(hello.names)
+                print(f"a fleet ({names}): give --vehicle NAME or --all", file=sys.stderr)
+                return 2
+            try:
+                command = Command(args.command)
+            except ValueError:
+                names = ", ".join(c.value for c in Command)
+                print(f"unknown command {args.command!r} (one of {names})", file=sys.stderr)
+                return 2
+            vehicles = hello.names if args.all else tuple(args.vehicle)
+            reply = client.fleet_command(command, vehicles)
+    except ControlClientError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    answers = {r.vehicle: {"accepted": r.accepted, "reason": r.reason} for r in reply.replies}
+    print(json.dumps(answers))
+    return 0 if reply.accepted else 1
 
 
 if __name__ == "__main__":

@@ -19,10 +19,25 @@ client -> server: :class:`HelloRequest` and :class:`CommandRequest`, each with t
 client's ``version`` (a request of another version is refused, not carried out) and an
 optional ``id`` that the answer echoes.
 
+A fleet's server (``gs run --fleet``, :mod:`groundstation.fleet.operator`) speaks the
+same protocol with the fleet's messages in their place: :class:`FleetHello` first (a
+``hello`` with every vehicle's :class:`Hello`, by name), then :class:`FleetSnapshot`
+(every vehicle's :class:`StateSnapshot`, by name, and the fleet supervisor's state: the
+e-stop, the separation now); commands are :class:`FleetCommandRequest` (to the vehicles
+it names, one or all), answered by one :class:`FleetCommandReply` with every vehicle's
+answer, and :class:`EstopRequest`, the fleet's e-stop. A single-vehicle server answers a
+fleet request with an :class:`Error` that says it flies one vehicle, and a fleet's
+server a single :class:`CommandRequest` with one that says whom to address.
+
 Versions: :data:`PROTOCOL_VERSION` on both sides. The client checks the hello's, the
-server each request's; a mismatch is refused with both versions named. Version 2 (this
-one) typed every message: requests carry their version, errors are ``error`` messages,
-replies name their command, events say ``phase_from``/``phase_to``.
+server each request's; a mismatch is refused with both versions named. Version 2 typed
+every message: requests carry their version, errors are ``error`` messages, replies
+name their command, events say ``phase_from``/``phase_to``. Version 3 (this one) added
+the fleet's messages; a single vehicle's are version 2's unchanged. Why a version bump
+and not only new message types: a fleet's hello is a ``hello`` (told from a vehicle's
+by its ``vehicles`` field), so a version-2 client attached to a fleet reads its version
+before anything else and refuses it at once, naming both versions, where a new type
+would have been an unknown message and a hello that never comes.
 """
 
 from __future__ import annotations
@@ -39,7 +54,7 @@ from groundstation.operator.codec import (
     request_id_of,
 )
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 """The version of this protocol; both sides refuse another."""
 
 Vector3 = tuple[float | None, float | None, float | None]
@@ -319,15 +334,193 @@ class CommandRequest(Message):
     id: RequestId = None
 
 
-ServerMessage = Hello | StateSnapshot | CommandReply | Error | Bye
-"""What the server sends."""
-ClientMessage = HelloRequest | CommandRequest
+# --- a fleet ---------------------------------------------------------------------------
+
+
+def _check_names(names: tuple[str, ...], path: str, what: str) -> None:
+    """``names`` are some, none empty, none twice."""
+    if not names:
+        raise ProtocolError(f"{path}: no {what}")
+    for name in names:
+        if not name:
+            raise ProtocolError(f"{path}: a {what[:-1]} without a name")
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise ProtocolError(f"{path}: {what[:-1]} {name!r} twice")
+        seen.add(name)
+
+
+@dataclass(frozen=True)
+class FleetMember(Message):
+    """One vehicle of a fleet's hello: its name and its own static facts."""
+
+    name: str
+    hello: Hello
+
+
+@dataclass(frozen=True)
+class FleetHello(Message):
+    """A fleet's static facts: first on connect, and the answer to a hello (``id``).
+
+    ``vehicles`` in the fleet file's order (its priority order); ``min_separation_m``
+    the fleet supervisor's threshold (m).
+    """
+
+    TYPE = "hello"  # a hello, so that every client checks its version first
+    version: int
+    pid: int
+    vehicles: tuple[FleetMember, ...]
+    rate_hz: float
+    lockstep: bool
+    snapshot_rate_hz: float
+    sample_window_s: float
+    min_separation_m: float
+    separation: str
+    commands: tuple[Command, ...] = tuple(Command)
+    phases: tuple[Phase, ...] = tuple(Phase)
+    log_dir: str | None = None
+    id: RequestId = None
+
+    def check(self, path: str) -> None:
+        """The vehicles have names, each its own."""
+        _check_names(self.names, f"{path}.vehicles", "vehicles")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The vehicles' names, in the fleet's order."""
+        return tuple(m.name for m in self.vehicles)
+
+    def hello_of(self, name: str) -> Hello:
+        """Vehicle ``name``'s own facts; :class:`KeyError` naming it if not in the fleet."""
+        for m in self.vehicles:
+            if m.name == name:
+                return m.hello
+        raise KeyError(f"no vehicle {name!r} in the fleet ({', '.join(self.names)})")
+
+
+@dataclass(frozen=True)
+class FleetVehicleState(Message):
+    """One vehicle of a :class:`FleetSnapshot`: its state and what the fleet made of it.
+
+    ``fleet`` is why the fleet supervisor flies it now (held, landed, killed by the
+    e-stop), ``failed`` why its session stopped; ``None`` when not.
+    """
+
+    name: str
+    state: StateSnapshot
+    fleet: str | None = None
+    failed: str | None = None
+
+
+@dataclass(frozen=True)
+class FleetSnapshot(Message):
+    """The fleet after its latest tick: every vehicle's state and the fleet supervisor's.
+
+    Each vehicle's ``state`` carries, as a single vehicle's snapshot does, its events and
+    plot samples since this client's last snapshot. ``estop`` is the e-stop's reason
+    once asked (``None`` before); ``min_separation_m`` the least distance between two
+    airborne vehicles' estimates now, ``min_separation_flight_m`` the least so far
+    (``None`` while fewer than two fly).
+    """
+
+    TYPE = "fleet_snapshot"
+    seq: int
+    t_s: float
+    ticks: int
+    vehicles: tuple[FleetVehicleState, ...]
+    estop: str | None = None
+    min_separation_m: float | None = None
+    min_separation_flight_m: float | None = None
+    snapshots_dropped: int = 0
+
+    def check(self, path: str) -> None:
+        """The vehicles have names, each its own."""
+        _check_names(tuple(v.name for v in self.vehicles), f"{path}.vehicles", "vehicles")
+
+    def vehicle(self, name: str) -> FleetVehicleState:
+        """Vehicle ``name``'s entry; :class:`KeyError` naming it if not in the fleet."""
+        for v in self.vehicles:
+            if v.name == name:
+                return v
+        names = ", ".join(v.name for v in self.vehicles)
+        raise KeyError(f"no vehicle {name!r} in the fleet snapshot ({names})")
+
+
+@dataclass(frozen=True)
+class VehicleReply(Message):
+    """One vehicle's supervisor's answer to a fleet command."""
+
+    vehicle: str
+    accepted: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class FleetCommandReply(Message):
+    """The answer to a :class:`FleetCommandRequest` or an :class:`EstopRequest`: every
+    addressed vehicle's answer, in the request's order."""
+
+    TYPE = "fleet_reply"
+    id: RequestId
+    command: Command
+    replies: tuple[VehicleReply, ...]
+
+    @property
+    def accepted(self) -> bool:
+        """Whether every vehicle accepted it."""
+        return all(r.accepted for r in self.replies)
+
+
+@dataclass(frozen=True)
+class FleetCommandRequest(Message):
+    """An operator command for the supervisors of ``vehicles`` (one, some or all, by
+    name), answered by one :class:`FleetCommandReply`."""
+
+    TYPE = "fleet_command"
+    command: Command
+    vehicles: tuple[str, ...]
+    version: int = PROTOCOL_VERSION
+    id: RequestId = None
+
+    def check(self, path: str) -> None:
+        """It names some vehicles, each once."""
+        _check_names(self.vehicles, f"{path}.vehicles", "vehicles")
+
+
+@dataclass(frozen=True)
+class EstopRequest(Message):
+    """The fleet's e-stop: every vehicle killed on the fleet's next tick, no question."""
+
+    TYPE = "estop"
+    reason: str = "operator e-stop"
+    version: int = PROTOCOL_VERSION
+    id: RequestId = None
+
+
+ServerMessage = (
+    Hello
+    | StateSnapshot
+    | CommandReply
+    | Error
+    | Bye
+    | FleetHello
+    | FleetSnapshot
+    | FleetCommandReply
+)
+"""What the server sends (a fleet's server its fleet messages in place of the first three)."""
+ClientMessage = HelloRequest | CommandRequest | FleetCommandRequest | EstopRequest
 """What a client sends."""
 SERVER_MESSAGES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (Hello, StateSnapshot, CommandReply, Error, Bye) if m.TYPE
+    m.TYPE: m
+    for m in (Hello, StateSnapshot, CommandReply, Error, Bye, FleetSnapshot, FleetCommandReply)
+    if m.TYPE
 }
+"""What the server sends, by ``"type"`` (a ``hello`` with ``vehicles`` is a :class:`FleetHello`)."""
+FLEET_HELLO_FIELD = "vehicles"
+"""The field that tells a fleet's hello from a vehicle's."""
 CLIENT_MESSAGES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (HelloRequest, CommandRequest) if m.TYPE
+    m.TYPE: m for m in (HelloRequest, CommandRequest, FleetCommandRequest, EstopRequest) if m.TYPE
 }
 
 
@@ -350,7 +543,7 @@ def decode_request(line: str | bytes) -> ClientMessage:
             )
         raise VersionMismatch(why, rid)
     message = decode(line, CLIENT_MESSAGES, data)
-    assert isinstance(message, HelloRequest | CommandRequest)
+    assert isinstance(message, HelloRequest | CommandRequest | FleetCommandRequest | EstopRequest)
     return message
 
 
@@ -366,8 +559,21 @@ def decode_server_message(line: str | bytes) -> ServerMessage:
             f"the server speaks operator protocol version {data.get('version')!r}, "
             f"this client version {PROTOCOL_VERSION}"
         )
-    message = decode(line, SERVER_MESSAGES, data)
-    assert isinstance(message, Hello | StateSnapshot | CommandReply | Error | Bye)
+    kinds = SERVER_MESSAGES
+    if data.get("type") == Hello.TYPE and FLEET_HELLO_FIELD in data:
+        kinds = {**SERVER_MESSAGES, Hello.TYPE: FleetHello}
+    message = decode(line, kinds, data)
+    assert isinstance(
+        message,
+        Hello
+        | StateSnapshot
+        | CommandReply
+        | Error
+        | Bye
+        | FleetHello
+        | FleetSnapshot
+        | FleetCommandReply,
+    )
     return message
 
 
@@ -398,11 +604,20 @@ def message_types() -> tuple[type[Message], ...]:
         Bye,
         HelloRequest,
         CommandRequest,
+        FleetMember,
+        FleetHello,
+        FleetVehicleState,
+        FleetSnapshot,
+        VehicleReply,
+        FleetCommandReply,
+        FleetCommandRequest,
+        EstopRequest,
     )
 
 
 __all__ = [
     "CLIENT_MESSAGES",
+    "FLEET_HELLO_FIELD",
     "PROTOCOL_VERSION",
     "SERVER_MESSAGES",
     "Battery",
@@ -414,7 +629,14 @@ __all__ = [
     "ControllerState",
     "Error",
     "EstimateState",
+    "EstopRequest",
     "EventRecord",
+    "FleetCommandReply",
+    "FleetCommandRequest",
+    "FleetHello",
+    "FleetMember",
+    "FleetSnapshot",
+    "FleetVehicleState",
     "Hello",
     "HelloRequest",
     "InputLimits",
@@ -429,6 +651,7 @@ __all__ = [
     "StatusText",
     "TimingState",
     "Vector3",
+    "VehicleReply",
     "VersionMismatch",
     "decode_request",
     "decode_server_message",

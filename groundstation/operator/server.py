@@ -32,9 +32,9 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.flight.snapshot import CommandTicket, Snapshot
-from groundstation.flight.supervisor import Command, Event
+from groundstation.flight.supervisor import Event
 from groundstation.flight.vehicle_session import VehicleSession
-from groundstation.operator.codec import Message, ProtocolError, RequestId
+from groundstation.operator.codec import Message, ProtocolError
 from groundstation.operator.protocol import (
     PROTOCOL_VERSION,
     Bye,
@@ -81,54 +81,62 @@ SLOW_CLIENT_BYTES = 4 * 1024 * 1024
 
 
 @dataclass
-class _Client:
-    sock: socket.socket
-    inbuf: bytearray = field(default_factory=bytearray)
-    outbuf: bytearray = field(default_factory=bytearray)
+class Cursor:
+    """Where one client is in one vehicle's samples and events (what it has been sent)."""
+
     next_sample: int = 0
     next_event: int = 0
+
+
+@dataclass
+class _Client:
+    sock: socket.socket
+    cursors: Any = None  # the server's: what this client has been sent of each feed
+    inbuf: bytearray = field(default_factory=bytearray)
+    outbuf: bytearray = field(default_factory=bytearray)
     dropped: int = 0
 
 
 @dataclass
 class _Pending:
+    """A request's commands in flight; answered once every ticket is (or at the deadline)."""
+
     client: _Client
-    request_id: RequestId
-    command: Command
-    ticket: CommandTicket
+    tickets: tuple[CommandTicket, ...]
+    answer: Callable[[list[tuple[bool, str]]], Message]
     deadline: float
 
 
-class ControlServer:
-    """Serves the control socket of one vehicle session (its ``submit``, ``snapshot``).
+def vehicle_hello(runtime: VehicleSession, rate_hz: float) -> Hello:
+    """A vehicle session's static facts, as its :class:`Hello` says them."""
+    cfg = runtime.config
+    lim = runtime.limits
+    return Hello(
+        version=PROTOCOL_VERSION,
+        pid=os.getpid(),
+        reference=cfg.reference.name,
+        controller=cfg.controller.name,
+        input_set=cfg.controller.set,
+        backend=cfg.controller.backend,
+        rate_hz=1.0 / runtime.ts,
+        lockstep=runtime.lockstep,
+        limits=InputLimits(lim.thrust_max, lim.roll_max_rad, lim.pitch_max_rad),
+        mocap=MocapSource(cfg.mocap.source, cfg.mocap.body, f"{cfg.mocap.host}:{cfg.mocap.port}"),
+        snapshot_rate_hz=rate_hz,
+        sample_window_s=SAMPLE_WINDOW_S,
+    )
 
-    Parameters
-    ----------
-    runtime
-        The flight's runtime (commands go to its ``submit``).
-    path
-        The socket's path; a stale socket there is replaced, a live one is an error.
-    info
-        Fields of the :class:`~groundstation.operator.protocol.Hello` (``log_dir``,
-        ``preset``, ...) over what the runtime knows.
-    rate_hz
-        Snapshots per second to each client.
 
-    Use it as a context manager (or :meth:`start` / :meth:`close`) and call
-    :meth:`observe` with every tick's snapshot (:meth:`wrap` does that for a script).
+class VehicleFeed:
+    """One vehicle's side of the socket: the loop's snapshots handed over, the plot
+    samples of the last :data:`SAMPLE_WINDOW_S`, the supervisor's event history.
+
+    The loop calls :meth:`observe` (one ``deque.append``); everything else runs on the
+    server's thread.
     """
 
-    def __init__(
-        self,
-        runtime: VehicleSession,
-        path: str | os.PathLike[str],
-        info: dict[str, Any] | None = None,
-        rate_hz: float = DEFAULT_RATE_HZ,
-    ) -> None:
-        assert rate_hz > 0.0, f"snapshot rate must be positive, got {rate_hz}"
-        self.path = Path(path)
+    def __init__(self, runtime: VehicleSession) -> None:
         self.runtime = runtime
-        self.period_s = 1.0 / rate_hz
         window = max(1, int(math.ceil(SAMPLE_WINDOW_S / runtime.ts)) + 1)
         self._feed: collections.deque[Snapshot] = collections.deque(maxlen=window)
         self._samples: collections.deque[Sample] = collections.deque(maxlen=window)
@@ -136,30 +144,84 @@ class ControlServer:
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=EVENT_HISTORY)
         self._event_seq = 0
         self._last_event: Event | None = None
-        self._latest: Snapshot | None = None
-        self._snapshot_seq = 0
+        self.latest: Snapshot | None = None
+        """The latest snapshot drained (``None`` before the first)."""
         cfg = runtime.config
-        lim = runtime.limits
         self._controller = (cfg.controller.name, cfg.controller.set, 1.0 / runtime.ts)
-        hello = Hello(
-            version=PROTOCOL_VERSION,
-            pid=os.getpid(),
-            reference=cfg.reference.name,
-            controller=cfg.controller.name,
-            input_set=cfg.controller.set,
-            backend=cfg.controller.backend,
-            rate_hz=1.0 / runtime.ts,
-            lockstep=runtime.lockstep,
-            limits=InputLimits(lim.thrust_max, lim.roll_max_rad, lim.pitch_max_rad),
-            mocap=MocapSource(
-                cfg.mocap.source, cfg.mocap.body, f"{cfg.mocap.host}:{cfg.mocap.port}"
-            ),
-            snapshot_rate_hz=rate_hz,
-            sample_window_s=SAMPLE_WINDOW_S,
-        )
-        self.hello: Hello = dataclasses.replace(hello, **(info or {}))
-        """The server's static facts, sent first to every client."""
         self._mocap_rate = FrameRate()
+
+    def observe(self, snap: Snapshot) -> None:
+        """Hand one tick's snapshot over (called by the loop; never blocks)."""
+        self._feed.append(snap)
+
+    def cursor(self) -> Cursor:
+        """A new client's place: it is sent the samples and events still kept."""
+        return Cursor(self._sample_seq - len(self._samples), self._event_seq - len(self._events))
+
+    def drain(self) -> None:
+        """Move the loop's snapshots into the samples ring and the event history."""
+        while True:
+            try:
+                snap = self._feed.popleft()
+            except IndexError:
+                break
+            self._samples.append(sample_of(snap))
+            self._sample_seq += 1
+            self._collect_events(snap.events)
+            self.latest = snap
+
+    def _collect_events(self, events: tuple[Event, ...]) -> None:
+        start = 0
+        if self._last_event is not None:
+            for i in range(len(events) - 1, -1, -1):
+                if events[i] is self._last_event:
+                    start = i + 1
+                    break
+        for e in events[start:]:
+            self._events.append(event_record(e))
+            self._event_seq += 1
+        if events:
+            self._last_event = events[-1]
+
+    def base_state(self, seq: int) -> StateSnapshot:
+        """The latest tick's state; the per-client parts are filled in by :meth:`for_client`."""
+        snap = self.latest
+        assert snap is not None
+        # The pose source's counters have their own lock, never the loop's: read here.
+        stats = self.runtime.mocap.stats()
+        rate_hz = self._mocap_rate.update(stats.frames, time.monotonic())
+        return state_snapshot(snap, seq, self._controller, stats, rate_hz)
+
+    def for_client(self, cursor: Cursor, base: StateSnapshot) -> StateSnapshot:
+        """``base`` with the samples and events ``cursor`` has not had; moves it on."""
+        first_kept = self._sample_seq - len(self._samples)
+        first = max(cursor.next_sample, first_kept)
+        samples = list(self._samples)[first - first_kept :]
+        cursor.next_sample = self._sample_seq
+        first_event = self._event_seq - len(self._events)
+        start = max(cursor.next_event, first_event)
+        events = tuple(self._events)[start - first_event :]
+        cursor.next_event = self._event_seq
+        return dataclasses.replace(
+            base, events=events, event_seq=start, samples=samples_of(first, samples)
+        )
+
+
+class OperatorServer:
+    """The socket's side of a control server: one thread, its clients, answers polled.
+
+    Subclasses say what is served: :attr:`hello`, the state (:meth:`_drain`,
+    :meth:`_base`, :meth:`_state_for`), each client's place in it (:meth:`_cursors`)
+    and the commands (:meth:`_command`).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], hello: Message, rate_hz: float) -> None:
+        assert rate_hz > 0.0, f"snapshot rate must be positive, got {rate_hz}"
+        self.path = Path(path)
+        self.period_s = 1.0 / rate_hz
+        self.hello: Message = hello
+        """The server's static facts, sent first to every client."""
+        self._snapshot_seq = 0
         self._clients: dict[int, _Client] = {}
         self._pending: list[_Pending] = []
         self._stop = threading.Event()
@@ -171,24 +233,41 @@ class ControlServer:
         self._wake_r, self._wake_w = socket.socketpair()
         self._selector = selectors.DefaultSelector()
 
-    # --- the control loop's side: one append per tick ----------------------------------
+    # --- what is served (the subclass's) -------------------------------------------------
 
-    def observe(self, snap: Snapshot) -> None:
-        """Hand one tick's snapshot to the server (called by the loop; never blocks)."""
-        self._feed.append(snap)
+    def _drain(self) -> bool:
+        """Take the loop's snapshots; whether there is a state to send."""
+        raise NotImplementedError
 
-    def wrap(self, script: Callable[[Snapshot], Any]) -> Callable[[Snapshot], Any]:
-        """``script`` with :meth:`observe` called first, for :meth:`Runtime.run`."""
+    def _cursors(self) -> Any:
+        """A new client's place in the state's history."""
+        raise NotImplementedError
 
-        def observed(snap: Snapshot) -> Any:
-            self._feed.append(snap)
-            return script(snap)
+    def _base(self) -> Message:
+        """The state now (numbered ``self._snapshot_seq``), before the per-client parts."""
+        raise NotImplementedError
 
-        return observed
+    def _state_for(self, client: _Client, base: Message) -> Message:
+        """``base`` as ``client`` is sent it (what is new for it)."""
+        raise NotImplementedError
+
+    def _command(self, client: _Client, request: Message) -> None:
+        """Take a request other than a hello (queue its answer, or :meth:`_expect` one)."""
+        raise NotImplementedError
+
+    def _expect(
+        self,
+        client: _Client,
+        tickets: tuple[CommandTicket, ...],
+        answer: Callable[[list[tuple[bool, str]]], Message],
+    ) -> None:
+        """Answer ``client`` with ``answer(replies)`` once the loop answered ``tickets``."""
+        deadline = time.monotonic() + COMMAND_TIMEOUT_S
+        self._pending.append(_Pending(client, tickets, answer, deadline))
 
     # --- life cycle ----------------------------------------------------------------------
 
-    def start(self) -> ControlServer:
+    def start(self) -> OperatorServer:
         """Bind the socket (0600) and start serving; raises :class:`ControlSocketError`."""
         self._listener = bind_socket(self.path)
         self._listener.setblocking(False)
@@ -214,7 +293,7 @@ class ControlServer:
             sock.close()
         self._selector.close()
 
-    def __enter__(self) -> ControlServer:
+    def __enter__(self) -> OperatorServer:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -275,17 +354,12 @@ class ControlServer:
         except OSError:
             return
         sock.setblocking(False)
-        client = _Client(
-            sock,
-            next_sample=self._sample_seq - len(self._samples),
-            next_event=self._event_seq - len(self._events),
-        )
+        client = _Client(sock, self._cursors())
         self._clients[id(client)] = client
         self._selector.register(sock, selectors.EVENT_READ, client)
         self._queue(client, self.hello)
-        self._drain_feed()
-        if self._latest is not None:  # a new client sees the state now, not in 200 ms
-            self._queue(client, self._snapshot_message(client, self._base_state()))
+        if self._drain():  # a new client sees the state now, not in 200 ms
+            self._queue(client, self._state_for(client, self._base()))
         self._flush(client)
 
     def _read(self, client: _Client) -> None:
@@ -322,94 +396,37 @@ class ControlServer:
             self._queue(
                 client, self.hello if rid is None else dataclasses.replace(self.hello, id=rid)
             )
-        elif isinstance(request, CommandRequest):
-            ticket = self.runtime.submit(request.command)
-            deadline = time.monotonic() + COMMAND_TIMEOUT_S
-            self._pending.append(_Pending(client, request.id, request.command, ticket, deadline))
+        else:
+            self._command(client, request)
 
     def _answer_pending(self, now: float) -> None:
         still = []
         for p in self._pending:
-            answer = p.ticket.reply  # set by the loop; read without waiting on it
-            if answer is None and now < p.deadline:
+            answers = [t.reply for t in p.tickets]  # set by the loop; read without waiting
+            if any(a is None for a in answers) and now < p.deadline:
                 still.append(p)
                 continue
-            if answer is None:
-                answer = (False, f"no answer from the control loop within {COMMAND_TIMEOUT_S} s")
+            late = (False, f"no answer from the control loop within {COMMAND_TIMEOUT_S} s")
+            replies = [late if a is None else (bool(a[0]), str(a[1])) for a in answers]
             if self._clients.get(id(p.client)) is p.client:
-                answer_message = CommandReply(
-                    p.request_id, p.command, bool(answer[0]), str(answer[1])
-                )
-                self._queue(p.client, answer_message)
+                self._queue(p.client, p.answer(replies))
                 self._flush(p.client)
         self._pending = still
-
-    def _drain_feed(self) -> None:
-        """Move the loop's snapshots into the samples ring and the event history."""
-        while True:
-            try:
-                snap = self._feed.popleft()
-            except IndexError:
-                break
-            self._samples.append(sample_of(snap))
-            self._sample_seq += 1
-            self._collect_events(snap.events)
-            self._latest = snap
-
-    def _collect_events(self, events: tuple[Event, ...]) -> None:
-        start = 0
-        if self._last_event is not None:
-            for i in range(len(events) - 1, -1, -1):
-                if events[i] is self._last_event:
-                    start = i + 1
-                    break
-        for e in events[start:]:
-            self._events.append(event_record(e))
-            self._event_seq += 1
-        if events:
-            self._last_event = events[-1]
-
-    def _base_state(self) -> StateSnapshot:
-        """The latest tick's state; the per-client parts are filled in for each."""
-        snap = self._latest
-        assert snap is not None
-        # The pose source's counters have their own lock, never the loop's: read here.
-        stats = self.runtime.mocap.stats()
-        rate_hz = self._mocap_rate.update(stats.frames, time.monotonic())
-        return state_snapshot(snap, self._snapshot_seq, self._controller, stats, rate_hz)
 
     def _broadcast(self, final: bool = False) -> None:
         """A snapshot to every client; a slow client's is skipped, but never the ``final``
         one: the state a flight ended in (on the floor, disarmed) is what a UI shows last."""
-        self._drain_feed()
-        if self._latest is None or not self._clients:
+        if not self._drain() or not self._clients:
             return
         self._snapshot_seq += 1
-        base = self._base_state()
+        base = self._base()
         for client in list(self._clients.values()):
             if len(client.outbuf) > SEND_BUFFER_BYTES and not final:
                 client.dropped += 1  # the client is not reading: skip, do not buffer
             else:
-                self._queue(client, self._snapshot_message(client, base))
+                self._queue(client, self._state_for(client, base))
             self._flush(client)
             time.sleep(0)
-
-    def _snapshot_message(self, client: _Client, base: StateSnapshot) -> StateSnapshot:
-        first_kept = self._sample_seq - len(self._samples)
-        first = max(client.next_sample, first_kept)
-        samples = list(self._samples)[first - first_kept :]
-        client.next_sample = self._sample_seq
-        first_event = self._event_seq - len(self._events)
-        start = max(client.next_event, first_event)
-        events = tuple(self._events)[start - first_event :]
-        client.next_event = self._event_seq
-        return dataclasses.replace(
-            base,
-            events=events,
-            event_seq=start,
-            samples=samples_of(first, samples),
-            snapshots_dropped=client.dropped,
-        )
 
     def _queue(self, client: _Client, message: Message) -> None:
         client.outbuf += encode_line(message)
@@ -442,4 +459,99 @@ class ControlServer:
         client.sock.close()
 
 
-__all__ = ["DEFAULT_RATE_HZ", "ControlServer", "ControlSocketError", "default_socket_path"]
+class ControlServer(OperatorServer):
+    """Serves the control socket of one vehicle session (its ``submit``, ``snapshot``).
+
+    Parameters
+    ----------
+    runtime
+        The flight's runtime (commands go to its ``submit``).
+    path
+        The socket's path; a stale socket there is replaced, a live one is an error.
+    info
+        Fields of the :class:`~groundstation.operator.protocol.Hello` (``log_dir``,
+        ``preset``, ...) over what the runtime knows.
+    rate_hz
+        Snapshots per second to each client.
+
+    Use it as a context manager (or :meth:`start` / :meth:`close`) and call
+    :meth:`observe` with every tick's snapshot (:meth:`wrap` does that for a script).
+    """
+
+    def __init__(
+        self,
+        runtime: VehicleSession,
+        path: str | os.PathLike[str],
+        info: dict[str, Any] | None = None,
+        rate_hz: float = DEFAULT_RATE_HZ,
+    ) -> None:
+        assert rate_hz > 0.0, f"snapshot rate must be positive, got {rate_hz}"
+        hello = dataclasses.replace(vehicle_hello(runtime, rate_hz), **(info or {}))
+        super().__init__(path, hello, rate_hz)
+        self.runtime = runtime
+        self.feed = VehicleFeed(runtime)
+
+    # --- the control loop's side: one append per tick ----------------------------------
+
+    def observe(self, snap: Snapshot) -> None:
+        """Hand one tick's snapshot to the server (called by the loop; never blocks)."""
+        self.feed.observe(snap)
+
+    def wrap(self, script: Callable[[Snapshot], Any]) -> Callable[[Snapshot], Any]:
+        """``script`` with :meth:`observe` called first, for :meth:`Runtime.run`."""
+        feed = self.feed
+
+        def observed(snap: Snapshot) -> Any:
+            feed.observe(snap)
+            return script(snap)
+
+        return observed
+
+    def __enter__(self) -> ControlServer:
+        self.start()
+        return self
+
+    # --- what is served ----------------------------------------------------------------
+
+    def _drain(self) -> bool:
+        self.feed.drain()
+        return self.feed.latest is not None
+
+    def _cursors(self) -> Cursor:
+        return self.feed.cursor()
+
+    def _base(self) -> StateSnapshot:
+        return self.feed.base_state(self._snapshot_seq)
+
+    def _state_for(self, client: _Client, base: Message) -> StateSnapshot:
+        assert isinstance(base, StateSnapshot)
+        state = self.feed.for_client(client.cursors, base)
+        return dataclasses.replace(state, snapshots_dropped=client.dropped)
+
+    def _command(self, client: _Client, request: Message) -> None:
+        if not isinstance(request, CommandRequest):
+            why = (
+                f"{request.TYPE}: this server flies one vehicle; send a command "
+                f"({CommandRequest.TYPE!r}) to it"
+            )
+            self._queue(client, Error(getattr(request, "id", None), why))
+            return
+        ticket = self.runtime.submit(request.command)
+
+        def answer(replies: list[tuple[bool, str]]) -> CommandReply:
+            ((accepted, reason),) = replies
+            return CommandReply(request.id, request.command, accepted, reason)
+
+        self._expect(client, (ticket,), answer)
+
+
+__all__ = [
+    "DEFAULT_RATE_HZ",
+    "ControlServer",
+    "ControlSocketError",
+    "Cursor",
+    "OperatorServer",
+    "VehicleFeed",
+    "default_socket_path",
+    "vehicle_hello",
+]

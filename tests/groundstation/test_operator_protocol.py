@@ -35,6 +35,7 @@ from hypothesis import strategies as st
 from groundstation.estimation.estimator import Estimate
 from groundstation.flight.snapshot import CommandTicket, Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
+from groundstation.operator import protocol
 from groundstation.operator.client import ControlClient, ControlClientError
 from groundstation.operator.codec import Message, ProtocolError, schema
 from groundstation.operator.protocol import (
@@ -46,12 +47,17 @@ from groundstation.operator.protocol import (
     CommandRequest,
     Error,
     EventRecord,
+    FleetCommandRequest,
+    FleetHello,
+    FleetMember,
+    FleetSnapshot,
     Hello,
     HelloRequest,
     InputLimits,
     MocapSource,
     Samples,
     StateSnapshot,
+    VersionMismatch,
     decode_request,
     decode_server_message,
     message_types,
@@ -91,9 +97,28 @@ def strategy(hint: Any, optional: bool = False) -> st.SearchStrategy[Any]:
         return st.sampled_from(hint)
     if hint is Samples:
         return samples()
+    if hint in (FleetHello, FleetSnapshot, FleetCommandRequest):
+        return named_vehicles(hint)
     if isinstance(hint, type) and issubclass(hint, Message):
         return st.builds(hint, **{name: strategy(h) for name, h in schema(hint)})
     raise TypeError(f"no strategy for {hint!r}")
+
+
+VEHICLE_NAMES = st.text(min_size=1, max_size=8)
+"""A vehicle's name (never empty)."""
+
+
+def named_vehicles(cls: type[Message]) -> st.SearchStrategy[Message]:
+    """A fleet message whose vehicles have names, each its own (the message requires it)."""
+    fields = {name: strategy(h) for name, h in schema(cls)}
+    item = typing.get_args(dict(schema(cls))["vehicles"])[0]
+    if item is str:
+        vehicles = st.lists(VEHICLE_NAMES, min_size=1, max_size=3, unique=True)
+    else:
+        parts = {name: strategy(h) for name, h in schema(item)}
+        one = st.builds(item, **{**parts, "name": VEHICLE_NAMES})
+        vehicles = st.lists(one, min_size=1, max_size=3, unique_by=lambda v: v.name)
+    return st.builds(cls, **{**fields, "vehicles": vehicles.map(tuple)})
 
 
 @st.composite
@@ -128,10 +153,11 @@ def test_every_message_round_trips_through_json(cls: type[Message], data: st.Dat
     assert cls.from_json(text) == message
     assert no_nan(message)  # a NaN given to a `float | None` field is held as None
     json.loads(text, parse_constant=refuse)  # strict JSON: no NaN, no Infinity
-    if cls in SERVER_MESSAGES.values() or cls in CLIENT_MESSAGES.values():
+    if cls in (*SERVER_MESSAGES.values(), FleetHello, *CLIENT_MESSAGES.values()):
         if hasattr(message, "version"):  # the decoders refuse other versions (tested below)
             message = dataclasses.replace(message, version=PROTOCOL_VERSION)
-        decode = decode_server_message if cls in SERVER_MESSAGES.values() else decode_request
+        to_client = cls in SERVER_MESSAGES.values() or cls is FleetHello
+        decode = decode_server_message if to_client else decode_request
         assert decode(message.to_json()) == message
 
 
@@ -257,20 +283,37 @@ def test_a_client_reads_typed_state_with_nan_as_none(served) -> None:
 UNUSABLE = [
     (b'{"type": "command", "id": 7, "command": ', None, "malformed JSON"),
     (b"[1, 2]", None, "a message is a JSON object"),
-    (b'{"type": "command", "version": 2, "command": NaN}', None, "NaN is not JSON"),
+    (b'{"type": "command", "version": 3, "command": NaN}', None, "NaN is not JSON"),
     (b"[" * 50000, None, "malformed JSON"),
-    (b'{"type": "dance", "version": 2, "id": 1}', 1, "unknown message type 'dance'"),
-    (b'{"version": 2, "id": 2}', 2, "unknown message type None"),
-    (b'{"type": "command", "version": 2, "id": 3}', 3, "missing field 'command'"),
-    (b'{"type": "command", "version": 2, "id": "a", "command": 5}', "a", "unknown command 5"),
-    (b'{"type": "command", "version": 2, "id": 4, "command": "loop"}', 4, "unknown command 'loop'"),
-    (b'{"type": "command", "version": 2, "id": 5, "command": "arm", "x": 1}', 5, "unknown field"),
-    (b'{"type": "hello", "version": "2", "id": 6}', 6, "version '2', this server version 2"),
+    (b'{"type": "dance", "version": 3, "id": 1}', 1, "unknown message type 'dance'"),
+    (b'{"version": 3, "id": 2}', 2, "unknown message type None"),
+    (b'{"type": "command", "version": 3, "id": 3}', 3, "missing field 'command'"),
+    (b'{"type": "command", "version": 3, "id": "a", "command": 5}', "a", "unknown command 5"),
+    (b'{"type": "command", "version": 3, "id": 4, "command": "loop"}', 4, "unknown command 'loop'"),
+    (b'{"type": "command", "version": 3, "id": 5, "command": "arm", "x": 1}', 5, "unknown field"),
+    (b'{"type": "hello", "version": "3", "id": 6}', 6, "version '3', this server version 3"),
     (b'{"type": "command", "id": 7, "command": "arm"}', 7, "has no protocol version"),
     (
-        b'{"type": "command", "version": 1, "id": 8, "command": "arm"}',
+        b'{"type": "command", "version": 2, "id": 8, "command": "arm"}',
         8,
-        "version 1, this server version 2",
+        "version 2, this server version 3",
+    ),
+    (
+        b'{"type": "fleet_command", "version": 3, "id": 9, "command": "land", "vehicles": ["v1"]}',
+        9,
+        "fleet_command: this server flies one vehicle",
+    ),
+    (b'{"type": "estop", "version": 3, "id": 10}', 10, "estop: this server flies one vehicle"),
+    (
+        b'{"type": "fleet_command", "version": 3, "id": 11, "command": "land", "vehicles": []}',
+        11,
+        "fleet_command.vehicles: no vehicles",
+    ),
+    (
+        b'{"type": "fleet_command", "version": 3, "id": 12, "command": "land", '
+        b'"vehicles": ["v1", "v1"]}',
+        12,
+        "fleet_command.vehicles: vehicle 'v1' twice",
     ),
 ]
 
@@ -300,6 +343,46 @@ def test_a_client_gets_the_servers_refusal_of_a_command_as_an_error(served) -> N
         answer = client.wait_reply(99, WAIT_S)
         assert isinstance(answer, Error) and f"version {PROTOCOL_VERSION + 1}" in answer.reason
         assert runtime.submitted == []
+
+
+def test_a_fleet_hello_is_a_hello_that_an_older_client_refuses_naming_both(monkeypatch) -> None:
+    fleet = FleetHello(
+        version=PROTOCOL_VERSION,
+        pid=1,
+        vehicles=(FleetMember("v1", HELLO), FleetMember("v2", HELLO)),
+        rate_hz=100.0,
+        lockstep=True,
+        snapshot_rate_hz=5.0,
+        sample_window_s=10.0,
+        min_separation_m=0.5,
+        separation="plans",
+    )
+    assert decode_server_message(fleet.to_json()) == fleet and fleet.names == ("v1", "v2")
+    assert decode_server_message(HELLO.to_json()) == HELLO  # no vehicles: one vehicle's
+    # A client of the version before reads it with the same check, its own version then:
+    monkeypatch.setattr(protocol, "PROTOCOL_VERSION", PROTOCOL_VERSION - 1)
+    with pytest.raises(VersionMismatch) as refused:
+        decode_server_message(fleet.to_json())
+    assert refused.value.reason == (
+        f"the server speaks operator protocol version {PROTOCOL_VERSION}, "
+        f"this client version {PROTOCOL_VERSION - 1}"
+    )
+    with pytest.raises(ProtocolError, match="FleetHello.vehicles: vehicle 'v1' twice"):
+        dataclasses.replace(fleet, vehicles=(FleetMember("v1", HELLO),) * 2)
+    with pytest.raises(KeyError, match="no vehicle 'v3' in the fleet \\(v1, v2\\)"):
+        fleet.hello_of("v3")
+
+
+def test_a_single_vehicle_server_refuses_the_fleets_requests(served) -> None:
+    server, runtime = served
+    with ControlClient(server.path) as client:
+        client.connect(WAIT_S)
+        with pytest.raises(ControlClientError, match="this server flies one vehicle"):
+            client.estop()
+        with pytest.raises(ControlClientError, match="this server flies one vehicle"):
+            client.fleet_command(Command.LAND, ("v1",))
+        assert runtime.submitted == []
+        assert client.command(Command.LAND).accepted  # and it carries on
 
 
 # --- a stand-in server: what the client must survive ----------------------------------
