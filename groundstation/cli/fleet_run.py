@@ -2,11 +2,14 @@
 
 One station process flies every vehicle (:mod:`groundstation.fleet`): each its own
 ``AutoFlight`` (take-offs staggered by ``[fleet].takeoff_stagger_s``), the fleet
-supervisor above them. With ``--sitl`` the fleet SITL (``python -m sitl --vehicles N``)
-is started and stopped with the run. At the end it prints one report per vehicle and
-the fleet's summary (minimum separation, per-vehicle RMS) from the fleet's directory,
-as ``gs report DIR`` does. Exit code 0 when every vehicle completed its flight, 1
-otherwise (the reasons are printed), 2 on bad input.
+supervisor above them. With ``--manual`` each vehicle waits for the operator's commands
+instead, from ``gs tui --attach`` on the fleet's control socket (served, as for one
+vehicle, unless ``--control-socket off``: :mod:`groundstation.fleet.operator`). With
+``--sitl`` the fleet SITL (``python -m sitl --vehicles N``) is started and stopped with
+the run. At the end it prints one report per vehicle and the fleet's summary (minimum
+separation, per-vehicle RMS) from the fleet's directory, as ``gs report DIR`` does.
+Exit code 0 when every vehicle completed its flight, 1 otherwise (the reasons are
+printed), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 from groundstation.config import ConfigError
 from groundstation.config.fleet_file import FleetFile, load_fleet
 from groundstation.errors import UsageError
+from groundstation.fleet.operator import manual_flights, serve_fleet
 from groundstation.fleet.report import compute_fleet_report, format_fleet_report
 from groundstation.fleet.runtime import FleetRuntime
 from groundstation.fleet.scripts import auto_flights
@@ -37,7 +41,6 @@ NOT_WITH_FLEET = (
     ("backend", "--backend (set [controller].backend)"),
     ("vehicle", "--vehicle (the fleet flies MAVLink vehicles)"),
     ("link_backend", "--link-backend (set [link].backend)"),
-    ("manual", "--manual (a fleet flies headless; the TUI's fleet table is not there yet)"),
 )
 
 
@@ -64,7 +67,10 @@ def run_fleet(args: argparse.Namespace) -> int:
         if args.sitl
         else None
     )
-    scripts = auto_flights(list(fleet.vehicles))
+    if args.manual and args.control_socket == "off":
+        raise UsageError("--fleet --manual needs the control socket: its commands come there")
+    vehicles = list(fleet.vehicles)
+    scripts = manual_flights(vehicles) if args.manual else auto_flights(vehicles)
 
     def script(vehicle, _k):
         return scripts[vehicle.name]
@@ -82,11 +88,18 @@ def run_fleet(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with open_fleet(fleet, script, request) as flight:
+        with (
+            open_fleet(fleet, script, request) as flight,
+            serve_fleet(flight.runtime, args.control_socket, flight.log.directory) as control,
+        ):
             runtimes.append(flight.runtime)
             print(f"gs run: fleet log {flight.log.directory}", file=sys.stderr)
+            if control is not None:
+                print(f"gs run: control socket {control.path}", file=sys.stderr)
 
             def observe(runtime: FleetRuntime, now: float) -> Outcome | None:
+                if control is not None:
+                    control.observe(runtime, now)
                 if flight.sitl is not None and not flight.sitl.alive():
                     return Outcome(
                         False, f"the SITL exited (code {flight.sitl.process.returncode})"

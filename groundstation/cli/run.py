@@ -51,7 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "vehicle; the shared sections are their defaults) headless in this one process, "
         "take-offs staggered, separation kept by [fleet]; prints a report per vehicle and "
         "the fleet's summary. With --sitl the fleet SITL (python -m sitl --vehicles N) is "
-        "flown; --lockstep, --profile, --seed, --sitl-option, --log-dir and --quiet apply",
+        "flown; --lockstep, --profile, --seed, --sitl-option, --log-dir and --quiet apply; "
+        "--control-socket serves the fleet's (gs tui --attach shows the fleet table) and "
+        "--manual flies every vehicle by the operator's commands on it",
     )
     parser.add_argument("--config", metavar="FILE", help="TOML configuration (gs config)")
     parser.add_argument("--ref", help="reference: ref1..ref4 or a way-point file")

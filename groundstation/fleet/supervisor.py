@@ -145,6 +145,11 @@ class FleetSupervisor:
         """Whether the e-stop was asked for."""
         return self._estop is not None
 
+    @property
+    def estop_reason(self) -> str | None:
+        """Why the e-stop was asked for (``None``: it was not)."""
+        return self._estop
+
     def estop_pending(self, vehicles: int) -> bool:
         """Whether an e-stop was asked and not every one of ``vehicles`` was told yet."""
         return self._estop is not None and len(self._killed) < vehicles
