@@ -32,6 +32,7 @@ from groundstation.fleet.log import FleetLog
 from groundstation.fleet.separation import planned_positions
 from groundstation.fleet.supervisor import FleetDecision, FleetSupervisor, VehicleView
 from groundstation.flight.pacing import LoopStalled
+from groundstation.flight.scripts import ManualFlight
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Phase
 from groundstation.flight.vehicle_session import VehicleSession
@@ -56,6 +57,8 @@ class Member:
     failed: str | None = None
     """Why its session stopped (an exception in its tick), or ``None``."""
     last: Snapshot | None = None
+    killed_s: float | None = None
+    """When the fleet's first snapshot of it killed was (its outcome waits till it is down)."""
     failsafe: str | None = None
     """The first failsafe its snapshots showed (or its session's failure)."""
     _seen_events: set = field(default_factory=set)
@@ -203,10 +206,15 @@ class FleetRuntime:
         if m.name in decision.overridden or not m.live:
             _withdraw(m.script)
         if m.name in decision.overridden:
-            # The fleet flies it: it ends when down and disarmed, or killed.
+            # The fleet flies it: it ends when down and disarmed, killed or not (a
+            # killed one once its vehicle says so, as one vehicle's, or KILL_SETTLE_S on).
             reason = self.supervisor.override_reason(m.name) or "fleet"
             if snap.phase is Phase.KILLED:
-                m.outcome = Outcome(False, f"killed: {reason}")
+                m.killed_s = snap.t_s if m.killed_s is None else m.killed_s
+                tel = snap.telemetry
+                down = not tel.armed and tel.landed_state is LandedState.ON_GROUND
+                if down or snap.t_s - m.killed_s > ManualFlight.KILL_SETTLE_S:
+                    m.outcome = Outcome(False, f"killed: {reason}")
             elif snap.phase is Phase.LANDED and not snap.telemetry.armed:
                 m.outcome = Outcome(False, f"landed by the fleet: {reason}")
             return
