@@ -17,7 +17,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "commands on keys (footer). With --sitl it starts 'gs run --sitl --manual' as a "
             "child process and attaches; with --attach PATH it attaches to a running "
             "'gs run' (its control socket). The UI is a process of its own: closing it "
-            "never touches the flight; quitting while flying asks, and lands first."
+            "never touches the flight; quitting while flying asks, and lands first. "
+            "Attached to a fleet (gs run --fleet ... --control-socket PATH): a fleet table, "
+            "one row per vehicle; the panels show the selected one (arrow keys, click); "
+            "commands go to it, or with g to all (each asked first); k is the fleet's "
+            "e-stop: every vehicle killed at once, without a question."
         ),
     )
     parser.add_argument("--sitl", action="store_true", help="start a SITL runtime and attach")

@@ -6,6 +6,15 @@ own): it polls the snapshots received at :data:`POLL_HZ` and the plot samples at
 :data:`PLOT_HZ`, and sends each command from a worker, so the screen never waits on
 the runtime and the runtime never waits on the screen. With ``sitl=True`` it starts
 the runtime (``gs run --sitl --manual``) as a child process first.
+
+Attached to a fleet (``gs run --fleet FILE --control-socket PATH``: its hello is a
+:class:`~groundstation.operator.protocol.FleetHello`), a fleet table
+(:class:`~groundstation.tui.panels.fleet.FleetTable`) shows one row per vehicle above
+the panels, and the panels, plots and event log show the vehicle selected in it (arrow
+keys or a click). Commands go to the selected vehicle, or with the "all" toggle
+(``g``) to every vehicle, after a question naming them all; ``k`` is the fleet's e-stop:
+every vehicle killed on the fleet's next tick, asked nothing (an e-stop that asks is not
+one). Attached to one vehicle, nothing of this shows and nothing changes.
 """
 
 from __future__ import annotations
@@ -23,11 +32,19 @@ from textual.widgets import Footer, Static
 
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
 from groundstation.operator.client import ControlClient, ControlClientError
-from groundstation.operator.protocol import EventRecord, Hello, StateSnapshot
+from groundstation.operator.protocol import (
+    EventRecord,
+    FleetCommandReply,
+    FleetHello,
+    FleetSnapshot,
+    Hello,
+    StateSnapshot,
+)
 from groundstation.tui.choice import ChoiceScreen
 from groundstation.tui.panels.base import Panel
 from groundstation.tui.panels.controller import ControllerPanel
 from groundstation.tui.panels.events import EventLog
+from groundstation.tui.panels.fleet import FleetTable
 from groundstation.tui.panels.link import LinkPanel
 from groundstation.tui.panels.mocap import MocapPanel
 from groundstation.tui.panels.phase import FlightPanel
@@ -71,6 +88,7 @@ class GroundStationApp(App[None]):
         Binding("r", "track", "Track"),
         Binding("s", "stop", "Stop"),
         Binding("l", "land", "Land"),
+        Binding("g", "toggle_all", "One/all"),
         Binding("k", "kill", "KILL", priority=True),
         Binding("q", "quit_station", "Quit"),
     ]
@@ -83,6 +101,10 @@ class GroundStationApp(App[None]):
     """Whether the vehicle reports armed."""
     message = reactive("")
     """The status line: the last command's answer, or what went wrong."""
+    selected = reactive[str | None](None)
+    """A fleet: the vehicle the panels show and commands go to (``None``: one vehicle)."""
+    to_all = reactive(False)
+    """A fleet: whether commands go to every vehicle (each after a question)."""
 
     def __init__(
         self,
@@ -98,7 +120,17 @@ class GroundStationApp(App[None]):
         """The runtime child (``sitl`` only)."""
         self.client: ControlClient | None = None
         self.hello: Hello | None = None
+        """The vehicle's static facts (a fleet: the selected vehicle's)."""
         self.latest: StateSnapshot | None = None
+        """The latest state of the vehicle (a fleet: of the selected vehicle)."""
+        self.fleet: FleetHello | None = None
+        """A fleet's static facts (``None``: attached to one vehicle)."""
+        self.fleet_latest: FleetSnapshot | None = None
+        """A fleet's latest snapshot."""
+        self.fleet_events: dict[str, list[EventRecord]] = {}
+        """A fleet: every vehicle's events received, by name."""
+        self.fleet_replies: list[FleetCommandReply] = []
+        """A fleet: every command's answers, in order."""
         self.replies: list[tuple[Command, bool, str]] = []
         """Every command's ``(command, accepted, reason)``, in order."""
         self.flight_over: str | None = None
@@ -114,6 +146,7 @@ class GroundStationApp(App[None]):
     def compose(self) -> ComposeResult:
         """Status line, the four panels, the plots, the event log, the footer."""
         yield Static(id="status")
+        yield FleetTable(id="fleet")
         with Container(id="panels"):
             yield LinkPanel(id="link")
             yield MocapPanel(id="mocap")
@@ -128,11 +161,16 @@ class GroundStationApp(App[None]):
 
     def on_mount(self) -> None:
         """Start polling, and connect (starting the runtime first with ``sitl``)."""
+        self.query_one(FleetTable).display = False
         self.set_interval(1.0 / POLL_HZ, self.poll)
         self.set_interval(1.0 / PLOT_HZ, self.redraw_plots)
         self.show_status()
         if self.sitl or self.attach_path is not None:
             self.action_connect()
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        """The one/all toggle is a fleet's only (hidden from one vehicle's footer)."""
+        return self.fleet is not None if action == "toggle_all" else True
 
     # --- reactive watchers ------------------------------------------------------------
 
@@ -153,17 +191,43 @@ class GroundStationApp(App[None]):
         """Redraw the status line."""
         self.show_status()
 
+    def watch_to_all(self, to_all: bool) -> None:
+        """Redraw the status line (it says where commands go)."""
+        self.show_status()
+
+    def watch_selected(self, name: str | None) -> None:
+        """Show the newly selected vehicle: its facts, state, events and plots."""
+        if self.fleet is None or name is None:
+            return
+        self.hello = self.fleet.hello_of(name)
+        log = self.query_one(EventLog)
+        log.replace(self.fleet_events.get(name, []))
+        self.show_selected()
+        self.redraw_plots()
+        self.show_status()
+
+    def on_data_table_row_highlighted(self, event: FleetTable.RowHighlighted) -> None:
+        """The table's cursor moved (arrow keys, a click): select that vehicle."""
+        if event.row_key.value is not None:
+            self.selected = event.row_key.value
+
     def show_status(self) -> None:
         """The status line: where attached, and the last message."""
         if not self.is_mounted:
             return
-        if self.connected and self.hello is not None:
+        if self.connected and self.fleet is not None:
+            where = f"fleet of {len(self.fleet.names)}, pid {self.fleet.pid} at {self.attach_path}"
+            where = f"to {self.target_text()} | k: E-STOP ALL | {where}"
+        elif self.connected and self.hello is not None:
             where = f"runtime pid {self.hello.pid} at {self.attach_path}"
         elif self.flight_over:
             where = f"flight over: {self.flight_over}"
         else:
             where = "not connected (c: connect)"
         text = where if not self.message else f"{self.message} | {where}"
+        snap = self.fleet_latest
+        if self.fleet is not None and snap is not None and snap.estop is not None:
+            text = f"E-STOP ({snap.estop}) | {text}"  # first, whatever else is said
         self.query_one("#status", Static).update(text)
 
     # --- the socket -------------------------------------------------------------------
@@ -195,11 +259,22 @@ class GroundStationApp(App[None]):
             return
         self.call_from_thread(self.attached, client, hello)
 
-    def attached(self, client: ControlClient, hello: Hello) -> None:
-        """Take a connected client."""
+    def attached(self, client: ControlClient, hello: Hello | FleetHello) -> None:
+        """Take a connected client (of one vehicle, or of a fleet: the table shows)."""
         if self.client is not None:
             self.client.close()
-        self.client, self.hello, self.flight_over = client, hello, None
+        self.client, self.flight_over = client, None
+        table = self.query_one(FleetTable)
+        if isinstance(hello, FleetHello):
+            self.fleet = hello
+            self.refresh_bindings()  # the one/all toggle shows
+            table.display = True
+            table.focus()
+            self.selected = self.selected if self.selected in hello.names else hello.names[0]
+            self.hello = hello.hello_of(self.selected)
+        else:
+            self.fleet, self.selected, self.hello = None, None, hello
+            table.display = False
         self.connected = True
         self.message = "connected"
         self.poll()
@@ -211,13 +286,18 @@ class GroundStationApp(App[None]):
             return
         events: list[EventRecord] = []
         for snapshot in client.snapshots(timeout_s=0):
-            events += snapshot.events
-            self.latest = snapshot
-        if self.latest is not None:
-            self.phase = self.latest.phase
-            self.armed = self.latest.link.armed
-            for panel in self.query(Panel).results(Panel):
-                panel.show(self.latest, self.hello)
+            if isinstance(snapshot, FleetSnapshot):
+                self.fleet_latest = snapshot
+                for v in snapshot.vehicles:
+                    self.fleet_events.setdefault(v.name, []).extend(v.state.events)
+                    if v.name == self.selected:
+                        events += v.state.events
+            else:
+                events += snapshot.events
+                self.latest = snapshot
+        if self.fleet_latest is not None:
+            self.query_one(FleetTable).show(self.fleet_latest)
+        self.show_selected()
         self.query_one(EventLog).add(events)
         errors = client.take_errors()
         if errors:  # the server sent what this client cannot read: say so, carry on
@@ -230,15 +310,41 @@ class GroundStationApp(App[None]):
             self.quit_cleanly = True
             self.exit()
 
+    def show_selected(self) -> None:
+        """Redraw the panels from the latest state (a fleet: the selected vehicle's)."""
+        fleet = self.fleet_latest
+        if self.fleet is not None and fleet is not None and self.selected is not None:
+            entry = next((v for v in fleet.vehicles if v.name == self.selected), None)
+            self.latest = None if entry is None else entry.state
+        if self.latest is not None:
+            self.phase = self.latest.phase
+            self.armed = self.latest.link.armed
+            for panel in self.query(Panel).results(Panel):
+                panel.show(self.latest, self.hello)
+        self.show_status()
+
+    def vehicles(self) -> list[StateSnapshot]:
+        """The latest state of every vehicle (one, or the fleet's)."""
+        if self.fleet is not None:
+            fleet = self.fleet_latest
+            return [] if fleet is None else [v.state for v in fleet.vehicles]
+        return [] if self.latest is None else [self.latest]
+
     def on_the_floor(self) -> bool:
-        """Whether the flight is over: landed or killed, and disarmed."""
-        return self.phase in ON_THE_FLOOR and not self.armed
+        """Whether the flight is over: landed or killed, and disarmed (a fleet: every
+        vehicle)."""
+        states = self.vehicles()
+        return bool(states) and all(s.phase in ON_THE_FLOOR and not s.link.armed for s in states)
+
+    def airborne(self) -> bool:
+        """Whether a vehicle flies (a fleet: any)."""
+        return any(s.phase in AIRBORNE for s in self.vehicles())
 
     def redraw_plots(self) -> None:
         """Redraw the plots from the samples received (when they are shown)."""
         if self.client is None or not self.is_running:
             return
-        samples = self.client.samples()
+        samples = self.client.samples(self.selected)
         for plot in (self.query_one(PositionPlot), self.query_one(ErrorPlot)):
             if plot.display:
                 plot.show(samples)
@@ -248,9 +354,77 @@ class GroundStationApp(App[None]):
 
     # --- commands ---------------------------------------------------------------------
 
+    def targets(self) -> tuple[str, ...]:
+        """A fleet: the vehicles a command goes to now (the selected one, or all)."""
+        if self.fleet is None:
+            return ()
+        if self.to_all:
+            return self.fleet.names
+        return () if self.selected is None else (self.selected,)
+
+    def target_text(self) -> str:
+        """Where commands go, as the status line and the questions say it."""
+        if self.fleet is None:
+            return "the vehicle"
+        if self.to_all:
+            return f"ALL {len(self.fleet.names)} vehicles ({', '.join(self.fleet.names)})"
+        return self.selected or "no vehicle"
+
     def send(self, command: Command) -> None:
-        """Send ``command`` from a worker; its answer lands in :attr:`message`."""
-        self.run_worker(self._send(command), group="commands")
+        """Send ``command`` from a worker (a fleet: to :meth:`targets`); its answer lands
+        in :attr:`message`."""
+        if self.fleet is not None:
+            self.run_worker(self._send_fleet(command, self.targets()), group="commands")
+        else:
+            self.run_worker(self._send(command), group="commands")
+
+    async def _send_fleet(self, command: Command, vehicles: tuple[str, ...]) -> None:
+        name = command.value
+        client = self.client
+        if client is None or client.closed or not vehicles:
+            why = "not connected" if not vehicles or client is None else "connection closed"
+            self.message = f"{name}: {why}"
+            self.notify(self.message, severity="error")
+            return
+        try:
+            reply = await asyncio.to_thread(
+                client.fleet_command, command, vehicles, COMMAND_TIMEOUT_S
+            )
+        except ControlClientError as exc:
+            self.replies.append((command, False, str(exc)))
+            self.message = f"{name} REFUSED: {exc}"
+            self.notify(self.message, severity="error")
+            return
+        self._fleet_answered(reply)
+
+    def _fleet_answered(self, reply: FleetCommandReply) -> None:
+        self.fleet_replies.append(reply)
+        name = reply.command.value
+        parts = [
+            f"{r.vehicle} {r.reason}" if r.accepted else f"{r.vehicle} REFUSED: {r.reason}"
+            for r in reply.replies
+        ]
+        reason = "; ".join(parts)
+        self.replies.append((reply.command, reply.accepted, reason))
+        self.message = f"{name}: {reason}"
+        if not reply.accepted:
+            self.notify(f"{name}: {reason}", severity="error")
+
+    async def _estop(self) -> None:
+        client = self.client
+        if client is None or client.closed:
+            self.message = "E-STOP: not connected"
+            self.notify(self.message, severity="error")
+            return
+        try:
+            reply = await asyncio.to_thread(client.estop, "operator e-stop", COMMAND_TIMEOUT_S)
+        except ControlClientError as exc:
+            self.message = f"E-STOP FAILED: {exc}"
+            self.notify(self.message, severity="error")
+            return
+        self.fleet_replies.append(reply)
+        self.replies.append((Command.KILL, reply.accepted, "fleet e-stop"))
+        self.message = f"E-STOP: all {len(reply.replies)} vehicles killed on the fleet's next tick"
 
     async def _send(self, command: Command) -> None:
         name = command.value
@@ -269,6 +443,17 @@ class GroundStationApp(App[None]):
         if not accepted:
             self.notify(f"{name} refused: {reason}", severity="error")
 
+    def command(self, command: Command, question: str | None = None, yes: str = "") -> None:
+        """``command`` to where commands go: asked first when ``question`` is given (one
+        vehicle) and always when it goes to all of a fleet's."""
+        if self.fleet is not None and self.to_all:
+            what = f"{command.value.capitalize()}: {self.target_text()}?"
+            self.ask(what, f"{yes or command.value} all", lambda: self.send(command))
+        elif question is not None:
+            self.ask(question, yes, lambda: self.send(command))
+        else:
+            self.send(command)
+
     def ask(self, question: str, yes: str, then: Callable[[], None]) -> None:
         """Ask ``question``; ``then()`` on ``y`` (or Enter)."""
 
@@ -284,33 +469,46 @@ class GroundStationApp(App[None]):
 
     def action_arm(self) -> None:
         """Arm the vehicle (asks first)."""
-        self.ask("Arm the vehicle?", "arm", lambda: self.send(Command.ARM))
+        what = "the vehicle" if self.fleet is None else self.target_text()
+        self.command(Command.ARM, f"Arm {what}?", "arm")
 
     def action_takeoff(self) -> None:
         """Take off and hover (asks first)."""
-        self.ask("Take off and hover?", "take off", lambda: self.send(Command.TAKEOFF))
+        what = "" if self.fleet is None else f": {self.target_text()}"
+        self.command(Command.TAKEOFF, f"Take off and hover{what}?", "take off")
 
     def action_track(self) -> None:
         """Start tracking the reference (from hover)."""
-        self.send(Command.TRACK)
+        self.command(Command.TRACK)
 
     def action_stop(self) -> None:
         """Stop tracking: back to hover."""
-        self.send(Command.STOP)
+        self.command(Command.STOP)
 
     def action_land(self) -> None:
         """Land."""
-        self.send(Command.LAND)
+        self.command(Command.LAND)
+
+    def action_toggle_all(self) -> None:
+        """A fleet: commands to the selected vehicle, or to all (each asked first)."""
+        if self.fleet is None:
+            self.message = "one vehicle: its commands go to it"
+            return
+        self.to_all = not self.to_all
+        self.message = f"commands to {self.target_text()}"
 
     def action_kill(self) -> None:
-        """Kill: forced disarm, now, no question."""
+        """Kill: forced disarm, now, no question (a fleet: the e-stop, every vehicle)."""
         if isinstance(self.screen, ChoiceScreen):
             self.pop_screen()
-        self.send(Command.KILL)
+        if self.fleet is not None:
+            self.run_worker(self._estop(), group="commands")
+        else:
+            self.send(Command.KILL)
 
     def action_quit_station(self) -> None:
         """Quit (while flying: asks, and lands first by default)."""
-        if not (self.connected and self.phase in AIRBORNE):
+        if not (self.connected and self.airborne()):
             self.quit_cleanly = True
             self.exit()
             return
@@ -318,7 +516,15 @@ class GroundStationApp(App[None]):
         def answered(value: str | None) -> None:
             if value == "land":
                 self._quit_when_landed = True
-                if self.phase is not Phase.LANDING:
+                if self.fleet is not None:
+                    flying = tuple(
+                        v.name
+                        for v in (self.fleet_latest.vehicles if self.fleet_latest else ())
+                        if v.state.phase in AIRBORNE and v.state.phase is not Phase.LANDING
+                    )
+                    if flying:
+                        self.run_worker(self._send_fleet(Command.LAND, flying), group="commands")
+                elif self.phase is not Phase.LANDING:
                     self.send(Command.LAND)
                 self.message = "landing, then quitting"
             elif value == "quit":
@@ -326,7 +532,8 @@ class GroundStationApp(App[None]):
                 self.exit()
 
         answers = [("l", "land, then quit", "land"), ("y", "quit now, leave it flying", "quit")]
-        self.push_screen(ChoiceScreen("The vehicle is flying.", answers, "cancel"), answered)
+        flying = "A vehicle of the fleet is flying." if self.fleet else "The vehicle is flying."
+        self.push_screen(ChoiceScreen(flying, answers, "cancel"), answered)
 
     # --- the end ----------------------------------------------------------------------
 

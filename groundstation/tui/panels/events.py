@@ -35,6 +35,15 @@ class EventLog(Static):
         self.events = (self.events + events)[-KEPT:]
         self.redraw()
 
+    def replace(self, events: list[EventRecord]) -> None:
+        """Show ``events`` instead (a fleet: another vehicle's) and redraw."""
+        self.events = list(events[-KEPT:])
+        if self.events:
+            self.redraw()
+        else:
+            self.text = Text("no events yet", style="dim")
+            self.update(self.text)
+
     def redraw(self) -> None:
         """Newest first; the latest warning, if scrolled out of view, pinned on top."""
         newest_first = list(reversed(self.events))
