@@ -7,6 +7,7 @@ smallest and the usual terminal size (the flights by keys: ``test_tui.py``).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import pytest
 
@@ -17,6 +18,10 @@ from groundstation.operator.protocol import (
     ControllerState,
     EstimateState,
     EventRecord,
+    FleetHello,
+    FleetMember,
+    FleetSnapshot,
+    FleetVehicleState,
     Hello,
     InputLimits,
     LinkState,
@@ -28,6 +33,7 @@ from groundstation.operator.protocol import (
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.panels.base import Panel
 from groundstation.tui.panels.events import EventLog
+from groundstation.tui.panels.fleet import FleetTable
 
 PANELS = ("link", "mocap", "controller", "flight")
 
@@ -150,3 +156,95 @@ async def latest_warning_stays_in_view() -> None:
         assert any("red" in str(span.style) for span in first.spans)  # coloured
         assert "mocap lost" in screen_text(app)
         assert "note 19" in log.text.plain.splitlines()[1]  # then newest first
+
+
+# --- a fleet's screen ------------------------------------------------------------------
+
+FLEET_NAMES = ("v1", "v2", "v3")
+FLEET_HELLO = FleetHello(
+    version=PROTOCOL_VERSION,
+    pid=12345,
+    vehicles=tuple(
+        FleetMember(n, dataclasses.replace(HELLO, mocap=MocapSource("qualisys", n, "-")))
+        for n in FLEET_NAMES
+    ),
+    rate_hz=100.0,
+    lockstep=False,
+    snapshot_rate_hz=5.0,
+    sample_window_s=10.0,
+    min_separation_m=0.5,
+    separation="plans",
+)
+FLEET_SNAPSHOT = FleetSnapshot(
+    seq=1,
+    t_s=12.5,
+    ticks=1250,
+    vehicles=tuple(
+        FleetVehicleState(
+            n,
+            dataclasses.replace(BUSY_SNAPSHOT, phase=phase),
+            fleet="held: v1 and v3 0.412 m apart" if n != "v2" else None,
+        )
+        for n, phase in zip(FLEET_NAMES, (Phase.HOVER, Phase.TRACKING, Phase.HOVER), strict=True)
+    ),
+    min_separation_m=0.412,
+)
+
+
+class StandInFleetClient:
+    """What the app reads of a client attached to a fleet: one snapshot, then nothing."""
+
+    closed = False
+    bye = None
+
+    def __init__(self) -> None:
+        self.pending = [FLEET_SNAPSHOT]
+
+    def snapshots(self, timeout_s: float | None = None):
+        pending, self.pending = self.pending, []
+        yield from pending
+
+    def take_errors(self) -> list[str]:
+        return []
+
+    def samples(self, vehicle: str | None = None) -> list:
+        return []
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("size", [(80, 24), (120, 40)])
+def test_the_fleet_table_shows_every_vehicle_and_a_click_selects_one(size) -> None:
+    asyncio.run(fleet_table_shows_every_vehicle_and_a_click_selects_one(size))
+
+
+async def fleet_table_shows_every_vehicle_and_a_click_selects_one(size) -> None:
+    width, height = size
+    app = GroundStationApp()
+    async with app.run_test(size=size) as pilot:
+        app.attached(StandInFleetClient(), FLEET_HELLO)
+        await pilot.pause()
+        table = app.query_one(FleetTable)
+        assert table.display and table.names == FLEET_NAMES
+        region = table.region
+        assert table.content_region.height >= len(FLEET_NAMES) + 1, region  # header, rows
+        assert region.bottom <= height - 1
+        shown = screen_text(app)
+        for name in FLEET_NAMES:
+            assert f"│ {name}" in shown or f"{name} " in shown, name
+        assert table.cell_text("v2", "phase") == "TRACKING"
+        assert table.cell_text("v1", "fleet").startswith("held")
+        assert app.selected == "v1" and "qualisys v1" in app.query_one("#mocap", Panel).text.plain
+        footer = shown.splitlines()[-1]
+        assert "One/all" in footer and "KILL" in footer, footer
+        # a click on v3's row (the third, under the border if any and the header)
+        top = table.content_region.y - region.y
+        await pilot.click(FleetTable, offset=(4, top + 1 + 2))
+        await pilot.pause()
+        assert app.selected == "v3", app.selected
+        assert "qualisys v3" in app.query_one("#mocap", Panel).text.plain
+        assert app.latest is FLEET_SNAPSHOT.vehicle("v3").state
+        for name in ("link", "flight", "status"):
+            widget = app.query_one(f"#{name}")
+            assert widget.region.height > 0 and widget.region.bottom <= height - 1, name
