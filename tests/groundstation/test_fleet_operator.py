@@ -10,6 +10,9 @@ fleet are ``test_fleet_tui.py``'s.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
@@ -36,6 +39,7 @@ from tests.groundstation.test_operator_protocol import (
     snapshot,
     socket_dir,  # noqa: F401 (a fixture)
 )
+from tests.groundstation.test_tui import NO_PREFLIGHT_DISARM
 
 NAMES = ("v1", "v2", "v3")
 
@@ -163,3 +167,55 @@ def test_gs_run_fleet_manual_needs_the_control_socket(tmp_path, capsys) -> None:
     path = str(tmp_path / "fleet.toml")
     assert main_gs(["run", "--fleet", path, "--sitl", "--manual", "--control-socket", "off"]) == 2
     assert "--fleet --manual needs the control socket" in capsys.readouterr().err
+
+
+def test_gs_run_fleet_manual_is_armed_and_e_stopped_over_its_socket(tmp_path) -> None:
+    """The CLI's wiring: ``gs run --fleet --manual`` serves the socket, its commands reach
+    every vehicle of the fleet SITL, the e-stop kills them all and ends the run."""
+    sitl_config = tmp_path / "sitl.toml"
+    sitl_config.write_text(NO_PREFLIGHT_DISARM)
+    write_fleet(
+        tmp_path,
+        '[[vehicle]]\nname = "v1"\n\n[[vehicle]]\nname = "v2"\noffset_m = [1.2, 0.0, 0.0]\n',
+    )
+    with tempfile.TemporaryDirectory(prefix="gs-fleet-", dir="/tmp") as d:
+        path = Path(d) / "control.sock"
+        command = [
+            sys.executable, "-m", "groundstation", "run", "--fleet", str(tmp_path / "fleet.toml"),
+            "--sitl", "--lockstep", "--manual", "--quiet", "--control-socket", str(path),
+            f"--sitl-option=--config={sitl_config}",
+        ]  # fmt: skip
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            with ControlClient(path) as client:
+                hello = client.connect(60.0)
+                assert isinstance(hello, FleetHello) and hello.names == ("v1", "v2")
+
+                def every(phase: Phase):
+                    def holds(s) -> bool:
+                        return isinstance(s, FleetSnapshot) and all(
+                            v.state.phase is phase for v in s.vehicles
+                        )
+
+                    return holds
+
+                assert client.wait_for(every(Phase.IDLE), 60.0) is not None
+                reply = client.fleet_command(Command.ARM, hello.names)
+                assert reply.accepted, reply
+                assert client.wait_for(every(Phase.ARMED), 60.0) is not None
+                assert client.estop().command is Command.KILL
+                last = client.wait_for(
+                    lambda s: (
+                        every(Phase.KILLED)(s) and not any(v.state.link.armed for v in s.vehicles)
+                    ),
+                    60.0,
+                )
+                assert last is not None and last.estop == "operator e-stop"
+            out, err = proc.communicate(timeout=60.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    assert proc.returncode == 1, err  # killed: not completed
+    assert f"gs run: control socket {path}" in err
+    assert "fleet flight NOT completed" in err and "killed" in err
