@@ -203,3 +203,34 @@ async def fleet_by_keys(served: ServedFleet) -> None:
     assert served.outcome and not served.outcome[0].completed
     outcomes = {m.name: m.outcome for m in served.flight.runtime.members}
     assert all(o is not None and o.reason.startswith("killed") for o in outcomes.values())
+
+
+def test_quitting_while_the_fleet_flies_lands_every_vehicle_first(served_fleet) -> None:
+    asyncio.run(quit_while_the_fleet_flies(served_fleet))
+
+
+async def quit_while_the_fleet_flies(served: ServedFleet) -> None:
+    app = GroundStationApp(attach=served.path)
+    async with app.run_test(size=(120, 40)) as pilot:
+        await until(
+            pilot,
+            lambda: (
+                every(app, Phase.IDLE)
+                and all(v.state.mocap.pose_age_s is not None for v in app.fleet_latest.vehicles)
+            ),
+            "attached to the fleet, every vehicle idle with a pose",
+        )
+        await pilot.press("g")
+        await press_and_confirm(pilot, app, "a")
+        await until(pilot, lambda: every(app, Phase.ARMED), "every vehicle armed")
+        await press_and_confirm(pilot, app, "t")
+        await until(pilot, lambda: every(app, Phase.HOVER), "every vehicle hovering")
+        await pilot.press("q")
+        await until(pilot, lambda: isinstance(app.screen, ChoiceScreen), "asked to quit")
+        assert "A vehicle of the fleet is flying." in app.screen.question
+        await pilot.press("enter")  # the default: land, then quit
+        await until(pilot, lambda: app.return_code is not None, "quit after every landing")
+    app.shutdown()
+    assert every(app, Phase.LANDED) and app.on_the_floor()
+    assert [r.vehicle for r in app.fleet_replies[-1].replies] == list(NAMES)
+    assert app.fleet_replies[-1].accepted
