@@ -53,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the fleet's summary. With --sitl the fleet SITL (python -m sitl --vehicles N) is "
         "flown; --lockstep, --profile, --seed, --sitl-option, --log-dir and --quiet apply. "
         "A first Ctrl-C lands every vehicle, a second is the fleet e-stop (kills them all). "
-        "No control socket is served for a fleet yet",
+        "--control-socket serves the fleet's (gs tui --attach shows the fleet table) and "
+        "--manual flies every vehicle by the operator's commands on it",
     )
     parser.add_argument("--config", metavar="FILE", help="TOML configuration (gs config)")
     parser.add_argument("--ref", help="reference: ref1..ref4 or a way-point file")
