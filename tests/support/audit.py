@@ -41,10 +41,18 @@ socket that was never bound (an unbound UDP sender lands on ``0.0.0.0`` and then
 receives from every interface). A test whose inet socket ended up off loopback fails,
 unless marked ``@pytest.mark.binds_non_loopback("why")``. AF_UNIX is not audited.
 Child processes are audited from outside by :mod:`tests.reliability.test_socket_audit`.
+
+Under pytest-xdist (``make test`` runs ``-n``) every worker audits the tests it runs and
+fails them as above; at its end it sends its :class:`AuditTotals` to the controller
+(``workeroutput``), which adds them up, applies the vacuity check to the sum, and prints
+the lines a serial run prints. A worker keeps its dumps inside the controller's
+directory, which the controller keeps when any audit failed. A worker that ends without
+sending its totals (it crashed) fails the session.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 import json
 import os
@@ -64,6 +72,12 @@ from sitl.boundary import WitnessCounts, witnessed
 
 INET_FAMILIES = (socket.AF_INET, socket.AF_INET6)
 FLYING_PACKAGES = ("links", "groundstation")
+WORKER_ROOT_KEY = "boundary_audit_root"
+"""``workerinput`` key: the controller's dump directory, where a worker makes its own."""
+WORKER_OUTPUT_KEY = "boundary_audit"
+"""``workeroutput`` key: a worker's :class:`AuditTotals`, as a dict."""
+WORKER_ENV_KEY = "boundary_audit_previous_env"
+"""``workerinput`` key: the tally directory the controller found in its environment."""
 
 
 def is_loopback(host: str) -> bool:
@@ -191,6 +205,12 @@ class SessionAudit:
     spans: int = 0
     exempt_binds: int = 0
     failed: bool = False
+    owns_root: bool = True
+    """False in an xdist worker: its root is inside the controller's, which removes it."""
+    workers: list[AuditTotals] = field(default_factory=list)
+    """The finished xdist workers' totals (on the controller)."""
+    worker_failures: list[str] = field(default_factory=list)
+    """Workers that ended without sending their totals (on the controller)."""
 
     @property
     def session_dir(self) -> Path:
@@ -214,6 +234,69 @@ class SessionAudit:
             except (OSError, ValueError) as exc:
                 out.append(ChildReport(path, {"role": "unreadable", "error": str(exc)}))
         return out
+
+
+@dataclass
+class AuditTotals:
+    """One process's audit in numbers: what the summary lines say, and its failures.
+
+    Plain data, so that under pytest-xdist each worker sends its own to the controller
+    (``workeroutput``), which adds them up and prints the lines a serial run prints.
+    """
+
+    checked: int = 0
+    """Setpoints the station checked."""
+    tests_checking: int = 0
+    """Tests in which the station checked any setpoint."""
+    children: int = 0
+    """Child processes that reported counts."""
+    refused: int = 0
+    """Setpoints the station refused outside the marked tests."""
+    marked: int = 0
+    """Tests marked ``bad_setpoints``."""
+    received: int = 0
+    """Setpoints the SITLs received."""
+    invalid: int = 0
+    """Invalid setpoints the SITLs received outside the marked tests."""
+    binds: int = 0
+    """Inet sockets bound in the test process."""
+    off_loopback: int = 0
+    """Those bound off loopback."""
+    exempt_binds: int = 0
+    """Those in tests marked ``binds_non_loopback``."""
+    flying: int = 0
+    """Unmarked tests that flew the station (a SITL received setpoints in them)."""
+    flying_example: str = ""
+    """The first of them, by node id."""
+    failures: list[str] = field(default_factory=list)
+    """What fails the session (late dumps, counts between tests, stray binds)."""
+    failed: bool = False
+    """Whether any test or the session failed an audit (its dumps are kept)."""
+
+    def __add__(self, other: AuditTotals) -> AuditTotals:
+        counts = {
+            f.name: getattr(self, f.name) + getattr(other, f.name)
+            for f in dataclasses.fields(self)
+            if f.type in ("int", int)
+        }
+        return AuditTotals(
+            **counts,
+            flying_example=self.flying_example or other.flying_example,
+            failures=[*self.failures, *other.failures],
+            failed=self.failed or other.failed,
+        )
+
+    def lines(self) -> list[str]:
+        """The summary lines (the counts; the failures are the caller's)."""
+        return [
+            f"boundary audit: {self.checked} setpoints checked by the station in "
+            f"{self.tests_checking} tests ({self.children} child processes reported), "
+            f"{self.refused} refused outside the {self.marked} marked tests; SITLs received "
+            f"{self.received} setpoints, {self.invalid} invalid outside marked tests",
+            f"bind audit: {self.binds} inet sockets bound in the test process, "
+            f"{self.off_loopback} off loopback ({self.exempt_binds} in tests marked "
+            "binds_non_loopback)",
+        ]
 
 
 AUDIT = pytest.StashKey[SessionAudit]()
@@ -283,10 +366,17 @@ def install_socket_hooks(audit: SessionAudit) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    root = Path(tempfile.mkdtemp(prefix="gs-boundary-audit-"))
+    workerinput = getattr(config, "workerinput", {})
+    parent = workerinput.get(WORKER_ROOT_KEY)
+    root = Path(tempfile.mkdtemp(prefix="gs-boundary-audit-", dir=parent))
+    # a worker inherits the controller's session directory in its environment: it
+    # restores what the controller found instead, lest its own counts, dumped at exit
+    # (atexit), land in the controller's directory after the controller read it
+    previous = workerinput.get(WORKER_ENV_KEY, os.environ.get(BOUNDARY_TALLY_DIR_ENV))
     audit = SessionAudit(
         root=root,
-        previous_env=os.environ.get(BOUNDARY_TALLY_DIR_ENV),
+        owns_root=parent is None,
+        previous_env=previous,
         outside=AuditedTest("(outside any test)", exempt=False, flies=False),
         start_station=boundary_counts(),
         start_sitl=witnessed(),
@@ -307,7 +397,7 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         os.environ.pop(BOUNDARY_TALLY_DIR_ENV, None)
     else:
         os.environ[BOUNDARY_TALLY_DIR_ENV] = audit.previous_env
-    if not audit.failed:
+    if audit.owns_root and not audit.failed:
         shutil.rmtree(audit.root, ignore_errors=True)
 
 
@@ -421,10 +511,9 @@ def _late_reports(audit: SessionAudit) -> list[str]:
     return bad
 
 
-def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    audit = session.config.stash.get(AUDIT, None)
-    if audit is None:
-        return
+def _session_totals(audit: SessionAudit) -> AuditTotals:
+    """This process's audit in numbers, with what fails its session (all but the
+    vacuity check, which is on the totals of every process of the run)."""
     failures = _late_reports(audit)
     tests = list(audit.tests.values())
     # in-process counts outside every test's span (a module fixture's teardown)
@@ -451,33 +540,77 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     station, sitl = BoundaryCounts(), WitnessCounts()
     for t in everything:
         station, sitl = add_station(station, t.station), add_sitl(sitl, t.sitl)
-    marked = [t for t in tests if t.exempt]
     unmarked = [t for t in everything if not t.exempt]
-    refused = sum(station_refused(t.station) for t in unmarked)
-    invalid = sum(t.sitl.invalid for t in unmarked)
-    children = len({(r.path.parent, r.entry.get("pid")) for t in everything for r in t.reports})
     flying = [t.nodeid for t in tests if t.flies and not t.exempt and t.sitl.received]
-    if flying and station.checked == 0:
+    return AuditTotals(
+        checked=station.checked,
+        tests_checking=sum(1 for t in tests if t.station.checked),
+        children=len({(r.path.parent, r.entry.get("pid")) for t in everything for r in t.reports}),
+        refused=sum(station_refused(t.station) for t in unmarked),
+        marked=sum(1 for t in tests if t.exempt),
+        received=sitl.received,
+        invalid=sum(t.sitl.invalid for t in unmarked),
+        binds=len(audit.binds),
+        off_loopback=sum(1 for b in audit.binds if not b.loopback),
+        exempt_binds=audit.exempt_binds,
+        flying=len(flying),
+        flying_example=flying[0] if flying else "",
+        failures=failures,
+        failed=audit.failed,
+    )
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    audit = session.config.stash.get(AUDIT, None)
+    if audit is None:
+        return
+    totals = _session_totals(audit)
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:  # an xdist worker: the controller sums and reports
+        workeroutput[WORKER_OUTPUT_KEY] = dataclasses.asdict(totals)
+        return
+    for worker in audit.workers:
+        totals = totals + worker
+    failures = [*totals.failures, *audit.worker_failures]
+    if totals.flying and totals.checked == 0:
         failures.append(
-            f"boundary audit: {len(flying)} test(s) flew the station (e.g. {flying[0]}) yet "
-            "it reported no setpoint checked: the audit is vacuous"
+            f"boundary audit: {totals.flying} test(s) flew the station (e.g. "
+            f"{totals.flying_example}) yet it reported no setpoint checked: the audit is vacuous"
         )
-    off = [b for b in audit.binds if not b.loopback]
-    lines = [
-        f"boundary audit: {station.checked} setpoints checked by the station in "
-        f"{sum(1 for t in tests if t.station.checked)} tests ({children} child processes "
-        f"reported), {refused} refused outside the {len(marked)} marked tests; SITLs "
-        f"received {sitl.received} setpoints, {invalid} invalid outside marked tests",
-        f"bind audit: {len(audit.binds)} inet sockets bound in the test process, {len(off)} "
-        f"off loopback ({audit.exempt_binds} in tests marked binds_non_loopback)",
-    ]
+    lines = totals.lines()
     lines += [f"FAILED {f}" for f in failures]
-    if failures or audit.failed:
+    if failures or totals.failed:
         audit.failed = True
         lines.append(f"boundary audit: the dumps are kept in {audit.root}")
     audit.summary = lines
     if failures and session.exitstatus == pytest.ExitCode.OK:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+# -- under pytest-xdist: each worker audits its tests, the controller sums -----------------
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """Give a worker the controller's dump directory to make its own inside, and the
+    environment's tally directory from before the controller set its own."""
+    audit = node.config.stash[AUDIT]
+    node.workerinput[WORKER_ROOT_KEY] = str(audit.root)
+    node.workerinput[WORKER_ENV_KEY] = audit.previous_env
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error: object | None) -> None:
+    """Keep a finished worker's totals; a worker that sent none fails the session."""
+    audit = node.config.stash[AUDIT]
+    output = getattr(node, "workeroutput", {}).get(WORKER_OUTPUT_KEY)
+    if output is None:
+        audit.worker_failures.append(
+            f"boundary audit: worker {node.gateway.id} ended without sending its counts "
+            f"({error or 'no audit in its output'})"
+        )
+    else:
+        audit.workers.append(AuditTotals(**output))
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
