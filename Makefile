@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+TEST_WORKERS ?= auto
 
 .PHONY: run test lint bench clean
 
@@ -17,8 +18,12 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/gs run --sitl
 
+# The suite on TEST_WORKERS pytest-xdist workers (auto: one per core; more than the
+# cores slows it and starves its real-time flights); --dist loadgroup keeps each module
+# marked xdist_group (a shared module- or session-scoped flight) on one worker.
+# TEST_WORKERS=0 runs it serially in this process.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .

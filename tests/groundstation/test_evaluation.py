@@ -39,6 +39,10 @@ from groundstation.evaluation.closed_loop import (
 )
 from groundstation.evaluation.matrix import format_table, paper_matrix
 
+# under pytest-xdist (make test) every test here is on one worker: the module-scoped
+# ``fly`` flies each spec once for every test that reads it
+pytestmark = pytest.mark.xdist_group("evaluation")
+
 TRANSIENT_S = 5.0
 
 

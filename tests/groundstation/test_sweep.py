@@ -46,6 +46,10 @@ from groundstation.sweep.statistics import compare_pairs, failure_reasons, group
 from groundstation.sweep.store import ResultsStore
 from sitl.profiles import PROFILES
 
+# under pytest-xdist (make test) every test here is on one worker: the module-scoped
+# cluster and sweep are started once
+pytestmark = pytest.mark.xdist_group("sweep")
+
 SHORT = 1.0
 """Seconds of reference flown by each run of these tests."""
 

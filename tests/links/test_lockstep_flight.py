@@ -23,6 +23,10 @@ from tests.support.lockstep import LIMITS, fly_lockstep
 from tests.support.processes import start_sitl
 from tests.support.waits import WAIT_S
 
+# under pytest-xdist (make test) every test here is on one worker: the module-scoped
+# flight is flown once
+pytestmark = pytest.mark.xdist_group("lockstep_flight")
+
 TILT = math.radians(5.0)
 
 

@@ -15,6 +15,10 @@ from tests.groundstation.test_gs_run import assert_nothing_left
 from tests.reliability.conftest import DROPOUT_START_S
 from tests.reliability.flights import FlightRun, assert_setpoints_safe, downlink_loss
 
+# under pytest-xdist (make test) every test here is on one worker: they all read the
+# session-scoped fleet (tests/reliability/conftest.py), flown once
+pytestmark = pytest.mark.xdist_group("fleet")
+
 STALE_POSE_S = 0.05
 """A tick whose pose is older than this is inside a dropout (fresh poses are 4-15 ms old)."""
 
