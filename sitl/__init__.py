@@ -23,19 +23,40 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    applies only once the clock runs (frozen time delays nothing).
 2. Mocap frame ``i`` is due at simulation time ``t_i = round(i * 1e6 / rate_hz)`` µs.
    When a streaming client takes it, it is published with QTM timestamp ``t_i`` (µs)
-   and frame number ``i``, and the simulation stops at ``t_i``.
-3. It moves on to the next frame only after a ``SET_ATTITUDE_TARGET`` (for system 0 or
-   ours, any mode) arrives with ``time_boot_ms >= t_i // 1000`` -- the station echoes
-   the frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default
-   0.5; counted in ``stats.lockstep_timeouts``). After a timeout the vehicle keeps
-   applying its last target, like a real vehicle. The setpoint takes effect at ``t_i``
-   (plus ``--mavlink-latency`` of simulation time, if set).
-4. Frames a dropout suppresses, or that no client's ``frequency:N`` takes, are not
-   waited for. Frame numbers count every frame, published or not.
-5. While no client streams after streaming has started, the simulation runs in real
-   time (1x), so failsafes still act; it returns to lockstep when a client streams.
-6. Everything else runs on simulation time: telemetry rates, HEARTBEAT, offboard-loss
+   and frame number ``i``. A frame that *waits* (rule 3) stops the simulation at
+   ``t_i``; the others are published and the simulation goes on at once.
+3. Which frames wait: every published frame by default. With
+   ``--lockstep-control-hz HZ`` (the station's control rate) only these do: the first
+   frame published after streaming (re)starts, and then the first published frame at
+   or after each control instant ``c_k = round(k * 1e6 / HZ)`` µs that no earlier
+   waiting frame covered (:func:`sitl.clock.instants_through`): after a wait at
+   ``t_i`` the next wait is at the first frame at or after the first instant later than
+   ``t_i``. So a rate that does not divide the mocap rate waits at the frame that
+   follows each instant (30 Hz at 100 Hz mocap: frames 0, 4, 7, 10, ...), and several
+   instants inside a gap in the frames get one wait, not a burst. The frames between
+   waits go out in order on the same socket with their own timestamps; the link is not
+   read between waits, so what the station sends meanwhile is read, in order, at the
+   next wait. The READY line says ``clock=lockstep:HZ`` (``clock=lockstep`` without).
+4. A waiting frame moves on only after a ``SET_ATTITUDE_TARGET`` (for system 0 or ours,
+   any mode) arrives with ``time_boot_ms >= t_i // 1000`` -- the station echoes the
+   frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default 0.5;
+   counted in ``stats.lockstep_timeouts``; frames that did not wait are counted in
+   ``stats.frames_streamed``). After a timeout the vehicle keeps applying its last
+   target, like a real vehicle. The setpoint takes effect at ``t_i`` (plus
+   ``--mavlink-latency`` of simulation time, if set). An answer to a frame that did not
+   wait releases nothing; it is handled when it is read.
+5. Frames a dropout suppresses, or that no client's ``frequency:N`` takes, are not
+   published, never wait and are no control frame. Frame numbers count every frame,
+   published or not.
+6. While no client streams after streaming has started, the simulation runs in real
+   time (1x), so failsafes still act; it returns to lockstep when a client streams,
+   and that client's first frame waits (rule 3). With a control rate the end of a
+   stream is noticed at the next wait.
+7. Everything else runs on simulation time: telemetry rates, HEARTBEAT, offboard-loss
    and land timers; outgoing ``time_boot_ms`` is simulation time in ms.
-7. With the same seed and a peer that only answers frames, two runs are identical bit
-   for bit. MAVLink loss draws are seeded but depend on the peer's traffic.
+8. With the same seed and a peer that only answers the waiting frames (and sends
+   nothing else but between a frame and its answer), two runs are identical bit for
+   bit; with ``--lockstep-control-hz`` the plant's trajectory is also the one of a peer
+   that answers every frame with its last setpoint. MAVLink loss draws are seeded but
+   depend on the peer's traffic.
 """

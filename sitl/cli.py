@@ -4,7 +4,8 @@ Options override the ``--config`` file. Once every socket is bound the process
 prints one line to stdout and flushes it::
 
     SITL READY mavlink=udp:127.0.0.1:14550 mocap=127.0.0.1:22223 \
-        profile=crazyflie clock=realtime:1 seed=0     (one line; clock=lockstep in lockstep)
+        profile=crazyflie clock=realtime:1 seed=0     (one line; clock=lockstep in lockstep,
+                                                      clock=lockstep:HZ with --lockstep-control-hz)
 
 (the real ports when 0 was asked for; several MAVLink URIs are comma-separated).
 With ``--vehicle crazyflie`` the vehicle is a Crazyflie over CRTP/UDP instead
@@ -139,6 +140,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wall-clock wait for a frame's setpoint in lockstep (default 0.5 s)",
     )
+    a(
+        "--lockstep-control-hz",
+        type=float,
+        metavar="HZ",
+        help="in lockstep, wait for a setpoint only at the first frame at or after each "
+        "control instant round(k * 1e6 / HZ) us (the station's control rate; frames "
+        "between stream without waiting); default: wait at every frame",
+    )
     a("--speed", type=float, metavar="X", help="free-running speed, x real time (default 1)")
     a(
         "--mavlink",
@@ -234,6 +243,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         "seed": args.seed,
         "lockstep": args.lockstep,
         "lockstep_timeout_s": args.lockstep_timeout,
+        "lockstep_control_hz": args.lockstep_control_hz,
         "speed": args.speed,
         "mavlink": tuple(args.mavlink) if args.mavlink else None,
         "signing_key_file": args.signing_key_file,

@@ -1,7 +1,10 @@
-"""Wall-clock pacing of simulation time: ``sim = sim0 + speed * (wall - wall0)``.
+"""Wall-clock pacing of simulation time (``sim = sim0 + speed * (wall - wall0)``), and the
+lockstep station's control instants.
 
-Only the real-time modes use it (``--speed X``, and lockstep while no mocap client
-streams). Simulation time is kept in integer microseconds everywhere.
+Only the real-time modes use the paced clock (``--speed X``, and lockstep while no mocap
+client streams). The control instants say at which frames a lockstep simulation waits
+with ``--lockstep-control-hz`` (rule 3 of the package docstring). Simulation time is kept
+in integer microseconds everywhere.
 """
 
 from __future__ import annotations
@@ -33,3 +36,21 @@ class PacedClock:
     def wall_seconds_until(self, sim_us: int) -> float:
         """Wall-clock seconds until simulation time ``sim_us`` (negative if past)."""
         return (sim_us - self.now_us()) / (self.speed * 1e6)
+
+
+def control_instant_us(k: int, rate_hz: float) -> int:
+    """The ``k``-th control instant of a lockstep station at ``rate_hz``, µs: ``round(k *
+    1e6 / rate_hz)``, on the frames' own time base (frame ``i`` is at ``round(i * 1e6 /
+    mocap_rate_hz)``), so a rate that does not divide the mocap rate drifts by nothing."""
+    return round(k * 1e6 / rate_hz)
+
+
+def instants_through(t_us: int, rate_hz: float) -> int:
+    """How many control instants at ``rate_hz`` lie at or before ``t_us`` (``t_us >= 0``):
+    the index of the first instant after ``t_us``."""
+    k = int(t_us * rate_hz // 1e6)  # a guess within one of the answer, made exact below
+    while control_instant_us(k + 1, rate_hz) <= t_us:
+        k += 1
+    while k >= 0 and control_instant_us(k, rate_hz) > t_us:
+        k -= 1
+    return k + 1

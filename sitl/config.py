@@ -6,6 +6,8 @@ Layout (every key optional; unknown keys and sections are errors that name them)
     seed = 0
     lockstep = false
     lockstep_timeout_s = 0.5
+    lockstep_control_hz = 10.0     # lockstep: wait only at the station's control instants
+                                   # (absent: wait at every published frame)
     speed = 1.0                    # free-running speed factor (not in lockstep)
     mavlink = ["udp:127.0.0.1:14550"]
     signing_key_file = "key.hex"   # MAVLink 2 signing: 64 hex digits or 32 raw bytes,
@@ -203,6 +205,9 @@ class SitlConfig:
     seed: int = 0
     lockstep: bool = False
     lockstep_timeout_s: float = 0.5
+    lockstep_control_hz: float | None = None
+    """In lockstep, wait for an answer only at the frames of the station's control
+    instants at this rate (the package docstring's rule 3); ``None``: at every frame."""
     speed: float = 1.0
     mavlink: tuple[str, ...] = ("udp:127.0.0.1:14550",)
     mocap: MocapConfig = field(default_factory=MocapConfig)
@@ -227,6 +232,9 @@ class SitlConfig:
             f"known profiles: {', '.join(PROFILES)}",
         )
         _check(self.lockstep_timeout_s > 0, "lockstep_timeout_s", self.lockstep_timeout_s)
+        hz = self.lockstep_control_hz
+        if hz is not None:
+            _check(hz > 0 and math.isfinite(hz), "lockstep_control_hz", hz, "a rate > 0 Hz")
         _check(self.speed > 0 and math.isfinite(self.speed), "speed", self.speed)
         _check(len(self.mavlink) >= 1, "mavlink", self.mavlink)
         for uri in self.mavlink:

@@ -14,7 +14,9 @@ re-decides at once, so a setpoint takes effect from that instant.
 The two clocks (see the package docstring for the lockstep contract):
 
 - real time: ``sim = speed x wall`` (:class:`sitl.clock.PacedClock`);
-- lockstep: frame by frame, each published frame waiting for its answer.
+- lockstep: frame by frame, each published frame waiting for its answer; with
+  ``--lockstep-control-hz`` only the frames of the station's control instants wait,
+  the frames between stream at once.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.battery import Battery, BatteryParams
-from sitl.clock import PacedClock
+from sitl.clock import PacedClock, control_instant_us, instants_through
 from sitl.config import SitlConfig
 from sitl.dynamics import AttitudeTarget, PlantState, PoseSample, VehicleProfile, make_plant
 from sitl.profiles import PROFILES
@@ -42,10 +44,6 @@ GLITCH_JUMP_M = 0.5
 """How far off a ``jump`` glitch puts the pose (north, m): beyond any jump gate."""
 
 
-TICK_US = 10_000
-"""The autopilot's decision period, µs (100 Hz)."""
-
-
 @dataclass
 class FrameCounts:
     """The vehicle-neutral counters: mocap frames and lockstep."""
@@ -55,6 +53,8 @@ class FrameCounts:
     frames_glitched: int = 0
     lockstep_releases: int = 0
     lockstep_timeouts: int = 0
+    frames_streamed: int = 0
+    """Frames published in lockstep without a wait (between control instants)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,16 @@ class TrajectoryPoint:
     position_ned: tuple[float, float, float]
     velocity_ned: tuple[float, float, float]
     q_ned_frd: tuple[float, float, float, float]
+
+
+def lockstep_clock_field(config: SitlConfig) -> str:
+    """The READY line's ``clock=`` value: ``realtime:SPEED``, ``lockstep`` (every frame
+    waits) or ``lockstep:HZ`` (only the frames of the control instants at ``HZ`` wait;
+    ``HZ`` as Python's ``repr`` of the float, so a station reads back the exact rate)."""
+    if not config.lockstep:
+        return f"realtime:{config.speed:g}"
+    hz = config.lockstep_control_hz
+    return "lockstep" if hz is None else f"lockstep:{hz!r}"
 
 
 def effective_profile(config: SitlConfig) -> VehicleProfile:
@@ -129,6 +139,7 @@ class SimulationCore:
         self._target = AttitudeTarget()
         self._awaiting_ms: int | None = None
         self._released = False
+        self._next_instant: int | None = None  # the control instant a frame waits for
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -232,6 +243,7 @@ class SimulationCore:
         while not self._stop:
             if not self.mocap.streaming:  # the client went away: keep flying in real time
                 self._run_realtime(PacedClock(1.0), while_streaming_stops=True)
+                self._next_instant = None  # a new client: its first frame waits
                 continue
             self._advance_to(self._frame_time_us(self._frame_number))
             if self._awaiting_ms is None:
@@ -304,9 +316,24 @@ class SimulationCore:
                         s.q_ned_frd,
                     )
                 )
-            if self.config.lockstep:
+            if self.config.lockstep and self._waits_at(self._now_us):
                 self._awaiting_ms = self._now_us // 1000
                 self._released = False
+            elif self.config.lockstep:
+                self.stats.frames_streamed += 1
+
+    def _waits_at(self, t_us: int) -> bool:
+        """Whether the frame published at ``t_us`` waits for its answer (rule 3): every
+        frame; with a control rate, the first frame since streaming (re)started and the
+        first at or after each later control instant (instants a dropout hid are
+        skipped, as the station skips them)."""
+        hz = self.config.lockstep_control_hz
+        if hz is None:
+            return True
+        if self._next_instant is not None and control_instant_us(self._next_instant, hz) > t_us:
+            return False
+        self._next_instant = instants_through(t_us, hz)
+        return True
 
     def _glitch(self, t_s: float, sample: PoseSample) -> PoseSample:
         """``sample`` spoiled as a glitch window at ``t_s`` says (``--mocap-glitch``)."""

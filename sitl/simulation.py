@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl import telemetry
 from sitl.config import SitlConfig
 from sitl.dynamics import PlantState
-from sitl.event_loop import TICK_US, FrameCounts, SimulationCore
+from sitl.event_loop import TICK_US, FrameCounts, SimulationCore, lockstep_clock_field
 from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
 
@@ -94,7 +94,7 @@ class Simulation(SimulationCore):
     def ready_line(self) -> str:
         """``SITL READY mavlink=URI[,URI] mocap=HOST:PORT profile=NAME clock=MODE seed=N``."""
         host, port = self.mocap.address
-        clock = "lockstep" if self.config.lockstep else f"realtime:{self.config.speed:g}"
+        clock = lockstep_clock_field(self.config)
         return (
             f"SITL READY mavlink={','.join(self.link.bound_uris())} mocap={host}:{port} "
             f"profile={self.profile.name} clock={clock} seed={self.config.seed}"

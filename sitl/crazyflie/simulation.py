@@ -21,7 +21,7 @@ from sitl.crazyflie.firmware import Firmware
 from sitl.crazyflie.log_blocks import CH_DATA
 from sitl.crazyflie.services import Services, releases_lockstep
 from sitl.crazyflie.thrust_model import THRUST_MODELS
-from sitl.event_loop import TICK_US, FrameCounts, SimulationCore
+from sitl.event_loop import TICK_US, FrameCounts, SimulationCore, lockstep_clock_field
 
 
 @dataclass
@@ -75,7 +75,7 @@ class CrazyflieSimulation(SimulationCore):
         """``SITL READY crtp=udp://HOST:PORT mocap=HOST:PORT profile=NAME clock=MODE seed=N
         vehicle=crazyflie``."""
         host, port = self.mocap.address
-        clock = "lockstep" if self.config.lockstep else f"realtime:{self.config.speed:g}"
+        clock = lockstep_clock_field(self.config)
         return (
             f"SITL READY crtp={self.link.uri} mocap={host}:{port} "
             f"profile={self.profile.name} clock={clock} seed={self.config.seed} "

@@ -1,10 +1,14 @@
-"""Lockstep: a station that answers every mocap frame drives the clock; same seed, same flight."""
+"""Lockstep: a station that answers the mocap frames drives the clock; same seed, same flight.
+
+By default every frame waits for its answer; with ``--lockstep-control-hz`` only the
+frames of the station's control instants do, and the flight is the same."""
 
 from __future__ import annotations
 
 import asyncio
 import math
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -30,7 +34,21 @@ def _setpoint(t_s: float) -> tuple[tuple[float, float, float, float], float]:
     return quat.from_euler(roll, pitch, 0.0), 0.52 / (math.cos(roll) * math.cos(pitch))
 
 
-async def _fly(sim: RunningSim, gcs: RawGcs, flight_s: float) -> list[tuple[int, int]]:
+ControlFrames = Callable[[int], bool]
+"""Frame number -> whether the peer answers it (and computes a new setpoint there)."""
+
+
+def every_frame(number: int) -> bool:
+    return True
+
+
+async def _fly(
+    sim: RunningSim,
+    gcs: RawGcs,
+    flight_s: float,
+    control: ControlFrames = every_frame,
+    answer_all: bool = True,
+) -> list[tuple[int, int]]:
     # at t = 0 (frozen until the mocap stream starts): stream, arm, offboard
     gcs.attitude(quat.IDENTITY, 0.0, time_boot_ms=0)
     assert gcs.command(400, 1) == 0
@@ -41,9 +59,15 @@ async def _fly(sim: RunningSim, gcs: RawGcs, flight_s: float) -> list[tuple[int,
     done = asyncio.get_running_loop().create_future()
     end_us = int(flight_s * 1e6)
 
+    held = [_setpoint(0.0)]
+
     def on_packet(packet):
         seen.append((packet.timestamp, packet.framenumber))
-        q, thrust = _setpoint(packet.timestamp * 1e-6)
+        if control(packet.framenumber):
+            held[0] = _setpoint(packet.timestamp * 1e-6)
+        elif not answer_all:
+            return  # a frame between control instants: no answer
+        q, thrust = held[0]
         gcs.attitude(q, thrust, time_boot_ms=packet.timestamp // 1000)  # echo the frame time
         if packet.timestamp >= end_us and not done.done():
             done.set_result(None)
@@ -55,10 +79,18 @@ async def _fly(sim: RunningSim, gcs: RawGcs, flight_s: float) -> list[tuple[int,
     return seen
 
 
-def _run(seed: int, flight_s: float = FLIGHT_S, gust_std: float = 0.0):
+def _run(
+    seed: int,
+    flight_s: float = FLIGHT_S,
+    gust_std: float = 0.0,
+    control_hz: float | None = None,
+    control: ControlFrames = every_frame,
+    answer_all: bool = True,
+):
     config = free_config(
         profile="crazyflie",
         lockstep=True,
+        lockstep_control_hz=control_hz,
         seed=seed,
         mocap=MocapConfig(port=0, dropouts=((10.0, 0.25),)),
         faults=FaultConfig(gust_std=gust_std),
@@ -68,7 +100,7 @@ def _run(seed: int, flight_s: float = FLIGHT_S, gust_std: float = 0.0):
     try:
         gcs.wait_for("HEARTBEAT", poke=gcs.heartbeat)
         t0 = time.perf_counter()
-        seen = asyncio.run(_fly(sim, gcs, flight_s))
+        seen = asyncio.run(_fly(sim, gcs, flight_s, control, answer_all))
         wall = time.perf_counter() - t0
     finally:
         sim.close()
@@ -104,3 +136,78 @@ def test_gusts_are_seeded():
     a, _, _ = _run(seed=1, flight_s=3.0, gust_std=0.2)
     b, _, _ = _run(seed=2, flight_s=3.0, gust_std=0.2)
     assert a.trajectory != b.trajectory
+
+
+CONTROL_S = 12.0
+"""Long enough to cross the 10.00 .. 10.25 s dropout of :func:`_run`."""
+
+
+def _tenth(number: int) -> bool:
+    """The 10 Hz station's control frames at 100 Hz mocap, by hand: every tenth frame,
+    and after the dropout (frames 1000 to 1024) the first frame back (1025)."""
+    return number % 10 == 0 or number == 1025
+
+
+def test_a_control_rate_waits_only_at_the_control_frames_and_flies_the_same():
+    """A peer that answers only the 10 Hz control frames flies the trajectory of one that
+    answers every frame with its held setpoint, bit for bit, without a timeout."""
+    dense, seen_dense, _ = _run(seed=5, flight_s=CONTROL_S, control=_tenth)
+    sparse, seen_sparse, wall = _run(
+        seed=5, flight_s=CONTROL_S, control_hz=10.0, control=_tenth, answer_all=False
+    )
+    sparse_again, seen_again, _ = _run(
+        seed=5, flight_s=CONTROL_S, control_hz=10.0, control=_tenth, answer_all=False
+    )
+    print(f"{CONTROL_S} s lockstep flight answering 10 Hz only: {wall:.2f} s of wall time")
+    end_us = int(CONTROL_S * 1e6)
+    traj = {
+        name: [p for p in sim.trajectory if p.time_us <= end_us]
+        for name, sim in (("dense", dense), ("sparse", sparse), ("again", sparse_again))
+    }
+    assert traj["sparse"] == traj["dense"]  # exact float equality, every frame
+    assert traj["again"] == traj["sparse"]
+    cut = [s for s in seen_sparse if s[0] <= end_us]
+    assert (
+        cut
+        == [s for s in seen_dense if s[0] <= end_us]
+        == [s for s in seen_again if s[0] <= end_us]
+    )
+    assert len(cut) == 1201 - 25 and min(p.position_ned[2] for p in sparse.trajectory) < -0.3
+    s = sparse.stats
+    waited = [n for _, n in seen_sparse if _tenth(n)]
+    assert s.lockstep_timeouts <= 1  # perhaps the last, when the client left
+    assert s.lockstep_releases >= len(waited) - 1
+    # every published frame waited and ended, or streamed (but perhaps the last, held
+    # when the SITL stopped)
+    ended = s.lockstep_releases + s.lockstep_timeouts + s.frames_streamed
+    assert s.frames_published - 1 <= ended <= s.frames_published
+    assert s.frames_streamed == s.frames_published - len(waited)
+    # only the control frames' answers were sent, and each released its frame
+    # (and the one at t = 0; the last answer may come after the SITL stopped)
+    assert len(waited) <= sparse.stats.setpoints <= len(waited) + 1
+    assert dense.stats.frames_published <= dense.stats.setpoints
+
+
+def test_a_control_rate_that_does_not_divide_the_mocap_rate_waits_after_each_instant():
+    """30 Hz control at 100 Hz mocap: instants at 0, 33333, 66667, 100000 µs, ...; the
+    frames that wait are the first at or after each: 0, 4, 7, 10, 14, 17, 20, ..."""
+    instants_us = [round(k * 1e6 / 30.0) for k in range(400)]
+    frames = {next(i for i in range(2000) if i * 10_000 >= c) for c in instants_us}
+    frames = {n for n in frames if not 1000 <= n < 1025} | {1025}  # the dropout's first
+    assert sorted(frames)[:8] == [0, 4, 7, 10, 14, 17, 20, 24]
+    sim, seen, _ = _run(
+        seed=2, flight_s=12.0, control_hz=30.0, control=frames.__contains__, answer_all=False
+    )
+    waited = [n for _, n in seen if n in frames]
+    assert sim.stats.lockstep_timeouts <= 1
+    assert sim.stats.lockstep_releases >= len(waited) - 1
+    assert sim.stats.frames_streamed == sim.stats.frames_published - len(waited)
+
+
+def test_the_ready_line_names_the_control_rate():
+    config = free_config(lockstep=True, lockstep_control_hz=1 / 0.3)
+    sim = RunningSim(config)
+    try:
+        assert " clock=lockstep:3.3333333333333335 " in sim.sim.ready_line()
+    finally:
+        sim.close()
