@@ -1,16 +1,23 @@
 """The newest pose and its counters, shared between a source's receiver and its readers.
 
 Every adapter's receive thread calls :meth:`PoseBuffer.publish`; the control loop
-calls :meth:`PoseBuffer.latest` or blocks in :meth:`PoseBuffer.wait_next` (lockstep).
+calls :meth:`PoseBuffer.latest` or blocks in :meth:`PoseBuffer.wait_next`, or in
+:meth:`PoseBuffer.wait_first_after` to read every pose in order (lockstep, where the SITL
+streams the frames between control instants without waiting).
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 
 from links.clock import Clock
-from links.mocap.pose import Pose, PoseSourceCounts
+from links.mocap.pose import MocapError, Pose, PoseSourceCounts
+
+RECENT_POSES = 1024
+"""How many of the newest poses are kept for :meth:`PoseBuffer.wait_first_after`: 10 s
+at 100 Hz, far more than a lockstep SITL streams between two control instants."""
 
 
 class PoseBuffer:
@@ -26,6 +33,8 @@ class PoseBuffer:
         self._clock = clock
         self._cond = threading.Condition()
         self._latest: Pose | None = None
+        self._recent: deque[Pose] = deque(maxlen=RECENT_POSES)
+        self._evicted_frame = -1  # the newest frame pushed out of _recent
         self._frames = 0
         self._invalid = 0
         self._dropped = 0
@@ -39,6 +48,9 @@ class PoseBuffer:
             if previous is not None and pose.frame > previous.frame + 1:
                 self._dropped += pose.frame - previous.frame - 1
             self._latest = pose
+            if len(self._recent) == RECENT_POSES:
+                self._evicted_frame = self._recent[0].frame
+            self._recent.append(pose)
             self._frames += 1
             if not pose.valid:
                 self._invalid += 1
@@ -55,6 +67,8 @@ class PoseBuffer:
         """Forget everything (a new connection starts from scratch)."""
         with self._cond:
             self._latest, self._closed = None, False
+            self._recent.clear()
+            self._evicted_frame = -1
             self._frames = self._invalid = self._dropped = 0
             self._last_receive_s = None
 
@@ -70,6 +84,28 @@ class PoseBuffer:
                 pose = self._latest
                 if pose is not None and pose.frame > after_frame:
                     return pose
+                remaining = deadline - time.monotonic()
+                if self._closed or remaining <= 0.0:
+                    return None
+                self._cond.wait(remaining)
+
+    def wait_first_after(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The oldest pose whose frame exceeds ``after_frame`` (so a reader that passes
+        each pose's frame back gets every pose, in order); None on timeout or close.
+        Raises :class:`MocapError` when poses after ``after_frame`` were already pushed
+        out of the :data:`RECENT_POSES` kept (the reader fell that far behind)."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while True:
+                pose = self._latest
+                if pose is not None and pose.frame > after_frame:
+                    if self._evicted_frame > after_frame:
+                        raise MocapError(
+                            f"poses after frame {after_frame} were lost: only the newest "
+                            f"{RECENT_POSES} are kept (frames {self._recent[0].frame} to "
+                            f"{pose.frame})"
+                        )
+                    return next(p for p in self._recent if p.frame > after_frame)
                 remaining = deadline - time.monotonic()
                 if self._closed or remaining <= 0.0:
                     return None
@@ -99,6 +135,10 @@ class BufferedSource:
     def wait_next(self, after_frame: int, timeout_s: float) -> Pose | None:
         """The newest pose once its frame exceeds ``after_frame``; None on timeout."""
         return self._buffer.wait_next(after_frame, timeout_s)
+
+    def wait_first_after(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The oldest pose with ``frame > after_frame`` (every pose, in order)."""
+        return self._buffer.wait_first_after(after_frame, timeout_s)
 
     def stats(self) -> PoseSourceCounts:
         """Frames, invalid and dropped counts, last receive time."""

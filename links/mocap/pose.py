@@ -103,6 +103,12 @@ class PoseSource(Protocol):
         """Block until a sample with ``frame > after_frame`` exists; None on timeout."""
         ...
 
+    def wait_first_after(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """Like :meth:`wait_next`, but the *oldest* sample with ``frame > after_frame``,
+        so a reader that passes each sample's frame back reads every one in order (a
+        lockstep station fuses every frame the SITL streams); None on timeout."""
+        ...
+
     def stats(self) -> PoseSourceCounts:
         """The counters, as a snapshot."""
         ...

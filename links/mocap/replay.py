@@ -10,7 +10,8 @@ Two pacings:
 
 - consumer-paced (``clock=None``): each :meth:`ReplaySource.wait_next` hands out the
   next pose at once, so a lockstep loop replays as fast as it runs;
-  :meth:`ReplaySource.latest` is the last pose handed out.
+  :meth:`ReplaySource.latest` is the last pose handed out; ``wait_first_after`` is the
+  same as ``wait_next``.
 - clock-paced: a pose becomes current when ``clock.now() - clock_at_connect`` reaches
   its ``pose_t - first pose_t``; ``latest`` and ``wait_next`` follow the clock.
 
@@ -142,6 +143,24 @@ class ReplaySource:
                 if self._next > 0 and self._poses[self._next - 1].frame > after_frame:
                     return self._poses[self._next - 1]
                 if self._next >= len(self._poses):
+                    return None
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(_POLL_S)  # clock-paced: the clock moves in another thread
+
+    def wait_first_after(self, after_frame: int, timeout_s: float) -> Pose | None:
+        """The first pose with ``frame > after_frame``: at once when consumer-paced (as
+        :meth:`wait_next`), once the clock reaches it when clock-paced."""
+        if self._clock is None:
+            return self.wait_next(after_frame, timeout_s)
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            with self._lock:
+                self._advance_to_clock()
+                index = max(0, after_frame + 1)  # frames are the poses' indices
+                if index < self._next:
+                    return self._poses[index]
+                if index >= len(self._poses):
                     return None
             if time.monotonic() >= deadline:
                 return None

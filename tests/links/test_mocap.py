@@ -9,7 +9,7 @@ import pytest
 
 from links import frames
 from links.clock import SettableClock
-from links.mocap.buffer import PoseBuffer
+from links.mocap.buffer import RECENT_POSES, PoseBuffer
 from links.mocap.pose import MocapError, Pose, PoseSource
 from links.mocap.qualisys import QualisysSource, body_names, pose_from_qtm
 from links.mocap.replay import COLUMNS, ReplaySource
@@ -102,6 +102,26 @@ def test_buffer_counts_gaps_and_wakes_waiters():
     assert buffer.wait_next(4, 0.01) is None
     stats = buffer.stats()
     assert (stats.frames, stats.invalid, stats.dropped) == (2, 1, 2)
+
+
+def test_buffer_hands_out_every_pose_in_order_and_says_when_some_were_lost():
+    buffer = PoseBuffer(SettableClock())
+    p, q = np.zeros(3), np.array([1.0, 0, 0, 0])
+    for frame in (3, 4, 7):
+        buffer.publish(Pose(frame * 0.01, frame, p, q, True))
+    assert buffer.wait_next(-1, 0.0).frame == 7  # the newest
+    order, frame = [], -1
+    while (pose := buffer.wait_first_after(frame, 0.0)) is not None:
+        order.append(pose.frame)
+        frame = pose.frame
+    assert order == [3, 4, 7]
+    for frame in range(8, 8 + RECENT_POSES):
+        buffer.publish(Pose(frame * 0.01, frame, p, q, True))
+    assert buffer.wait_first_after(8, 0.0).frame == 9  # 3, 4 and 7 pushed out, but read
+    with pytest.raises(MocapError, match="poses after frame 6 were lost"):
+        buffer.wait_first_after(6, 0.0)
+    buffer.reopen()
+    assert buffer.wait_first_after(-1, 0.0) is None
 
 
 def _write_log(path, rows):

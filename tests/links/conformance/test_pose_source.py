@@ -48,6 +48,19 @@ def test_poses_arrive_with_increasing_frames_and_finite_values(pose_source: Pose
     assert pose_source.stats().frames >= FRAMES
 
 
+def test_wait_first_after_hands_out_every_frame_in_order(pose_source: PoseSource) -> None:
+    """Every backend numbers its frames consecutively (the SITL's QTM stream, a log's
+    rows, libmotioncapture's count), so reading in order misses none."""
+    assert pose_source.connect(WAIT_S), getattr(pose_source, "last_error", None)
+    frames, frame = [], -1
+    for _ in range(FRAMES):
+        pose = pose_source.wait_first_after(frame, WAIT_S)
+        assert pose is not None, f"no pose after frame {frame} within {WAIT_S} s"
+        frames.append(pose.frame)
+        frame = pose.frame
+    assert frames == list(range(frames[0], frames[0] + FRAMES)), frames
+
+
 def test_close_is_idempotent_and_ends_the_stream(pose_source: PoseSource) -> None:
     assert pose_source.connect(WAIT_S), getattr(pose_source, "last_error", None)
     read_poses(pose_source, 1)
