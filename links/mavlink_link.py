@@ -31,6 +31,7 @@ other's private state. The telemetry it decodes already lives apart
 from __future__ import annotations
 
 import math
+import select
 import selectors
 import threading
 import time
@@ -69,6 +70,11 @@ RESULT_NAMES = {
     for r in mavlink.enums["MAV_RESULT"]
     if r < mavlink.MAV_RESULT_ENUM_END
 }
+
+
+def _readable(transport: Transport) -> bool:
+    """Whether ``transport`` has bytes waiting (a poll that does not block)."""
+    return bool(select.select([transport.fileno()], [], [], 0.0)[0])
 
 
 class _PendingCommand:
@@ -159,6 +165,8 @@ class MavlinkLink:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._armed = False
+        self._reading = threading.Condition()  # the receive thread between read and handled
+        self._read_busy = False
         self.receive_error: str | None = None
         """Why the receive thread ended early (the transport failed), or None."""
 
@@ -238,6 +246,27 @@ class MavlinkLink:
         return self._tlog_path
 
     # -- telemetry --------------------------------------------------------------------
+
+    def wait_received(self, timeout_s: float) -> bool:
+        """Wait until what the transport already holds has been read and handled by the
+        receive thread (at most ``timeout_s`` of wall clock); False on timeout or when
+        no receive thread runs.
+
+        Lockstep: the SITL sends every message of simulation time up to a frame before
+        the frame, so after this the telemetry is the vehicle's as of that frame, not
+        as far as the receive thread happened to get (``docs/architecture.md``, Timing).
+        """
+        transport, thread = self._transport, self._thread
+        if transport is None or thread is None or not thread.is_alive():
+            return False
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._reading:
+            while self._read_busy or _readable(transport):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or not thread.is_alive():
+                    return False
+                self._reading.wait(min(remaining, POLL_S))
+        return True
 
     def telemetry(self) -> Telemetry:
         """The current :class:`links.vehicle.Telemetry` snapshot."""
@@ -449,8 +478,15 @@ class MavlinkLink:
         try:
             while not self._stop.is_set():
                 if selector.select(POLL_S):
-                    for chunk in transport.read():
-                        self._on_bytes(chunk, transport.datagrams)
+                    with self._reading:
+                        self._read_busy = True
+                    try:
+                        for chunk in transport.read():
+                            self._on_bytes(chunk, transport.datagrams)
+                    finally:
+                        with self._reading:
+                            self._read_busy = False
+                            self._reading.notify_all()
                 now_wall, now_clock = time.monotonic(), self.clock.now()
                 if now_wall - beat_wall >= 1.0 or now_clock - beat_clock >= 1.0:
                     beat_wall, beat_clock = now_wall, now_clock

@@ -6,10 +6,12 @@
 
 One thread, one ``select`` loop, simulation time in integer microseconds. Events
 happen at exact simulation times, in a fixed order at equal times: delayed incoming
-messages, the autopilot tick (100 Hz), telemetry, the mocap frame, delayed outgoing
-datagrams. Between events the plant integrates the motors' current target. A
-message is handled at the simulation time it is delivered, and the autopilot
-re-decides at once, so a setpoint takes effect from that instant.
+messages, the autopilot tick (100 Hz), telemetry, delayed outgoing datagrams, the mocap
+frame (so everything the vehicle sends up to a frame's time is on the wire before the
+frame: a lockstep station reads it before its tick). Between events the plant
+integrates the motors' current target. A message is handled at the simulation time it
+is delivered, and the autopilot re-decides at once, so a setpoint takes effect from
+that instant.
 
 The two clocks (see the package docstring for the lockstep contract):
 
@@ -282,9 +284,9 @@ class SimulationCore:
                 self._tick()
                 self._next_tick_us += TICK_US
             self._telemetry_due(nxt)
+            self._flush_due(nxt)  # before the frame: it is all on the wire when the frame is
             if self._frame_time_us(self._frame_number) <= nxt:
                 self._frame()
-            self._flush_due(nxt)
         if self._awaiting_ms is None:
             self._integrate_to(t_us)
 

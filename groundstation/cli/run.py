@@ -79,7 +79,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--lockstep",
         action="store_true",
-        help="with --sitl: step the simulation frame by frame (tests, batch)",
+        help="with --sitl: step the simulation with the station (deterministic; tests, "
+        "batch): the SITL waits for the station's answer at each control instant's mocap "
+        "frame and streams the frames between",
+    )
+    parser.add_argument(
+        "--lockstep-every-frame",
+        action="store_true",
+        help="with --lockstep: have the SITL wait for an answer at every mocap frame (the "
+        "contract before --lockstep-control-hz; slower, for comparisons)",
     )
     parser.add_argument(
         "--profile",
@@ -159,7 +167,15 @@ def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
         if args.lockstep:
             raise FlightError("--lockstep needs --sitl: only the SITL steps with the station")
         return None
-    return SitlRequest(args.profile, args.seed, args.lockstep, tuple(args.sitl_option))
+    if args.lockstep_every_frame and not args.lockstep:
+        raise FlightError("--lockstep-every-frame needs --lockstep")
+    return SitlRequest(
+        args.profile,
+        args.seed,
+        args.lockstep,
+        lockstep_every_frame=args.lockstep_every_frame,
+        extra_options=tuple(args.sitl_option),
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,12 +11,17 @@ it has no branch on the time base. ``docs/architecture.md`` (Timing) draws both.
   future), never caught up in a burst.
 * :class:`LockstepPacer`: driven by the SITL's mocap frames (its ``--lockstep``
   contract, ``sitl/__init__.py``). The station's clock is the frame's simulation time;
-  every frame is answered with a setpoint that echoes its time, the held one between
-  control ticks, so the simulation advances one frame per answer.
+  it reads every frame in order and ticks on the first frame at or after each control
+  instant ``round(k * 1e6 / rate_hz)`` µs (:func:`control_instant_us`; the first frame
+  it sees is a tick too). What it answers depends on what the SITL waits for: told
+  ``--lockstep-control-hz`` (``gs run --sitl`` tells it), only the control frames wait
+  and the tick's setpoint answers them; without it every frame waits and the frames
+  between ticks are answered with the held setpoint.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
@@ -53,7 +58,8 @@ class Pacer(Protocol):
 
     clock: Clock
     lockstep: bool
-    """Whether the vehicle steps with the station (every mocap frame is answered)."""
+    """Whether the vehicle steps with the station (it waits for the answers to its
+    frames; the session then reads every frame in order)."""
     deadline_misses: int
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
@@ -88,17 +94,52 @@ class RealTimePacer:
         return Tick(now, late)
 
 
+def control_instant_us(k: int, rate_hz: float) -> int:
+    """The ``k``-th control instant at ``rate_hz``, µs: ``round(k * 1e6 / rate_hz)``.
+
+    The SITL waits at the frames of these instants (``sitl.clock``, rule 3 of its
+    lockstep contract); the two are written apart and a test holds them equal."""
+    return round(k * 1e6 / rate_hz)
+
+
+def instants_through(t_us: int, rate_hz: float) -> int:
+    """How many control instants lie at or before ``t_us``: the first one after it."""
+    k = int(t_us * rate_hz // 1e6)  # within one of the answer; made exact below
+    while control_instant_us(k + 1, rate_hz) <= t_us:
+        k += 1
+    while k >= 0 and control_instant_us(k, rate_hz) > t_us:
+        k -= 1
+    return k + 1
+
+
 class LockstepPacer:
-    """Ticks on the SITL's mocap frames; answers the frames between ticks."""
+    """Ticks on the SITL's mocap frames at the control instants (module docstring).
+
+    Parameters
+    ----------
+    clock
+        The station's clock, set from each frame's time.
+    ts
+        The control period (s); the instants are at ``rate_hz = 1 / ts``.
+    every_frame
+        The SITL waits at every frame (its default): answer the frames between ticks
+        with the held setpoint. ``False`` when it was told ``--lockstep-control-hz``
+        with :attr:`rate_hz`: only the ticks answer.
+    """
 
     lockstep = True
 
-    def __init__(self, clock: SettableClock, ts: float) -> None:
+    def __init__(self, clock: SettableClock, ts: float, every_frame: bool = True) -> None:
         if not isinstance(clock, SettableClock):
             raise ValueError("lockstep needs a SettableClock shared with the link and mocap")
+        if not (math.isfinite(ts) and ts > 0.0):
+            raise ValueError(f"lockstep control period ts = {ts!r} s must be > 0")
         self.clock, self.ts = clock, ts
+        self.rate_hz = 1.0 / ts
+        """The control rate, the one to give the SITL (``--lockstep-control-hz``)."""
+        self.every_frame = every_frame
         self.deadline_misses = 0
-        self._next: float | None = None
+        self._next: int | None = None  # the index of the next control instant
         self._frame_wall_s: float | None = None  # the stall timer starts with the loop
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
@@ -116,11 +157,16 @@ class LockstepPacer:
         self.clock.set(max(pose.t_s, self.clock.now()))
         session.fuse(pose)
         now = self.clock.now()
-        if self._next is None:
-            self._next = now
-        if now + 1e-9 < self._next:
-            session.answer_frame(now)
+        t_us = round(pose.t_s * 1e6)  # the SITL's integer µs (QTM timestamps are µs)
+        due = None if self._next is None else control_instant_us(self._next, self.rate_hz)
+        if due is not None and due > t_us:
+            if self.every_frame:
+                session.answer_frame(now)
             return None
-        late = now - self._next
-        self._next += self.ts
+        after = instants_through(t_us, self.rate_hz)
+        late = 0.0
+        if due is not None:  # instants a gap in the frames hid are skipped, as counted
+            late = (t_us - due) * 1e-6
+            self.deadline_misses += after - self._next - 1
+        self._next = after
         return Tick(now, late)

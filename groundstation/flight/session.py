@@ -87,15 +87,24 @@ class SitlRequest:
     """The simulation's noise seed."""
     lockstep: bool = False
     """Step the simulation with the station (deterministic; tests and batch)."""
+    lockstep_every_frame: bool = False
+    """In lockstep, have the SITL wait for an answer at every mocap frame (its own
+    default, the old contract) instead of only at the station's control instants
+    (``--lockstep-control-hz``, the frames between streamed): for comparisons."""
     extra_options: tuple[str, ...] = ()
     """More SITL options, as on its command line (``--mavlink-loss=0.2``)."""
 
 
-def sitl_options(request: SitlRequest, config: StationConfig) -> list[str]:
+def sitl_options(
+    request: SitlRequest, config: StationConfig, control_hz: float | None = None
+) -> list[str]:
     """The SITL's command-line options for ``request``.
 
-    MAVSDK listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so
-    for that backend the SITL is told to send to a free local port.
+    In lockstep the SITL is told the station's control rate ``control_hz`` (exactly, as
+    ``repr`` of the float), so it waits only at the control frames, unless the request
+    asks for every frame or ``control_hz`` is None. MAVSDK listens (``udpin``) for a
+    vehicle that sends to it, as with PX4's SITL, so for that backend the SITL is told to
+    send to a free local port.
     """
     options = ["--profile", request.profile, "--seed", str(request.seed)]
     if request.lockstep:
@@ -105,6 +114,8 @@ def sitl_options(request: SitlRequest, config: StationConfig) -> list[str]:
                 "re-sends setpoints itself, so it cannot echo frame times"
             )
         options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]
+        if control_hz is not None and not request.lockstep_every_frame:
+            options += ["--lockstep-control-hz", repr(control_hz)]
     if config.link.backend == "mavsdk":
         options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
     if config.link.backend == "crazyflie":  # the SITL as a Crazyflie, CRTP over UDP
@@ -138,7 +149,8 @@ def open_flight(
     with contextlib.ExitStack() as stack:
         process = None
         if sitl is not None:
-            process = stack.enter_context(SitlProcess(sitl_options(sitl, config)))
+            control_hz = 1.0 / factory.sample_time_s  # the LockstepPacer's rate_hz
+            process = stack.enter_context(SitlProcess(sitl_options(sitl, config, control_hz)))
         yield stack.enter_context(
             attach_flight(
                 config,
@@ -160,6 +172,7 @@ def attach_flight(
     sitl: SitlProcess | None,
     *,
     lockstep: bool = False,
+    lockstep_every_frame: bool = True,
     profile: str = "crazyflie",
     control_socket: str = "off",
 ) -> Iterator[Flight]:
@@ -167,7 +180,14 @@ def attach_flight(
     or not, whose ``profile`` tells the pose latency) or, with None, the one the
     configuration names. Opens the log, the link, the mocap and the runtime, and closes
     them (not the SITL) on the way out. Also how a station restarted after a crash
-    meets its vehicle again (the supervisor adopts it armed)."""
+    meets its vehicle again (the supervisor adopts it armed).
+
+    In lockstep the station answers what the SITL waits for: a ``sitl`` it knows says
+    so in its READY line (``clock=lockstep`` every frame, ``clock=lockstep:HZ`` the
+    control frames at ``HZ``, which must be the station's rate); for a SITL started
+    elsewhere ``lockstep_every_frame`` says it (default True: the SITL's own default,
+    ``python -m sitl --lockstep``; pass False for one started with
+    ``--lockstep-control-hz`` at the station's rate)."""
     with contextlib.ExitStack() as stack:
         if sitl is not None:
             ep = sitl.endpoints
@@ -182,6 +202,8 @@ def attach_flight(
                 port=ep.mocap_port,
                 latency_s=latency,
             )
+        if lockstep and sitl is not None:
+            lockstep_every_frame = _sitl_waits_every_frame(sitl, factory.sample_time_s)
         clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
         meta = {
             "config": jsonable(dataclasses.asdict(config)),
@@ -193,6 +215,7 @@ def attach_flight(
             "preset": factory.preset.name,
             "tracking_lead_s": factory.tracking_lead_s,
             "lockstep": lockstep,
+            "lockstep_every_frame": lockstep and lockstep_every_frame,
             "sitl": None if sitl is None else {**sitl.endpoints.fields, "pid": sitl.process.pid},
         }
         recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
@@ -215,7 +238,7 @@ def attach_flight(
         if not streaming:
             raise FlightError(mocap_silent(config.mocap, getattr(mocap, "last_error", None)))
         pacer = (
-            LockstepPacer(clock, factory.sample_time_s)
+            LockstepPacer(clock, factory.sample_time_s, every_frame=lockstep_every_frame)
             if lockstep
             else RealTimePacer(clock, factory.sample_time_s)
         )
@@ -230,6 +253,23 @@ def attach_flight(
             except ControlSocketError as exc:
                 raise FlightError(str(exc)) from exc
         yield Flight(session, Runtime(session), recorder, link, mocap, sitl, control)
+
+
+def _sitl_waits_every_frame(sitl: SitlProcess, ts: float) -> bool:
+    """Whether a lockstep ``sitl`` waits at every frame (READY ``clock=lockstep``) or
+    only at the control frames (``clock=lockstep:HZ``, ``HZ`` the station's ``1 / ts``)."""
+    clock = sitl.endpoints.fields.get("clock", "")
+    if clock == "lockstep":
+        return True
+    kind, _, rate = clock.partition(":")
+    if kind != "lockstep":
+        raise FlightError(f"lockstep asked for, but the SITL runs clock={clock!r}")
+    if float(rate) != 1.0 / ts:
+        raise FlightError(
+            f"the SITL waits at control instants of {rate} Hz (clock={clock!r}), "
+            f"but this station ticks at {1.0 / ts!r} Hz (ts = {ts!r} s)"
+        )
+    return False
 
 
 def _make_link(

@@ -49,6 +49,10 @@ from links.mocap.pose import Pose, PoseSource
 from links.modes import FlightMode, LandedState
 from links.vehicle import Telemetry, VehicleLink, echo_time_boot_ms
 
+LINK_SETTLE_S = 1.0
+"""Lockstep: the longest wall-clock wait for the link to handle what it has received
+before a tick (a dead receive thread must not hang the loop; counted in the timing)."""
+
 
 class VehicleSession:
     """One vehicle's flight; see the module docstring.
@@ -101,6 +105,7 @@ class VehicleSession:
         self._timing = LoopTiming()
         self._fallbacks = 0
         self._ticks = 0
+        self._link_settle_timeouts = 0
         self._poses_rejected = 0
         self._events: list[Event] = []
         self._vehicle_state: tuple[str, bool] | None = None
@@ -145,7 +150,11 @@ class VehicleSession:
     # --- what the pacer calls -----------------------------------------------------------
 
     def next_pose(self, timeout_s: float) -> Pose | None:
-        """The next mocap pose after the last one fused, or ``None`` after ``timeout_s``."""
+        """The next mocap pose after the last one fused, or ``None`` after ``timeout_s``:
+        the newest in real time; in lockstep the oldest, so every frame is fused in
+        order (the SITL streams the frames between control instants without waiting)."""
+        if self.lockstep:
+            return self.mocap.wait_first_after(self._last_frame, timeout_s)
         return self.mocap.wait_next(self._last_frame, timeout_s)
 
     def fuse(self, pose: Pose) -> None:
@@ -182,6 +191,8 @@ class VehicleSession:
         """One control tick at ``now``, ``late`` seconds after its deadline."""
         self._ticks += 1
         self._timing.late.add(late)
+        if self.lockstep:
+            self._settle_link()
         tel = self.link.telemetry()
         self._take_actions(tel.mode)
         self._note_vehicle_state(tel)
@@ -221,8 +232,8 @@ class VehicleSession:
 
         result, thrust_roll_pitch, v_applied = self._control(decision, now, estimate)
         sent = False
-        # In lockstep every frame is answered, but not before the vehicle is known: an
-        # armed one (a restarted station) must not get idle thrust before it is adopted.
+        # In lockstep every tick answers its frame, but not before the vehicle is known:
+        # an armed one (a restarted station) must not get idle thrust before it is adopted.
         if decision.stream or (self.lockstep and decision.phase is not Phase.DISCONNECTED):
             sent = self._send(*thrust_roll_pitch, now)
         self._held = thrust_roll_pitch
@@ -232,6 +243,15 @@ class VehicleSession:
             now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age
         )
         return self._publish(now, decision, tel, estimate, pose_age)
+
+    def _settle_link(self) -> None:
+        """Lockstep: have the link handle what the vehicle sent before this frame, so
+        the tick sees the telemetry of the frame's time, whatever the threads' timing
+        (the SITL sends it all before the frame). The pymavlink link can tell; a link
+        without ``wait_received`` (cflib's) gives the telemetry it has."""
+        wait_received = getattr(self.link, "wait_received", None)
+        if wait_received is not None and not wait_received(LINK_SETTLE_S):
+            self._link_settle_timeouts += 1
 
     def _take_command(self) -> CommandTicket | None:
         try:
@@ -428,5 +448,6 @@ class VehicleSession:
         return {
             "ticks": self._ticks,
             "deadline_misses": self.pacer.deadline_misses,
+            "link_settle_timeouts": self._link_settle_timeouts,
             **self._timing.summary(),
         }

@@ -6,6 +6,7 @@ child; each test checks afterwards that nothing is left running or bound.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -274,3 +275,65 @@ def test_a_lockstep_flight_with_the_lag_aware_mpc_on_the_rotorpy_plant(tmp_path)
     in_process = run_closed_loop(spec)
     bound = NETWORK_FACTOR * in_process.metrics.rms_total_m + NETWORK_SLACK_M
     assert report.tracking.rms_total_m <= bound
+
+
+WALL_CLOCK_COLUMNS = ("solve_time_s", "step_time_s", "latency_s")
+"""The flight log's columns measured on the wall clock (the solver's and the step's
+durations, pose-to-setpoint latency): the only ones two lockstep runs may differ in."""
+
+WALL_CLOCK_TIMING = ("solve_time_median_s", "solve_time_p99_s", "step_time_median_s")
+"""The outcome event's timing summary fields that are wall-clock durations (with
+``step_time_p99_s``); its tick counts and lateness are simulation time."""
+
+
+WALL_CLOCK_META = ("created", "closed")
+"""meta.json's wall-clock timestamps of the log's opening and closing."""
+
+
+def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tuple]]:
+    """A flight's log without its wall-clock fields: ticks, events, meta, setpoints sent."""
+    log = read_flight_log(flight)
+    with (flight / "ticks.csv").open(newline="") as file:  # as written: exact floats
+        rows = list(csv.DictReader(file))
+    ticks = {k: [row[k] for row in rows] for k in rows[0] if k not in WALL_CLOCK_COLUMNS}
+    events = []
+    for event in log.events:
+        if event["kind"] == "outcome":
+            timing = event["timing"]
+            for key in (*WALL_CLOCK_TIMING, "step_time_p99_s"):
+                assert key in timing, (key, timing)  # a rename must not empty the check
+                del timing[key]
+        events.append(event)
+    meta = {k: v for k, v in log.meta.items() if k not in WALL_CLOCK_META}
+    meta.pop("sitl")  # the SITL child's pid and free ports
+    for section, key in (("log", "dir"), ("link", "url"), ("mocap", "port")):
+        meta["config"][section].pop(key)  # the test's directory, the free ports
+    tlog = mavutil.mavlink_connection(str(log.tlog_path))
+    sent = []
+    while (msg := tlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        sent.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
+    return ticks, events, meta, sent
+
+
+def test_a_lockstep_flight_is_the_same_for_the_same_seed(tmp_path):
+    """Two lockstep flights with one seed write the same log, field by field, but for
+    the wall-clock fields named above; the SITL waited only at the control frames."""
+    short = tmp_path / "short.toml"
+    short.write_text("[flight]\nhover_s = 0.5\n")
+    ref = str(waypoints_8s(tmp_path))
+    runs = []
+    for name in ("a", "b"):
+        args = ("--ref", ref, "--config", str(short), "--seed", "7", "--control-socket", "off")
+        proc, flight = gs_run(tmp_path / name, *args)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs.append(_same_flight_fields(flight))
+        assert_nothing_left(flight)
+    (ticks_a, events_a, meta_a, sent_a), (ticks_b, events_b, meta_b, sent_b) = runs
+    assert ticks_a.keys() == ticks_b.keys() and len(ticks_a["t"]) > 100
+    for column in ticks_a:
+        assert ticks_a[column] == ticks_b[column], column
+    assert events_a == events_b
+    assert meta_a == meta_b and meta_a["lockstep"] and not meta_a["lockstep_every_frame"]
+    assert sent_a == sent_b
+    # only the ticks answered: one setpoint per tick sent, and the one at t = 0
+    assert len(sent_a) == ticks_a["sent"].count("1") + 1, set(ticks_a["sent"])
