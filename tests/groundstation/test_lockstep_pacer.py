@@ -1,0 +1,83 @@
+"""The lockstep pacer: which frames it ticks on and which it answers, against a fake
+session; and its control instants, held equal to the SITL's (written apart)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from groundstation.flight import pacing
+from groundstation.flight.pacing import LockstepPacer
+from links.clock import SettableClock
+from links.mocap.pose import Pose
+from sitl import clock as sitl_clock
+
+Q = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+class FakeSession:
+    """Hands out the given frames in order (100 Hz mocap) and notes what the pacer did."""
+
+    def __init__(self, frames: list[int]) -> None:
+        self.poses = [Pose(n * 10_000 * 1e-6, n, np.zeros(3), Q, True) for n in frames]
+        self.fused: list[int] = []
+        self.answered: list[int] = []
+
+    def next_pose(self, timeout_s: float) -> Pose | None:
+        return self.poses.pop(0) if self.poses else None
+
+    def fuse(self, pose: Pose) -> None:
+        self.fused.append(pose.frame)
+
+    def answer_frame(self, now: float) -> None:
+        self.answered.append(round(now * 100))
+
+
+def ticks_of(frames: list[int], ts: float, every_frame: bool) -> tuple[list, FakeSession, int]:
+    pacer = LockstepPacer(SettableClock(), ts, every_frame=every_frame)
+    session = FakeSession(frames)
+    ticks = []
+    while session.poses:
+        tick = pacer.next_tick(session)
+        if tick is not None:
+            ticks.append((round(tick.now_s * 100), round(tick.late_s * 1e6)))
+    return ticks, session, pacer.deadline_misses
+
+
+@pytest.mark.parametrize("every_frame", [True, False])
+def test_ticks_at_the_control_frames_and_answers_the_others_only_when_every_frame_waits(
+    every_frame,
+):
+    frames = [*range(0, 100), *range(125, 200)]  # a dropout hides frames 100 to 124
+    ticks, session, misses = ticks_of(frames, 0.1, every_frame)
+    # every tenth frame, on time; after the gap the first frame back, 0.25 s late
+    # for the instant at 1.0 s, with the instants at 1.1 and 1.2 s missed
+    expected = [(n, 0) for n in range(0, 100, 10)] + [(125, 250_000)]
+    expected += [(n, 0) for n in range(130, 200, 10)]
+    assert ticks == expected and misses == 2
+    assert session.fused == frames  # every frame, in order
+    ticked = {n for n, _ in ticks}
+    assert session.answered == ([n for n in frames if n not in ticked] if every_frame else [])
+
+
+def test_a_rate_that_does_not_divide_the_mocap_rate_ticks_after_each_instant():
+    ticks, _, misses = ticks_of(list(range(0, 31)), 1 / 30, every_frame=False)
+    assert [n for n, _ in ticks] == [0, 4, 7, 10, 14, 17, 20, 24, 27, 30]
+    assert [late for _, late in ticks][:4] == [0, 6667, 3333, 0] and misses == 0
+
+
+def test_a_station_met_mid_flight_ticks_on_its_first_frame_then_on_the_instants():
+    ticks, _, _ = ticks_of(list(range(1234, 1260)), 0.1, every_frame=False)
+    assert [n for n, _ in ticks] == [1234, 1240, 1250]
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 1 / 0.3, 30.0, 7.0, 100.0, 250.0, 1 / 0.25])
+def test_the_control_instants_are_the_sitls(rate_hz):
+    for k in range(0, 20_000, 7):
+        assert pacing.control_instant_us(k, rate_hz) == sitl_clock.control_instant_us(k, rate_hz)
+    for t_us in [*range(0, 2_000_000, 997), 10**9, 10**9 + 1]:
+        n = pacing.instants_through(t_us, rate_hz)
+        assert n == sitl_clock.instants_through(t_us, rate_hz)
+        # the law: n instants at or before t, the next one after it
+        assert pacing.control_instant_us(n - 1, rate_hz) <= t_us
+        assert pacing.control_instant_us(n, rate_hz) > t_us
