@@ -105,7 +105,12 @@ class PoseBuffer:
                             f"{RECENT_POSES} are kept (frames {self._recent[0].frame} to "
                             f"{pose.frame})"
                         )
-                    return next(p for p in self._recent if p.frame > after_frame)
+                    first = pose  # from the newest back: a reader keeping up looks at one
+                    for older in reversed(self._recent):
+                        if older.frame <= after_frame:
+                            break
+                        first = older
+                    return first
                 remaining = deadline - time.monotonic()
                 if self._closed or remaining <= 0.0:
                     return None
