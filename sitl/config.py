@@ -235,6 +235,13 @@ class SitlConfig:
         hz = self.lockstep_control_hz
         if hz is not None:
             _check(hz > 0 and math.isfinite(hz), "lockstep_control_hz", hz, "a rate > 0 Hz")
+            _check(
+                self.vehicle_type != "crazyflie",
+                "lockstep_control_hz",
+                hz,
+                "the Crazyflie answers every frame: the external poses a station sends "
+                "between control frames would be read late (sitl.crazyflie, rule 3)",
+            )
         _check(self.speed > 0 and math.isfinite(self.speed), "speed", self.speed)
         _check(len(self.mavlink) >= 1, "mavlink", self.mavlink)
         for uri in self.mavlink:

@@ -102,9 +102,9 @@ def sitl_options(
 
     In lockstep the SITL is told the station's control rate ``control_hz`` (exactly, as
     ``repr`` of the float), so it waits only at the control frames, unless the request
-    asks for every frame or ``control_hz`` is None. MAVSDK listens (``udpin``) for a
-    vehicle that sends to it, as with PX4's SITL, so for that backend the SITL is told to
-    send to a free local port.
+    asks for every frame, ``control_hz`` is None or the vehicle is a Crazyflie. MAVSDK
+    listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so for that
+    backend the SITL is told to send to a free local port.
     """
     options = ["--profile", request.profile, "--seed", str(request.seed)]
     if request.lockstep:
@@ -114,7 +114,10 @@ def sitl_options(
                 "re-sends setpoints itself, so it cannot echo frame times"
             )
         options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]
-        if control_hz is not None and not request.lockstep_every_frame:
+        # The Crazyflie's lockstep answers every frame (sitl.crazyflie, rule 3): the
+        # external poses sent between control frames must reach it on time.
+        sparse = not request.lockstep_every_frame and config.link.backend != "crazyflie"
+        if control_hz is not None and sparse:
             options += ["--lockstep-control-hz", repr(control_hz)]
     if config.link.backend == "mavsdk":
         options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]

@@ -26,9 +26,13 @@ CRTP carries no timestamps, so a frame is answered by *order*, not by an echoed 
 2. Mocap frame ``i`` is due at simulation time ``t_i = round(i * 1e6 / rate_hz)`` µs.
    When a streaming client takes it, it is published with QTM timestamp ``t_i`` (µs)
    and frame number ``i``, and the simulation stops at ``t_i``.
-3. It moves on to the next frame after the first *setpoint packet* the endpoint reads
-   after frame ``i`` was published, or after ``--lockstep-timeout`` seconds of wall
-   clock (default 0.5; counted in ``stats.lockstep_timeouts``). Setpoint packets are
+3. Every published frame waits: ``--lockstep-control-hz`` (the MAVLink vehicle's
+   sparse waits, :mod:`sitl`) is refused for the Crazyflie, since the link is read
+   only while a frame waits and the external poses a station sends with the frames
+   between would reach the on-board estimator late. A frame moves on to the next
+   after the first *setpoint packet* the endpoint reads after frame ``i`` was
+   published, or after ``--lockstep-timeout`` seconds of wall clock (default 0.5;
+   counted in ``stats.lockstep_timeouts``). Setpoint packets are
    the commander ports: 3:0 (legacy roll/pitch/yaw/thrust, cflib ``send_setpoint``),
    7:0 (generic setpoints, any type, ``send_stop_setpoint`` included), 7:1
    (``send_notify_setpoint_stop``) and 8:0 (high-level commander: take-off, land,

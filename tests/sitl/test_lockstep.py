@@ -13,7 +13,7 @@ from collections.abc import Callable
 import pytest
 
 from sitl import quaternion as quat
-from sitl.config import FaultConfig, MocapConfig
+from sitl.config import FaultConfig, MocapConfig, SitlConfigError
 from tests.support.raw_gcs import RawGcs
 from tests.support.sim import RunningSim, free_config
 from tests.support.waits import WAIT_S
@@ -211,3 +211,10 @@ def test_the_ready_line_names_the_control_rate():
         assert " clock=lockstep:3.3333333333333335 " in sim.sim.ready_line()
     finally:
         sim.close()
+
+
+def test_a_control_rate_is_checked_and_refused_for_the_crazyflie():
+    with pytest.raises(SitlConfigError, match=r"lockstep_control_hz = 0\.0 is invalid"):
+        free_config(lockstep=True, lockstep_control_hz=0.0)
+    with pytest.raises(SitlConfigError, match="the Crazyflie answers every frame"):
+        free_config(lockstep=True, lockstep_control_hz=10.0, vehicle_type="crazyflie")
