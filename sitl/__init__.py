@@ -27,13 +27,14 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    ``t_i``; the others are published and the simulation goes on at once.
 3. Which frames wait: every published frame by default. With
    ``--lockstep-control-hz HZ`` (the station's control rate) only these do: the first
-   frame published after streaming (re)starts, and then the first published frame at
-   or after each control instant ``c_k = round(k * 1e6 / HZ)`` µs that no earlier
-   waiting frame covered (:func:`sitl.clock.instants_through`): after a wait at
+   frame published after streaming (re)starts, at ``t_0``, and then the first published
+   frame at or after each control instant ``c_k = t_0 + round(k * 1e6 / HZ)`` µs that no
+   earlier waiting frame covered (:func:`sitl.clock.instants_through`): after a wait at
    ``t_i`` the next wait is at the first frame at or after the first instant later than
    ``t_i``. So a rate that does not divide the mocap rate waits at the frame that
-   follows each instant (30 Hz at 100 Hz mocap: frames 0, 4, 7, 10, ...), and several
-   instants inside a gap in the frames get one wait, not a burst. The frames between
+   follows each instant (30 Hz at 100 Hz mocap from frame 0: frames 0, 4, 7, 10, ...),
+   and several instants inside a gap in the frames get one wait, not a burst. A station
+   ticks on the same frames: its first frame and the instants counted from it. The frames between
    waits go out in order on the same socket with their own timestamps; the link is not
    read between waits, so what the station sends meanwhile is read, in order, at the
    next wait. The READY line says ``clock=lockstep:HZ`` (``clock=lockstep`` without).

@@ -39,15 +39,16 @@ class PacedClock:
 
 
 def control_instant_us(k: int, rate_hz: float) -> int:
-    """The ``k``-th control instant of a lockstep station at ``rate_hz``, µs: ``round(k *
-    1e6 / rate_hz)``, on the frames' own time base (frame ``i`` is at ``round(i * 1e6 /
-    mocap_rate_hz)``), so a rate that does not divide the mocap rate drifts by nothing."""
+    """The ``k``-th control instant of a lockstep station at ``rate_hz``, µs after the
+    stream's first frame: ``round(k * 1e6 / rate_hz)``, in integer µs as the frames'
+    times (frame ``i`` is at ``round(i * 1e6 / mocap_rate_hz)``), so a rate that does not
+    divide the mocap rate drifts by nothing."""
     return round(k * 1e6 / rate_hz)
 
 
 def instants_through(t_us: int, rate_hz: float) -> int:
-    """How many control instants at ``rate_hz`` lie at or before ``t_us`` (``t_us >= 0``):
-    the index of the first instant after ``t_us``."""
+    """How many control instants at ``rate_hz`` lie at or before ``t_us`` (µs after the
+    stream's first frame, ``>= 0``): the index of the first instant after ``t_us``."""
     k = int(t_us * rate_hz // 1e6)  # a guess within one of the answer, made exact below
     while control_instant_us(k + 1, rate_hz) <= t_us:
         k += 1

@@ -142,6 +142,7 @@ class SimulationCore:
         self._awaiting_ms: int | None = None
         self._released = False
         self._next_instant: int | None = None  # the control instant a frame waits for
+        self._instant_origin_us = 0  # control instants count from the stream's first frame
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -332,9 +333,11 @@ class SimulationCore:
         hz = self.config.lockstep_control_hz
         if hz is None:
             return True
-        if self._next_instant is not None and control_instant_us(self._next_instant, hz) > t_us:
+        if self._next_instant is None:  # the first frame of a stream: the instants' origin
+            self._instant_origin_us = t_us
+        elif self._instant_origin_us + control_instant_us(self._next_instant, hz) > t_us:
             return False
-        self._next_instant = instants_through(t_us, hz)
+        self._next_instant = instants_through(t_us - self._instant_origin_us, hz)
         return True
 
     def _glitch(self, t_s: float, sample: PoseSample) -> PoseSample:

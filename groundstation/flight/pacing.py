@@ -11,9 +11,10 @@ it has no branch on the time base. ``docs/architecture.md`` (Timing) draws both.
   future), never caught up in a burst.
 * :class:`LockstepPacer`: driven by the SITL's mocap frames (its ``--lockstep``
   contract, ``sitl/__init__.py``). The station's clock is the frame's simulation time;
-  it reads every frame in order and ticks on the first frame at or after each control
-  instant ``round(k * 1e6 / rate_hz)`` µs (:func:`control_instant_us`; the first frame
-  it sees is a tick too). What it answers depends on what the SITL waits for: told
+  it reads every frame in order and ticks on the first frame it sees, at ``t_0``, and
+  then on the first frame at or after each control instant ``t_0 + round(k * 1e6 /
+  rate_hz)`` µs (:func:`control_instant_us`; instants a gap in the frames hid are
+  skipped and counted as missed deadlines). What it answers depends on what the SITL waits for: told
   ``--lockstep-control-hz`` (``gs run --sitl`` tells it), only the control frames wait
   and the tick's setpoint answers them; without it every frame waits and the frames
   between ticks are answered with the held setpoint.
@@ -95,7 +96,8 @@ class RealTimePacer:
 
 
 def control_instant_us(k: int, rate_hz: float) -> int:
-    """The ``k``-th control instant at ``rate_hz``, µs: ``round(k * 1e6 / rate_hz)``.
+    """The ``k``-th control instant at ``rate_hz`` after the first frame, µs:
+    ``round(k * 1e6 / rate_hz)``.
 
     The SITL waits at the frames of these instants (``sitl.clock``, rule 3 of its
     lockstep contract); the two are written apart and a test holds them equal."""
@@ -103,7 +105,8 @@ def control_instant_us(k: int, rate_hz: float) -> int:
 
 
 def instants_through(t_us: int, rate_hz: float) -> int:
-    """How many control instants lie at or before ``t_us``: the first one after it."""
+    """How many control instants lie at or before ``t_us`` (after the first frame, µs):
+    the index of the first one after it."""
     k = int(t_us * rate_hz // 1e6)  # within one of the answer; made exact below
     while control_instant_us(k + 1, rate_hz) <= t_us:
         k += 1
@@ -140,6 +143,7 @@ class LockstepPacer:
         self.every_frame = every_frame
         self.deadline_misses = 0
         self._next: int | None = None  # the index of the next control instant
+        self._origin_us = 0  # the first frame's time, where the instants count from
         self._frame_wall_s: float | None = None  # the stall timer starts with the loop
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
@@ -158,12 +162,16 @@ class LockstepPacer:
         session.fuse(pose)
         now = self.clock.now()
         t_us = round(pose.t_s * 1e6)  # the SITL's integer µs (QTM timestamps are µs)
-        due = None if self._next is None else control_instant_us(self._next, self.rate_hz)
+        if self._next is None:  # the first frame: the control instants count from it
+            self._origin_us = t_us
+        due = None
+        if self._next is not None:
+            due = self._origin_us + control_instant_us(self._next, self.rate_hz)
         if due is not None and due > t_us:
             if self.every_frame:
                 session.answer_frame(now)
             return None
-        after = instants_through(t_us, self.rate_hz)
+        after = instants_through(t_us - self._origin_us, self.rate_hz)
         late = 0.0
         if due is not None:  # instants a gap in the frames hid are skipped, as counted
             late = (t_us - due) * 1e-6

@@ -66,9 +66,11 @@ def test_a_rate_that_does_not_divide_the_mocap_rate_ticks_after_each_instant():
     assert [late for _, late in ticks][:4] == [0, 6667, 3333, 0] and misses == 0
 
 
-def test_a_station_met_mid_flight_ticks_on_its_first_frame_then_on_the_instants():
+def test_a_station_met_mid_flight_counts_the_instants_from_its_first_frame():
     ticks, _, _ = ticks_of(list(range(1234, 1260)), 0.1, every_frame=False)
-    assert [n for n, _ in ticks] == [1234, 1240, 1250]
+    assert [n for n, _ in ticks] == [1234, 1244, 1254]
+    ticks, _, _ = ticks_of(list(range(1001, 1020)), 1 / 30, every_frame=False)
+    assert [n for n, _ in ticks] == [1001, 1005, 1008, 1011, 1015, 1018]
 
 
 @pytest.mark.parametrize("rate_hz", [10.0, 1 / 0.3, 30.0, 7.0, 100.0, 250.0, 1 / 0.25])
