@@ -43,9 +43,13 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default 0.5;
    counted in ``stats.lockstep_timeouts``; frames that did not wait are counted in
    ``stats.frames_streamed``). After a timeout the vehicle keeps applying its last
-   target, like a real vehicle. The setpoint takes effect at ``t_i`` (plus
-   ``--mavlink-latency`` of simulation time, if set). An answer to a frame that did not
-   wait releases nothing; it is handled when it is read.
+   target, like a real vehicle, and with ``--lockstep-control-hz`` every following
+   frame waits too (and times out, unanswered) until one is answered: a station that
+   is slow, not lost, falls behind by one frame per timeout, as with every frame
+   waiting, never by a control period (it catches up at its next control frame). The
+   setpoint takes effect at ``t_i`` (plus ``--mavlink-latency`` of simulation time, if
+   set). An answer to a frame that did not wait releases nothing; it is handled when
+   it is read.
 5. Frames a dropout suppresses, or that no client's ``frequency:N`` takes, are not
    published, never wait and are no control frame. Frame numbers count every frame,
    published or not.

@@ -143,6 +143,7 @@ class SimulationCore:
         self._released = False
         self._next_instant: int | None = None  # the control instant a frame waits for
         self._instant_origin_us = 0  # control instants count from the stream's first frame
+        self._catching_up = False  # a wait timed out: every frame waits until one is answered
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -261,6 +262,9 @@ class SimulationCore:
                 self._deliver_due()
             if self._released:
                 self.stats.lockstep_releases += 1
+            # after a timeout every frame waits until one is answered (rule 4): a slow
+            # station is let fall behind by one frame per timeout, never by a period
+            self._catching_up = not self._released
             self._awaiting_ms, self._released = None, False
 
     # -- events ------------------------------------------------------------------------
@@ -326,17 +330,18 @@ class SimulationCore:
                 self.stats.frames_streamed += 1
 
     def _waits_at(self, t_us: int) -> bool:
-        """Whether the frame published at ``t_us`` waits for its answer (rule 3): every
-        frame; with a control rate, the first frame since streaming (re)started and the
-        first at or after each later control instant (instants a dropout hid are
-        skipped, as the station skips them)."""
+        """Whether the frame published at ``t_us`` waits for its answer (rules 3, 4):
+        every frame; with a control rate, the first frame since streaming (re)started,
+        the first at or after each later control instant (instants a dropout hid are
+        skipped, as the station skips them), and every frame after a timed-out wait
+        until one is answered."""
         hz = self.config.lockstep_control_hz
         if hz is None:
             return True
         if self._next_instant is None:  # the first frame of a stream: the instants' origin
             self._instant_origin_us = t_us
         elif self._instant_origin_us + control_instant_us(self._next_instant, hz) > t_us:
-            return False
+            return self._catching_up  # between control instants
         self._next_instant = instants_through(t_us - self._instant_origin_us, hz)
         return True
 

@@ -86,10 +86,12 @@ def _run(
     control_hz: float | None = None,
     control: ControlFrames = every_frame,
     answer_all: bool = True,
+    lockstep_timeout_s: float = 0.5,
 ):
     config = free_config(
         profile="crazyflie",
         lockstep=True,
+        lockstep_timeout_s=lockstep_timeout_s,
         lockstep_control_hz=control_hz,
         seed=seed,
         mocap=MocapConfig(port=0, dropouts=((10.0, 0.25),)),
@@ -218,3 +220,23 @@ def test_a_control_rate_is_checked_and_refused_for_the_crazyflie():
         free_config(lockstep=True, lockstep_control_hz=0.0)
     with pytest.raises(SitlConfigError, match="the Crazyflie answers every frame"):
         free_config(lockstep=True, lockstep_control_hz=10.0, vehicle_type="crazyflie")
+
+
+def test_after_an_unanswered_control_frame_every_frame_waits_until_one_is_answered():
+    """The answer to frame 300 is lost: it times out, and so does each frame after it
+    (the station answers only control frames) until frame 310 is answered: the SITL runs
+    ahead of a silent station by one frame per timeout, as when every frame waits."""
+    sim, seen, _ = _run(
+        seed=3,
+        flight_s=5.0,
+        control_hz=10.0,
+        control=lambda n: n % 10 == 0 and n != 300,
+        answer_all=False,
+        lockstep_timeout_s=0.02,
+    )
+    numbers = [n for _, n in seen]
+    assert 300 in numbers and 310 in numbers
+    waited = len([n for n in numbers if n % 10 == 0]) + 9  # and 301 to 309
+    s = sim.stats
+    assert 10 <= s.lockstep_timeouts <= 11  # 300 to 309, perhaps the last
+    assert s.frames_streamed == s.frames_published - waited
