@@ -54,6 +54,10 @@ LINK_SETTLE_S = 1.0
 before a tick (a dead receive thread must not hang the loop; counted in the timing)."""
 
 
+COMMAND_POLL_S = 0.0002
+"""Lockstep: how often a tick looks whether its action's command has left (wall s)."""
+
+
 class VehicleSession:
     """One vehicle's flight; see the module docstring.
 
@@ -294,8 +298,25 @@ class VehicleSession:
 
     def _act(self, decision: Decision) -> None:
         if decision.action is not Action.NONE:
+            sent_before = self.link.telemetry().counters.commands_sent
+            starts_now = decision.action is Action.KILL or not self._actions.pending
             queued = self._actions.submit(decision.action)
             self._event("action_asked", action=decision.action.value, queued=queued)
+            if queued and starts_now and self.lockstep:
+                self._await_command_sent(sent_before)
+
+    def _await_command_sent(self, sent_before: int | None) -> None:
+        """Lockstep: hold this tick's answer until the action's command is on the wire,
+        so the vehicle reads it with the answer, at this frame, whatever the action
+        thread's timing (the pymavlink link counts what it sent; cflib's does not)."""
+        if sent_before is None or not hasattr(self.link, "wait_received"):
+            return
+        deadline = time.monotonic() + LINK_SETTLE_S
+        while self.link.telemetry().counters.commands_sent == sent_before:
+            if time.monotonic() > deadline:
+                self._link_settle_timeouts += 1
+                return
+            time.sleep(COMMAND_POLL_S)
 
     def _take_actions(self, mode: FlightMode) -> None:
         """The answers of actions that ended: recorded, a refusal told to the supervisor.
