@@ -144,9 +144,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--lockstep-control-hz",
         type=float,
         metavar="HZ",
-        help="in lockstep, wait for a setpoint only at the first frame at or after each "
-        "control instant round(k * 1e6 / HZ) us (the station's control rate; frames "
-        "between stream without waiting); default: wait at every frame",
+        help="in lockstep, wait for a setpoint only at the stream's first frame and the "
+        "first frame at or after each control instant round(k * 1e6 / HZ) us after it "
+        "(the station's control rate; the frames between stream without waiting; after "
+        "a timeout every frame waits until one is answered); default: wait at every "
+        "frame. Not with --vehicle crazyflie",
     )
     a("--speed", type=float, metavar="X", help="free-running speed, x real time (default 1)")
     a(

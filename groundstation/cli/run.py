@@ -81,7 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --sitl: step the simulation with the station (deterministic; tests, "
         "batch): the SITL waits for the station's answer at each control instant's mocap "
-        "frame and streams the frames between",
+        "frame and streams the frames between (a Crazyflie waits at every frame)",
     )
     parser.add_argument(
         "--lockstep-every-frame",
