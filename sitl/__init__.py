@@ -40,8 +40,11 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    next wait. The READY line says ``clock=lockstep:HZ`` (``clock=lockstep`` without).
 4. A waiting frame moves on only after a ``SET_ATTITUDE_TARGET`` (for system 0 or ours,
    any mode) arrives with ``time_boot_ms >= t_i // 1000`` -- the station echoes the
-   frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default 0.5;
-   counted in ``stats.lockstep_timeouts``; frames that did not wait are counted in
+   frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default 0.5)
+   for each frame published since the previous wait, this one included (the station
+   has as long for the frames of a control period as when each of them waited), but
+   no longer than 1 s unless ``--lockstep-timeout`` is longer (counted in
+   ``stats.lockstep_timeouts``; frames that did not wait are counted in
    ``stats.frames_streamed``). After a timeout the vehicle keeps applying its last
    target, like a real vehicle, and with ``--lockstep-control-hz`` every following
    frame waits too (and times out, unanswered) until one is answered: a station that

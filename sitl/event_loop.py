@@ -42,6 +42,11 @@ from sitl.qtm_server import QtmServer
 TICK_US = 10_000
 """The autopilot's decision period, µs (100 Hz)."""
 
+LOCKSTEP_WAIT_CAP_S = 1.0
+"""The longest wait of a frame whose budget the frames before it lengthened (wall s):
+below a lockstep station's own stall bound, so a lost answer is not taken for a dead
+SITL (a ``--lockstep-timeout`` above it still holds for every wait)."""
+
 GLITCH_JUMP_M = 0.5
 """How far off a ``jump`` glitch puts the pose (north, m): beyond any jump gate."""
 
@@ -144,6 +149,7 @@ class SimulationCore:
         self._next_instant: int | None = None  # the control instant a frame waits for
         self._instant_origin_us = 0  # control instants count from the stream's first frame
         self._catching_up = False  # a wait timed out: every frame waits until one is answered
+        self._published_since_wait = 0  # frames published since the last wait, this one too
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -252,7 +258,10 @@ class SimulationCore:
             self._advance_to(self._frame_time_us(self._frame_number))
             if self._awaiting_ms is None:
                 continue
-            deadline = time.monotonic() + timeout
+            # the old per-frame budget for every frame since the last wait (rule 4)
+            budget = min(timeout * self._published_since_wait, max(timeout, LOCKSTEP_WAIT_CAP_S))
+            deadline = time.monotonic() + budget
+            self._published_since_wait = 0
             while not (self._released or self._stop):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or not self.mocap.streaming:
@@ -312,6 +321,7 @@ class SimulationCore:
         sample = self._glitch(t_s, self.plant.measure_pose())
         if self.mocap.publish(self._now_us, number, sample):
             self.stats.frames_published += 1
+            self._published_since_wait += 1
             if self.trajectory is not None:
                 s = self.plant.state
                 self.trajectory.append(

@@ -205,7 +205,10 @@ def test_loss_and_latency_the_flight_completes(fleet):
         "Measured RMS about 52 mm lossy (51.9 and 52.8 in two runs) against 8.2 mm clean "
         "(8 s way-points, seed 0); by hand, "
         "50 ms latency alone 43.4 mm, 25 ms alone 12.3 mm, 20 % loss alone 8.8 mm. On the "
-        "earlier 50 ms first-order lag it was 8.22 against 7.75 mm."
+        "earlier 50 ms first-order lag it was 8.22 against 7.75 mm. With the SITL waiting "
+        "only at the control frames a lost setpoint is no longer replaced 10 ms later by "
+        "the next frame's held one (the vehicle keeps the old target for the period, as "
+        "in real time): 94 and 118 mm lossy against 10.3 and 8.2 mm clean in two runs."
     ),
     strict=True,
 )
