@@ -6,15 +6,19 @@
 
 One thread, one ``select`` loop, simulation time in integer microseconds. Events
 happen at exact simulation times, in a fixed order at equal times: delayed incoming
-messages, the autopilot tick (100 Hz), telemetry, the mocap frame, delayed outgoing
-datagrams. Between events the plant integrates the motors' current target. A
-message is handled at the simulation time it is delivered, and the autopilot
-re-decides at once, so a setpoint takes effect from that instant.
+messages, the autopilot tick (100 Hz), telemetry, delayed outgoing datagrams, the mocap
+frame (so everything the vehicle sends up to a frame's time is on the wire before the
+frame: a lockstep station reads it before its tick). Between events the plant
+integrates the motors' current target. A message is handled at the simulation time it
+is delivered, and the autopilot re-decides at once, so a setpoint takes effect from
+that instant.
 
 The two clocks (see the package docstring for the lockstep contract):
 
 - real time: ``sim = speed x wall`` (:class:`sitl.clock.PacedClock`);
-- lockstep: frame by frame, each published frame waiting for its answer.
+- lockstep: frame by frame, each published frame waiting for its answer; with
+  ``--lockstep-control-hz`` only the frames of the station's control instants wait,
+  the frames between stream at once.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.battery import Battery, BatteryParams
-from sitl.clock import PacedClock
+from sitl.clock import PacedClock, control_instant_us, instants_through
 from sitl.config import SitlConfig
 from sitl.dynamics import AttitudeTarget, PlantState, PoseSample, VehicleProfile, make_plant
 from sitl.profiles import PROFILES
@@ -38,12 +42,13 @@ from sitl.qtm_server import QtmServer
 TICK_US = 10_000
 """The autopilot's decision period, µs (100 Hz)."""
 
+LOCKSTEP_WAIT_CAP_S = 1.0
+"""The longest wait of a frame whose budget the frames before it lengthened (wall s):
+below a lockstep station's own stall bound, so a lost answer is not taken for a dead
+SITL (a ``--lockstep-timeout`` above it still holds for every wait)."""
+
 GLITCH_JUMP_M = 0.5
 """How far off a ``jump`` glitch puts the pose (north, m): beyond any jump gate."""
-
-
-TICK_US = 10_000
-"""The autopilot's decision period, µs (100 Hz)."""
 
 
 @dataclass
@@ -55,6 +60,8 @@ class FrameCounts:
     frames_glitched: int = 0
     lockstep_releases: int = 0
     lockstep_timeouts: int = 0
+    frames_streamed: int = 0
+    """Frames published in lockstep without a wait (between control instants)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +73,16 @@ class TrajectoryPoint:
     position_ned: tuple[float, float, float]
     velocity_ned: tuple[float, float, float]
     q_ned_frd: tuple[float, float, float, float]
+
+
+def lockstep_clock_field(config: SitlConfig) -> str:
+    """The READY line's ``clock=`` value: ``realtime:SPEED``, ``lockstep`` (every frame
+    waits) or ``lockstep:HZ`` (only the frames of the control instants at ``HZ`` wait;
+    ``HZ`` as Python's ``repr`` of the float, so a station reads back the exact rate)."""
+    if not config.lockstep:
+        return f"realtime:{config.speed:g}"
+    hz = config.lockstep_control_hz
+    return "lockstep" if hz is None else f"lockstep:{hz!r}"
 
 
 def effective_profile(config: SitlConfig) -> VehicleProfile:
@@ -129,6 +146,10 @@ class SimulationCore:
         self._target = AttitudeTarget()
         self._awaiting_ms: int | None = None
         self._released = False
+        self._next_instant: int | None = None  # the control instant a frame waits for
+        self._instant_origin_us = 0  # control instants count from the stream's first frame
+        self._catching_up = False  # a wait timed out: every frame waits until one is answered
+        self._published_since_wait = 0  # frames published since the last wait, this one too
         self._stop = False
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -232,11 +253,15 @@ class SimulationCore:
         while not self._stop:
             if not self.mocap.streaming:  # the client went away: keep flying in real time
                 self._run_realtime(PacedClock(1.0), while_streaming_stops=True)
+                self._next_instant = None  # a new client: its first frame waits
                 continue
             self._advance_to(self._frame_time_us(self._frame_number))
             if self._awaiting_ms is None:
                 continue
-            deadline = time.monotonic() + timeout
+            # the old per-frame budget for every frame since the last wait (rule 4)
+            budget = min(timeout * self._published_since_wait, max(timeout, LOCKSTEP_WAIT_CAP_S))
+            deadline = time.monotonic() + budget
+            self._published_since_wait = 0
             while not (self._released or self._stop):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or not self.mocap.streaming:
@@ -246,6 +271,9 @@ class SimulationCore:
                 self._deliver_due()
             if self._released:
                 self.stats.lockstep_releases += 1
+            # after a timeout every frame waits until one is answered (rule 4): a slow
+            # station is let fall behind by one frame per timeout, never by a period
+            self._catching_up = not self._released
             self._awaiting_ms, self._released = None, False
 
     # -- events ------------------------------------------------------------------------
@@ -270,9 +298,9 @@ class SimulationCore:
                 self._tick()
                 self._next_tick_us += TICK_US
             self._telemetry_due(nxt)
+            self._flush_due(nxt)  # before the frame: it is all on the wire when the frame is
             if self._frame_time_us(self._frame_number) <= nxt:
                 self._frame()
-            self._flush_due(nxt)
         if self._awaiting_ms is None:
             self._integrate_to(t_us)
 
@@ -293,6 +321,7 @@ class SimulationCore:
         sample = self._glitch(t_s, self.plant.measure_pose())
         if self.mocap.publish(self._now_us, number, sample):
             self.stats.frames_published += 1
+            self._published_since_wait += 1
             if self.trajectory is not None:
                 s = self.plant.state
                 self.trajectory.append(
@@ -304,9 +333,27 @@ class SimulationCore:
                         s.q_ned_frd,
                     )
                 )
-            if self.config.lockstep:
+            if self.config.lockstep and self._waits_at(self._now_us):
                 self._awaiting_ms = self._now_us // 1000
                 self._released = False
+            elif self.config.lockstep:
+                self.stats.frames_streamed += 1
+
+    def _waits_at(self, t_us: int) -> bool:
+        """Whether the frame published at ``t_us`` waits for its answer (rules 3, 4):
+        every frame; with a control rate, the first frame since streaming (re)started,
+        the first at or after each later control instant (instants a dropout hid are
+        skipped, as the station skips them), and every frame after a timed-out wait
+        until one is answered."""
+        hz = self.config.lockstep_control_hz
+        if hz is None:
+            return True
+        if self._next_instant is None:  # the first frame of a stream: the instants' origin
+            self._instant_origin_us = t_us
+        elif self._instant_origin_us + control_instant_us(self._next_instant, hz) > t_us:
+            return self._catching_up  # between control instants
+        self._next_instant = instants_through(t_us - self._instant_origin_us, hz)
+        return True
 
     def _glitch(self, t_s: float, sample: PoseSample) -> PoseSample:
         """``sample`` spoiled as a glitch window at ``t_s`` says (``--mocap-glitch``)."""

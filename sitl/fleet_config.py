@@ -139,6 +139,11 @@ def fleet_config(
         raise SitlConfigError(f"--bodies {','.join(names)!r}: {len(names)} names for {count}")
     if starts_xy is not None and len(starts_xy) != count:
         raise SitlConfigError(f"--starts: {len(starts_xy)} positions for {count} vehicles")
+    if world.lockstep_control_hz is not None:
+        raise SitlConfigError(
+            f"--lockstep-control-hz {world.lockstep_control_hz!r} with a fleet: a fleet's "
+            "lockstep waits at every frame (rule 10 of the contract)"
+        )
     own = own or {}
     wrong = sorted(k for k in own if not 1 <= k <= count)
     if wrong:

@@ -131,11 +131,14 @@ _FIRST = frozenset(r.command for r in COMMANDS if r.first)
 
 def _took_effect(action: Action, obs: Observations) -> bool:
     """Whether the vehicle's reported state shows ``action`` done (armed after an arm,
-    in offboard after a start): an unanswered command that still took effect."""
+    in offboard after a start, disarmed after a disarm): an unanswered command that
+    still took effect."""
     if action is Action.ARM:
         return obs.armed
     if action is Action.START_OFFBOARD:
         return obs.mode is FlightMode.OFFBOARD
+    if action is Action.DISARM:
+        return not obs.armed
     return False
 
 

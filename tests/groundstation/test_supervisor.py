@@ -362,6 +362,7 @@ def test_a_mode_given_by_its_name_is_the_member_and_an_unknown_name_is_refused()
     [
         (Action.ARM, {"armed": True}, Phase.ARMED),
         (Action.START_OFFBOARD, {"armed": True, "mode": FlightMode.OFFBOARD}, Phase.TAKEOFF),
+        (Action.DISARM, {"armed": False}, Phase.ARMED),
     ],
 )
 def test_a_timed_out_command_the_vehicle_reports_done_is_not_a_refusal(action, state, phase):

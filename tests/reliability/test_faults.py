@@ -190,13 +190,15 @@ def test_loss_and_latency_the_flight_completes(fleet):
     assert not [w for w in warnings_of(lossy) if "link lost" in w]
     # each action in the end accepted (a disarm may be DENIED once: with 50 ms of latency
     # the last landing setpoints still reach a vehicle that touched down; it is retried),
-    # or unanswered with its effect reported by the vehicle: all three acks of a command
-    # are lost in about 5 % of commands at 20 % loss each way (0.36 ** 3)
+    # or unanswered: all three acks of a command are lost in about 5 % of commands at
+    # 20 % loss each way (0.36 ** 3); the supervisor says so, and the vehicle's own state
+    # decides (the flight completed: armed, in offboard, and disarmed at the end)
     last = {e["action"]: e["result"] for e in actions}
     assert set(last) == {"arm", "start_offboard", "disarm"}, actions
-    lost_acks = [r for _, _, _, r in lossy.supervisor_reasons() if "its ack was lost" in r]
+    reasons = [r for _, _, _, r in lossy.supervisor_reasons()]
     for action in [a for a, result in last.items() if result == "TIMEOUT"]:
-        assert [r for r in lost_acks if r.startswith(f"{action}: TIMEOUT")], (actions, lost_acks)
+        assert [r for r in reasons if f"{action}: TIMEOUT" in r], (actions, reasons)
+    assert lossy.supervisor_reasons()[-1][2:] == ("landed", "vehicle reports disarmed")
     assert set(last.values()) <= {"ACCEPTED", "TIMEOUT"}, actions
     # a command waiting for its ack (up to 3 x 0.5 s) never holds up a tick
     assert gaps.max() <= 1.5 * ts, gaps.max()
@@ -209,7 +211,10 @@ def test_loss_and_latency_the_flight_completes(fleet):
         "Measured RMS about 52 mm lossy (51.9 and 52.8 in two runs) against 8.2 mm clean "
         "(8 s way-points, seed 0); by hand, "
         "50 ms latency alone 43.4 mm, 25 ms alone 12.3 mm, 20 % loss alone 8.8 mm. On the "
-        "earlier 50 ms first-order lag it was 8.22 against 7.75 mm."
+        "earlier 50 ms first-order lag it was 8.22 against 7.75 mm. With the SITL waiting "
+        "only at the control frames a lost setpoint is no longer replaced 10 ms later by "
+        "the next frame's held one (the vehicle keeps the old target for the period, as "
+        "in real time): 94 and 118 mm lossy against 10.3 and 8.2 mm clean in two runs."
     ),
     strict=True,
 )
