@@ -273,6 +273,7 @@ class FleetSimulation(SimulationCore):
         if not self.mocap.publish_bodies(self._now_us, number, samples):
             return
         self.stats.frames_published += 1
+        self._published_since_wait += 1  # every fleet frame waits: one frame's budget
         for v, d in zip(self.vehicles, dropped, strict=True):
             v.frame_published(number, self._now_us, tracked=not d)
         if self.config.lockstep:
