@@ -20,7 +20,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import IO, Any
 
-from groundstation.logs.recorder import FlightLogError, jsonable
+from groundstation.logs.recorder import FlightLogError, jsonable, make_new_directory
 
 FLEET_FILE = "fleet.json"
 EVENTS_FILE = "events.jsonl"
@@ -41,16 +41,7 @@ class FleetLog:
         now = datetime.now().astimezone() if now is None else now
         base = Path(log_dir) / f"fleet-{now:%Y%m%d-%H%M%S}"
         try:
-            base.parent.mkdir(parents=True, exist_ok=True)
-            directory = base
-            for n in range(2, 1000):
-                try:
-                    directory.mkdir()
-                    break
-                except FileExistsError:
-                    directory = base.with_name(f"{base.name}-{n}")
-            else:
-                raise FlightLogError(f"{base}: too many fleet flights in one second")
+            directory = make_new_directory(base, "fleet flights")
             full = {"format": "fbmpc-fleet-log/1", "created": now.isoformat(), **dict(meta)}
             (directory / FLEET_FILE).write_text(json.dumps(jsonable(full), indent=2) + "\n")
             return cls(directory, open(directory / EVENTS_FILE, "w"))

@@ -248,6 +248,38 @@ def _write_json_atomically(path: Path, data: Mapping[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def make_new_directory(base: Path, what: str, exclusive: bool = False) -> Path:
+    """Create ``base`` (and its parents), or ``base-2``, ``base-3``, ... when taken.
+
+    Parameters
+    ----------
+    base
+        The directory wanted.
+    what
+        What the directories hold, plural (``"flights"``), for the error.
+    exclusive
+        Raise if ``base`` exists rather than take the next free name.
+
+    Raises
+    ------
+    FlightLogError
+        ``base`` exists (``exclusive``), or it and ``base-2`` to ``base-998`` do.
+    OSError
+        A directory cannot be created for another reason.
+    """
+    base.parent.mkdir(parents=True, exist_ok=True)
+    directory = base
+    for n in range(2, 1000):
+        try:
+            directory.mkdir()
+            return directory
+        except FileExistsError:
+            if exclusive:
+                raise FlightLogError(f"{base}: exists already") from None
+            directory = base.with_name(f"{base.name}-{n}")
+    raise FlightLogError(f"{base}: too many {what} in one second")
+
+
 class FlightRecorder:
     """Writes one flight's log (module docstring); open with :meth:`open`.
 
@@ -301,18 +333,7 @@ class FlightRecorder:
         now = datetime.now().astimezone() if now is None else now
         base = Path(log_dir) / (name or f"flight-{now:%Y%m%d-%H%M%S}")
         try:
-            base.parent.mkdir(parents=True, exist_ok=True)
-            directory = base
-            for n in range(2, 1000):
-                try:
-                    directory.mkdir()
-                    break
-                except FileExistsError:
-                    if name is not None:
-                        raise FlightLogError(f"{base}: exists already") from None
-                    directory = base.with_name(f"{base.name}-{n}")
-            else:
-                raise FlightLogError(f"{base}: too many flights in one second")
+            directory = make_new_directory(base, "flights", exclusive=name is not None)
             full = {
                 "format": LOG_FORMAT,
                 "created": now.isoformat(),
