@@ -35,26 +35,7 @@ class FleetPeer(RawGcs):
     """A raw MAVLink peer of one vehicle, addressing its system id."""
 
     def __init__(self, vehicle_port: int, vehicle_system_id: int) -> None:
-        super().__init__(vehicle_port)
-        self.target = vehicle_system_id
-
-    def command(self, command: int, *params: float, timeout_s: float = WAIT_S) -> int:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(self.target, 1, command, 0, *p))
-        return self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s).result
-
-    def attitude(
-        self,
-        q: tuple[float, float, float, float],
-        thrust: float,
-        time_boot_ms: int = 0,
-        type_mask: int = 7,
-    ) -> None:
-        self.send(
-            self.mav.set_attitude_target_encode(
-                time_boot_ms, self.target, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust
-            )
-        )
+        super().__init__(vehicle_port, target_system=vehicle_system_id)
 
     def drain(self) -> None:
         """Read every datagram waiting (into :attr:`received`) without blocking."""

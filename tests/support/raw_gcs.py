@@ -18,7 +18,9 @@ from tests.support.waits import WAIT_S
 class RawGcs:
     """A ground-station end of the link: one UDP socket, per-datagram parsing."""
 
-    def __init__(self, vehicle_port: int, system_id: int = 255) -> None:
+    def __init__(self, vehicle_port: int, system_id: int = 255, target_system: int = 1) -> None:
+        self.target = target_system
+        """The vehicle's system id, which commands and setpoints address."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.vehicle = ("127.0.0.1", vehicle_port)
@@ -72,7 +74,7 @@ class RawGcs:
 
     def command(self, command: int, *params: float, timeout_s: float = WAIT_S) -> int:
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
+        self.send(self.mav.command_long_encode(self.target, 1, command, 0, *p))
         ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
         return ack.result
 
@@ -85,6 +87,6 @@ class RawGcs:
     ) -> None:
         self.send(
             self.mav.set_attitude_target_encode(
-                time_boot_ms, 1, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust
+                time_boot_ms, self.target, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust
             )
         )
