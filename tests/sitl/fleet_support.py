@@ -11,7 +11,6 @@ import math
 import socket
 import struct
 import sys
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from sitl import quaternion as quat
 from sitl.fleet import FleetSimulation
 from sitl.fleet_config import FleetConfig
 from tests.support.raw_gcs import RawGcs
+from tests.support.sim import SimulationThread
 from tests.support.waits import WAIT_S
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -136,36 +136,15 @@ def fly_fleet(
             return frames
 
 
-class RunningFleet:
+class RunningFleet(SimulationThread):
     """A :class:`FleetSimulation` running in a thread; stopped and joined by :meth:`close`."""
 
     def __init__(self, config: FleetConfig, record_trajectory: bool = False) -> None:
-        self.sim = FleetSimulation(config, record_trajectory=record_trajectory)
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, name="sitl-fleet", daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        try:
-            self.sim.run()
-        except BaseException as exc:  # surfaced by close()
-            self.error = exc
+        super().__init__(FleetSimulation(config, record_trajectory=record_trajectory), "sitl-fleet")
 
     def port(self, k: int) -> int:
         """Vehicle ``k``'s MAVLink port (k = 1..N)."""
         return int(self.sim.vehicles[k - 1].link.bound_uris()[0].rsplit(":", 1)[1])
-
-    @property
-    def mocap_port(self) -> int:
-        return self.sim.mocap.address[1]
-
-    def close(self) -> None:
-        self.sim.stop()
-        self.thread.join(timeout=WAIT_S)
-        assert not self.thread.is_alive(), "SITL fleet thread did not stop"
-        self.sim.close()
-        if self.error is not None:
-            raise self.error
 
 
 def armed_after_statustext(peer: FleetPeer, text: str) -> list[bool]:

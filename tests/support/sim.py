@@ -20,13 +20,16 @@ def free_config(**changes) -> SitlConfig:
     )
 
 
-class RunningSim:
-    """A :class:`Simulation` running in a thread; stopped and joined by :meth:`close`."""
+class SimulationThread:
+    """A simulation (anything with ``run``, ``stop``, ``close`` and a ``mocap`` server)
+    running in a thread; stopped and joined by :meth:`close`, which re-raises what the
+    thread raised."""
 
-    def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
-        self.sim = Simulation(config, record_trajectory=record_trajectory)
+    def __init__(self, sim, name: str) -> None:
+        self.sim = sim
+        self.name = name
         self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, name="sitl", daemon=True)
+        self.thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
@@ -36,17 +39,24 @@ class RunningSim:
             self.error = exc
 
     @property
-    def mavlink_port(self) -> int:
-        return int(self.sim.link.bound_uris()[0].rsplit(":", 1)[1])
-
-    @property
     def mocap_port(self) -> int:
         return self.sim.mocap.address[1]
 
     def close(self) -> None:
         self.sim.stop()
         self.thread.join(timeout=WAIT_S)
-        assert not self.thread.is_alive(), "SITL thread did not stop"
+        assert not self.thread.is_alive(), f"SITL thread {self.name!r} did not stop"
         self.sim.close()
         if self.error is not None:
             raise self.error
+
+
+class RunningSim(SimulationThread):
+    """A :class:`Simulation` running in a thread; stopped and joined by :meth:`close`."""
+
+    def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
+        super().__init__(Simulation(config, record_trajectory=record_trajectory), "sitl")
+
+    @property
+    def mavlink_port(self) -> int:
+        return int(self.sim.link.bound_uris()[0].rsplit(":", 1)[1])
