@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.config.loading import ConfigError, build_section
-from groundstation.config.schema import CHOICE, StationConfig, config_from_dict
+from groundstation.config.schema import CHOICE, StationConfig, config_from_dict, read_toml_file
 from groundstation.settings import (
     NO_UNIT,
     Check,
@@ -178,14 +178,7 @@ def is_fleet_file(path: str | Path) -> bool:
 
 def load_fleet(path: str | Path) -> FleetFile:
     """The fleet file at ``path``; :class:`ConfigError` names the vehicle and the key."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read fleet file {path}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"fleet file {path} is not valid TOML: {exc}") from exc
-    return fleet_from_dict(data)
+    return fleet_from_dict(read_toml_file(path, "fleet file"))
 
 
 def fleet_from_dict(data: dict[str, Any]) -> FleetFile:

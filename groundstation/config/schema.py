@@ -469,14 +469,19 @@ def load_config(path: str | Path | None) -> StationConfig:
     """The configuration in ``path`` (TOML), or the defaults for ``None``."""
     if path is None:
         return StationConfig()
+    return config_from_dict(read_toml_file(path, "config file"))
+
+
+def read_toml_file(path: str | Path, what: str) -> dict[str, Any]:
+    """The TOML file at ``path`` as a dictionary; :class:`ConfigError` names ``what`` it
+    is (``"config file"``), the path, and why it cannot be read or parsed."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from exc
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    return config_from_dict(data)
+        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from exc
 
 
 def config_from_dict(data: dict[str, Any]) -> StationConfig:

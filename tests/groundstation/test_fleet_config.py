@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -48,6 +50,20 @@ reference = "ref1"
 controller = "pwampc"
 url = "udpout:127.0.0.1:14600"
 """
+
+
+def test_an_unreadable_fleet_file_is_refused_naming_it_and_why(tmp_path):
+    missing = tmp_path / "missing.toml"
+    with pytest.raises(
+        ConfigError, match=rf"cannot read fleet file {re.escape(str(missing))}: No such file"
+    ):
+        load_fleet(missing)
+    broken = tmp_path / "broken.toml"
+    broken.write_text('[[vehicle]]\nname = "v1\n')
+    with pytest.raises(
+        ConfigError, match=rf"fleet file {re.escape(str(broken))} is not valid TOML: "
+    ):
+        load_fleet(broken)
 
 
 def test_vehicles_take_the_shared_sections_and_override_them(tmp_path):
