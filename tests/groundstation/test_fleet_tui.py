@@ -119,6 +119,18 @@ def every(app: GroundStationApp, phase: Phase) -> bool:
     return phases(app) == dict.fromkeys(NAMES, phase)
 
 
+async def until_attached_and_idle(pilot, app: GroundStationApp) -> None:
+    """Wait until the app is attached to the fleet, every vehicle idle with a pose."""
+    await until(
+        pilot,
+        lambda: (
+            every(app, Phase.IDLE)
+            and all(v.state.mocap.pose_age_s is not None for v in app.fleet_latest.vehicles)
+        ),
+        "attached to the fleet, every vehicle idle with a pose",
+    )
+
+
 def test_the_fleet_is_flown_by_keys_one_vehicle_then_all_then_the_e_stop(served_fleet) -> None:
     asyncio.run(fleet_by_keys(served_fleet))
 
@@ -126,14 +138,7 @@ def test_the_fleet_is_flown_by_keys_one_vehicle_then_all_then_the_e_stop(served_
 async def fleet_by_keys(served: ServedFleet) -> None:
     app = GroundStationApp(attach=served.path)
     async with app.run_test(size=(120, 40)) as pilot:
-        await until(
-            pilot,
-            lambda: (
-                every(app, Phase.IDLE)
-                and all(v.state.mocap.pose_age_s is not None for v in app.fleet_latest.vehicles)
-            ),
-            "attached to the fleet, every vehicle idle with a pose",
-        )
+        await until_attached_and_idle(pilot, app)
         assert app.fleet is not None and app.fleet.names == NAMES
         table = app.query_one(FleetTable)
         await until(pilot, lambda: table.row_count == 3, "three rows")
@@ -212,14 +217,7 @@ def test_quitting_while_the_fleet_flies_lands_every_vehicle_first(served_fleet) 
 async def quit_while_the_fleet_flies(served: ServedFleet) -> None:
     app = GroundStationApp(attach=served.path)
     async with app.run_test(size=(120, 40)) as pilot:
-        await until(
-            pilot,
-            lambda: (
-                every(app, Phase.IDLE)
-                and all(v.state.mocap.pose_age_s is not None for v in app.fleet_latest.vehicles)
-            ),
-            "attached to the fleet, every vehicle idle with a pose",
-        )
+        await until_attached_and_idle(pilot, app)
         await pilot.press("g")
         await press_and_confirm(pilot, app, "a")
         await until(pilot, lambda: every(app, Phase.ARMED), "every vehicle armed")
