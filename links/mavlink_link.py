@@ -81,6 +81,7 @@ class _PendingCommand:
     def __init__(self, command: int) -> None:
         self.command = command
         self.result: int | None = None
+        self.station_deadline = math.inf  # the current attempt's end on the station clock
 
 
 class MavlinkLink:
@@ -108,7 +109,13 @@ class MavlinkLink:
         ``Telemetry.connected`` while the vehicle's last message (any type) is at most
         this old.
     command_timeout_s, command_attempts
-        Per-attempt wait for a COMMAND_ACK (wall clock) and the number of attempts.
+        Per-attempt wait for a COMMAND_ACK and the number of attempts: an attempt ends
+        after ``command_timeout_s`` on the station's clock or ``command_wall_timeout_s``
+        of wall clock, whichever comes first.
+    command_wall_timeout_s
+        The wall-clock bound of an attempt; None: ``command_timeout_s``. A lockstep
+        station sets it longer, so that only simulation time decides a retry (a loaded
+        machine would otherwise retry at a different simulation time in every run).
     signing_key
         The 32-byte MAVLink 2 signing key (:mod:`links.signing`); None: no signing.
     """
@@ -130,6 +137,7 @@ class MavlinkLink:
         link_timeout_s: float = 1.5,
         command_timeout_s: float = 0.5,
         command_attempts: int = 3,
+        command_wall_timeout_s: float | None = None,
         signing_key: bytes | None = None,
     ) -> None:
         self.address = parse_address(address)
@@ -139,6 +147,10 @@ class MavlinkLink:
                 f"and >= limits.thrust_max = {limits.thrust_max!r}"
             )
         check_command_policy(command_timeout_s, command_attempts)
+        if command_wall_timeout_s is None:
+            command_wall_timeout_s = command_timeout_s
+        check_command_policy(command_wall_timeout_s, command_attempts)
+        self.command_wall_timeout_s = command_wall_timeout_s
         self.limits = limits
         self.clock = clock or MonotonicClock()
         self.vehicle_thrust_max = vehicle_thrust_max
@@ -345,6 +357,7 @@ class MavlinkLink:
                 for attempt in range(1, self.command_attempts + 1):
                     target_system, target_component = self._vehicle
                     deadline = self._ack_deadline()  # before the frame can be answered
+                    pending.station_deadline = deadline[1]
                     self._send(
                         self._encoder.command_long_encode(
                             target_system, target_component, command, attempt - 1, *p
@@ -357,6 +370,7 @@ class MavlinkLink:
                             if pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
                                 pending.result = None
                                 deadline = self._ack_deadline()
+                                pending.station_deadline = deadline[1]
                             if pending.result is not None:
                                 result = RESULT_NAMES.get(
                                     pending.result, f"RESULT_{pending.result}"
@@ -374,9 +388,22 @@ class MavlinkLink:
     def _ack_deadline(self) -> tuple[float, float]:
         """When an attempt ends: ``(wall clock, station clock)``, whichever comes first."""
         return (
-            time.monotonic() + self.command_timeout_s,
+            time.monotonic() + self.command_wall_timeout_s,
             self.clock.now() + self.command_timeout_s,
         )
+
+    def awaiting_answer(self) -> bool:
+        """Whether a command waits for an answer that has not come, in an attempt not yet
+        over on the station's clock: what a lockstep station waits for before reading
+        the results of its actions, so that an answer is
+        taken at the same tick in every run."""
+        with self._ack:
+            pending = self._pending
+            return (
+                pending is not None
+                and pending.result is None
+                and self.clock.now() < pending.station_deadline
+            )
 
     # -- setpoints and mocap ----------------------------------------------------------
 

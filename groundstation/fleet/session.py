@@ -240,7 +240,7 @@ def _open_link(
     }
     recorder = stack.enter_context(FlightRecorder.open(log.directory, meta, name=name))
     who = f'vehicle "{name}"'
-    link = _make_link(config, factory, clock, recorder)
+    link = _make_link(config, factory, clock, recorder, lockstep)
     stack.callback(link.close)
     try:
         heard = link.connect(config.link.connect_timeout_s)

@@ -18,11 +18,16 @@ from __future__ import annotations
 
 import collections
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from groundstation.flight.supervisor import Action
 from links.vehicle import CommandResult, VehicleLink
+
+SETTLE_POLL_S = 0.001
+"""How often :meth:`ActionRunner.settle` looks at the link again (s): an answer reaches
+the action's thread through the link's own condition, not this one."""
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,22 @@ class ActionRunner:
         """The actions running or waiting, running first."""
         with self._cond:
             return (*self._running, *self._waiting)
+
+    def settle(self, awaiting_answer: Callable[[], bool], timeout_s: float) -> bool:
+        """Lockstep: wait until the running action has ended or waits for an answer that
+        has not come (``awaiting_answer``, the link's), so a tick takes an answer that is
+        there in every run (:meth:`take_done`); False after ``timeout_s`` of wall clock.
+
+        Only the running action matters: one waiting behind it has sent nothing yet.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._running and not awaiting_answer():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._cond.wait(min(remaining, SETTLE_POLL_S))
+        return True
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Run what is waiting, then stop; waits at most ``timeout_s`` for the threads."""

@@ -24,7 +24,13 @@ from groundstation.flight.first_contact import (
     mocap_open_failure,
     mocap_silent,
 )
-from groundstation.flight.pacing import LockstepPacer, Pacer, PoseTriggeredPacer, RealTimePacer
+from groundstation.flight.pacing import (
+    LOCKSTEP_STALL_S,
+    LockstepPacer,
+    Pacer,
+    PoseTriggeredPacer,
+    RealTimePacer,
+)
 from groundstation.flight.runtime import Runtime
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.sitl_process import SitlProcess
@@ -222,7 +228,7 @@ def attach_flight(
             "sitl": None if sitl is None else {**sitl.endpoints.fields, "pid": sitl.process.pid},
         }
         recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
-        link = _make_link(config, factory, clock, recorder)
+        link = _make_link(config, factory, clock, recorder, lockstep)
         stack.callback(link.close)
         try:
             heard = link.connect(config.link.connect_timeout_s)
@@ -285,8 +291,14 @@ def _sitl_waits_every_frame(sitl: SitlProcess, ts: float) -> bool:
 
 
 def _make_link(
-    config: StationConfig, factory: SegmentFactory, clock: Clock, recorder: FlightRecorder
+    config: StationConfig,
+    factory: SegmentFactory,
+    clock: Clock,
+    recorder: FlightRecorder,
+    lockstep: bool = False,
 ) -> VehicleLink:
+    """The configured vehicle link on ``clock``; in ``lockstep`` a command's attempt ends
+    on simulation time alone (its wall-clock bound is the stall bound)."""
     limits = factory.limits
     setpoint_limits = SetpointLimits(limits.thrust_max, limits.roll_max_rad, limits.pitch_max_rad)
     common = {
@@ -313,6 +325,7 @@ def _make_link(
             tlog_path=tlog,
             target_system=config.vehicle.system_id,
             signing_key=config.link.signing_key(),
+            command_wall_timeout_s=LOCKSTEP_STALL_S if lockstep else None,
             **common,
         )
     except LinkError as exc:

@@ -210,6 +210,7 @@ class VehicleSession:
         self._timing.late.add(late)
         if self.lockstep:
             self._settle_link()
+            self._settle_actions()
         tel = self.link.telemetry()
         self._take_actions(tel.mode)
         self._note_vehicle_state(tel)
@@ -268,6 +269,14 @@ class VehicleSession:
         without ``wait_received`` (cflib's) gives the telemetry it has."""
         wait_received = getattr(self.link, "wait_received", None)
         if wait_received is not None and not wait_received(LINK_SETTLE_S):
+            self._link_settle_timeouts += 1
+
+    def _settle_actions(self) -> None:
+        """Lockstep: let the running action take an answer the link has, or end its
+        attempt that simulation time ended, before this tick reads the actions' results:
+        the same tick takes it in every run. The pymavlink link can tell; cflib's not."""
+        awaiting = getattr(self.link, "awaiting_answer", None)
+        if awaiting is not None and not self._actions.settle(awaiting, LINK_SETTLE_S):
             self._link_settle_timeouts += 1
 
     def _take_command(self) -> CommandTicket | None:

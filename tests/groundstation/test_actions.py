@@ -139,3 +139,32 @@ def test_close_runs_what_is_waiting_then_refuses_more(link_and_runner):
     assert not runner.submit(Action.ARM)
     with pytest.raises(ValueError, match="NONE"):
         runner.submit(Action.NONE)
+
+
+def test_settle_returns_once_the_running_action_took_its_answer():
+    """Lockstep: a tick after the answer arrived sees the action ended, whatever the
+    threads' timing; while the answer has not come, settle does not wait for it."""
+    link = GatedLink()
+    runner = ActionRunner(link)
+    answered = threading.Event()
+    runner.submit(Action.ARM)
+    link.wait_started("arm")
+    # the command is out and its answer has not come: nothing to wait for
+    assert runner.settle(lambda: not answered.is_set(), BOUND_S)
+    assert runner.take_done() == []
+    # the answer has come (the link no longer awaits it): settle waits for the action to end
+    answered.set()
+    threading.Timer(0.05, link.gates["arm"].set).start()
+    assert runner.settle(lambda: not answered.is_set(), BOUND_S)
+    assert [d.action for d in runner.take_done()] == [Action.ARM]
+    runner.close()
+
+
+def test_settle_gives_up_after_its_timeout_and_says_so():
+    link = GatedLink()
+    runner = ActionRunner(link)
+    runner.submit(Action.ARM)
+    link.wait_started("arm")
+    assert not runner.settle(lambda: False, 0.05)
+    link.gates["arm"].set()
+    runner.close()
