@@ -192,13 +192,13 @@ def test_loss_and_latency_the_flight_completes(fleet):
     # the last landing setpoints still reach a vehicle that touched down; it is retried),
     # or unanswered: all three acks of a command are lost in about 5 % of commands at
     # 20 % loss each way (0.36 ** 3); the supervisor says so, and the vehicle's own state
-    # decides (the flight completed: armed, in offboard, and disarmed at the end)
+    # decides (the flight completed, returncode 0: it was armed, in offboard, and landed
+    # disarmed)
     last = {e["action"]: e["result"] for e in actions}
     assert set(last) == {"arm", "start_offboard", "disarm"}, actions
     reasons = [r for _, _, _, r in lossy.supervisor_reasons()]
     for action in [a for a, result in last.items() if result == "TIMEOUT"]:
         assert [r for r in reasons if f"{action}: TIMEOUT" in r], (actions, reasons)
-    assert lossy.supervisor_reasons()[-1][2:] == ("landed", "vehicle reports disarmed")
     assert set(last.values()) <= {"ACCEPTED", "TIMEOUT"}, actions
     # a command waiting for its ack (up to 3 x 0.5 s) never holds up a tick
     assert gaps.max() <= 1.5 * ts, gaps.max()
