@@ -309,6 +309,7 @@ class LockstepPacer:
                 )
             return None
         self._frame_wall_s = time.monotonic()
+        session.settle_link()  # what came before the frame is stamped with the old time
         self.clock.set(max(pose.t_s, self.clock.now()))
         session.fuse(pose)
         now = self.clock.now()

@@ -209,7 +209,7 @@ class VehicleSession:
         self._ticks += 1
         self._timing.late.add(late)
         if self.lockstep:
-            self._settle_link()
+            self.settle_link()
             self._settle_actions()
         tel = self.link.telemetry()
         self._take_actions(tel.mode)
@@ -262,11 +262,13 @@ class VehicleSession:
         )
         return self._publish(now, decision, tel, estimate, pose_age)
 
-    def _settle_link(self) -> None:
+    def settle_link(self) -> None:
         """Lockstep: have the link handle what the vehicle sent before this frame, so
-        the tick sees the telemetry of the frame's time, whatever the threads' timing
-        (the SITL sends it all before the frame). The pymavlink link can tell; a link
-        without ``wait_received`` (cflib's) gives the telemetry it has."""
+        the tick sees the telemetry of the frame's time, and every message is stamped
+        with the time of the frame it came before (the pacer settles before it moves the
+        clock on), whatever the threads' timing (the SITL sends it all before the
+        frame). The pymavlink link can tell; a link without ``wait_received`` (cflib's)
+        gives the telemetry it has."""
         wait_received = getattr(self.link, "wait_received", None)
         if wait_received is not None and not wait_received(LINK_SETTLE_S):
             self._link_settle_timeouts += 1

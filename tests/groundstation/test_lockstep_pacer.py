@@ -22,6 +22,8 @@ class FakeSession:
         self.poses = [Pose(n * 10_000 * 1e-6, n, np.zeros(3), Q, True) for n in frames]
         self.fused: list[int] = []
         self.answered: list[int] = []
+        self.settled_at: list[int | None] = []
+        self.clock: SettableClock | None = None
 
     def next_pose(self, timeout_s: float) -> Pose | None:
         return self.poses.pop(0) if self.poses else None
@@ -31,6 +33,12 @@ class FakeSession:
 
     def answer_frame(self, now: float) -> None:
         self.answered.append(round(now * 100))
+
+    def settle_link(self) -> None:
+        """Notes the station's time when the pacer settles the link (``clock`` is set by
+        the test): it must be the previous frame's, so what came before a frame is
+        stamped with the time it was sent in."""
+        self.settled_at.append(round(self.clock.now() * 100) if self.clock else None)
 
 
 def ticks_of(frames: list[int], ts: float, every_frame: bool) -> tuple[list, FakeSession, int]:
@@ -83,3 +91,13 @@ def test_the_control_instants_are_the_sitls(rate_hz):
         # the law: n instants at or before t, the next one after it
         assert pacing.control_instant_us(n - 1, rate_hz) <= t_us
         assert pacing.control_instant_us(n, rate_hz) > t_us
+
+
+def test_the_link_is_settled_before_the_clock_moves_to_a_frame():
+    clock = SettableClock()
+    pacer = LockstepPacer(clock, 0.05, every_frame=False)
+    session = FakeSession([0, 1, 2, 3])
+    session.clock = clock
+    while session.poses:
+        pacer.next_tick(session)
+    assert session.settled_at == [0, 0, 1, 2]
