@@ -260,6 +260,14 @@ class FBMPC:
         self._linear: _LinearTerm | None = None
         if precompute and callable(getattr(self.backend, "solve_linear", None)):
             self._linear = self._precompute_linear_term()
+        # the grid step's fast path (_step_on_grid): world frame, the paper's model, a
+        # backend that hands the plan back without a result object
+        self._fast = (
+            self._linear is not None
+            and frame == "world"
+            and not self.lagged
+            and callable(getattr(self.backend, "solve_linear_flat", None))
+        )
 
     def _horizon_qp(self, Q: ArrayLike, R: ArrayLike, horizon: int, lag_weight: float) -> HorizonQP:
         """The horizon QP of the prediction model (the paper's, or the lag-aware one)."""
@@ -386,6 +394,10 @@ class FBMPC:
         """One MPC step at time ``t`` (s) from the measured ``state``."""
         start = time.perf_counter()
         self._guard.count("steps")
+        if self._fast:
+            k = self.window.index(t)
+            if k is not None:
+                return self._step_on_grid(state, t, k, start)
         a_now = self._achieved_acceleration(t, state.disturbance) if self.lagged else None
         Rz = rotation_z(state.yaw_rad) if self.frame == "yaw" else None
         k = None if self._linear is None else self.window.index(t)
@@ -394,6 +406,55 @@ class FBMPC:
         else:
             qp = self._solve_from_references(state, t, a_now, Rz)
         return self._result(state, t, qp, a_now, Rz, start)
+
+    def _step_on_grid(self, state: VehicleState, t: float, k: int, start: float) -> ControlResult:
+        """:meth:`step` at the grid sample ``k`` in the world frame without the lag: the
+        same QP as :meth:`_solve_precomputed` and, when its plan is used, the same result
+        as :meth:`_result`, with fewer objects and calls on the way (the step is timed
+        against the bare solve, ``benchmarks/mpc_step.py``). Any other outcome (a failed
+        or non-finite solve, ``u`` outside ``U``) goes to :meth:`_result` with the
+        :class:`QPResult`, which decides and counts it as for every other step."""
+        linear = self._linear
+        f = linear.f  # type: ignore[union-attr]
+        linear.M_x0.dot(state.xi, out=f)  # type: ignore[union-attr]  # the method: no dispatch
+        f += linear.f_ref[k]  # type: ignore[union-attr]
+        d = state.disturbance
+        dx, dy, dz = d.tolist()
+        if dx or dy or dz:
+            f += linear.M_d @ d  # type: ignore[union-attr]
+        backend = self.backend
+        solve_start = time.perf_counter()
+        x, exitflag, iterations = backend.solve_linear_flat(f)  # type: ignore[attr-defined]
+        solve_time_s = time.perf_counter() - solve_start
+        if exitflag > 0 and math.isfinite(x.dot(self._ones)):  # NaN/inf propagate
+            v1, v2, v3 = x[:3].tolist()
+            guard = self._guard
+            admitted = guard.admit(phi_psi_scalar(v1, v2, v3, state.yaw_rad, self.limits.g))
+            if admitted is not None:
+                u, clipped = admitted
+                if clipped:
+                    guard.count("clipped")
+                plan = x.reshape(self.horizon, 3)
+                guard.remember(t, plan)
+                return ControlResult.solved(
+                    v=x[:3].copy(),
+                    u=u,
+                    status=SolveStatus.SOLVED,
+                    iterations=iterations,
+                    solve_time_s=solve_time_s,
+                    step_time_s=time.perf_counter() - start,
+                    plan=plan,
+                    clipped=clipped,
+                    predicted_acceleration=None,
+                )
+        qp = QPResult.of(
+            status=backend.status_of(exitflag),  # type: ignore[attr-defined]
+            x=x.reshape(self.horizon, 3),
+            iterations=iterations,
+            solve_time_s=solve_time_s,
+            raw_status=exitflag,
+        )
+        return self._result(state, t, qp, None, None, start)
 
     def _shifted(
         self,

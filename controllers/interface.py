@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from types import MappingProxyType
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -160,23 +161,21 @@ class ControlResult:
     ) -> ControlResult:
         """The result of a step whose own solution is used (``fallback=False``, plan in
         ``"v"``): the object the constructor builds, its fields set at once rather than
-        one frozen ``__setattr__`` each (2 us of the 7 us an MPC step adds to its solve)."""
+        one frozen ``__setattr__`` each (2 us of the 7 us an MPC step adds to its solve), the
+        constant ones copied from :data:`_SOLVED_CONSTANTS` (0.4 us less than as
+        keywords)."""
         result = object.__new__(cls)
-        result.__dict__.update(
-            v=v,
-            u=u,
-            status=status,
-            iterations=iterations,
-            solve_time_s=solve_time_s,
-            step_time_s=step_time_s,
-            fallback=False,
-            fallback_kind=FallbackKind.NONE,
-            reason="",
-            plan=plan,
-            plan_space="v",
-            clipped=clipped,
-            predicted_acceleration=predicted_acceleration,
-        )
+        fields = result.__dict__
+        fields.update(_SOLVED_CONSTANTS)  # one C-level copy of the constant fields
+        fields["v"] = v
+        fields["u"] = u
+        fields["status"] = status
+        fields["iterations"] = iterations
+        fields["solve_time_s"] = solve_time_s
+        fields["step_time_s"] = step_time_s
+        fields["plan"] = plan
+        fields["clipped"] = clipped
+        fields["predicted_acceleration"] = predicted_acceleration
         return result
 
     @property
@@ -243,3 +242,9 @@ class Controller(Protocol):
     def stats(self) -> ControllerCounts:
         """Counters since the last reset."""
         ...
+
+
+_SOLVED_CONSTANTS = MappingProxyType(
+    {"fallback": False, "fallback_kind": FallbackKind.NONE, "reason": "", "plan_space": "v"}
+)
+"""The fields of :meth:`ControlResult.solved` that are the same in every such result."""

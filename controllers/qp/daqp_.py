@@ -120,13 +120,27 @@ class DAQPBackend:
         the ``p`` that gives this ``f``."""
         return self._solve(f, time.perf_counter())
 
+    def solve_linear_flat(self, f: NDArray[np.float64]) -> tuple[NDArray[np.float64], int, int]:
+        """:meth:`solve_linear` without the :class:`QPResult`: ``(x, exitflag,
+        iterations)``, ``x`` ``(Np nu,)`` as DAQP returns it (a fresh array, the inputs in
+        order), ``exitflag > 0`` when solved (:meth:`status_of` maps it). For the FB-MPC
+        step on the grid, which builds the result object only when the solve failed."""
+        model = self._model
+        model.update(f=f)
+        x, _, exitflag, info = model.solve()
+        return x, exitflag, info["iterations"]
+
+    @staticmethod
+    def status_of(exitflag: int) -> SolveStatus:
+        """The :class:`SolveStatus` of a DAQP exit flag."""
+        return SolveStatus.SOLVED if exitflag > 0 else _STATUS.get(exitflag, SolveStatus.FAILED)
+
     def _solve(self, f: NDArray[np.float64], start: float) -> QPResult:
         self._model.update(f=f)
         x, _, exitflag, info = self._model.solve()
         elapsed = time.perf_counter() - start
-        status = SolveStatus.SOLVED if exitflag > 0 else _STATUS.get(exitflag, SolveStatus.FAILED)
         return QPResult.of(
-            status=status,
+            status=self.status_of(exitflag),
             x=np.asarray(x).reshape(self._shape),
             iterations=int(info["iterations"]),
             solve_time_s=elapsed,

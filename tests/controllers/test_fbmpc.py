@@ -321,3 +321,66 @@ def test_off_grid_times_solve_from_the_references() -> None:
 def test_osqp_backend_has_no_precomputed_term() -> None:
     """OSQP's QP is not condensed: its step always solves from the references."""
     assert FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 10, backend="osqp")._linear is None
+
+
+def test_grid_fast_path_gives_the_general_steps_results_exactly() -> None:
+    """The world-frame step on the grid (``_step_on_grid``) returns what the general
+    precomputed step (``_solve_precomputed`` then ``_result``) returns, bit for bit, and
+    counts alike, on a sequence that activates the input set and carries a disturbance."""
+    ref = SinusoidReference()
+    fast = FBMPC(ref, B_V, Q_REF1, R_REF1, 0.1, 20)
+    general = FBMPC(ref, B_V, Q_REF1, R_REF1, 0.1, 20)
+    general._fast = False
+    assert fast._fast
+    rng = np.random.default_rng(11)
+    active = 0
+    for k in range(80):
+        xi = fast.window.xi[k] + np.concatenate([rng.normal(0, 0.4, 3), rng.normal(0, 1.0, 3)])
+        d = rng.normal(0.0, 0.5, 3) if k % 2 else None
+        state = VehicleState(xi, yaw_rad=float(rng.uniform(-math.pi, math.pi)), disturbance=d)
+        a, b = fast.step(state, 0.1 * k), general.step(state, 0.1 * k)
+        for name in ("status", "iterations", "fallback", "fallback_kind", "reason", "clipped"):
+            assert getattr(a, name) == getattr(b, name), name
+        assert a.plan_space == b.plan_space == "v" and a.predicted_acceleration is None
+        for name in ("v", "u", "plan"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        active += int(B_V.margin(a.v) < 1e-7)
+    assert active > 10
+    assert fast.stats == general.stats
+
+
+@pytest.mark.parametrize(
+    ("mode", "status"),
+    [
+        (-4, SolveStatus.MAX_ITER),
+        ("nan", SolveStatus.NON_FINITE),
+        ("outside", SolveStatus.OUTSIDE_U),
+    ],
+)
+def test_grid_fast_path_hands_failures_to_the_fallback(mode, status) -> None:
+    """A failed, non-finite or outside-U solve on the fast path falls back as any step does:
+    the previous plan shifted to ``t``, with the status, the reason and the counts."""
+    controller = FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 5)
+    assert controller._fast
+    state = VehicleState(np.array([0.4, 0.0, 1.3, 0.0, 0.0, 0.0]))
+    good = controller.step(state, 0.0)
+    assert not good.fallback
+    solve = controller.backend.solve_linear_flat
+
+    def corrupted(f):
+        x, exitflag, iterations = solve(f)
+        if mode == "nan":
+            return np.full_like(x, np.nan), exitflag, iterations
+        if mode == "outside":
+            return x + 50.0, exitflag, iterations
+        return x, mode, iterations
+
+    controller.backend.solve_linear_flat = corrupted
+    result = controller.step(state, 0.1)
+    assert result.status is status and result.fallback
+    assert result.fallback_kind is FallbackKind.SHIFTED_PLAN and result.reason
+    np.testing.assert_allclose(result.v, good.plan[1])
+    np.testing.assert_allclose(result.u, phi_psi(good.plan[1], 0.0))
+    stats = controller.stats
+    assert (stats.steps, stats.fallbacks, stats.shifted_plan) == (2, 1, 1)
+    assert stats.non_finite == (mode == "nan") and stats.outside_u == (mode == "outside")
