@@ -7,6 +7,10 @@ sequence (same QPs, in order, so hot and warm starts work as in flight):
 
 * ``fbmpc-daqp``, ``fbmpc-osqp``: the whole ``FBMPC.step`` (reference window, QP,
   ``phi_psi``, checks, result object);
+* ``fbmpc-daqp-general``, ``fbmpc-daqp-refs``: the same step without the grid's fast
+  path (``_step_on_grid``: the precomputed linear term through the general
+  ``_solve_precomputed`` and ``_result``), and solving from the references
+  (``precompute=False``), interleaved step by step with ``fbmpc-daqp`` and ``bare-daqp``;
 * ``bare-daqp``: ``daqp.Model.update(f) + solve()`` on the same condensed QP, ``f``
   computed before the clock starts (the solver alone, hot-started);
 * ``bare-osqp``: ``OSQP.update(q, l, u) + solve()`` on the same sparse QP, data
@@ -120,7 +124,9 @@ def timed(fn, items) -> tuple[np.ndarray, list]:
 def interleaved(methods: dict[str, tuple]) -> dict[str, tuple[np.ndarray, list]]:
     """Each method ``name: (fn, items)`` called on its items in turn, item ``i`` of every
     method one after the other (GC off), so that all of them see the same machine load;
-    per method the wall times (s) of its calls and their return values."""
+    per method the wall times (s) of its calls and their return values. The order rotates
+    by one method per item: the first call after the others ran finds less of its data in
+    the caches (2 to 4 us at Np = 20), so a fixed order would charge that to one method."""
     names = list(methods)
     n = len(methods[names[0]][1])
     times = {name: np.empty(n) for name in names}
@@ -129,7 +135,8 @@ def interleaved(methods: dict[str, tuple]) -> dict[str, tuple[np.ndarray, list]]
     gc.disable()
     try:
         for i in range(n):
-            for name in names:
+            shift = i % len(names)
+            for name in names[shift:] + names[:shift]:
                 fn, items = methods[name]
                 start = time.perf_counter()
                 outs[name].append(fn(items[i]))
@@ -230,6 +237,8 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     # FB-MPC with DAQP, the same step solving from the references (the formulation
     # before the precomputed linear term) and the bare solve, side by side per step
     ctrl = FBMPC(ref, S, Q, R_V, TS, Np)
+    general_ctrl = FBMPC(ref, S, Q, R_V, TS, Np)
+    general_ctrl._fast = False  # the precomputed step through the general path
     refs_ctrl = FBMPC(ref, S, Q, R_V, TS, Np, precompute=False)
     params = []
     for state, t in items:
@@ -239,6 +248,7 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     side = interleaved(
         {
             "fbmpc-daqp": (lambda it: ctrl.step(*it), items),
+            "fbmpc-daqp-general": (lambda it: general_ctrl.step(*it), items),
             "fbmpc-daqp-refs": (lambda it: refs_ctrl.step(*it), items),
             "bare-daqp": (bare_fn, bare_items),
         }
@@ -246,12 +256,17 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
     daqp_ctrl, daqp_results = ctrl, side["fbmpc-daqp"][1]
     active = [bool(np.min(S.b - r.plan @ S.A.T) < 1e-7) for r in daqp_results]
     v0_on_boundary = [bool(S.margin(r.v) < 1e-7) for r in daqp_results]
-    for name in ("fbmpc-daqp", "fbmpc-daqp-refs"):
+    side_ctrls = {
+        "fbmpc-daqp": ctrl,
+        "fbmpc-daqp-general": general_ctrl,
+        "fbmpc-daqp-refs": refs_ctrl,
+    }
+    for name, side_ctrl in side_ctrls.items():
         results = side[name][1]
         rows[name] = {
             **summary(side[name][0]),
             "iterations_mean": float(np.mean([r.iterations for r in results])),
-            "fallbacks": (ctrl if name == "fbmpc-daqp" else refs_ctrl).stats.fallbacks,
+            "fallbacks": side_ctrl.stats.fallbacks,
         }
     rows["bare-daqp"] = {
         **summary(side["bare-daqp"][0]),

@@ -414,20 +414,21 @@ class FBMPC:
         against the bare solve, ``benchmarks/mpc_step.py``). Any other outcome (a failed
         or non-finite solve, ``u`` outside ``U``) goes to :meth:`_result` with the
         :class:`QPResult`, which decides and counts it as for every other step."""
-        linear = self._linear
-        f = linear.f  # type: ignore[union-attr]
-        linear.M_x0.dot(state.xi, out=f)  # type: ignore[union-attr]  # the method: no dispatch
-        f += linear.f_ref[k]  # type: ignore[union-attr]
+        linear: _LinearTerm = self._linear  # type: ignore[assignment]  # set when _fast
+        f = linear.f
+        linear.M_x0.dot(state.xi, out=f)  # the method: no __array_function__ dispatch
+        f += linear.f_ref[k]
         d = state.disturbance
         dx, dy, dz = d.tolist()
         if dx or dy or dz:
-            f += linear.M_d @ d  # type: ignore[union-attr]
+            f += linear.M_d @ d
         backend = self.backend
         solve_start = time.perf_counter()
         x, exitflag, iterations = backend.solve_linear_flat(f)  # type: ignore[attr-defined]
         solve_time_s = time.perf_counter() - solve_start
         if exitflag > 0 and math.isfinite(x.dot(self._ones)):  # NaN/inf propagate
-            v1, v2, v3 = x[:3].tolist()
+            v = x[:3].copy()
+            v1, v2, v3 = v.tolist()
             guard = self._guard
             admitted = guard.admit(phi_psi_scalar(v1, v2, v3, state.yaw_rad, self.limits.g))
             if admitted is not None:
@@ -437,7 +438,7 @@ class FBMPC:
                 plan = x.reshape(self.horizon, 3)
                 guard.remember(t, plan)
                 return ControlResult.solved(
-                    v=x[:3].copy(),
+                    v=v,
                     u=u,
                     status=SolveStatus.SOLVED,
                     iterations=iterations,
