@@ -78,6 +78,8 @@ class FleetLockstepPacer:
             if pose is not None:
                 poses.append((session, pose))
         self._frame_wall_s = time.monotonic()
+        for session in sessions:  # what came before the frame is stamped with the old time
+            session.settle_link()
         self.clock.set(max([self.clock.now()] + [p.t_s for _, p in poses]))
         for session, pose in poses:
             session.fuse(pose)

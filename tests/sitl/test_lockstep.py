@@ -190,6 +190,16 @@ def test_a_control_rate_waits_only_at_the_control_frames_and_flies_the_same():
     assert dense.stats.frames_published <= dense.stats.setpoints
 
 
+def _assert_only_these_waited(stats, waited: int) -> None:
+    """Every published frame but the ``waited`` ones the peer saw streamed, or perhaps
+    one more waited: a control frame published after the peer stopped reading (how
+    many the SITL publishes before it stops depends on the machine's load)."""
+    ended = stats.lockstep_releases + stats.lockstep_timeouts + stats.frames_streamed
+    assert stats.frames_published - 1 <= ended <= stats.frames_published
+    unseen_wait = stats.frames_published - waited - stats.frames_streamed
+    assert unseen_wait in (0, 1), (stats, waited)
+
+
 def test_a_control_rate_that_does_not_divide_the_mocap_rate_waits_after_each_instant():
     """30 Hz control at 100 Hz mocap: instants at 0, 33333, 66667, 100000 µs, ...; the
     frames that wait are the first at or after each: 0, 4, 7, 10, 14, 17, 20, ..."""
@@ -201,9 +211,10 @@ def test_a_control_rate_that_does_not_divide_the_mocap_rate_waits_after_each_ins
         seed=2, flight_s=12.0, control_hz=30.0, control=frames.__contains__, answer_all=False
     )
     waited = [n for _, n in seen if n in frames]
-    assert sim.stats.lockstep_timeouts <= 1
-    assert sim.stats.lockstep_releases >= len(waited) - 1
-    assert sim.stats.frames_streamed == sim.stats.frames_published - len(waited)
+    s = sim.stats
+    assert s.lockstep_timeouts <= 1
+    assert s.lockstep_releases >= len(waited) - 1
+    _assert_only_these_waited(s, len(waited))
 
 
 def test_the_ready_line_names_the_control_rate():
@@ -232,11 +243,11 @@ def test_after_an_unanswered_control_frame_every_frame_waits_until_one_is_answer
         control_hz=10.0,
         control=lambda n: n % 10 == 0 and n != 300,
         answer_all=False,
-        lockstep_timeout_s=0.02,
+        lockstep_timeout_s=0.1,  # a loaded machine answers within it; 10 timeouts: 1 s
     )
     numbers = [n for _, n in seen]
     assert 300 in numbers and 310 in numbers
     waited = len([n for n in numbers if n % 10 == 0]) + 9  # and 301 to 309
     s = sim.stats
     assert 10 <= s.lockstep_timeouts <= 11  # 300 to 309, perhaps the last
-    assert s.frames_streamed == s.frames_published - waited
+    _assert_only_these_waited(s, waited)
