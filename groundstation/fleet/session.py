@@ -45,10 +45,11 @@ from groundstation.flight.session import (
     SitlRequest,
     _make_link,
     _make_mocap,
+    flight_meta,
 )
 from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.vehicle_session import VehicleSession
-from groundstation.logs.recorder import FlightRecorder, jsonable
+from groundstation.logs.recorder import FlightRecorder
 from groundstation.set_cache import cached_constraint_set
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import MocapError
@@ -226,18 +227,7 @@ def _open_link(
     lockstep: bool,
 ) -> tuple[FlightRecorder, VehicleLink]:
     """One vehicle's flight log and connected link; :class:`FlightError` names it."""
-    meta = {
-        "vehicle": name,
-        "config": jsonable(dataclasses.asdict(config)),
-        "limits": jsonable(dataclasses.asdict(factory.limits)),
-        "rate_hz": 1.0 / factory.sample_time_s,
-        "controller": config.controller.name,
-        "set": config.controller.set,
-        "reference": config.reference.name,
-        "preset": factory.preset.name,
-        "tracking_lead_s": factory.tracking_lead_s,
-        "lockstep": lockstep,
-    }
+    meta = {"vehicle": name} | flight_meta(config, factory, lockstep)
     recorder = stack.enter_context(FlightRecorder.open(log.directory, meta, name=name))
     who = f'vehicle "{name}"'
     link = _make_link(config, factory, clock, recorder, lockstep)

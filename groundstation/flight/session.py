@@ -214,16 +214,7 @@ def attach_flight(
         if lockstep and sitl is not None:
             lockstep_every_frame = _sitl_waits_every_frame(sitl, factory.sample_time_s)
         clock: Clock = SettableClock() if lockstep else MonotonicClock(time.monotonic())
-        meta = {
-            "config": jsonable(dataclasses.asdict(config)),
-            "limits": jsonable(dataclasses.asdict(factory.limits)),
-            "rate_hz": 1.0 / factory.sample_time_s,
-            "controller": config.controller.name,
-            "set": config.controller.set,
-            "reference": config.reference.name,
-            "preset": factory.preset.name,
-            "tracking_lead_s": factory.tracking_lead_s,
-            "lockstep": lockstep,
+        meta = flight_meta(config, factory, lockstep) | {
             "lockstep_every_frame": lockstep and lockstep_every_frame,
             "sitl": None if sitl is None else {**sitl.endpoints.fields, "pid": sitl.process.pid},
         }
@@ -288,6 +279,22 @@ def _sitl_waits_every_frame(sitl: SitlProcess, ts: float) -> bool:
             f"but this station ticks at {1.0 / ts!r} Hz (ts = {ts!r} s)"
         )
     return False
+
+
+def flight_meta(config: StationConfig, factory: SegmentFactory, lockstep: bool) -> dict:
+    """The flight log's metadata of one vehicle's flight: its configuration, limits,
+    rate, controller, set, reference and preset, and whether it flies in lockstep."""
+    return {
+        "config": jsonable(dataclasses.asdict(config)),
+        "limits": jsonable(dataclasses.asdict(factory.limits)),
+        "rate_hz": 1.0 / factory.sample_time_s,
+        "controller": config.controller.name,
+        "set": config.controller.set,
+        "reference": config.reference.name,
+        "preset": factory.preset.name,
+        "tracking_lead_s": factory.tracking_lead_s,
+        "lockstep": lockstep,
+    }
 
 
 def _make_link(
