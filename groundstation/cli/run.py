@@ -11,10 +11,8 @@ import time
 import tomllib
 from pathlib import Path
 
-from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
-from groundstation.controller_factory import input_limits
 from groundstation.errors import UsageError
 from groundstation.estimation.estimator import StateEstimator
 from groundstation.flight.scripts import AutoFlight, ManualFlight
@@ -23,7 +21,6 @@ from groundstation.flight.session import FlightError, SitlRequest, open_flight
 from groundstation.flight.sitl_process import SitlError
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
-from groundstation.set_cache import cached_constraint_set
 from links.crazyflie.thrust import CRAZYFLIE_21
 from sitl.dynamics import PROFILES
 
@@ -196,14 +193,8 @@ def run(args: argparse.Namespace) -> int:
 
         return run_fleet(args)
     config = _configure(args)
-    limits = input_limits(config)
     try:
-        input_set = None
-        if config.controller.name in ("fbmpc", "geometric"):  # both fly in the set
-            input_set = cached_constraint_set(
-                config.controller.set, limits, SetOptions(n0=config.controller.n0)
-            ).polytope
-        factory = SegmentFactory(config, limits, input_set)
+        factory = SegmentFactory.for_config(config)
     except (ControllersError, SegmentError) as exc:
         raise UsageError(f"cannot fly: {exc}") from exc
 

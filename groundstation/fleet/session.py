@@ -23,10 +23,8 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
 from groundstation.config.fleet_file import FleetFile, FleetVehicle
-from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
 from groundstation.fleet.log import FleetLog
 from groundstation.fleet.pacing import FleetLockstepPacer, FleetRealTimePacer
@@ -50,7 +48,6 @@ from groundstation.flight.session import (
 from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder
-from groundstation.set_cache import cached_constraint_set
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import MocapError
 from links.vehicle import LinkError, VehicleLink
@@ -81,13 +78,7 @@ def build_factories(fleet: FleetFile) -> dict[str, SegmentFactory]:
     for v in fleet.vehicles:
         c = v.config
         try:
-            limits = input_limits(c)
-            input_set = None
-            if c.controller.name in ("fbmpc", "geometric"):
-                input_set = cached_constraint_set(
-                    c.controller.set, limits, SetOptions(n0=c.controller.n0)
-                ).polytope
-            factories[v.name] = SegmentFactory(c, limits, input_set, v.offset_m)
+            factories[v.name] = SegmentFactory.for_config(c, v.offset_m)
         except (ControllersError, SegmentError) as exc:
             raise FlightError(f'vehicle "{v.name}": cannot fly: {exc}') from exc
     rates = {name: f.sample_time_s for name, f in factories.items()}

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.constraint_sets import SetOptions
 from controllers.errors import ControllersError
 from controllers.interface import Controller, ControlResult, VehicleState
 from controllers.limits import InputLimits
@@ -23,7 +24,8 @@ from controllers.references import Reference, get_reference
 from controllers.references.offset import offset_reference
 from controllers.references.transfer import hold, transfer
 from groundstation.config import StationConfig
-from groundstation.controller_factory import make_controller, preset_for
+from groundstation.controller_factory import input_limits, make_controller, preset_for
+from groundstation.set_cache import cached_constraint_set
 
 
 class SegmentError(RuntimeError):
@@ -71,6 +73,20 @@ class SegmentFactory:
     offset_m
         Added to the reference's positions (m): a fleet's formation member.
     """
+
+    @classmethod
+    def for_config(
+        cls, config: StationConfig, offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> SegmentFactory:
+        """The factory of ``config``: its input limits and, for the controllers that fly
+        in it (FB-MPC, the geometric baseline), its constraint set from the disk cache.
+        Raises :class:`ControllersError` or :class:`SegmentError` naming what is wrong."""
+        limits = input_limits(config)
+        input_set = None
+        if config.controller.name in ("fbmpc", "geometric"):  # both fly in the set
+            options = SetOptions(n0=config.controller.n0)
+            input_set = cached_constraint_set(config.controller.set, limits, options).polytope
+        return cls(config, limits, input_set, offset_m)
 
     def __init__(
         self,
