@@ -54,7 +54,7 @@ from groundstation.operator.server import (
     OperatorServer,
     VehicleFeed,
     _Client,
-    default_socket_path,
+    socket_path,
     vehicle_hello,
 )
 from groundstation.operator.state import finite_or_none
@@ -238,10 +238,10 @@ def serve_fleet(
 ) -> Iterator[FleetControlServer | None]:
     """The fleet's control socket at ``control_socket`` (``auto``: the per-run path,
     ``off``: none), closed on the way out; :class:`FlightError` when it cannot be served."""
-    if control_socket == "off":
+    path = socket_path(control_socket)
+    if path is None:
         yield None
         return
-    path = default_socket_path() if control_socket == "auto" else control_socket
     server = FleetControlServer(runtime, path, {"log_dir": str(log_dir)})
     try:
         server.start()

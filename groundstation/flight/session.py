@@ -37,7 +37,7 @@ from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.snapshot import Outcome
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder, jsonable
-from groundstation.operator.server import ControlServer, ControlSocketError, default_socket_path
+from groundstation.operator.server import ControlServer, ControlSocketError, socket_path
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import MocapError, PoseSource
 from links.vehicle import LinkError, SetpointLimits, VehicleLink
@@ -241,8 +241,8 @@ def attach_flight(
         session = VehicleSession(config, link, mocap, pacer, factory, estimator, recorder)
         stack.callback(session.close)  # its actions still waiting, before the link closes
         control = None
-        if control_socket != "off":
-            path = default_socket_path() if control_socket == "auto" else control_socket
+        path = socket_path(control_socket)
+        if path is not None:
             info = {"log_dir": str(recorder.directory), "preset": factory.preset.name}
             try:
                 control = stack.enter_context(ControlServer(session, path, info))

@@ -55,6 +55,7 @@ from groundstation.operator.socket_file import (
     ControlSocketError,
     bind_socket,
     default_socket_path,
+    socket_path,
 )
 from groundstation.operator.state import (
     FrameRate,
@@ -553,5 +554,6 @@ __all__ = [
     "OperatorServer",
     "VehicleFeed",
     "default_socket_path",
+    "socket_path",
     "vehicle_hello",
 ]

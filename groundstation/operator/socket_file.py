@@ -23,6 +23,14 @@ def default_socket_path(pid: int | None = None) -> Path:
     return directory / f"run-{os.getpid() if pid is None else pid}.sock"
 
 
+def socket_path(choice: str) -> Path | str | None:
+    """Where ``--control-socket CHOICE`` serves: None for ``off``, the per-run path
+    (:func:`default_socket_path`) for ``auto``, else the path given."""
+    if choice == "off":
+        return None
+    return default_socket_path() if choice == "auto" else choice
+
+
 def bind_socket(path: Path) -> socket.socket:
     """A listening Unix socket at ``path``, mode 0600, its directory private if new.
 
