@@ -208,8 +208,7 @@ class VehicleSession:
         """One control tick at ``now``, ``late`` seconds after its deadline."""
         self._ticks += 1
         self._timing.late.add(late)
-        if self.lockstep:
-            self.settle_link()
+        if self.lockstep:  # the pacer settled the link before it moved the clock here
             self._settle_actions()
         tel = self.link.telemetry()
         self._take_actions(tel.mode)
