@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import enum
+import functools
 import json
 import math
 import socket
@@ -144,11 +145,17 @@ def no_nan(value: Any) -> bool:
     return True
 
 
+@functools.cache
+def message_strategy(cls: type[Message]) -> st.SearchStrategy[Message]:
+    """The strategy of a message type, built once (building it is most of a draw's cost)."""
+    return strategy(cls)
+
+
 @pytest.mark.parametrize("cls", message_types(), ids=lambda c: c.__name__)
 @settings(max_examples=60, deadline=None)
 @given(data=st.data())
 def test_every_message_round_trips_through_json(cls: type[Message], data: st.DataObject) -> None:
-    message = data.draw(strategy(cls))
+    message = data.draw(message_strategy(cls))
     text = message.to_json()
     assert cls.from_json(text) == message
     assert no_nan(message)  # a NaN given to a `float | None` field is held as None
