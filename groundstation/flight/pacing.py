@@ -22,7 +22,12 @@ asks the pacer and ticks the session: it has no branch on the time base.
   skipped and counted as missed deadlines). What it answers depends on what the SITL waits for: told
   ``--lockstep-control-hz`` (``gs run --sitl`` tells it), only the control frames wait
   and the tick's setpoint answers them; without it every frame waits and the frames
-  between ticks are answered with the held setpoint.
+  between ticks are answered with the held setpoint. Until the station knows the
+  vehicle (its supervisor still DISCONNECTED: a station that attached to a running
+  simulation, whose first tick's link age counts from before the clock started) a
+  tick answers nothing, so every frame ticks until one does: the SITL, past that
+  frame's timeout, waits at every frame until one is answered (its rule 4), and a tick
+  only at the next control instant would leave each frame between to its timeout.
 """
 
 from __future__ import annotations
@@ -320,6 +325,8 @@ class LockstepPacer:
         if self._next is not None:
             due = self._origin_us + control_instant_us(self._next, self.rate_hz)
         if due is not None and due > t_us:
+            if session.meets_vehicle:  # the last tick did not answer: this frame ticks
+                return Tick(now, 0.0)
             if self.every_frame:
                 session.answer_frame(now)
             return None

@@ -190,6 +190,12 @@ class VehicleSession:
         if not verdict.accepted:
             self._poses_rejected += 1
 
+    @property
+    def meets_vehicle(self) -> bool:
+        """Whether the station does not yet know the vehicle (the supervisor is still
+        DISCONNECTED): in lockstep its ticks answer no frame until it does."""
+        return self.supervisor.phase is Phase.DISCONNECTED
+
     def answer_frame(self, now: float) -> None:
         """Between ticks in lockstep: answer the frame with the held setpoint, once the
         vehicle is known (an armed one, met by a restarted station, must not get idle

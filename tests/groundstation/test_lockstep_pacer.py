@@ -18,8 +18,11 @@ Q = np.array([1.0, 0.0, 0.0, 0.0])
 class FakeSession:
     """Hands out the given frames in order (100 Hz mocap) and notes what the pacer did."""
 
-    def __init__(self, frames: list[int]) -> None:
+    def __init__(self, frames: list[int], unknown_ticks: int = 0) -> None:
         self.poses = [Pose(n * 10_000 * 1e-6, n, np.zeros(3), Q, True) for n in frames]
+        self.unknown_ticks = unknown_ticks
+        """How many ticks the vehicle is not yet known for (the pacer's ticks do not
+        reach this fake: ``ticks_of`` counts them down)."""
         self.fused: list[int] = []
         self.answered: list[int] = []
         self.settled_at: list[int | None] = []
@@ -31,6 +34,10 @@ class FakeSession:
     def fuse(self, pose: Pose) -> None:
         self.fused.append(pose.frame)
 
+    @property
+    def meets_vehicle(self) -> bool:
+        return self.unknown_ticks > 0
+
     def answer_frame(self, now: float) -> None:
         self.answered.append(round(now * 100))
 
@@ -41,14 +48,17 @@ class FakeSession:
         self.settled_at.append(round(self.clock.now() * 100) if self.clock else None)
 
 
-def ticks_of(frames: list[int], ts: float, every_frame: bool) -> tuple[list, FakeSession, int]:
+def ticks_of(
+    frames: list[int], ts: float, every_frame: bool, unknown_ticks: int = 0
+) -> tuple[list, FakeSession, int]:
     pacer = LockstepPacer(SettableClock(), ts, every_frame=every_frame)
-    session = FakeSession(frames)
+    session = FakeSession(frames, unknown_ticks)
     ticks = []
     while session.poses:
         tick = pacer.next_tick(session)
         if tick is not None:
             ticks.append((round(tick.now_s * 100), round(tick.late_s * 1e6)))
+            session.unknown_ticks = max(0, session.unknown_ticks - 1)
     return ticks, session, pacer.deadline_misses
 
 
@@ -101,3 +111,18 @@ def test_the_link_is_settled_before_the_clock_moves_to_a_frame():
     while session.poses:
         pacer.next_tick(session)
     assert session.settled_at == [0, 0, 1, 2]
+
+
+@pytest.mark.parametrize("every_frame", [True, False])
+def test_until_the_vehicle_is_known_every_frame_ticks_then_the_instants_from_the_first(
+    every_frame,
+):
+    # a station attached mid-flight: its first two ticks do not know the vehicle (they
+    # answer nothing), so the frames after them tick too; then the instants, counted
+    # from its first frame, and the frames between answered only when every frame waits
+    ticks, session, misses = ticks_of(list(range(700, 731)), 0.1, every_frame, unknown_ticks=2)
+    assert [n for n, _ in ticks] == [700, 701, 710, 720, 730] and misses == 0
+    assert all(late == 0 for _, late in ticks)
+    ticked = {n for n, _ in ticks}
+    expected = [n for n in range(700, 731) if n not in ticked] if every_frame else []
+    assert session.answered == expected
