@@ -79,8 +79,13 @@ def inner(pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch) -> pytest.
 SERIAL_AND_PARALLEL = pytest.mark.parametrize("workers", [(), ("-n", "2")], ids=["serial", "xdist"])
 
 
+INNER_PLUGINS = ("-p", "tests.support.audit", "-p", "no:cacheprovider", "-p", "no:hypothesispytest")
+"""The inner session's plugins: the audit; not Hypothesis's, which none of its tests use
+and which costs each xdist worker about a second and a half of start-up."""
+
+
 def run_inner(inner: pytest.Pytester, *args: str) -> pytest.RunResult:
-    return inner.runpytest_subprocess("-p", "tests.support.audit", "-p", "no:cacheprovider", *args)
+    return inner.runpytest_subprocess(*INNER_PLUGINS, *args)
 
 
 @SERIAL_AND_PARALLEL
