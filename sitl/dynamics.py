@@ -22,8 +22,9 @@ that many steps before.
 The gust is an Ornstein-Uhlenbeck process held constant over one internal step.
 Integration runs on a fixed time grid ``t = n * internal_step_s``, whatever durations
 the caller asks for. While the vehicle is airborne and there are no gusts, a held
-command is integrated over many steps at once (numpy, one call per run rather than
-Python per step; ``gs eval`` spends most of its time here): under a constant command
+command is integrated over many steps at once (numpy for a long call, as ``gs eval``'s
+control periods; plain floats for a short one, as the SITL's 10 ms frames, where numpy's
+cost per call would outweigh the arithmetic; the same bits either way): under a constant command
 the attitude lag has a closed form, the geodesic
 ``q(t) = q0 (x) exp(s(t) log(conj(q0) (x) q_cmd) / 2)`` with ``s = 1 - exp(-t / tau)``,
 the thrust lag is the exponential ``thrust_cmd + (thrust0 - thrust_cmd) exp(-t / tau)``,
@@ -51,6 +52,7 @@ read together; the profiles are in :mod:`sitl.profiles`, rotorpy's plant in
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -61,6 +63,7 @@ import numpy as np
 
 from sitl import quaternion as quat
 from sitl.profiles import PROFILES, VehicleProfile
+from sitl.quaternion import Vector3
 
 __all__ = [
     "PROFILES",
@@ -80,6 +83,11 @@ INTEGRATORS = ("runs", "rk4")
 
 MAX_RUN_STEPS = 4096
 """Most internal steps integrated at once (bounds a run's arrays)."""
+
+FLOAT_RUN_STEPS = 24
+"""Most steps of a call that a run computes on floats rather than arrays (below about
+this many, numpy's cost per call outweighs the arithmetic; ``benchmarks/plant_step.py``).
+The SITL advances a frame (5 steps) at a time, ``gs eval`` a control period."""
 
 _GRID_TOLERANCE = 1e-9
 """Fraction of a step by which a requested time may fall short of a grid point."""
@@ -283,16 +291,7 @@ class MocapSensor:
         self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
     ) -> PoseSample:
         """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise."""
-        p, q = position_ned, q_ned_frd
-        prof = self._profile
-        if prof.pose_noise_pos_m > 0.0:
-            noise = self._rng.normal(0.0, prof.pose_noise_pos_m, 3)
-            p = (p[0] + float(noise[0]), p[1] + float(noise[1]), p[2] + float(noise[2]))
-        if prof.pose_noise_rot_rad > 0.0:
-            r = self._rng.normal(0.0, prof.pose_noise_rot_rad, 3)
-            kick = (float(r[0]), float(r[1]), float(r[2]))
-            q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
-        return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
+        return self.noisy_many([time_s], [position_ned], [q_ned_frd])[0]
 
     def noisy_many(
         self,
@@ -300,8 +299,9 @@ class MocapSensor:
         positions_ned: list[tuple[float, float, float]],
         qs_ned_frd: list[quat.Quaternion],
     ) -> list[PoseSample]:
-        """:meth:`noisy` of each true pose in turn, the noise drawn in one call: the same
-        draws in the same order, so the same poses."""
+        """:meth:`noisy` of each true pose in turn, the noise drawn in one call: the
+        position's 3 normal draws, then the attitude's 3, pose after pose (the stream of
+        drawing them pose by pose)."""
         prof = self._profile
         n_pos = 3 if prof.pose_noise_pos_m > 0.0 else 0
         n_rot = 3 if prof.pose_noise_rot_rad > 0.0 else 0
@@ -410,6 +410,7 @@ class Plant:
         self._q_pending: deque[quat.Quaternion] = deque([self._q] * delay_steps)
         self._sensor = MocapSensor(profile, np.random.default_rng(pose_seed), 0.0, self._p, self._q)
         self._run: _LagRun | None = None
+        self._state: PlantState | None = None  # the state's object, until the plant moves
         self._rk4_linear = rk4_linear_coefficients(self._h, profile.drag_per_s)
         # a run's a^-m (a ~ exp(-drag h)) at most e: the recurrence keeps its precision
         drag_h = profile.drag_per_s * self._h
@@ -418,14 +419,20 @@ class Plant:
         )
         # what a run needs at its stage times (multiples of h / 2 from its start), once
         stage_s = np.arange(2 * self._max_run + 1) * (0.5 * self._h)
+        thrust_decay = (
+            np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
+            if profile.thrust_time_constant_s > 0.0
+            else None
+        )
+        powers = self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float)
         self._tables = _RunTables(
             attitude=-np.expm1(stage_s * (-1.0 / profile.attitude_time_constant_s))
             if profile.attitude_time_constant_s > 0.0
             else None,
-            thrust_decay=np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
-            if profile.thrust_time_constant_s > 0.0
-            else None,
-            powers=self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float),
+            thrust_decay=thrust_decay,
+            powers=powers,
+            thrust_decay_list=None if thrust_decay is None else thrust_decay.tolist(),
+            powers_list=powers.tolist(),
         )
 
     @property
@@ -440,15 +447,18 @@ class Plant:
 
     @property
     def state(self) -> PlantState:
-        """The true state now."""
-        return PlantState(
-            time_s=self.time_s,
-            position_ned=_frozen(self._p),
-            velocity_ned=_frozen(self._v),
-            q_ned_frd=self._q,
-            on_ground=self._on_ground,
-            thrust_norm=self._thrust,
-        )
+        """The true state now (one object until the plant moves: it is immutable, and the
+        SITL asks for it several times a frame)."""
+        if self._state is None:
+            self._state = PlantState(
+                time_s=self.time_s,
+                position_ned=_frozen(self._p),
+                velocity_ned=_frozen(self._v),
+                q_ned_frd=self._q,
+                on_ground=self._on_ground,
+                thrust_norm=self._thrust,
+            )
+        return self._state
 
     def step(self, target: AttitudeTarget, duration_s: float) -> PlantState:
         """Hold ``target`` for ``duration_s`` seconds and return the state reached.
@@ -503,15 +513,18 @@ class Plant:
                 t, p, q = history[n - oldest]
             else:
                 row = n - n0 - 1
-                t, p, q = n * self._h, tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
+                t, p, q = n * self._h, p_new[row], q_new[row]
             times.append(t)
             positions.append(p)
             attitudes.append(q)
-        poses = self._sensor.noisy_many(times, positions, attitudes)  # type: ignore[arg-type]
+        poses = (
+            self._sensor.noisy_many(times, positions, attitudes)  # type: ignore[arg-type]
+            if times
+            else []
+        )
         for n in range(max(n0 + 1, self._n - latency), self._n + 1):
             row = n - n0 - 1
-            p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
-            self._sensor.record(n * self._h, p, q)  # type: ignore[arg-type]
+            self._sensor.record(n * self._h, p_new[row], q_new[row])
         return poses
 
     def measure_pose(self) -> PoseSample:
@@ -522,14 +535,16 @@ class Plant:
 
     def _advance(
         self, q_cmd: quat.Quaternion, thrust_cmd: float, n_target: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate to the grid point ``n_target``; the positions ``(m, 3)`` and attitudes
-        ``(m, 4)`` reached at the ``m`` grid points after the current one."""
+    ) -> tuple[list[Vector3], list[quat.Quaternion]]:
+        """Integrate to the grid point ``n_target``; the positions and attitudes reached at
+        the ``m`` grid points after the current one, one tuple each."""
         m = n_target - self._n
         if m <= 0:
-            return np.empty((0, 3)), np.empty((0, 4))
+            return [], []
+        self._state = None
         vectorised = self._vectorised
-        positions, attitudes = [], []
+        positions: list[Vector3] = []
+        attitudes: list[quat.Quaternion] = []
         for q_run, steps in self._command_runs(q_cmd, m):
             while steps > 0:
                 if vectorised and not self._on_ground:
@@ -537,24 +552,24 @@ class Plant:
                     if run is None or run.command != (q_run, thrust_cmd) or run.full:
                         run = self._run = _LagRun(self, q_run, thrust_cmd)
                     p_rows, q_rows = run.advance(self, min(steps, run.room))
-                    if len(p_rows):
-                        positions.append(p_rows)
-                        attitudes.append(q_rows)
+                    if p_rows:
+                        positions += p_rows
+                        attitudes += q_rows
                         steps -= len(p_rows)
                         continue
                 self._run = None  # the floor (or gusts): one step at a time
                 self._internal_step(q_run, thrust_cmd)
-                positions.append(np.array([self._p]))
-                attitudes.append(np.array([self._q]))
+                positions.append(self._p)
+                attitudes.append(self._q)
                 steps -= 1
-        return np.concatenate(positions), np.concatenate(attitudes)
+        return positions, attitudes
 
     def _command_runs(self, q_cmd: quat.Quaternion, m: int) -> list[tuple[quat.Quaternion, int]]:
         """The attitude commands applied over the next ``m`` steps (the dead time's queue,
         then ``q_cmd``) as ``(command, steps)`` runs; the queue moves on by ``m``."""
         pending = self._q_pending
         runs: list[tuple[quat.Quaternion, int]] = []
-        for q in list(pending)[:m]:
+        for q in itertools.islice(pending, m):
             if runs and runs[-1][0] == q:
                 runs[-1] = (q, runs[-1][1] + 1)
             else:
@@ -654,11 +669,14 @@ class Plant:
 @dataclass(frozen=True, eq=False)
 class _RunTables:
     """A plant's runs' values at the stage times ``k h / 2`` of a run (its index ``k``)
-    and at its steps ``j`` (``powers``): computed once, sliced by every run."""
+    and at its steps ``j`` (``powers``): computed once, sliced by every run. The lists
+    are the same values as floats, for the short runs (:data:`FLOAT_RUN_STEPS`)."""
 
     attitude: np.ndarray | None  # s = 1 - exp(-t / tau_att), the share of the way
     thrust_decay: np.ndarray | None  # exp(-t / tau_thrust)
     powers: np.ndarray  # a^j, a the RK4 step's velocity factor (rk4_linear_coefficients)
+    thrust_decay_list: list[float] | None
+    powers_list: list[float]
 
 
 class _LagRun:
@@ -668,7 +686,11 @@ class _LagRun:
 
     Every value of step ``j`` is a function of the first state and ``j`` alone, and the
     running sums are accumulated in the same order however the run is cut into calls:
-    one long call and many short ones reach the same states, bit for bit.
+    one long call and many short ones reach the same states, bit for bit. A call of at
+    most :data:`FLOAT_RUN_STEPS` steps computes on floats (:meth:`_advance_floats`), a
+    longer one on arrays (:meth:`_advance_arrays`): the same operations in the same
+    order on IEEE doubles, so the same bits (``tests/sitl/test_dynamics.py``); the cosines
+    and sines are numpy's in both.
     """
 
     def __init__(self, plant: Plant, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
@@ -677,15 +699,14 @@ class _LagRun:
         self.room = plant._max_run  # steps left in this run
         self.full = False
         self._j = 0
-        self._q0 = plant._q
         self._thrust0 = plant._thrust
-        self._p0 = np.array(plant._p)
-        self._v0 = np.array(plant._v)
-        self._sum_v = np.zeros((1, 3))  # sum_{i<j} a^-(i+1) u_i
-        self._sum_p = np.zeros((1, 3))  # sum_{i<j} (c v_i + y_i)
+        self._p0 = plant._p
+        self._v0 = plant._v
+        self._sum_v = (0.0, 0.0, 0.0)  # sum_{i<j} a^-(i+1) u_i
+        self._sum_p = (0.0, 0.0, 0.0)  # sum_{i<j} (c v_i + y_i)
         # attitude along the run: q(t) = q0 (x) (cos(phi/2), n sin(phi/2)), the geodesic to
         # q_cmd = q0 (x) exp(theta n / 2), phi = theta s(t), s = 1 - exp(-t / tau_att)
-        q0 = self._q0 if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
+        q0 = plant._q if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
         self._q0 = q0
         self._theta = 0.0
         R = quat.to_matrix(q0)
@@ -702,8 +723,13 @@ class _LagRun:
                 k0 = (nz * nx, nz * ny, nz * nz)
                 kc = (-nz * nx, -nz * ny, 1.0 - nz * nz)
                 ks = (ny, -nx, 0.0)
+                r0, r1, r2 = R
                 self._bz = tuple(  # type: ignore[assignment]
-                    tuple(R[i][0] * k[0] + R[i][1] * k[1] + R[i][2] * k[2] for i in range(3))
+                    (
+                        r0[0] * k[0] + r0[1] * k[1] + r0[2] * k[2],
+                        r1[0] * k[0] + r1[1] * k[1] + r1[2] * k[2],
+                        r2[0] * k[0] + r2[1] * k[1] + r2[2] * k[2],
+                    )
                     for k in (k0, kc, ks)
                 )
                 self._theta = theta
@@ -711,11 +737,20 @@ class _LagRun:
         self._tables = plant._tables
         self._prof = prof
         self._coefficients = plant._rk4_linear
+        # v' = F - drag v, F = -T bz + g e3 + drag wind: the thrust's factor and the rest
+        self._thrust_factor = -prof.thrust_max * prof.thrust_gain
+        drag, wind = prof.drag_per_s, prof.wind_ned
+        self._force_const = (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
 
-    def advance(self, plant: Plant, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """Up to ``m`` more steps: the positions and attitudes reached (fewer rows if the
-        floor would be reached: the plant stops before it); the plant's state follows."""
-        prof, tables, j0 = self._prof, self._tables, self._j
+    def advance(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+        """Up to ``m`` more steps: the positions and attitudes reached (fewer if the floor
+        would be reached: the plant stops before it); the plant's state follows."""
+        if m <= FLOAT_RUN_STEPS:
+            return self._advance_floats(plant, m)
+        return self._advance_arrays(plant, m)
+
+    def _advance_arrays(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+        tables, j0 = self._tables, self._j
         stages = slice(2 * j0, 2 * (j0 + m) + 1)  # RK4's stage times from the run's start
         b0_, bc_, bs_ = self._bz
         if self._theta > 0.0:
@@ -734,33 +769,129 @@ class _LagRun:
             thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * tables.thrust_decay[stages]
         else:
             thrust = np.full(2 * m + 1, thrust_cmd)
-        drag = prof.drag_per_s
-        wind = prof.wind_ned
-        # v' = F - drag v, F = -T bz + g e3 + drag wind
-        F = bz * (thrust * (-prof.thrust_max * prof.thrust_gain))[:, None]
-        F += (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
+        F = bz * (thrust * self._thrust_factor)[:, None]
+        F += self._force_const
         (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
         powers = tables.powers[j0 : j0 + m + 1]
         # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
-        sum_v = np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]])
+        sum_v = np.concatenate([[self._sum_v], (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]])
         sum_v.cumsum(axis=0, out=sum_v)
         V = (sum_v + self._v0) * powers[:, None]
-        sum_p = np.concatenate([self._sum_p, cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1])
+        sum_p = np.concatenate([[self._sum_p], cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1])
         sum_p.cumsum(axis=0, out=sum_p)
         P = sum_p[1:] + self._p0
         below = P[:, 2] >= 0.0  # on or under the floor
         n = int(below.argmax()) if below.any() else m  # steps kept
         if n == 0:
-            return P[:0], np.empty((0, 4))
-        Q = Q[:n]
-        self._j = j0 + n
-        self._sum_v, self._sum_p = sum_v[n : n + 1], sum_p[n : n + 1]
+            return [], []
+        positions = list(map(tuple, P[:n].tolist()))
+        attitudes = list(map(tuple, Q[:n].tolist()))
+        self._finish(
+            plant,
+            n,
+            m,
+            tuple(sum_v[n].tolist()),
+            tuple(sum_p[n].tolist()),
+            positions[-1],
+            tuple(V[n].tolist()),
+            attitudes[-1],
+            float(thrust[2 * n]),
+        )
+        return positions, attitudes  # type: ignore[return-value]
+
+    def _advance_floats(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+        """:meth:`_advance_arrays` on floats, operation for operation (a short call's
+        arrays cost more than their arithmetic)."""
+        tables, j0 = self._tables, self._j
+        lo, hi = 2 * j0, 2 * (j0 + m) + 1
+        thrust_cmd = self.command[1]
+        if tables.thrust_decay_list is not None:
+            gap = self._thrust0 - thrust_cmd
+            thrust = [thrust_cmd + gap * decay for decay in tables.thrust_decay_list[lo:hi]]
+        else:
+            thrust = [thrust_cmd] * (hi - lo)
+        k = self._thrust_factor
+        thrust_force = [t * k for t in thrust]
+        cx, cy, cz = self._force_const
+        # F = bz * (T k) + const with bz = cos(phi) bc + sin(phi) bs + b0 (the arrays' order)
+        (b0x, b0y, b0z), (bcx, bcy, bcz), (bsx, bsy, bsz) = self._bz
+        if self._theta > 0.0:
+            phi = self._theta * tables.attitude[lo:hi]  # type: ignore[index]
+            half = 0.5 * phi[2::2]
+            F = [
+                (
+                    (c * bcx + s * bsx + b0x) * tk + cx,
+                    (c * bcy + s * bsy + b0y) * tk + cy,
+                    (c * bcz + s * bsz + b0z) * tk + cz,
+                )
+                for c, s, tk in zip(
+                    np.cos(phi).tolist(), np.sin(phi).tolist(), thrust_force, strict=True
+                )
+            ]
+            (q0w, q0x, q0y, q0z), (qnw, qnx, qny, qnz) = self._q0, self._qn
+            Q = [
+                (c * q0w + s * qnw, c * q0x + s * qnx, c * q0y + s * qny, c * q0z + s * qnz)
+                for c, s in zip(np.cos(half).tolist(), np.sin(half).tolist(), strict=True)
+            ]
+        else:
+            F = [(b0x * tk + cx, b0y * tk + cy, b0z * tk + cz) for tk in thrust_force]
+            Q = [self._q0] * m
+        (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
+        powers = tables.powers_list
+        svx, svy, svz = self._sum_v
+        spx, spy, spz = self._sum_p
+        vx0, vy0, vz0 = self._v0
+        px0, py0, pz0 = self._p0
+        a = powers[j0]
+        vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a  # V_j0
+        positions: list[Vector3] = []
+        sv_before, sp_before = self._sum_v, self._sum_p  # the sums at the last step kept
+        n = m
+        for i in range(m):
+            (f0x, f0y, f0z), (fmx, fmy, fmz), (f1x, f1y, f1z) = F[2 * i : 2 * i + 3]
+            a = powers[j0 + i + 1]
+            svx += (b0 * f0x + bm * fmx + b1 * f1x) / a
+            svy += (b0 * f0y + bm * fmy + b1 * f1y) / a
+            svz += (b0 * f0z + bm * fmz + b1 * f1z) / a
+            spx += cv * vx + e0 * f0x + em * fmx + e1 * f1x
+            spy += cv * vy + e0 * f0y + em * fmy + e1 * f1y
+            spz += cv * vz + e0 * f0z + em * fmz + e1 * f1z
+            p = (spx + px0, spy + py0, spz + pz0)
+            if p[2] >= 0.0:  # on or under the floor: stop before it
+                n = i
+                break
+            sv_before, sp_before = (svx, svy, svz), (spx, spy, spz)
+            vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a
+            positions.append(p)
+        if n == 0:
+            return [], []
+        attitudes = Q[:n]
+        self._finish(
+            plant, n, m, sv_before, sp_before, positions[-1], (vx, vy, vz), attitudes[-1],
+            thrust[2 * n],
+        )  # fmt: skip
+        return positions, attitudes
+
+    def _finish(
+        self,
+        plant: Plant,
+        n: int,
+        m: int,
+        sum_v: Vector3,
+        sum_p: Vector3,
+        p: Vector3,
+        v: Vector3,
+        q: quat.Quaternion,
+        thrust: float,
+    ) -> None:
+        """Move the run and the plant on by the ``n`` steps kept of the ``m`` asked for."""
+        self._j += n
+        self._sum_v, self._sum_p = sum_v, sum_p
         self.room -= n
         self.full = self.room == 0 or n < m
-        plant._p = tuple(P[n - 1].tolist())  # type: ignore[assignment]
-        plant._v = tuple(V[n].tolist())  # type: ignore[assignment]
-        plant._q = quat.normalize(tuple(Q[n - 1].tolist()))  # type: ignore[arg-type]
-        plant._thrust = min(1.0, max(0.0, float(thrust[2 * n])))
+        plant._p = p
+        plant._v = v
+        plant._q = quat.normalize(q)
+        plant._thrust = min(1.0, max(0.0, thrust))
         plant._n += n
-        return P[:n], Q

@@ -245,3 +245,44 @@ def test_measuring_refuses_pose_times_out_of_order():
         plant.step_to_measuring(target, 0.1, [0.05, 0.2])
     with pytest.raises(ValueError, match="integrator = 'euler'"):
         Plant(PROFILES["crazyflie"], integrator="euler")
+
+
+@pytest.mark.parametrize("profile", ["crazyflie", "ideal", "rotorpy"])
+def test_runs_on_floats_are_the_runs_on_arrays_bit_for_bit(profile, monkeypatch):
+    """A run's short calls compute on floats, its long ones on arrays
+    (``FLOAT_RUN_STEPS``): forced to one or the other, the same flight from the floor,
+    through 10 s of steps and back down, gives the same states and poses, bit for bit."""
+    import sitl.dynamics
+
+    def fly(float_run_steps: int, every_s: float):
+        monkeypatch.setattr(sitl.dynamics, "FLOAT_RUN_STEPS", float_run_steps)
+        prof = PROFILES[profile]
+        plant = Plant(prof, seed=4, position_ned=(0.0, 0.0, 0.0))
+        poses, states = _fly(plant, _script(3, hover=0.5 / prof.thrust_gain), every_s)
+        return (
+            [(p.time_s, p.position_ned.tolist(), p.q_ned_frd) for p in poses],
+            [
+                (s.time_s, s.position_ned.tolist(), s.velocity_ned.tolist(), s.q_ned_frd)
+                + (s.on_ground, s.thrust_norm)
+                for s in states
+            ],
+        )
+
+    for every_s in (0.01, 0.05):
+        on_floats, on_arrays = fly(10**6, every_s), fly(0, every_s)
+        assert on_floats[1][-1][4]  # it ended on the floor
+        assert max(-s[1][2] for s in on_floats[1]) > 0.5  # and flew
+        assert on_floats == on_arrays
+
+
+def test_the_state_is_one_object_until_the_plant_moves():
+    plant = Plant(PROFILES["crazyflie"], position_ned=(0.0, 0.0, -1.0))
+    target = AttitudeTarget.from_euler(0.1, 0.0, 0.0, 0.5)
+    before = plant.state
+    assert plant.state is before and not before.position_ned.flags.writeable
+    plant.step_to(target, 0.0005)  # short of the next grid point: the plant stays
+    assert plant.state is before
+    after = plant.step_to(target, 0.1)
+    assert after is plant.state and after is not before
+    assert after.time_s == pytest.approx(0.1) and before.time_s == 0.0
+    assert after.position_ned.tolist() != before.position_ned.tolist()
