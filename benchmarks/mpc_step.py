@@ -26,11 +26,15 @@ sequence (same QPs, in order, so hot and warm starts work as in flight):
 
 The input set is the hull of the apex, 10 rim points and the top of V-tilde (20 facets,
 sound). Prints median and p99 in microseconds and the ratios to ``bare-daqp``; writes
-``benchmarks/results/mpc_step.json``. Not part of the test suite.
+``benchmarks/results/mpc_step.json``. Not part of the test suite. ``--horizons 20
+--daqp-only`` times only the interleaved DAQP block at Np = 20 (a few seconds)::
+
+    python benchmarks/mpc_step.py [--horizons 10 20 50] [--daqp-only]
 """
 
 from __future__ import annotations
 
+import argparse
 import gc
 import json
 import math
@@ -227,7 +231,7 @@ def summary(times: np.ndarray) -> dict[str, float]:
     }
 
 
-def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
+def run_horizon(Np: int, limits: InputLimits, S: Polytope, daqp_only: bool = False) -> dict:
     ref = Sinusoid()
     rng = np.random.default_rng(Np)
     states = closed_loop_states(FBMPC(ref, S, Q, R_V, TS, Np), rng)
@@ -274,6 +278,14 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
             np.mean([info["iterations"] for *_, info in side["bare-daqp"][1]])
         ),
     }
+    if daqp_only:
+        return {
+            "Np": Np,
+            "steps": STEPS,
+            "share_constraint_active_in_plan": float(np.mean(active)),
+            "share_v0_on_boundary": float(np.mean(v0_on_boundary)),
+            "methods": rows,
+        }
     for name in ("osqp",):
         ctrl = FBMPC(ref, S, Q, R_V, TS, Np, backend=name)
         t, results = timed(lambda it, c=ctrl: c.step(*it), items)
@@ -346,6 +358,16 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope) -> dict:
 
 
 def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--horizons", type=int, nargs="+", default=list(HORIZONS), help="the Np to time"
+    )
+    parser.add_argument(
+        "--daqp-only",
+        action="store_true",
+        help="only the interleaved DAQP block (fbmpc-daqp, -general, -refs, bare-daqp)",
+    )
+    args = parser.parse_args()
     limits = InputLimits()
     S = cone_cap_set(limits)
     report = {
@@ -359,15 +381,16 @@ def main() -> int:
     header = (
         f"{'Np':>3} {'method':<15} {'median':>9} {'p99':>9} {'x bare med':>10} {'x bare p99':>10}"
     )
-    for Np in HORIZONS:
-        result = run_horizon(Np, limits, S)
+    for Np in args.horizons:
+        result = run_horizon(Np, limits, S, args.daqp_only)
         report["horizons"].append(result)
         base = result["methods"]["bare-daqp"]
+        gap = result.get("max_v0_gap_daqp_osqp")
         print(
             f"\nNp = {Np}: constraint active in the plan in "
             f"{100 * result['share_constraint_active_in_plan']:.0f} % of the steps, v0 on the "
-            f"boundary in {100 * result['share_v0_on_boundary']:.0f} %; max |v0 daqp - v0 osqp| "
-            f"= {result['max_v0_gap_daqp_osqp']:.1e}"
+            f"boundary in {100 * result['share_v0_on_boundary']:.0f} %"
+            + ("" if gap is None else f"; max |v0 daqp - v0 osqp| = {gap:.1e}")
         )
         print(header)
         for name, row in result["methods"].items():
@@ -377,7 +400,7 @@ def main() -> int:
                 f"{Np:>3} {name:<15} {row['median_us']:>9.1f} {row['p99_us']:>9.1f} "
                 f"{row['ratio_median_to_bare_daqp']:>10.2f} {row['ratio_p99_to_bare_daqp']:>10.2f}"
             )
-        for backend in ("daqp", "osqp"):  # the lag-aware step against today's, same run
+        for backend in () if args.daqp_only else ("daqp", "osqp"):  # lag-aware against today's
             lag, today = (
                 result["methods"][f"fbmpc-lag-{backend}"],
                 result["methods"][f"fbmpc-{backend}"],

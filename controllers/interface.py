@@ -45,7 +45,7 @@ class VehicleState:
         xi = np.array(self.xi, dtype=float)
         if xi.shape != (6,):
             raise ParameterError(f"state xi has shape {xi.shape}, expected (6,)")
-        if not np.all(np.isfinite(xi)):
+        if not np.isfinite(xi).all():  # the method: no dispatch through np.all
             raise ParameterError(f"state xi = {xi.tolist()} is not finite")
         yaw = float(self.yaw_rad)
         if not math.isfinite(yaw):
@@ -54,7 +54,7 @@ class VehicleState:
         object.__setattr__(self, "xi", xi)
         object.__setattr__(self, "yaw_rad", yaw)
         d = np.zeros(3) if self.disturbance is None else np.array(self.disturbance, dtype=float)
-        if d.shape != (3,) or not np.all(np.isfinite(d)):
+        if d.shape != (3,) or not np.isfinite(d).all():
             raise ParameterError(f"disturbance = {self.disturbance!r} must be 3 finite values")
         d.setflags(write=False)
         object.__setattr__(self, "disturbance", d)

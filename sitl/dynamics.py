@@ -84,7 +84,7 @@ INTEGRATORS = ("runs", "rk4")
 MAX_RUN_STEPS = 4096
 """Most internal steps integrated at once (bounds a run's arrays)."""
 
-FLOAT_RUN_STEPS = 24
+FLOAT_RUN_STEPS = 12
 """Most steps of a call that a run computes on floats rather than arrays (below about
 this many, numpy's cost per call outweighs the arithmetic; ``benchmarks/plant_step.py``).
 The SITL advances a frame (5 steps) at a time, ``gs eval`` a control period."""
@@ -173,7 +173,7 @@ class PoseSample:
     q_ned_frd: tuple[float, float, float, float]
 
 
-def _frozen(values: tuple[float, ...]) -> np.ndarray:
+def _frozen(values: Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
     array = np.array(values, dtype=float)
     array.setflags(write=False)
     return array
@@ -306,8 +306,8 @@ class MocapSensor:
         n_pos = 3 if prof.pose_noise_pos_m > 0.0 else 0
         n_rot = 3 if prof.pose_noise_rot_rad > 0.0 else 0
         draws = self._rng.standard_normal((len(times_s), n_pos + n_rot)).tolist()
-        poses = []
-        for t, p, q, z in zip(times_s, positions_ned, qs_ned_frd, draws, strict=True):
+        noisy_positions, noisy_qs = [], []
+        for p, q, z in zip(positions_ned, qs_ned_frd, draws, strict=True):
             if n_pos:
                 sigma = prof.pose_noise_pos_m
                 p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
@@ -315,8 +315,13 @@ class MocapSensor:
                 sigma = prof.pose_noise_rot_rad
                 kick = (sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2])
                 q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
-            poses.append(PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q))
-        return poses
+            noisy_positions.append(p)
+            noisy_qs.append(q)
+        rows = _frozen(noisy_positions)  # one read-only array; each pose holds a row of it
+        return [
+            PoseSample(time_s=t, position_ned=row, q_ned_frd=q)
+            for t, row, q in zip(times_s, rows, noisy_qs, strict=True)
+        ]
 
 
 def check_start(

@@ -281,12 +281,14 @@ class StateEstimator:
                     f"quaternion shape {q.shape}",
                 )
             z_list, q_list = z.tolist(), q.tolist()
+        qw, qx, qy, qz = q_list
         try:
-            yaw = yaw_from_quaternion(*(float(c) for c in q_list))
+            yaw = yaw_from_quaternion(float(qw), float(qx), float(qy), float(qz))
         except FrameError as exc:
             self._counts["non_finite"] += 1
             return PoseVerdict(False, f"non-finite: {exc}")
-        zx, zy, zz = (float(c) for c in z_list)
+        zx, zy, zz = z_list
+        zx, zy, zz = float(zx), float(zy), float(zz)
         if not (math.isfinite(zx) and math.isfinite(zy) and math.isfinite(zz)):
             self._counts["non_finite"] += 1
             return PoseVerdict(False, f"non-finite: position {z_list!r}")

@@ -343,7 +343,8 @@ def _fly(
     duration: float,
 ) -> list[tuple[Any, ...]]:
     """The loop: settling, then the run proper; one row per control step of the run
-    proper (the columns of :class:`RunTrace` but the reference, which :func:`_trace` adds)."""
+    proper (the columns of :class:`RunTrace` but the reference, which :func:`_trace` adds;
+    the true position and velocity still in NED, which :func:`_trace` turns to FLU)."""
     ts = float(controller.sample_time_s)
     true_state = spec.resolved_state_source == "true"
     n_settle = int(round(SETTLE_S / ts))
@@ -353,12 +354,11 @@ def _fly(
         t = k * ts  # reference time; the plant's (and the estimator's) is t + n_settle ts
         now = (k + n_settle) * ts
         true = plant.state
-        position = world_ned_to_flu(true.position_ned)
-        velocity = world_ned_to_flu(true.velocity_ned)
         est = estimator.estimate(now)
         if true_state:
             yaw = float(euler_flu_from_quaternion_ned_frd(np.asarray(true.q_ned_frd))[2])
-            state_p, state_v = position, velocity
+            state_p = world_ned_to_flu(true.position_ned)
+            state_v = world_ned_to_flu(true.velocity_ned)
         else:
             yaw, state_p, state_v = est.yaw_rad, est.position, est.velocity
         d = est.disturbance if spec.offset_free else None
@@ -370,8 +370,8 @@ def _fly(
             rows.append(
                 (
                     t,
-                    position,
-                    velocity,
+                    true.position_ned,  # NED; the trace turns the columns to FLU at once
+                    true.velocity_ned,
                     est.position,
                     est.velocity,
                     est.disturbance,
@@ -404,8 +404,8 @@ def _trace(rows: list[tuple[Any, ...]], reference: Reference) -> RunTrace:
     c = [np.array(column) for column in zip(*rows, strict=True)]
     return RunTrace(
         t=c[0],
-        position=c[1],
-        velocity=c[2],
+        position=world_ned_to_flu(c[1]),  # exact: a change of signs
+        velocity=world_ned_to_flu(c[2]),
         position_ref=np.asarray(reference.sample(c[0]).position, dtype=float),
         position_est=c[3],
         velocity_est=c[4],
