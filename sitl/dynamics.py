@@ -89,6 +89,9 @@ FLOAT_RUN_STEPS = 12
 this many, numpy's cost per call outweighs the arithmetic; ``benchmarks/plant_step.py``).
 The SITL advances a frame (5 steps) at a time, ``gs eval`` a control period."""
 
+_Rows = list[Sequence[float]]
+"""Positions or attitudes along a run, one row (tuple or list) of floats per step."""
+
 _GRID_TOLERANCE = 1e-9
 """Fraction of a step by which a requested time may fall short of a grid point."""
 
@@ -109,7 +112,13 @@ class AttitudeTarget:
     thrust: float = 0.0
 
     def __post_init__(self) -> None:
-        if len(self.q_ned_frd) != 4 or not all(math.isfinite(c) for c in self.q_ned_frd):
+        q = self.q_ned_frd
+        if len(q) != 4 or not (
+            math.isfinite(q[0])
+            and math.isfinite(q[1])
+            and math.isfinite(q[2])
+            and math.isfinite(q[3])
+        ):
             raise ValueError(
                 f"AttitudeTarget.q_ned_frd = {self.q_ned_frd!r} is not a finite "
                 "(w, x, y, z) quaternion"
@@ -313,8 +322,24 @@ class MocapSensor:
                 p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
             if n_rot:
                 sigma = prof.pose_noise_rot_rad
-                kick = (sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2])
-                q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
+                kx, ky, kz = sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2]
+                # quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick))) written
+                # out, operation for operation (ten poses a control period in gs eval)
+                angle = math.sqrt(kx * kx + ky * ky + kz * kz)
+                if angle < 1e-12:
+                    bw, bx, by, bz = 1.0, 0.5 * kx, 0.5 * ky, 0.5 * kz
+                else:
+                    sin_c = math.sin(angle / 2) / angle
+                    bw, bx, by, bz = math.cos(angle / 2), kx * sin_c, ky * sin_c, kz * sin_c
+                aw, ax, ay, az = q
+                q = quat.normalize(
+                    (
+                        aw * bw - ax * bx - ay * by - az * bz,
+                        aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx,
+                        aw * bz + ax * by - ay * bx + az * bw,
+                    )
+                )
             noisy_positions.append(p)
             noisy_qs.append(q)
         rows = _frozen(noisy_positions)  # one read-only array; each pose holds a row of it
@@ -436,6 +461,7 @@ class Plant:
             else None,
             thrust_decay=thrust_decay,
             powers=powers,
+            powers_column=powers[:, None],
             thrust_decay_list=None if thrust_decay is None else thrust_decay.tolist(),
             powers_list=powers.tolist(),
         )
@@ -518,7 +544,7 @@ class Plant:
                 t, p, q = history[n - oldest]
             else:
                 row = n - n0 - 1
-                t, p, q = n * self._h, p_new[row], q_new[row]
+                t, p, q = n * self._h, tuple(p_new[row]), tuple(q_new[row])
             times.append(t)
             positions.append(p)
             attitudes.append(q)
@@ -529,7 +555,7 @@ class Plant:
         )
         for n in range(max(n0 + 1, self._n - latency), self._n + 1):
             row = n - n0 - 1
-            self._sensor.record(n * self._h, p_new[row], q_new[row])
+            self._sensor.record(n * self._h, tuple(p_new[row]), tuple(q_new[row]))
         return poses
 
     def measure_pose(self) -> PoseSample:
@@ -540,16 +566,16 @@ class Plant:
 
     def _advance(
         self, q_cmd: quat.Quaternion, thrust_cmd: float, n_target: int
-    ) -> tuple[list[Vector3], list[quat.Quaternion]]:
+    ) -> tuple[_Rows, _Rows]:
         """Integrate to the grid point ``n_target``; the positions and attitudes reached at
-        the ``m`` grid points after the current one, one tuple each."""
+        the ``m`` grid points after the current one, a row of floats each."""
         m = n_target - self._n
         if m <= 0:
             return [], []
         self._state = None
         vectorised = self._vectorised
-        positions: list[Vector3] = []
-        attitudes: list[quat.Quaternion] = []
+        positions: _Rows = []
+        attitudes: _Rows = []
         for q_run, steps in self._command_runs(q_cmd, m):
             while steps > 0:
                 if vectorised and not self._on_ground:
@@ -680,6 +706,7 @@ class _RunTables:
     attitude: np.ndarray | None  # s = 1 - exp(-t / tau_att), the share of the way
     thrust_decay: np.ndarray | None  # exp(-t / tau_thrust)
     powers: np.ndarray  # a^j, a the RK4 step's velocity factor (rk4_linear_coefficients)
+    powers_column: np.ndarray  # the same, shape (n, 1)
     thrust_decay_list: list[float] | None
     powers_list: list[float]
 
@@ -747,14 +774,14 @@ class _LagRun:
         drag, wind = prof.drag_per_s, prof.wind_ned
         self._force_const = (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
 
-    def advance(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+    def advance(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
         """Up to ``m`` more steps: the positions and attitudes reached (fewer if the floor
         would be reached: the plant stops before it); the plant's state follows."""
         if m <= FLOAT_RUN_STEPS:
             return self._advance_floats(plant, m)
         return self._advance_arrays(plant, m)
 
-    def _advance_arrays(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+    def _advance_arrays(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
         tables, j0 = self._tables, self._j
         stages = slice(2 * j0, 2 * (j0 + m) + 1)  # RK4's stage times from the run's start
         b0_, bc_, bs_ = self._bz
@@ -778,34 +805,50 @@ class _LagRun:
         F += self._force_const
         (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
-        powers = tables.powers[j0 : j0 + m + 1]
-        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
-        sum_v = np.concatenate([[self._sum_v], (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]])
+        powers = tables.powers_column[j0 : j0 + m + 1]
+        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j; in place,
+        # in the order of ((b0 F0 + bm Fm) + b1 F1) / a^(j+1)
+        sum_v = np.empty((m + 1, 3))
+        sum_v[0] = self._sum_v
+        u = sum_v[1:]
+        np.multiply(F0, b0, out=u)
+        u += bm * Fm
+        u += b1 * F1
+        u /= powers[1:]
         sum_v.cumsum(axis=0, out=sum_v)
-        V = (sum_v + self._v0) * powers[:, None]
-        sum_p = np.concatenate([[self._sum_p], cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1])
+        V = sum_v + self._v0
+        V *= powers
+        sum_p = np.empty((m + 1, 3))
+        sum_p[0] = self._sum_p
+        y = sum_p[1:]  # ((c v + e0 F0) + em Fm) + e1 F1
+        np.multiply(V[:-1], cv, out=y)
+        y += e0 * F0
+        y += em * Fm
+        y += e1 * F1
         sum_p.cumsum(axis=0, out=sum_p)
         P = sum_p[1:] + self._p0
-        below = P[:, 2] >= 0.0  # on or under the floor
-        n = int(below.argmax()) if below.any() else m  # steps kept
-        if n == 0:
-            return [], []
-        positions = list(map(tuple, P[:n].tolist()))
-        attitudes = list(map(tuple, Q[:n].tolist()))
+        z = P[:, 2]
+        n = m  # steps kept: those before the first on or under the floor (not NaN)
+        if z.max() >= 0.0:
+            n = int((z >= 0.0).argmax())
+            if n == 0:
+                return [], []
+        positions = P[:n].tolist()
+        attitudes = Q[:n].tolist()
         self._finish(
             plant,
             n,
             m,
             tuple(sum_v[n].tolist()),
             tuple(sum_p[n].tolist()),
-            positions[-1],
+            tuple(positions[-1]),
             tuple(V[n].tolist()),
-            attitudes[-1],
+            tuple(attitudes[-1]),
             float(thrust[2 * n]),
         )
-        return positions, attitudes  # type: ignore[return-value]
+        return positions, attitudes  # rows as lists: the caller takes the rows it needs
 
-    def _advance_floats(self, plant: Plant, m: int) -> tuple[list[Vector3], list[quat.Quaternion]]:
+    def _advance_floats(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
         """:meth:`_advance_arrays` on floats, operation for operation (a short call's
         arrays cost more than their arithmetic)."""
         tables, j0 = self._tables, self._j
@@ -850,7 +893,7 @@ class _LagRun:
         px0, py0, pz0 = self._p0
         a = powers[j0]
         vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a  # V_j0
-        positions: list[Vector3] = []
+        positions: _Rows = []
         sv_before, sp_before = self._sum_v, self._sum_p  # the sums at the last step kept
         n = m
         for i in range(m):

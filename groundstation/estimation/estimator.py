@@ -245,16 +245,21 @@ class StateEstimator:
             ``t_s`` or ``accel`` not finite, or ``accel`` not of shape ``(3,)``.
         """
         a = np.asarray(accel, dtype=float)
-        if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
+        values = a.tolist()
+        if (
+            a.shape != (3,)
+            or not (math.isfinite(values[0]) and math.isfinite(values[1]))
+            or not (math.isfinite(values[2]) and math.isfinite(t_s))
+        ):
             raise ValueError(
-                f"note_input(t_s={t_s!r}, accel={a.tolist()!r}): need a finite "
+                f"note_input(t_s={t_s!r}, accel={values!r}): need a finite "
                 "time and a finite (3,) acceleration"
             )
         while self._inputs and self._inputs[-1][0] >= t_s:
             self._inputs.pop()
         if len(self._inputs) >= INPUT_HISTORY:
             self._before = self._inputs.popleft()[1]
-        ax, ay, az = a.tolist()
+        ax, ay, az = values
         self._inputs.append((float(t_s), (ax, ay, az)))
 
     # ----- poses -------------------------------------------------------------------------------
@@ -354,15 +359,17 @@ class StateEstimator:
             return Estimate(float(t_s), nan3, nan3, nan3, math.nan, math.nan, False, nan3)
         x, P = self._predict(max(float(t_s), self._t))
         std = math.sqrt(P[0])
+        # one read-only array, a row per field (one array rather than four, per control step)
+        position, velocity, disturbance, position_std = _frozen((*x, std, std, std)).reshape(4, 3)
         return Estimate(
             t_s=float(t_s),
-            position=_frozen(x[0:3]),
-            velocity=_frozen(x[3:6]),
-            disturbance=_frozen(x[6:9]),
+            position=position,
+            velocity=velocity,
+            disturbance=disturbance,
             yaw_rad=self._yaw,
             pose_t_s=self._t,
             initialised=True,
-            position_std_m=_frozen((std, std, std)),
+            position_std_m=position_std,
         )
 
     # ----- internals ---------------------------------------------------------------------------
