@@ -260,14 +260,14 @@ class FBMPC:
         self._linear: _LinearTerm | None = None
         if precompute and callable(getattr(self.backend, "solve_linear", None)):
             self._linear = self._precompute_linear_term()
-        # the grid step's fast path (_step_on_grid): world frame, the paper's model, a
+        # the grid step's fast path (_step_on_grid): the paper's model (either frame), a
         # backend that hands the plan back without a result object
         self._fast = (
             self._linear is not None
-            and frame == "world"
             and not self.lagged
             and callable(getattr(self.backend, "solve_linear_flat", None))
         )
+        self._yaw_frame = frame == "yaw"
 
     def _horizon_qp(self, Q: ArrayLike, R: ArrayLike, horizon: int, lag_weight: float) -> HorizonQP:
         """The horizon QP of the prediction model (the paper's, or the lag-aware one)."""
@@ -408,12 +408,13 @@ class FBMPC:
         return self._result(state, t, qp, a_now, Rz, start)
 
     def _step_on_grid(self, state: VehicleState, t: float, k: int, start: float) -> ControlResult:
-        """:meth:`step` at the grid sample ``k`` in the world frame without the lag: the
-        same QP as :meth:`_solve_precomputed` and, when its plan is used, the same result
-        as :meth:`_result`, with fewer objects and calls on the way (the step is timed
-        against the bare solve, ``benchmarks/mpc_step.py``). Any other outcome (a failed
-        or non-finite solve, ``u`` outside ``U``) goes to :meth:`_result` with the
-        :class:`QPResult`, which decides and counts it as for every other step."""
+        """:meth:`step` at the grid sample ``k`` without the lag: the same QP as
+        :meth:`_solve_precomputed` and, when its plan is used, the same result as
+        :meth:`_result` (in the yaw frame the same rotations of ``f`` and of the plan),
+        with fewer objects and calls on the way (the step is timed against the bare
+        solve, ``benchmarks/mpc_step.py``). Any other outcome (a failed or non-finite
+        solve, ``u`` outside ``U``) goes to :meth:`_result` with the :class:`QPResult`,
+        which decides and counts it as for every other step."""
         linear: _LinearTerm = self._linear  # type: ignore[assignment]  # set when _fast
         f = linear.f
         linear.M_x0.dot(state.xi, out=f)  # the method: no __array_function__ dispatch
@@ -422,12 +423,21 @@ class FBMPC:
         dx, dy, dz = d.tolist()
         if dx or dy or dz:
             f += linear.M_d @ d
+        Rz = None
+        if self._yaw_frame:  # as _solve_precomputed: rotate f itself
+            Rz = rotation_z(state.yaw_rad)
+            f = (f.reshape(-1, 3) @ Rz).reshape(-1)
         backend = self.backend
         solve_start = time.perf_counter()
         x, exitflag, iterations = backend.solve_linear_flat(f)  # type: ignore[attr-defined]
         solve_time_s = time.perf_counter() - solve_start
         if exitflag > 0 and math.isfinite(x.dot(self._ones)):  # NaN/inf propagate
-            v = x[:3].copy()
+            if Rz is None:
+                plan = x.reshape(self.horizon, 3)
+                v = x[:3].copy()
+            else:
+                plan = x.reshape(self.horizon, 3) @ Rz.T  # v = Rz(psi) a
+                v = plan[0].copy()
             v1, v2, v3 = v.tolist()
             guard = self._guard
             admitted = guard.admit(phi_psi_scalar(v1, v2, v3, state.yaw_rad, self.limits.g))
@@ -435,7 +445,6 @@ class FBMPC:
                 u, clipped = admitted
                 if clipped:
                     guard.count("clipped")
-                plan = x.reshape(self.horizon, 3)
                 guard.remember(t, plan)
                 return ControlResult.solved(
                     v=v,
@@ -455,7 +464,7 @@ class FBMPC:
             solve_time_s=solve_time_s,
             raw_status=exitflag,
         )
-        return self._result(state, t, qp, None, None, start)
+        return self._result(state, t, qp, None, Rz, start)
 
     def _shifted(
         self,

@@ -323,13 +323,14 @@ def test_osqp_backend_has_no_precomputed_term() -> None:
     assert FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 10, backend="osqp")._linear is None
 
 
-def test_grid_fast_path_gives_the_general_steps_results_exactly() -> None:
-    """The world-frame step on the grid (``_step_on_grid``) returns what the general
+@pytest.mark.parametrize(("frame", "input_set"), [("world", B_V), ("yaw", YAW_SET)])
+def test_grid_fast_path_gives_the_general_steps_results_exactly(frame, input_set) -> None:
+    """The step on the grid (``_step_on_grid``), in either frame, returns what the general
     precomputed step (``_solve_precomputed`` then ``_result``) returns, bit for bit, and
     counts alike, on a sequence that activates the input set and carries a disturbance."""
     ref = SinusoidReference()
-    fast = FBMPC(ref, B_V, Q_REF1, R_REF1, 0.1, 20)
-    general = FBMPC(ref, B_V, Q_REF1, R_REF1, 0.1, 20)
+    fast = FBMPC(ref, input_set, Q_REF1, R_REF1, 0.1, 20, frame=frame)
+    general = FBMPC(ref, input_set, Q_REF1, R_REF1, 0.1, 20, frame=frame)
     general._fast = False
     assert fast._fast
     rng = np.random.default_rng(11)
@@ -344,7 +345,8 @@ def test_grid_fast_path_gives_the_general_steps_results_exactly() -> None:
         assert a.plan_space == b.plan_space == "v" and a.predicted_acceleration is None
         for name in ("v", "u", "plan"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-        active += int(B_V.margin(a.v) < 1e-7)
+        a_set = a.v if frame == "world" else a.v @ rotation_z(state.yaw_rad)  # a = Rz(-psi) v
+        active += int(input_set.margin(a_set) < 1e-7)
     assert active > 10
     assert fast.stats == general.stats
 
@@ -357,10 +359,11 @@ def test_grid_fast_path_gives_the_general_steps_results_exactly() -> None:
         ("outside", SolveStatus.OUTSIDE_U),
     ],
 )
-def test_grid_fast_path_hands_failures_to_the_fallback(mode, status) -> None:
+@pytest.mark.parametrize(("frame", "input_set"), [("world", B_V), ("yaw", YAW_SET)])
+def test_grid_fast_path_hands_failures_to_the_fallback(mode, status, frame, input_set) -> None:
     """A failed, non-finite or outside-U solve on the fast path falls back as any step does:
     the previous plan shifted to ``t``, with the status, the reason and the counts."""
-    controller = FBMPC(SinusoidReference(), B_V, Q_REF1, R_REF1, 0.1, 5)
+    controller = FBMPC(SinusoidReference(), input_set, Q_REF1, R_REF1, 0.1, 5, frame=frame)
     assert controller._fast
     state = VehicleState(np.array([0.4, 0.0, 1.3, 0.0, 0.0, 0.0]))
     good = controller.step(state, 0.0)
