@@ -266,6 +266,11 @@ class MocapSensor:
     ) -> None:
         self._profile = profile
         self._rng = rng
+        # the normal draws per pose: 3 for the position, 3 for the attitude, if noisy
+        self._noise_draws = (
+            3 if profile.pose_noise_pos_m > 0.0 else 0,
+            3 if profile.pose_noise_rot_rad > 0.0 else 0,
+        )
         self._latency_steps = round(profile.pose_latency_s / profile.internal_step_s)
         self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
             maxlen=self._latency_steps + 1
@@ -299,8 +304,12 @@ class MocapSensor:
     def noisy(
         self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
     ) -> PoseSample:
-        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise."""
-        return self.noisy_many([time_s], [position_ned], [q_ned_frd])[0]
+        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise: the
+        position's 3 normal draws, then the attitude's 3 (the SITL's one pose a frame)."""
+        n_pos, n_rot = self._noise_draws
+        z = self._rng.standard_normal(n_pos + n_rot).tolist()
+        p, q = self._with_noise(position_ned, q_ned_frd, z)
+        return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
 
     def noisy_many(
         self,
@@ -308,38 +317,13 @@ class MocapSensor:
         positions_ned: list[tuple[float, float, float]],
         qs_ned_frd: list[quat.Quaternion],
     ) -> list[PoseSample]:
-        """:meth:`noisy` of each true pose in turn, the noise drawn in one call: the
-        position's 3 normal draws, then the attitude's 3, pose after pose (the stream of
-        drawing them pose by pose)."""
-        prof = self._profile
-        n_pos = 3 if prof.pose_noise_pos_m > 0.0 else 0
-        n_rot = 3 if prof.pose_noise_rot_rad > 0.0 else 0
+        """:meth:`noisy` of each true pose in turn, the noise drawn in one call (the same
+        stream as pose by pose; ``gs eval``'s ten poses a control period)."""
+        n_pos, n_rot = self._noise_draws
         draws = self._rng.standard_normal((len(times_s), n_pos + n_rot)).tolist()
         noisy_positions, noisy_qs = [], []
         for p, q, z in zip(positions_ned, qs_ned_frd, draws, strict=True):
-            if n_pos:
-                sigma = prof.pose_noise_pos_m
-                p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
-            if n_rot:
-                sigma = prof.pose_noise_rot_rad
-                kx, ky, kz = sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2]
-                # quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick))) written
-                # out, operation for operation (ten poses a control period in gs eval)
-                angle = math.sqrt(kx * kx + ky * ky + kz * kz)
-                if angle < 1e-12:
-                    bw, bx, by, bz = 1.0, 0.5 * kx, 0.5 * ky, 0.5 * kz
-                else:
-                    sin_c = math.sin(angle / 2) / angle
-                    bw, bx, by, bz = math.cos(angle / 2), kx * sin_c, ky * sin_c, kz * sin_c
-                aw, ax, ay, az = q
-                q = quat.normalize(
-                    (
-                        aw * bw - ax * bx - ay * by - az * bz,
-                        aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx,
-                        aw * bz + ax * by - ay * bx + az * bw,
-                    )
-                )
+            p, q = self._with_noise(p, q, z)
             noisy_positions.append(p)
             noisy_qs.append(q)
         rows = _frozen(noisy_positions)  # one read-only array; each pose holds a row of it
@@ -347,6 +331,38 @@ class MocapSensor:
             PoseSample(time_s=t, position_ned=row, q_ned_frd=q)
             for t, row, q in zip(times_s, rows, noisy_qs, strict=True)
         ]
+
+    def _with_noise(
+        self, p: Sequence[float], q: quat.Quaternion, z: list[float]
+    ) -> tuple[Sequence[float], quat.Quaternion]:
+        """``(p, q)`` with the noise of the standard normal draws ``z`` (the position's,
+        then the attitude's, those the profile has)."""
+        prof = self._profile
+        n_pos, n_rot = self._noise_draws
+        if n_pos:
+            sigma = prof.pose_noise_pos_m
+            p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
+        if n_rot:
+            sigma = prof.pose_noise_rot_rad
+            kx, ky, kz = sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2]
+            # quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick))) written out,
+            # operation for operation
+            angle = math.sqrt(kx * kx + ky * ky + kz * kz)
+            if angle < 1e-12:
+                bw, bx, by, bz = 1.0, 0.5 * kx, 0.5 * ky, 0.5 * kz
+            else:
+                sin_c = math.sin(angle / 2) / angle
+                bw, bx, by, bz = math.cos(angle / 2), kx * sin_c, ky * sin_c, kz * sin_c
+            aw, ax, ay, az = q
+            q = quat.normalize(
+                (
+                    aw * bw - ax * bx - ay * by - az * bz,
+                    aw * bx + ax * bw + ay * bz - az * by,
+                    aw * by - ax * bz + ay * bw + az * bx,
+                    aw * bz + ax * by - ay * bx + az * bw,
+                )
+            )
+        return p, q
 
 
 def check_start(
