@@ -268,6 +268,7 @@ class FBMPC:
             and callable(getattr(self.backend, "solve_linear_flat", None))
         )
         self._yaw_frame = frame == "yaw"
+        self._Rz = np.eye(3)  # the fast path's R_z(psi), rewritten each step (rotation_z)
 
     def _horizon_qp(self, Q: ArrayLike, R: ArrayLike, horizon: int, lag_weight: float) -> HorizonQP:
         """The horizon QP of the prediction model (the paper's, or the lag-aware one)."""
@@ -425,7 +426,9 @@ class FBMPC:
             f += linear.M_d @ d
         Rz = None
         if self._yaw_frame:  # as _solve_precomputed: rotate f itself
-            Rz = rotation_z(state.yaw_rad)
+            Rz = self._Rz  # rotation_z(yaw) in place: the same values, no new matrix
+            c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+            Rz[0, 0], Rz[0, 1], Rz[1, 0], Rz[1, 1] = c, -s, s, c
             f = (f.reshape(-1, 3) @ Rz).reshape(-1)
         backend = self.backend
         solve_start = time.perf_counter()
