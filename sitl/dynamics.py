@@ -626,9 +626,14 @@ class Plant:
                 runs[-1] = (q_cmd, runs[-1][1] + m - len(pending))
             else:
                 runs.append((q_cmd, m - len(pending)))
-        for _ in range(min(m, len(pending))):
-            pending.popleft()
-            pending.append(q_cmd)
+        if m >= len(pending):  # the whole queue moves on: it holds q_cmd only
+            n = len(pending)
+            pending.clear()
+            pending.extend(itertools.repeat(q_cmd, n))
+        else:
+            for _ in range(m):
+                pending.popleft()
+                pending.append(q_cmd)
         return runs
 
     def _internal_step(self, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
@@ -772,14 +777,15 @@ class _LagRun:
                 kc = (-nz * nx, -nz * ny, 1.0 - nz * nz)
                 ks = (ny, -nx, 0.0)
                 r0, r1, r2 = R
-                self._bz = tuple(  # type: ignore[assignment]
-                    (
+
+                def world(k: Vector3) -> Vector3:
+                    return (
                         r0[0] * k[0] + r0[1] * k[1] + r0[2] * k[2],
                         r1[0] * k[0] + r1[1] * k[1] + r1[2] * k[2],
                         r2[0] * k[0] + r2[1] * k[1] + r2[2] * k[2],
                     )
-                    for k in (k0, kc, ks)
-                )
+
+                self._bz = (world(k0), world(kc), world(ks))
                 self._theta = theta
                 self._qn = quat.multiply(q0, (0.0, nx, ny, nz))
         self._tables = plant._tables
