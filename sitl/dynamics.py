@@ -22,8 +22,9 @@ that many steps before.
 The gust is an Ornstein-Uhlenbeck process held constant over one internal step.
 Integration runs on a fixed time grid ``t = n * internal_step_s``, whatever durations
 the caller asks for. While the vehicle is airborne and there are no gusts, a held
-command is integrated over many steps at once (numpy, one call per run rather than
-Python per step; ``gs eval`` spends most of its time here): under a constant command
+command is integrated over many steps at once (numpy for a long call, as ``gs eval``'s
+control periods; plain floats for a short one, as the SITL's 10 ms frames, where numpy's
+cost per call would outweigh the arithmetic; the same bits either way): under a constant command
 the attitude lag has a closed form, the geodesic
 ``q(t) = q0 (x) exp(s(t) log(conj(q0) (x) q_cmd) / 2)`` with ``s = 1 - exp(-t / tau)``,
 the thrust lag is the exponential ``thrust_cmd + (thrust0 - thrust_cmd) exp(-t / tau)``,
@@ -51,6 +52,7 @@ read together; the profiles are in :mod:`sitl.profiles`, rotorpy's plant in
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -61,6 +63,7 @@ import numpy as np
 
 from sitl import quaternion as quat
 from sitl.profiles import PROFILES, VehicleProfile
+from sitl.quaternion import Vector3
 
 __all__ = [
     "PROFILES",
@@ -80,6 +83,14 @@ INTEGRATORS = ("runs", "rk4")
 
 MAX_RUN_STEPS = 4096
 """Most internal steps integrated at once (bounds a run's arrays)."""
+
+FLOAT_RUN_STEPS = 12
+"""Most steps of a call that a run computes on floats rather than arrays (below about
+this many, numpy's cost per call outweighs the arithmetic; ``benchmarks/plant_step.py``).
+The SITL advances a frame (5 steps) at a time, ``gs eval`` a control period."""
+
+_Rows = list[Sequence[float]]
+"""Positions or attitudes along a run, one row (tuple or list) of floats per step."""
 
 _GRID_TOLERANCE = 1e-9
 """Fraction of a step by which a requested time may fall short of a grid point."""
@@ -101,7 +112,13 @@ class AttitudeTarget:
     thrust: float = 0.0
 
     def __post_init__(self) -> None:
-        if len(self.q_ned_frd) != 4 or not all(math.isfinite(c) for c in self.q_ned_frd):
+        q = self.q_ned_frd
+        if len(q) != 4 or not (
+            math.isfinite(q[0])
+            and math.isfinite(q[1])
+            and math.isfinite(q[2])
+            and math.isfinite(q[3])
+        ):
             raise ValueError(
                 f"AttitudeTarget.q_ned_frd = {self.q_ned_frd!r} is not a finite "
                 "(w, x, y, z) quaternion"
@@ -165,7 +182,7 @@ class PoseSample:
     q_ned_frd: tuple[float, float, float, float]
 
 
-def _frozen(values: tuple[float, ...]) -> np.ndarray:
+def _frozen(values: Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
     array = np.array(values, dtype=float)
     array.setflags(write=False)
     return array
@@ -249,6 +266,11 @@ class MocapSensor:
     ) -> None:
         self._profile = profile
         self._rng = rng
+        # the normal draws per pose: 3 for the position, 3 for the attitude, if noisy
+        self._noise_draws = (
+            3 if profile.pose_noise_pos_m > 0.0 else 0,
+            3 if profile.pose_noise_rot_rad > 0.0 else 0,
+        )
         self._latency_steps = round(profile.pose_latency_s / profile.internal_step_s)
         self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
             maxlen=self._latency_steps + 1
@@ -282,16 +304,11 @@ class MocapSensor:
     def noisy(
         self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
     ) -> PoseSample:
-        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise."""
-        p, q = position_ned, q_ned_frd
-        prof = self._profile
-        if prof.pose_noise_pos_m > 0.0:
-            noise = self._rng.normal(0.0, prof.pose_noise_pos_m, 3)
-            p = (p[0] + float(noise[0]), p[1] + float(noise[1]), p[2] + float(noise[2]))
-        if prof.pose_noise_rot_rad > 0.0:
-            r = self._rng.normal(0.0, prof.pose_noise_rot_rad, 3)
-            kick = (float(r[0]), float(r[1]), float(r[2]))
-            q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
+        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise: the
+        position's 3 normal draws, then the attitude's 3 (the SITL's one pose a frame)."""
+        n_pos, n_rot = self._noise_draws
+        z = self._rng.standard_normal(n_pos + n_rot).tolist()
+        p, q = self._with_noise(position_ned, q_ned_frd, z)
         return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
 
     def noisy_many(
@@ -300,23 +317,52 @@ class MocapSensor:
         positions_ned: list[tuple[float, float, float]],
         qs_ned_frd: list[quat.Quaternion],
     ) -> list[PoseSample]:
-        """:meth:`noisy` of each true pose in turn, the noise drawn in one call: the same
-        draws in the same order, so the same poses."""
-        prof = self._profile
-        n_pos = 3 if prof.pose_noise_pos_m > 0.0 else 0
-        n_rot = 3 if prof.pose_noise_rot_rad > 0.0 else 0
+        """:meth:`noisy` of each true pose in turn, the noise drawn in one call (the same
+        stream as pose by pose; ``gs eval``'s ten poses a control period)."""
+        n_pos, n_rot = self._noise_draws
         draws = self._rng.standard_normal((len(times_s), n_pos + n_rot)).tolist()
-        poses = []
-        for t, p, q, z in zip(times_s, positions_ned, qs_ned_frd, draws, strict=True):
-            if n_pos:
-                sigma = prof.pose_noise_pos_m
-                p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
-            if n_rot:
-                sigma = prof.pose_noise_rot_rad
-                kick = (sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2])
-                q = quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick)))
-            poses.append(PoseSample(time_s=t, position_ned=_frozen(p), q_ned_frd=q))
-        return poses
+        noisy_positions, noisy_qs = [], []
+        for p, q, z in zip(positions_ned, qs_ned_frd, draws, strict=True):
+            p, q = self._with_noise(p, q, z)
+            noisy_positions.append(p)
+            noisy_qs.append(q)
+        rows = _frozen(noisy_positions)  # one read-only array; each pose holds a row of it
+        return [
+            PoseSample(time_s=t, position_ned=row, q_ned_frd=q)
+            for t, row, q in zip(times_s, rows, noisy_qs, strict=True)
+        ]
+
+    def _with_noise(
+        self, p: Sequence[float], q: quat.Quaternion, z: list[float]
+    ) -> tuple[Sequence[float], quat.Quaternion]:
+        """``(p, q)`` with the noise of the standard normal draws ``z`` (the position's,
+        then the attitude's, those the profile has)."""
+        prof = self._profile
+        n_pos, n_rot = self._noise_draws
+        if n_pos:
+            sigma = prof.pose_noise_pos_m
+            p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
+        if n_rot:
+            sigma = prof.pose_noise_rot_rad
+            kx, ky, kz = sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2]
+            # quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick))) written out,
+            # operation for operation
+            angle = math.sqrt(kx * kx + ky * ky + kz * kz)
+            if angle < 1e-12:
+                bw, bx, by, bz = 1.0, 0.5 * kx, 0.5 * ky, 0.5 * kz
+            else:
+                sin_c = math.sin(angle / 2) / angle
+                bw, bx, by, bz = math.cos(angle / 2), kx * sin_c, ky * sin_c, kz * sin_c
+            aw, ax, ay, az = q
+            q = quat.normalize(
+                (
+                    aw * bw - ax * bx - ay * by - az * bz,
+                    aw * bx + ax * bw + ay * bz - az * by,
+                    aw * by - ax * bz + ay * bw + az * bx,
+                    aw * bz + ax * by - ay * bx + az * bw,
+                )
+            )
+        return p, q
 
 
 def check_start(
@@ -410,6 +456,7 @@ class Plant:
         self._q_pending: deque[quat.Quaternion] = deque([self._q] * delay_steps)
         self._sensor = MocapSensor(profile, np.random.default_rng(pose_seed), 0.0, self._p, self._q)
         self._run: _LagRun | None = None
+        self._state: PlantState | None = None  # the state's object, until the plant moves
         self._rk4_linear = rk4_linear_coefficients(self._h, profile.drag_per_s)
         # a run's a^-m (a ~ exp(-drag h)) at most e: the recurrence keeps its precision
         drag_h = profile.drag_per_s * self._h
@@ -418,14 +465,21 @@ class Plant:
         )
         # what a run needs at its stage times (multiples of h / 2 from its start), once
         stage_s = np.arange(2 * self._max_run + 1) * (0.5 * self._h)
+        thrust_decay = (
+            np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
+            if profile.thrust_time_constant_s > 0.0
+            else None
+        )
+        powers = self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float)
         self._tables = _RunTables(
             attitude=-np.expm1(stage_s * (-1.0 / profile.attitude_time_constant_s))
             if profile.attitude_time_constant_s > 0.0
             else None,
-            thrust_decay=np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
-            if profile.thrust_time_constant_s > 0.0
-            else None,
-            powers=self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float),
+            thrust_decay=thrust_decay,
+            powers=powers,
+            powers_column=powers[:, None],
+            thrust_decay_list=None if thrust_decay is None else thrust_decay.tolist(),
+            powers_list=powers.tolist(),
         )
 
     @property
@@ -440,15 +494,18 @@ class Plant:
 
     @property
     def state(self) -> PlantState:
-        """The true state now."""
-        return PlantState(
-            time_s=self.time_s,
-            position_ned=_frozen(self._p),
-            velocity_ned=_frozen(self._v),
-            q_ned_frd=self._q,
-            on_ground=self._on_ground,
-            thrust_norm=self._thrust,
-        )
+        """The true state now (one object until the plant moves: it is immutable, and the
+        SITL asks for it several times a frame)."""
+        if self._state is None:
+            self._state = PlantState(
+                time_s=self.time_s,
+                position_ned=_frozen(self._p),
+                velocity_ned=_frozen(self._v),
+                q_ned_frd=self._q,
+                on_ground=self._on_ground,
+                thrust_norm=self._thrust,
+            )
+        return self._state
 
     def step(self, target: AttitudeTarget, duration_s: float) -> PlantState:
         """Hold ``target`` for ``duration_s`` seconds and return the state reached.
@@ -503,15 +560,18 @@ class Plant:
                 t, p, q = history[n - oldest]
             else:
                 row = n - n0 - 1
-                t, p, q = n * self._h, tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
+                t, p, q = n * self._h, tuple(p_new[row]), tuple(q_new[row])
             times.append(t)
             positions.append(p)
             attitudes.append(q)
-        poses = self._sensor.noisy_many(times, positions, attitudes)  # type: ignore[arg-type]
+        poses = (
+            self._sensor.noisy_many(times, positions, attitudes)  # type: ignore[arg-type]
+            if times
+            else []
+        )
         for n in range(max(n0 + 1, self._n - latency), self._n + 1):
             row = n - n0 - 1
-            p, q = tuple(p_new[row].tolist()), tuple(q_new[row].tolist())
-            self._sensor.record(n * self._h, p, q)  # type: ignore[arg-type]
+            self._sensor.record(n * self._h, tuple(p_new[row]), tuple(q_new[row]))
         return poses
 
     def measure_pose(self) -> PoseSample:
@@ -522,14 +582,16 @@ class Plant:
 
     def _advance(
         self, q_cmd: quat.Quaternion, thrust_cmd: float, n_target: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate to the grid point ``n_target``; the positions ``(m, 3)`` and attitudes
-        ``(m, 4)`` reached at the ``m`` grid points after the current one."""
+    ) -> tuple[_Rows, _Rows]:
+        """Integrate to the grid point ``n_target``; the positions and attitudes reached at
+        the ``m`` grid points after the current one, a row of floats each."""
         m = n_target - self._n
         if m <= 0:
-            return np.empty((0, 3)), np.empty((0, 4))
+            return [], []
+        self._state = None
         vectorised = self._vectorised
-        positions, attitudes = [], []
+        positions: _Rows = []
+        attitudes: _Rows = []
         for q_run, steps in self._command_runs(q_cmd, m):
             while steps > 0:
                 if vectorised and not self._on_ground:
@@ -537,24 +599,24 @@ class Plant:
                     if run is None or run.command != (q_run, thrust_cmd) or run.full:
                         run = self._run = _LagRun(self, q_run, thrust_cmd)
                     p_rows, q_rows = run.advance(self, min(steps, run.room))
-                    if len(p_rows):
-                        positions.append(p_rows)
-                        attitudes.append(q_rows)
+                    if p_rows:
+                        positions += p_rows
+                        attitudes += q_rows
                         steps -= len(p_rows)
                         continue
                 self._run = None  # the floor (or gusts): one step at a time
                 self._internal_step(q_run, thrust_cmd)
-                positions.append(np.array([self._p]))
-                attitudes.append(np.array([self._q]))
+                positions.append(self._p)
+                attitudes.append(self._q)
                 steps -= 1
-        return np.concatenate(positions), np.concatenate(attitudes)
+        return positions, attitudes
 
     def _command_runs(self, q_cmd: quat.Quaternion, m: int) -> list[tuple[quat.Quaternion, int]]:
         """The attitude commands applied over the next ``m`` steps (the dead time's queue,
         then ``q_cmd``) as ``(command, steps)`` runs; the queue moves on by ``m``."""
         pending = self._q_pending
         runs: list[tuple[quat.Quaternion, int]] = []
-        for q in list(pending)[:m]:
+        for q in itertools.islice(pending, m):
             if runs and runs[-1][0] == q:
                 runs[-1] = (q, runs[-1][1] + 1)
             else:
@@ -564,9 +626,14 @@ class Plant:
                 runs[-1] = (q_cmd, runs[-1][1] + m - len(pending))
             else:
                 runs.append((q_cmd, m - len(pending)))
-        for _ in range(min(m, len(pending))):
-            pending.popleft()
-            pending.append(q_cmd)
+        if m >= len(pending):  # the whole queue moves on: it holds q_cmd only
+            n = len(pending)
+            pending.clear()
+            pending.extend(itertools.repeat(q_cmd, n))
+        else:
+            for _ in range(m):
+                pending.popleft()
+                pending.append(q_cmd)
         return runs
 
     def _internal_step(self, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
@@ -654,11 +721,15 @@ class Plant:
 @dataclass(frozen=True, eq=False)
 class _RunTables:
     """A plant's runs' values at the stage times ``k h / 2`` of a run (its index ``k``)
-    and at its steps ``j`` (``powers``): computed once, sliced by every run."""
+    and at its steps ``j`` (``powers``): computed once, sliced by every run. The lists
+    are the same values as floats, for the short runs (:data:`FLOAT_RUN_STEPS`)."""
 
     attitude: np.ndarray | None  # s = 1 - exp(-t / tau_att), the share of the way
     thrust_decay: np.ndarray | None  # exp(-t / tau_thrust)
     powers: np.ndarray  # a^j, a the RK4 step's velocity factor (rk4_linear_coefficients)
+    powers_column: np.ndarray  # the same, shape (n, 1)
+    thrust_decay_list: list[float] | None
+    powers_list: list[float]
 
 
 class _LagRun:
@@ -668,7 +739,11 @@ class _LagRun:
 
     Every value of step ``j`` is a function of the first state and ``j`` alone, and the
     running sums are accumulated in the same order however the run is cut into calls:
-    one long call and many short ones reach the same states, bit for bit.
+    one long call and many short ones reach the same states, bit for bit. A call of at
+    most :data:`FLOAT_RUN_STEPS` steps computes on floats (:meth:`_advance_floats`), a
+    longer one on arrays (:meth:`_advance_arrays`): the same operations in the same
+    order on IEEE doubles, so the same bits (``tests/sitl/test_dynamics.py``); the cosines
+    and sines are numpy's in both.
     """
 
     def __init__(self, plant: Plant, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
@@ -677,15 +752,14 @@ class _LagRun:
         self.room = plant._max_run  # steps left in this run
         self.full = False
         self._j = 0
-        self._q0 = plant._q
         self._thrust0 = plant._thrust
-        self._p0 = np.array(plant._p)
-        self._v0 = np.array(plant._v)
-        self._sum_v = np.zeros((1, 3))  # sum_{i<j} a^-(i+1) u_i
-        self._sum_p = np.zeros((1, 3))  # sum_{i<j} (c v_i + y_i)
+        self._p0 = plant._p
+        self._v0 = plant._v
+        self._sum_v = (0.0, 0.0, 0.0)  # sum_{i<j} a^-(i+1) u_i
+        self._sum_p = (0.0, 0.0, 0.0)  # sum_{i<j} (c v_i + y_i)
         # attitude along the run: q(t) = q0 (x) (cos(phi/2), n sin(phi/2)), the geodesic to
         # q_cmd = q0 (x) exp(theta n / 2), phi = theta s(t), s = 1 - exp(-t / tau_att)
-        q0 = self._q0 if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
+        q0 = plant._q if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
         self._q0 = q0
         self._theta = 0.0
         R = quat.to_matrix(q0)
@@ -702,20 +776,35 @@ class _LagRun:
                 k0 = (nz * nx, nz * ny, nz * nz)
                 kc = (-nz * nx, -nz * ny, 1.0 - nz * nz)
                 ks = (ny, -nx, 0.0)
-                self._bz = tuple(  # type: ignore[assignment]
-                    tuple(R[i][0] * k[0] + R[i][1] * k[1] + R[i][2] * k[2] for i in range(3))
-                    for k in (k0, kc, ks)
-                )
+                r0, r1, r2 = R
+
+                def world(k: Vector3) -> Vector3:
+                    return (
+                        r0[0] * k[0] + r0[1] * k[1] + r0[2] * k[2],
+                        r1[0] * k[0] + r1[1] * k[1] + r1[2] * k[2],
+                        r2[0] * k[0] + r2[1] * k[1] + r2[2] * k[2],
+                    )
+
+                self._bz = (world(k0), world(kc), world(ks))
                 self._theta = theta
                 self._qn = quat.multiply(q0, (0.0, nx, ny, nz))
         self._tables = plant._tables
         self._prof = prof
         self._coefficients = plant._rk4_linear
+        # v' = F - drag v, F = -T bz + g e3 + drag wind: the thrust's factor and the rest
+        self._thrust_factor = -prof.thrust_max * prof.thrust_gain
+        drag, wind = prof.drag_per_s, prof.wind_ned
+        self._force_const = (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
 
-    def advance(self, plant: Plant, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """Up to ``m`` more steps: the positions and attitudes reached (fewer rows if the
-        floor would be reached: the plant stops before it); the plant's state follows."""
-        prof, tables, j0 = self._prof, self._tables, self._j
+    def advance(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
+        """Up to ``m`` more steps: the positions and attitudes reached (fewer if the floor
+        would be reached: the plant stops before it); the plant's state follows."""
+        if m <= FLOAT_RUN_STEPS:
+            return self._advance_floats(plant, m)
+        return self._advance_arrays(plant, m)
+
+    def _advance_arrays(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
+        tables, j0 = self._tables, self._j
         stages = slice(2 * j0, 2 * (j0 + m) + 1)  # RK4's stage times from the run's start
         b0_, bc_, bs_ = self._bz
         if self._theta > 0.0:
@@ -734,33 +823,145 @@ class _LagRun:
             thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * tables.thrust_decay[stages]
         else:
             thrust = np.full(2 * m + 1, thrust_cmd)
-        drag = prof.drag_per_s
-        wind = prof.wind_ned
-        # v' = F - drag v, F = -T bz + g e3 + drag wind
-        F = bz * (thrust * (-prof.thrust_max * prof.thrust_gain))[:, None]
-        F += (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
+        F = bz * (thrust * self._thrust_factor)[:, None]
+        F += self._force_const
         (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
         F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
-        powers = tables.powers[j0 : j0 + m + 1]
-        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j
-        sum_v = np.concatenate([self._sum_v, (b0 * F0 + bm * Fm + b1 * F1) / powers[1:, None]])
+        powers = tables.powers_column[j0 : j0 + m + 1]
+        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j; in place,
+        # in the order of ((b0 F0 + bm Fm) + b1 F1) / a^(j+1)
+        sum_v = np.empty((m + 1, 3))
+        sum_v[0] = self._sum_v
+        u = sum_v[1:]
+        np.multiply(F0, b0, out=u)
+        u += bm * Fm
+        u += b1 * F1
+        u /= powers[1:]
         sum_v.cumsum(axis=0, out=sum_v)
-        V = (sum_v + self._v0) * powers[:, None]
-        sum_p = np.concatenate([self._sum_p, cv * V[:-1] + e0 * F0 + em * Fm + e1 * F1])
+        V = sum_v + self._v0
+        V *= powers
+        sum_p = np.empty((m + 1, 3))
+        sum_p[0] = self._sum_p
+        y = sum_p[1:]  # ((c v + e0 F0) + em Fm) + e1 F1
+        np.multiply(V[:-1], cv, out=y)
+        y += e0 * F0
+        y += em * Fm
+        y += e1 * F1
         sum_p.cumsum(axis=0, out=sum_p)
         P = sum_p[1:] + self._p0
-        below = P[:, 2] >= 0.0  # on or under the floor
-        n = int(below.argmax()) if below.any() else m  # steps kept
+        z = P[:, 2]
+        n = m  # steps kept: those before the first on or under the floor (not NaN)
+        if z.max() >= 0.0:
+            n = int((z >= 0.0).argmax())
+            if n == 0:
+                return [], []
+        positions = P[:n].tolist()
+        attitudes = Q[:n].tolist()
+        self._finish(
+            plant,
+            n,
+            m,
+            tuple(sum_v[n].tolist()),
+            tuple(sum_p[n].tolist()),
+            tuple(positions[-1]),
+            tuple(V[n].tolist()),
+            tuple(attitudes[-1]),
+            float(thrust[2 * n]),
+        )
+        return positions, attitudes  # rows as lists: the caller takes the rows it needs
+
+    def _advance_floats(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
+        """:meth:`_advance_arrays` on floats, operation for operation (a short call's
+        arrays cost more than their arithmetic)."""
+        tables, j0 = self._tables, self._j
+        lo, hi = 2 * j0, 2 * (j0 + m) + 1
+        thrust_cmd = self.command[1]
+        if tables.thrust_decay_list is not None:
+            gap = self._thrust0 - thrust_cmd
+            thrust = [thrust_cmd + gap * decay for decay in tables.thrust_decay_list[lo:hi]]
+        else:
+            thrust = [thrust_cmd] * (hi - lo)
+        k = self._thrust_factor
+        thrust_force = [t * k for t in thrust]
+        cx, cy, cz = self._force_const
+        # F = bz * (T k) + const with bz = cos(phi) bc + sin(phi) bs + b0 (the arrays' order)
+        (b0x, b0y, b0z), (bcx, bcy, bcz), (bsx, bsy, bsz) = self._bz
+        if self._theta > 0.0:
+            phi = self._theta * tables.attitude[lo:hi]  # type: ignore[index]
+            half = 0.5 * phi[2::2]
+            F = [
+                (
+                    (c * bcx + s * bsx + b0x) * tk + cx,
+                    (c * bcy + s * bsy + b0y) * tk + cy,
+                    (c * bcz + s * bsz + b0z) * tk + cz,
+                )
+                for c, s, tk in zip(
+                    np.cos(phi).tolist(), np.sin(phi).tolist(), thrust_force, strict=True
+                )
+            ]
+            (q0w, q0x, q0y, q0z), (qnw, qnx, qny, qnz) = self._q0, self._qn
+            Q = [
+                (c * q0w + s * qnw, c * q0x + s * qnx, c * q0y + s * qny, c * q0z + s * qnz)
+                for c, s in zip(np.cos(half).tolist(), np.sin(half).tolist(), strict=True)
+            ]
+        else:
+            F = [(b0x * tk + cx, b0y * tk + cy, b0z * tk + cz) for tk in thrust_force]
+            Q = [self._q0] * m
+        (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
+        powers = tables.powers_list
+        svx, svy, svz = self._sum_v
+        spx, spy, spz = self._sum_p
+        vx0, vy0, vz0 = self._v0
+        px0, py0, pz0 = self._p0
+        a = powers[j0]
+        vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a  # V_j0
+        positions: _Rows = []
+        sv_before, sp_before = self._sum_v, self._sum_p  # the sums at the last step kept
+        n = m
+        for i in range(m):
+            (f0x, f0y, f0z), (fmx, fmy, fmz), (f1x, f1y, f1z) = F[2 * i : 2 * i + 3]
+            a = powers[j0 + i + 1]
+            svx += (b0 * f0x + bm * fmx + b1 * f1x) / a
+            svy += (b0 * f0y + bm * fmy + b1 * f1y) / a
+            svz += (b0 * f0z + bm * fmz + b1 * f1z) / a
+            spx += cv * vx + e0 * f0x + em * fmx + e1 * f1x
+            spy += cv * vy + e0 * f0y + em * fmy + e1 * f1y
+            spz += cv * vz + e0 * f0z + em * fmz + e1 * f1z
+            p = (spx + px0, spy + py0, spz + pz0)
+            if p[2] >= 0.0:  # on or under the floor: stop before it
+                n = i
+                break
+            sv_before, sp_before = (svx, svy, svz), (spx, spy, spz)
+            vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a
+            positions.append(p)
         if n == 0:
-            return P[:0], np.empty((0, 4))
-        Q = Q[:n]
-        self._j = j0 + n
-        self._sum_v, self._sum_p = sum_v[n : n + 1], sum_p[n : n + 1]
+            return [], []
+        attitudes = Q[:n]
+        self._finish(
+            plant, n, m, sv_before, sp_before, positions[-1], (vx, vy, vz), attitudes[-1],
+            thrust[2 * n],
+        )  # fmt: skip
+        return positions, attitudes
+
+    def _finish(
+        self,
+        plant: Plant,
+        n: int,
+        m: int,
+        sum_v: Vector3,
+        sum_p: Vector3,
+        p: Vector3,
+        v: Vector3,
+        q: quat.Quaternion,
+        thrust: float,
+    ) -> None:
+        """Move the run and the plant on by the ``n`` steps kept of the ``m`` asked for."""
+        self._j += n
+        self._sum_v, self._sum_p = sum_v, sum_p
         self.room -= n
         self.full = self.room == 0 or n < m
-        plant._p = tuple(P[n - 1].tolist())  # type: ignore[assignment]
-        plant._v = tuple(V[n].tolist())  # type: ignore[assignment]
-        plant._q = quat.normalize(tuple(Q[n - 1].tolist()))  # type: ignore[arg-type]
-        plant._thrust = min(1.0, max(0.0, float(thrust[2 * n])))
+        plant._p = p
+        plant._v = v
+        plant._q = quat.normalize(q)
+        plant._thrust = min(1.0, max(0.0, thrust))
         plant._n += n
-        return P[:n], Q
