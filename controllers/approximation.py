@@ -42,7 +42,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
 
 from controllers.errors import ApproximationError, ParameterError
 from controllers.input_sets import in_v_tilde
@@ -273,6 +272,8 @@ class _ZonotopeProblem:
             {"type": "ineq", "fun": self._inequalities, "jac": self._inequality_jacobian},
             {"type": "eq", "fun": self._equalities, "jac": self._equality_jacobian},
         ]
+        from scipy.optimize import minimize  # here: see controllers.polytope's imports
+
         iterations = 0
         for objective in (self._neg_sum_log, self._neg_log_volume):
             result = minimize(

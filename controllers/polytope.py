@@ -13,10 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from controllers.errors import GeometryError
+
+# scipy.optimize and scipy.spatial are imported where a hull or an LP is computed: they
+# cost about 0.4 s of import, which a user of the constants and of the cached sets (every
+# gs command's parser) does not need.
 
 COPLANAR_TOL = 1e-7
 """Two facets whose unit normals and offsets differ by less than this are merged."""
@@ -70,6 +72,8 @@ class Polytope:
             )
         if not np.all(np.isfinite(points)):
             raise GeometryError("hull points are not all finite")
+        from scipy.spatial import ConvexHull, QhullError
+
         try:
             hull = ConvexHull(points)
         except QhullError as exc:
@@ -85,6 +89,9 @@ class Polytope:
         b = np.asarray(b, dtype=float).reshape(-1)
         if A.ndim != 2 or A.shape[0] != b.shape[0]:
             raise GeometryError(f"A {A.shape} and b {b.shape} do not match")
+        from scipy.optimize import linprog
+        from scipy.spatial import HalfspaceIntersection, QhullError
+
         center, radius = chebyshev_center(A, b)
         for direction in np.vstack([np.eye(A.shape[1]), -np.eye(A.shape[1])]):
             extent = linprog(-direction, A_ub=A, b_ub=b, bounds=(None, None), method="highs")
@@ -128,6 +135,8 @@ class Polytope:
 
 def chebyshev_center(A: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[np.ndarray, float]:
     r"""Centre and radius of the largest ball in :math:`\{v : A v \le b\}` (an LP)."""
+    from scipy.optimize import linprog
+
     norms = np.linalg.norm(A, axis=1)
     d = A.shape[1]
     cost = np.zeros(d + 1)

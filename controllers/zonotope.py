@@ -21,7 +21,6 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
 
 from controllers.errors import GeometryError
 from controllers.polytope import Polytope
@@ -90,6 +89,8 @@ class Zonotope:
 
     def contains(self, v: ArrayLike, tol: float = 1e-9) -> bool:
         """Whether ``v`` is ``c + G beta`` for some ``|beta| <= 1`` (an LP feasibility test)."""
+        from scipy.optimize import linprog  # here: see controllers.polytope's imports
+
         n = self.G.shape[1]
         result = linprog(
             np.zeros(n),

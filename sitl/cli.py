@@ -42,7 +42,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sitl.config import (
     GLITCH_KINDS,
@@ -54,8 +54,6 @@ from sitl.config import (
 )
 from sitl.dynamics import PlantUnavailableError
 from sitl.event_loop import SimulationCore
-from sitl.fleet import FleetSimulation
-from sitl.fleet_collisions import Collision
 from sitl.fleet_config import (
     DEFAULT_COLLISION_RADIUS_M,
     DEFAULT_SPACING_M,
@@ -65,6 +63,9 @@ from sitl.fleet_config import (
 )
 from sitl.profiles import PROFILES
 from sitl.simulation import Simulation
+
+if TYPE_CHECKING:
+    from sitl.fleet_collisions import Collision
 
 
 def _window(text: str) -> tuple[float, float]:
@@ -506,6 +507,8 @@ def run_from_args(args: argparse.Namespace) -> int:
     fleet = is_fleet(args)
     try:
         if fleet:
+            from sitl.fleet import FleetSimulation  # a single vehicle needs none of it
+
             sim = FleetSimulation(fleet_config_from_args(args), on_collision=print_collision)
         else:
             sim = make_simulation(config_from_args(args))
@@ -540,15 +543,22 @@ def _watch_parent(stop: Callable[[], None], period_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
+DESCRIPTION = (
+    "A simulated PX4-like quadcopter over MAVLink/UDP (or a Crazyflie over CRTP/UDP) with "
+    "an emulated Qualisys QTM RT mocap stream."
+)
+
+
+def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
+    """The SITL's parser (``python -m sitl``'s, and ``gs sitl``'s with ``prog="gs sitl"``)."""
+    parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
+    add_arguments(parser)
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m sitl``; returns the exit code."""
-    parser = argparse.ArgumentParser(
-        prog="python -m sitl",
-        description="A simulated PX4-like quadcopter over MAVLink/UDP (or a Crazyflie over "
-        "CRTP/UDP) with an emulated Qualisys QTM RT mocap stream.",
-    )
-    add_arguments(parser)
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         return run_from_args(args)
     except SitlConfigError as exc:

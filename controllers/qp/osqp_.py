@@ -20,17 +20,11 @@ import time
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from controllers.errors import SolverError
 from controllers.qp.problem import HorizonQP, stacked_constraints
 from controllers.qp.result import QPResult, SolveStatus
-
-try:
-    import osqp
-except ImportError:  # pragma: no cover - osqp is a dependency; the error says how to fix it
-    osqp = None
 
 DEFAULT_SETTINGS: dict[str, Any] = {
     "eps_abs": 1e-7,
@@ -71,8 +65,18 @@ class OSQPBackend:
     name = "osqp"
 
     def __init__(self, problem: HorizonQP, settings: dict[str, Any] | None = None) -> None:
-        if osqp is None:
-            raise SolverError("the OSQP backend needs the 'osqp' package: pip install osqp")
+        # osqp (which imports jinja2 for its code generation) and scipy.sparse are
+        # imported here, by the backend's user: the default backend is DAQP, and every
+        # process that imports controllers.qp (each gs run) would pay them otherwise.
+        import scipy.sparse as sp
+
+        try:
+            import osqp
+        except ImportError:  # pragma: no cover - osqp is a dependency; the error says how
+            raise SolverError(
+                "the OSQP backend needs the 'osqp' package: pip install osqp"
+            ) from None
+        self._osqp = osqp
         self.problem = problem
         self.settings = {**DEFAULT_SETTINGS, **(settings or {})}
         nx, nu, Np = problem.nx, problem.nu, problem.horizon
@@ -116,7 +120,7 @@ class OSQPBackend:
         self._q[:] = 0.0  # OSQP's cost scaling depends on q: start from the same data
         self._l[:] = self._l0
         self._u[:] = self._u0
-        solver = osqp.OSQP()
+        solver = self._osqp.OSQP()
         solver.setup(self._P, self._q, self._Acons, self._l, self._u, **self.settings)
         self._solver = solver
 

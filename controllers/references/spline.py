@@ -38,13 +38,16 @@ fix ``n + 4`` of them: two degrees of freedom per axis are left to the energy.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import BSpline
 
 from controllers.errors import ParameterError
 from controllers.references.base import ReferenceSample
+
+if TYPE_CHECKING:  # imported where a spline is built: scipy.interpolate imports
+    from scipy.interpolate import BSpline  # scipy.optimize, ~0.4 s, which a parser never needs
 
 SPLINE_DEGREE = 7
 """Degree of Ref. 1's B-spline: the paper's "order 8" read as order = degree + 1."""
@@ -115,6 +118,8 @@ def minimum_energy_spline(
             f"{t.size} way-points and {end_order} end derivatives cannot determine a "
             f"minimum of the order-{energy_order} energy"
         )
+
+    from scipy.interpolate import BSpline
 
     knots = np.concatenate([np.full(degree + 1, t[0]), t[1:-1], np.full(degree + 1, t[-1])])
     n_coef = knots.size - degree - 1

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from groundstation.config import ConfigError, default_config_text, load_config
 from groundstation.errors import UsageError
 
 
@@ -22,6 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.config import ConfigError, default_config_text, load_config
+
     if args.print_default:
         print(default_config_text(), end="")
         return 0

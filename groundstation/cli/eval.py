@@ -6,17 +6,10 @@ import argparse
 import json
 import sys
 
+from controllers.constraint_sets import SET_NAMES
 from controllers.qp import BACKENDS
+from groundstation.controller_factory import CONTROLLER_NAMES
 from groundstation.errors import UsageError
-from groundstation.evaluation.closed_loop import (
-    CONTROLLER_NAMES,
-    SET_NAMES,
-    EvaluationError,
-    RunResult,
-    RunSpec,
-    run_closed_loop,
-)
-from groundstation.evaluation.matrix import format_table, paper_matrix, suite_matrix
 from sitl.dynamics import PROFILES
 
 
@@ -140,6 +133,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fly the requested runs and print their metrics; exit code 0."""
+    # the evaluation is imported by the command, not by every gs command's parser
+    from groundstation.evaluation.closed_loop import (
+        EvaluationError,
+        RunResult,
+        RunSpec,
+        run_closed_loop,
+    )
+    from groundstation.evaluation.matrix import format_table, paper_matrix, suite_matrix
+
     state = "auto" if args.state is None else args.state
     lag_z = args.lag_s if args.lag_z_s is None else args.lag_z_s
     try:

@@ -8,8 +8,6 @@ import math
 import sys
 
 from groundstation.errors import UsageError
-from groundstation.fleet.log import is_fleet_directory
-from groundstation.fleet.report import compute_fleet_report, format_fleet_report
 from groundstation.logs.reader import read_flight_log
 from groundstation.logs.recorder import FlightLogError
 from groundstation.logs.report import (
@@ -70,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--{name[:-2]} {value!r} is not a finite number of seconds")
     if args.from_s is not None and args.to_s is not None and args.to_s < args.from_s:
         raise UsageError(f"--to {args.to_s!r} is before --from {args.from_s!r}")
+    from groundstation.fleet.log import is_fleet_directory
+
     if is_fleet_directory(args.log):
         return _fleet_report(args)
     try:
@@ -96,6 +96,8 @@ def _fleet_report(args: argparse.Namespace) -> int:
             f"{args.log} is a fleet flight: --plot, --json, --phase, --from and --to apply "
             f"to one vehicle's log (gs report {args.log}/NAME)"
         )
+    from groundstation.fleet.report import compute_fleet_report, format_fleet_report
+
     try:
         print(format_fleet_report(compute_fleet_report(args.log)))
     except (FlightLogError, KeyError) as exc:

@@ -9,6 +9,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
+from groundstation.cli.main import COMMANDS, main
+
+HEAVY = ("scipy.optimize", "scipy.spatial", "matplotlib", "textual", "dask")
+"""Third-party packages no subcommand's parser needs (0.1-0.6 s of import each)."""
+
 
 def test_the_gs_parser_does_not_import_dask_or_the_sweep_statistics():
     code = (
@@ -29,3 +36,30 @@ def test_gs_sweep_still_reaches_its_command(tmp_path):
     )
     assert out.returncode == 2, out.stderr
     assert "none.toml" in out.stderr
+
+
+def test_the_gs_entry_point_imports_no_heavy_third_party_package():
+    """``gs run``'s path to its handler: the entry point and every parser, built."""
+    code = (
+        "import sys; import groundstation.cli.main as m; m.build_parser(); "
+        f"print(sorted(n for n in sys.modules if n.startswith({HEAVY!r})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.parametrize("command", [m.__name__.rsplit(".", 1)[1] for m in COMMANDS])
+def test_every_subcommand_still_has_its_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.startswith(f"usage: gs {command} ")
+
+
+def test_gs_sitl_hands_its_options_to_the_sitls_parser(capsys):
+    """Parsed by the SITL's own parser when the command runs: its choices still hold."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["sitl", "--profile", "no-such-profile"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: gs sitl ") and "'no-such-profile'" in err

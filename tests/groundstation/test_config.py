@@ -5,7 +5,7 @@ import typing
 
 import pytest
 
-import groundstation.cli.run as run
+import groundstation.cli.run_command as run
 from groundstation.cli.main import main
 from groundstation.config import (
     ConfigError,
