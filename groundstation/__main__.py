@@ -1,5 +1,3 @@
-import sys
+from groundstation.cli.main import console_main
 
-from groundstation.cli.main import main
-
-sys.exit(main())
+console_main()

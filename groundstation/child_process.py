@@ -37,6 +37,7 @@ several), and it is Linux-only; the SITL's own parent watch works everywhere.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import tempfile
@@ -46,8 +47,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-READ_POLL_S = 0.02
-"""How often :meth:`ChildProcess.read_line` looks at the child's output file (s)."""
+READ_POLL_S = 0.005
+"""How often :meth:`ChildProcess.read_line` looks at the child's output file (s); the
+child's death ends the wait at once (:func:`wait_for_exit`)."""
 
 
 class ChildError(RuntimeError):
@@ -164,10 +166,7 @@ class ChildProcess:
     def wait(self, timeout_s: float) -> int | None:
         """Wait at most ``timeout_s`` for the child to end; its exit code, or None."""
         assert self.process is not None, f"{self.name} was not started"
-        try:
-            return self.process.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            return None
+        return wait_for_exit(self.process, timeout_s)
 
     def send_signal(self, signum: int) -> None:
         """Send ``signum`` to the child (nothing when it has ended)."""
@@ -235,7 +234,8 @@ class ChildProcess:
                     f"{self.name} exited (code {code}) before it was ready: "
                     f"{self.stderr_tail().strip()}"
                 )
-            time.sleep(READ_POLL_S)  # polling a file for the child's first line
+            # polling the file for the child's first line; its death wakes this at once
+            wait_for_exit(self.process, min(READ_POLL_S, max(0.0, deadline - time.monotonic())))
         self.stop()
         raise ChildError(
             f"{self.name} did not get ready within {timeout_s} s: {self.stderr_tail().strip()}"
@@ -261,3 +261,28 @@ def read_written(file: IO[bytes] | None) -> str:
         return ""
     file.flush()
     return os.pread(file.fileno(), os.fstat(file.fileno()).st_size, 0).decode(errors="replace")
+
+
+def wait_for_exit(process: subprocess.Popen, timeout_s: float) -> int | None:
+    """Wait at most ``timeout_s`` for ``process`` to end; its exit code, or None.
+
+    On Linux (5.3 and later) the wait is a ``select`` on the child's pidfd, so it returns
+    the moment the child ends. :meth:`subprocess.Popen.wait` with a timeout sleeps and
+    polls instead, the sleeps doubling up to 50 ms: a child that ends after 70 ms is
+    seen after 110. Where there is no pidfd, that is the wait.
+    """
+    code = process.poll()
+    if code is not None or timeout_s <= 0.0:
+        return code
+    try:
+        pidfd = os.pidfd_open(process.pid)
+    except (AttributeError, OSError):  # not Linux, or a kernel before 5.3
+        try:
+            return process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+    try:
+        select.select([pidfd], [], [], timeout_s)  # readable once the child has ended
+    finally:
+        os.close(pidfd)
+    return process.poll()

@@ -10,6 +10,7 @@ naming the bad value and end the command with exit code 2.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from collections.abc import Sequence
 
@@ -48,5 +49,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The ``gs`` process (the console script, ``python -m groundstation``): :func:`main`,
+    then the exit without the interpreter's last garbage collection.
+
+    That collection walks every object of every imported module (numpy, scipy, the
+    MAVLink dialect's classes): 0.1-0.2 s of every ``gs run``'s exit, collecting nothing
+    the process needs (its files, sockets and threads are closed by the time
+    :func:`main` returns; ``atexit`` handlers and the joins of threads still run).
+    :func:`gc.freeze` moves every object out of the collector's reach, so it skips them.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from groundstation.child_process import ChildError, ChildProcess, StopPolicy
+from groundstation.child_process import ChildError, ChildProcess, StopPolicy, wait_for_exit
 from tests.support.waits import WAIT_S, wait_until
 
 
@@ -92,3 +93,25 @@ def test_output_to_a_file_with_stderr_merged(tmp_path: Path) -> None:
     child.start()
     assert child.wait(WAIT_S) == 0
     assert log.read_text().split() == ["out", "err"] == child.stdout().split()
+
+
+@pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "popen-wait"])
+def test_wait_for_exit_gives_the_code_once_ended_and_none_while_running(pidfd, monkeypatch):
+    if not pidfd:  # a platform without pidfds: Popen's own wait
+
+        def no_pidfd(pid: int) -> int:
+            raise OSError("no pidfd here")
+
+        monkeypatch.setattr(os, "pidfd_open", no_pidfd, raising=False)
+    elif not hasattr(os, "pidfd_open"):
+        pytest.skip("os.pidfd_open needs Linux 5.3 and Python 3.9")
+    sleeper = subprocess.Popen(python("import time; time.sleep(60)"))
+    try:
+        assert wait_for_exit(sleeper, 0.05) is None
+        assert sleeper.poll() is None  # still running: the wait did not end it
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    quitter = subprocess.Popen(python("import sys; sys.exit(3)"))
+    assert wait_for_exit(quitter, WAIT_S) == 3
+    assert wait_for_exit(quitter, 0.0) == 3  # ended: the code again, without a wait
