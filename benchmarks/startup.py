@@ -20,7 +20,9 @@ timing does not move any import):
 - ``start``: the process's start to the loop's start (all of the above before the flight).
 
 ``cpu`` is the CPU time (user + system) of the ``gs run`` child and its SITL (both
-waited for); ``gs cpu`` that of the ``gs run`` process alone. Prints medians and the
+waited for, exits included); ``gs_cpu`` that of the ``gs run`` process alone up to the
+end of its entry point, of which ``gs_start_cpu`` before the loop and
+``gs_flight_cpu`` in it. Prints medians and the
 ratios this / baseline, and writes ``benchmarks/results/startup.json``::
 
     git -C /path/to/repo worktree add /tmp/base main     # or: git archive REV | tar -x
@@ -36,6 +38,7 @@ import argparse
 import importlib.abc
 import importlib.machinery
 import json
+import math
 import os
 import platform
 import resource
@@ -75,15 +78,21 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
         return spec
 
 
+def _cpu_s() -> float:
+    """This process's CPU time so far, user and system (s)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _timed(marks: dict[str, float], cls: type, method: str, before: str, after: str) -> None:
     original = getattr(cls, method)
 
     def timed(self, *args, **kwargs):
-        marks[before] = time.time()
+        marks[before], marks[before + "_cpu"] = time.time(), _cpu_s()
         try:
             return original(self, *args, **kwargs)
         finally:
-            marks[after] = time.time()
+            marks[after], marks[after + "_cpu"] = time.time(), _cpu_s()
 
     setattr(cls, method, timed)
 
@@ -109,8 +118,7 @@ def child(argv: list[str]) -> None:
     try:  # the tree's own process entry (python -m groundstation), its exit included
         runpy.run_module("groundstation", run_name="__main__", alter_sys=True)
     finally:
-        usage = resource.getrusage(resource.RUSAGE_SELF)
-        marks["gs_cpu"] = usage.ru_utime + usage.ru_stime
+        marks["gs_cpu"] = _cpu_s()
         package = sys.modules["groundstation"].__file__
         print("STARTUP-BENCH " + json.dumps({**marks, "package": package}), flush=True)
 
@@ -148,6 +156,8 @@ def fly(tree: Path, ref: str, log_dir: Path) -> dict[str, float]:
         "total": t1 - t0,
         "cpu": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
         "gs_cpu": m["gs_cpu"],
+        "gs_start_cpu": m["flight_start_cpu"],
+        "gs_flight_cpu": m["flight_end_cpu"] - m["flight_start_cpu"],
     }
 
 
@@ -172,22 +182,20 @@ def main() -> None:
         for i in range(args.rounds):
             for name, tree in trees.items():
                 runs[name].append(fly(tree, args.ref, Path(tmp) / f"{name}-{i}"))
-    keys = (*PHASES, "cpu", "gs_cpu")
+    cpu_keys = ("cpu", "gs_cpu", "gs_start_cpu", "gs_flight_cpu")
     median = {
-        name: {k: statistics.median(r[k] for r in rs) for k in keys} for name, rs in runs.items()
+        name: {k: statistics.median(r[k] for r in rs) for k in (*PHASES, *cpu_keys)}
+        for name, rs in runs.items()
     }
-    print(
-        f"gs run --sitl --lockstep --ref {args.ref}: median of {args.rounds} runs each, "
-        "wall s (cpu: gs run and its SITL; gs cpu: gs run alone)"
-    )
-    print(f"{'tree':<10}" + "".join(f"{k:>9}" for k in keys))
-    for name, m in median.items():
-        print(f"{name:<10}" + "".join(f"{m[k]:>9.3f}" for k in keys))
-    if "baseline" in median:
-        old, new = median["baseline"], median["this"]
-        print(
-            f"{'ratio':<10}" + "".join(f"{new[k] / old[k] if old[k] else 0.0:>9.2f}" for k in keys)
-        )
+    print(f"gs run --sitl --lockstep --ref {args.ref}: median of {args.rounds} runs each")
+    for title, keys, width in (("wall s", PHASES, 9), ("CPU s", cpu_keys, 15)):
+        print(f"{title:<10}" + "".join(f"{k:>{width}}" for k in keys))
+        for name, m in median.items():
+            print(f"{name:<10}" + "".join(f"{m[k]:>{width}.3f}" for k in keys))
+        if "baseline" in median:
+            old, new = median["baseline"], median["this"]
+            ratios = (new[k] / old[k] if old[k] else math.nan for k in keys)
+            print(f"{'ratio':<10}" + "".join(f"{r:>{width}.2f}" for r in ratios))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps(

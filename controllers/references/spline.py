@@ -38,16 +38,13 @@ fix ``n + 4`` of them: two degrees of freedom per axis are left to the energy.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.errors import ParameterError
 from controllers.references.base import ReferenceSample
-
-if TYPE_CHECKING:  # imported where a spline is built: scipy.interpolate imports
-    from scipy.interpolate import BSpline  # scipy.optimize, ~0.4 s, which a parser never needs
+from controllers.references.bspline import BSpline
 
 SPLINE_DEGREE = 7
 """Degree of Ref. 1's B-spline: the paper's "order 8" read as order = degree + 1."""
@@ -83,7 +80,8 @@ def minimum_energy_spline(
 
     Returns
     -------
-    A vector-valued :class:`scipy.interpolate.BSpline` with ``(m, d)`` coefficients.
+    A vector-valued :class:`~controllers.references.bspline.BSpline` with ``(m, d)``
+    coefficients.
 
     Raises
     ------
@@ -119,11 +117,9 @@ def minimum_energy_spline(
             f"minimum of the order-{energy_order} energy"
         )
 
-    from scipy.interpolate import BSpline
-
     knots = np.concatenate([np.full(degree + 1, t[0]), t[1:-1], np.full(degree + 1, t[-1])])
     n_coef = knots.size - degree - 1
-    basis = BSpline(knots, np.eye(n_coef), degree, extrapolate=False)
+    basis = BSpline(knots, np.eye(n_coef), degree)
 
     rows = [_basis_values(basis, t)]
     rhs = [w]
@@ -143,7 +139,7 @@ def minimum_energy_spline(
             f"the minimum-energy spline is not unique for {t.size} way-points "
             f"(KKT rank {rank} of {kkt.shape[0]})"
         )
-    return BSpline(knots, solution[:n_coef], degree, extrapolate=False)
+    return BSpline(knots, solution[:n_coef], degree)
 
 
 def spline_energy(spline: BSpline, order: int = ENERGY_ORDER) -> float:
