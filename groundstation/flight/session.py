@@ -15,6 +15,7 @@ import socket
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from groundstation.config import StationConfig
 from groundstation.estimation.estimator import StateEstimator
@@ -37,11 +38,14 @@ from groundstation.flight.sitl_process import SitlProcess
 from groundstation.flight.snapshot import Outcome
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder, jsonable
-from groundstation.operator.server import ControlServer, ControlSocketError, socket_path
+from groundstation.operator.socket_file import ControlSocketError, socket_path
 from links.clock import Clock, MonotonicClock, SettableClock
 from links.mocap.pose import MocapError, PoseSource
 from links.vehicle import LinkError, SetpointLimits, VehicleLink
 from sitl.dynamics import PROFILES
+
+if TYPE_CHECKING:  # imported where a control socket is served (not with "off")
+    from groundstation.operator.server import ControlServer
 
 
 class FlightError(RuntimeError):
@@ -243,6 +247,8 @@ def attach_flight(
         control = None
         path = socket_path(control_socket)
         if path is not None:
+            from groundstation.operator.server import ControlServer  # its protocol: 50 ms
+
             info = {"log_dir": str(recorder.directory), "preset": factory.preset.name}
             try:
                 control = stack.enter_context(ControlServer(session, path, info))
