@@ -16,6 +16,7 @@ import collections
 import math
 
 import numpy as np
+import numpy.ma  # noqa: F401 -- np.percentile's first call imports it: not on the loop
 
 
 class SourceTime:
