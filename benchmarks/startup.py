@@ -11,7 +11,8 @@ timing does not move any import):
 - ``python``: the process's start to the first line of this script (the interpreter);
 - ``to_sitl``: from there to the SITL child's start (the station's imports, the
   configuration, the constraint set);
-- ``sitl``: the SITL child's start to its READY line;
+- ``sitl``: the SITL child's start to its READY line (the station importing its link
+  and mocap modules meanwhile, where the tree does);
 - ``connect``: the READY line to the loop's start (the rest of the imports, the log,
   the link's and the mocap's first contact);
 - ``flight``: the loop;
@@ -97,6 +98,25 @@ def _timed(marks: dict[str, float], cls: type, method: str, before: str, after: 
     setattr(cls, method, timed)
 
 
+def _time_sitl(marks: dict[str, float], cls: type) -> None:
+    """``sitl_start`` at the child's start (``launch``, where the tree has it: the station
+    then works while the SITL starts), ``sitl_ready`` once ``start`` has its READY line."""
+    for method in ("launch", "start"):
+        original = getattr(cls, method, None)
+        if original is None:
+            continue
+
+        def timed(self, *args, _original=original, _method=method, **kwargs):
+            marks.setdefault("sitl_start", time.time())
+            try:
+                return _original(self, *args, **kwargs)
+            finally:
+                if _method == "start":
+                    marks["sitl_ready"] = time.time()
+
+        setattr(cls, method, timed)
+
+
 def child(argv: list[str]) -> None:
     """Run ``gs`` with ``argv`` in this process, timing its phases; print them as JSON
     (``gs cpu`` up to the end of the tree's entry point, before the interpreter exits)."""
@@ -105,9 +125,7 @@ def child(argv: list[str]) -> None:
         0,
         _PatchOnImport(
             {
-                "groundstation.flight.sitl_process": lambda m: _timed(
-                    marks, m.SitlProcess, "start", "sitl_start", "sitl_ready"
-                ),
+                "groundstation.flight.sitl_process": lambda m: _time_sitl(marks, m.SitlProcess),
                 "groundstation.flight.runtime": lambda m: _timed(
                     marks, m.Runtime, "run", "flight_start", "flight_end"
                 ),

@@ -163,7 +163,11 @@ def open_flight(
         process = None
         if sitl is not None:
             control_hz = 1.0 / factory.sample_time_s  # the LockstepPacer's rate_hz
-            process = stack.enter_context(SitlProcess(sitl_options(sitl, config, control_hz)))
+            process = SitlProcess(sitl_options(sitl, config, control_hz))
+            stack.callback(process.stop)
+            process.launch()
+            _import_link_and_mocap(config)  # while the SITL starts: 0.1 s of each's 0.3 s
+            process.start()  # its READY line
         yield stack.enter_context(
             attach_flight(
                 config,
@@ -301,6 +305,17 @@ def flight_meta(config: StationConfig, factory: SegmentFactory, lockstep: bool) 
         "tracking_lead_s": factory.tracking_lead_s,
         "lockstep": lockstep,
     }
+
+
+def _import_link_and_mocap(config: StationConfig) -> None:
+    """Import the modules :func:`_make_link` and :func:`_make_mocap` will use for a flight
+    on the bundled SITL (its mocap is Qualisys QTM: qtm-rt and asyncio), so that their
+    import overlaps the SITL's start-up; a backend that needs an optional package is
+    left to :func:`_make_link`, which reports it."""
+    import links.mocap.qualisys  # noqa: F401
+
+    if config.link.backend == "pymavlink":
+        import links.mavlink_link  # noqa: F401
 
 
 def _make_link(

@@ -137,10 +137,19 @@ class SitlProcess:
         """The child's :class:`subprocess.Popen` (its ``pid``, ``returncode``)."""
         return self.child.process
 
-    def start(self) -> SitlEndpoints:
-        """Start the child and wait for its READY line."""
+    def launch(self) -> None:
+        """Start the child without waiting for it: :meth:`start` then reads its READY
+        line, so a caller can do its own work while the SITL starts (0.2-0.3 s)."""
         try:
             self.child.start()
+        except ChildError as exc:
+            raise SitlError(str(exc)) from None
+
+    def start(self) -> SitlEndpoints:
+        """Start the child (unless :meth:`launch` did) and wait for its READY line."""
+        if self.child.process is None:
+            self.launch()
+        try:
             line = self.child.read_line(self.ready_timeout_s)
         except ChildError as exc:
             raise SitlError(str(exc)) from None

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.child_process import ChildError, ChildProcess, StopPolicy, wait_for_exit
+from groundstation.flight.sitl_process import SitlProcess
 from tests.support.waits import WAIT_S, wait_until
 
 
@@ -115,3 +116,19 @@ def test_wait_for_exit_gives_the_code_once_ended_and_none_while_running(pidfd, m
     quitter = subprocess.Popen(python("import sys; sys.exit(3)"))
     assert wait_for_exit(quitter, WAIT_S) == 3
     assert wait_for_exit(quitter, 0.0) == 3  # ended: the code again, without a wait
+
+
+def test_a_launched_sitl_is_the_one_whose_ready_line_start_reads() -> None:
+    """``launch`` starts the child, ``start`` then only waits for its READY line (the
+    station imports its link meanwhile): one child, its endpoints, a clean stop."""
+    sitl = SitlProcess(["--profile", "ideal", "--lockstep"])
+    try:
+        sitl.launch()
+        pid = sitl.process.pid
+        endpoints = sitl.start()
+        assert sitl.process.pid == pid  # no second child
+        assert endpoints.mavlink_url.startswith("udpout:127.0.0.1:")
+        assert endpoints.fields["clock"] == "lockstep"
+    finally:
+        code = sitl.stop()
+    assert code == 0  # SIGTERM ends it cleanly
