@@ -1,9 +1,9 @@
 """``gs run``: fly a whole flight (connect, arm, take off, track, land) and report it.
 
-This module is the parser only; the flight is :mod:`groundstation.cli.run_command`,
-imported when the command runs (as ``gs sweep``'s): ``gs`` builds every subcommand's
-parser, so a parser that imported the station's flight stack would make every other
-command pay for it.
+This module is the parser only; the command is :mod:`groundstation.cli.run_command`
+(its flight :mod:`groundstation.cli.run_flight`), imported when the command runs (as
+``gs sweep``'s): ``gs`` builds every subcommand's parser, so a parser that imported the
+station's flight stack would make every other command pay for it.
 """
 
 from __future__ import annotations

@@ -1,30 +1,26 @@
-"""``gs run``'s flight: the configuration, the flight, the report (the parser is
-:mod:`groundstation.cli.run`)."""
+"""``gs run``'s command: the configuration, the constraint set, the SITL's launch, then
+the flight (:mod:`groundstation.cli.run_flight`; the parser is :mod:`groundstation.cli.run`).
+
+The SITL child is launched as soon as its options are known (they need the preset's
+control rate, so after the segment factory) and the flight's modules are imported
+while it starts: the two take 0.2-0.3 s each, and with a core free they overlap. A bad
+configuration, set or option still fails before anything is started; whatever fails
+after the launch stops the SITL on the way out.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
-import signal
 import sys
-import time
 import tomllib
-from pathlib import Path
 
 from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
-from groundstation.errors import UsageError
-from groundstation.estimation.estimator import StateEstimator
-from groundstation.flight.scripts import AutoFlight, ManualFlight
+from groundstation.errors import FlightError, UsageError
 from groundstation.flight.segments import SegmentError, SegmentFactory
-from groundstation.flight.session import FlightError, SitlRequest, open_flight
-from groundstation.flight.sitl_process import SitlError
-from groundstation.flight.snapshot import Outcome, Snapshot
-from groundstation.logs.recorder import FlightLogError
+from groundstation.flight.sitl_process import SitlError, SitlProcess, SitlRequest, launch_sitl
 from links.crazyflie.thrust import CRAZYFLIE_21
-
-STATUS_PERIOD_S = 0.25
 
 
 def _configure(args: argparse.Namespace) -> StationConfig:
@@ -93,101 +89,17 @@ def run(args: argparse.Namespace) -> int:
         factory = SegmentFactory.for_config(config)
     except (ControllersError, SegmentError) as exc:
         raise UsageError(f"cannot fly: {exc}") from exc
-
-    script = ManualFlight() if args.manual else AutoFlight(hover_s=config.flight.hover_s)
-    interrupts = []
-
-    def on_signal(signum: int, _frame: object) -> None:
-        interrupts.append(signum)
-        if len(interrupts) > 1:
-            raise KeyboardInterrupt
-        script.abort(f"{signal.Signals(signum).name} received")
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
+    process: SitlProcess | None = None
     try:
-        with open_flight(
-            config,
-            factory,
-            StateEstimator(config.estimator),
-            _sitl_request(args),
-            control_socket=args.control_socket,
-        ) as flight:
-            print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
-            if flight.control is not None:
-                print(f"gs run: control socket {flight.control.path}", file=sys.stderr)
+        request = _sitl_request(args)
+        if request is not None:  # the LockstepPacer's rate is the preset's
+            process = launch_sitl(request, config, 1.0 / factory.sample_time_s)
+        from groundstation.cli.run_flight import fly  # imported while the SITL starts
 
-            def step(snap: Snapshot) -> object:
-                if flight.control is not None:
-                    flight.control.observe(snap)
-                status.show(snap)
-                if flight.sitl is not None and not flight.sitl.alive():
-                    return Outcome(
-                        False, f"the SITL exited (code {flight.sitl.process.returncode})"
-                    )
-                return script(snap)
-
-            outcome = flight.runtime.run(step)
-            status.close()
-            if not outcome.completed and flight.sitl is not None and not flight.sitl.alive():
-                outcome = Outcome(
-                    False,
-                    f"{outcome.reason}; the SITL exited (code {flight.sitl.process.returncode})",
-                )
-            flight.finish(outcome)
-            directory = flight.recorder.directory
-    except (FlightError, SitlError, FlightLogError) as exc:
-        status.close()
+        return fly(args, config, factory, request, process)
+    except (FlightError, SitlError) as exc:  # before the flight opened
         print(f"gs run: error: {exc}", file=sys.stderr)
         return 1
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    print_report(directory)
-    verdict = "completed" if outcome.completed else "NOT completed"
-    print(f"gs run: flight {verdict}: {outcome.reason}", file=sys.stderr)
-    return 0 if outcome.completed else 1
-
-
-def print_report(directory: Path) -> None:
-    """The flight's report (``gs report``), on standard output."""
-    from groundstation.logs.reader import read_flight_log
-    from groundstation.logs.report import compute_report, format_report
-
-    try:
-        print(format_report(compute_report(read_flight_log(directory))))
-    except (FlightLogError, OSError, ValueError) as exc:
-        print(f"gs run: no report from {directory}: {exc}", file=sys.stderr)
-
-
-class StatusLine:
-    """A one-line live status on a terminal, redrawn a few times a second."""
-
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self._last = 0.0
-        self._drawn = False
-
-    def show(self, snap: Snapshot) -> None:
-        now = time.monotonic()
-        if not self.enabled or now - self._last < STATUS_PERIOD_S:
-            return
-        self._last = now
-        tel = snap.telemetry
-        err = snap.error_m
-        pose = "-" if snap.pose_age_s is None else f"{1e3 * snap.pose_age_s:.0f}ms"
-        line = (
-            f"t {snap.t_s:7.2f}  {snap.phase.value:<9} {tel.mode:<9} "
-            f"err {'-' if math.isnan(err) else f'{1e3 * err:6.1f}mm'}  "
-            f"solve {1e6 * snap.solve_time_median_s:5.0f}us  "
-            f"link {'ok' if tel.connected else 'LOST'}  pose {pose}  "
-            f"fb {snap.fallbacks} ref {snap.setpoints_refused}"
-        )
-        sys.stderr.write("\r" + line[:150].ljust(150))
-        sys.stderr.flush()
-        self._drawn = True
-
-    def close(self) -> None:
-        if self._drawn:
-            sys.stderr.write("\n")
-            self._drawn = False
+        if process is not None:
+            process.stop()  # idempotent: the flight stopped it already, unless it failed

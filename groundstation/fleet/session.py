@@ -38,14 +38,13 @@ from groundstation.flight.first_contact import (
 )
 from groundstation.flight.segments import SegmentError, SegmentFactory
 from groundstation.flight.session import (
-    SITL_LOCKSTEP_TIMEOUT_S,
     FlightError,
     SitlRequest,
     _make_link,
     _make_mocap,
     flight_meta,
 )
-from groundstation.flight.sitl_process import SitlProcess
+from groundstation.flight.sitl_process import SITL_LOCKSTEP_TIMEOUT_S, SitlProcess
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder
 from links.clock import Clock, MonotonicClock, SettableClock

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import socket
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from groundstation.config import StationConfig
+from groundstation.errors import FlightError
 from groundstation.estimation.estimator import StateEstimator
 from groundstation.flight.first_contact import (
     link_open_failure,
@@ -34,7 +34,7 @@ from groundstation.flight.pacing import (
 )
 from groundstation.flight.runtime import Runtime
 from groundstation.flight.segments import SegmentFactory
-from groundstation.flight.sitl_process import SitlProcess
+from groundstation.flight.sitl_process import SitlProcess, SitlRequest, launch_sitl
 from groundstation.flight.snapshot import Outcome
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder, jsonable
@@ -46,10 +46,6 @@ from sitl.dynamics import PROFILES
 
 if TYPE_CHECKING:  # imported where a control socket is served (not with "off")
     from groundstation.operator.server import ControlServer
-
-
-class FlightError(RuntimeError):
-    """The flight could not start (no vehicle, no mocap); the message says which."""
 
 
 @dataclass
@@ -78,75 +74,6 @@ class Flight:
         )
 
 
-SITL_LOCKSTEP_TIMEOUT_S = 2.0
-"""How long the SITL holds a frame for the station's answer (wall s; its own default is
-0.5). A loaded machine can pause the station for longer than 0.5 s; a frame released
-without its answer lets the simulation run ahead of the station, whose link then looks
-lost in simulated time (seen as a 'vehicle link lost' hover in tests at load average
-10). Below the station's own stall bound (``pacing.LOCKSTEP_STALL_S``); a
-``--sitl-option=--lockstep-timeout=...`` after it still wins."""
-
-
-@dataclass(frozen=True)
-class SitlRequest:
-    """The bundled SITL a flight starts (``gs run --sitl``'s options)."""
-
-    profile: str = "crazyflie"
-    """The simulated vehicle's profile (``sitl.dynamics.PROFILES``)."""
-    seed: int = 0
-    """The simulation's noise seed."""
-    lockstep: bool = False
-    """Step the simulation with the station (deterministic; tests and batch)."""
-    lockstep_every_frame: bool = False
-    """In lockstep, have the SITL wait for an answer at every mocap frame (its own
-    default, the old contract) instead of only at the station's control instants
-    (``--lockstep-control-hz``, the frames between streamed): for comparisons."""
-    extra_options: tuple[str, ...] = ()
-    """More SITL options, as on its command line (``--mavlink-loss=0.2``)."""
-
-
-def sitl_options(
-    request: SitlRequest, config: StationConfig, control_hz: float | None = None
-) -> list[str]:
-    """The SITL's command-line options for ``request``.
-
-    In lockstep the SITL is told the station's control rate ``control_hz`` (exactly, as
-    ``repr`` of the float), so it waits only at the control frames, unless the request
-    asks for every frame, ``control_hz`` is None or the vehicle is a Crazyflie. MAVSDK
-    listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so for that
-    backend the SITL is told to send to a free local port.
-    """
-    options = ["--profile", request.profile, "--seed", str(request.seed)]
-    if request.lockstep:
-        if config.link.backend == "mavsdk":
-            raise FlightError(
-                "--lockstep needs the pymavlink link: MAVSDK stamps and "
-                "re-sends setpoints itself, so it cannot echo frame times"
-            )
-        options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]
-        # The Crazyflie's lockstep answers every frame (sitl.crazyflie, rule 3): the
-        # external poses sent between control frames must reach it on time.
-        sparse = not request.lockstep_every_frame and config.link.backend != "crazyflie"
-        if control_hz is not None and sparse:
-            options += ["--lockstep-control-hz", repr(control_hz)]
-    if config.link.backend == "mavsdk":
-        options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
-    if config.link.backend == "crazyflie":  # the SITL as a Crazyflie, CRTP over UDP
-        options += ["--vehicle", "crazyflie", "--crtp-port", "0"]
-    if config.link.signing_key_file:  # the bundled vehicle shares the station's key
-        options += ["--signing-key-file", config.link.signing_key_file]
-    elif config.link.signing_passphrase:
-        options += ["--signing-passphrase", config.link.signing_passphrase]
-    return options + list(request.extra_options)
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 @contextlib.contextmanager
 def open_flight(
     config: StationConfig,
@@ -155,17 +82,20 @@ def open_flight(
     sitl: SitlRequest | None = None,
     *,
     control_socket: str = "off",
+    launched: SitlProcess | None = None,
 ) -> Iterator[Flight]:
     """Open a flight (module docstring): on a SITL started for it (``sitl``) or, with
     ``None``, on the vehicle the configuration names. Raises :class:`FlightError`
-    when it cannot."""
+    when it cannot.
+
+    ``launched`` is the SITL of ``sitl`` when the caller launched it already
+    (:func:`~groundstation.flight.sitl_process.launch_sitl`, so that it starts while the
+    caller imports; ``gs run`` does); it is stopped on the way out all the same."""
     with contextlib.ExitStack() as stack:
         process = None
         if sitl is not None:
-            control_hz = 1.0 / factory.sample_time_s  # the LockstepPacer's rate_hz
-            process = SitlProcess(sitl_options(sitl, config, control_hz))
+            process = launched or launch_sitl(sitl, config, 1.0 / factory.sample_time_s)
             stack.callback(process.stop)
-            process.launch()
             _import_link_and_mocap(config)  # while the SITL starts: 0.1 s of each's 0.3 s
             process.start()  # its READY line
         yield stack.enter_context(

@@ -11,11 +11,17 @@ and ``--exit-with-parent`` so that it never outlives the station.
 from __future__ import annotations
 
 import json
+import socket
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from groundstation.child_process import ChildError, ChildProcess, StopPolicy
+from groundstation.errors import FlightError
+
+if TYPE_CHECKING:
+    from groundstation.config import StationConfig
 
 FLEET_REPORT = "SITL FLEET REPORT "
 """How the fleet SITL's last line starts: its JSON report follows."""
@@ -183,3 +189,81 @@ class SitlProcess:
 def _has_option(options: Sequence[str], name: str) -> bool:
     """Whether ``name`` is among ``options`` (``--name VALUE`` or ``--name=VALUE``)."""
     return any(o == name or o.startswith(name + "=") for o in options)
+
+
+SITL_LOCKSTEP_TIMEOUT_S = 2.0
+"""How long the SITL holds a frame for the station's answer (wall s; its own default is
+0.5). A loaded machine can pause the station for longer than 0.5 s; a frame released
+without its answer lets the simulation run ahead of the station, whose link then looks
+lost in simulated time (seen as a 'vehicle link lost' hover in tests at load average
+10). Below the station's own stall bound (``pacing.LOCKSTEP_STALL_S``); a
+``--sitl-option=--lockstep-timeout=...`` after it still wins."""
+
+
+@dataclass(frozen=True)
+class SitlRequest:
+    """The bundled SITL a flight starts (``gs run --sitl``'s options)."""
+
+    profile: str = "crazyflie"
+    """The simulated vehicle's profile (``sitl.dynamics.PROFILES``)."""
+    seed: int = 0
+    """The simulation's noise seed."""
+    lockstep: bool = False
+    """Step the simulation with the station (deterministic; tests and batch)."""
+    lockstep_every_frame: bool = False
+    """In lockstep, have the SITL wait for an answer at every mocap frame (its own
+    default, the old contract) instead of only at the station's control instants
+    (``--lockstep-control-hz``, the frames between streamed): for comparisons."""
+    extra_options: tuple[str, ...] = ()
+    """More SITL options, as on its command line (``--mavlink-loss=0.2``)."""
+
+
+def sitl_options(
+    request: SitlRequest, config: StationConfig, control_hz: float | None = None
+) -> list[str]:
+    """The SITL's command-line options for ``request``.
+
+    In lockstep the SITL is told the station's control rate ``control_hz`` (exactly, as
+    ``repr`` of the float), so it waits only at the control frames, unless the request
+    asks for every frame, ``control_hz`` is None or the vehicle is a Crazyflie. MAVSDK
+    listens (``udpin``) for a vehicle that sends to it, as with PX4's SITL, so for that
+    backend the SITL is told to send to a free local port.
+    """
+    options = ["--profile", request.profile, "--seed", str(request.seed)]
+    if request.lockstep:
+        if config.link.backend == "mavsdk":
+            raise FlightError(
+                "--lockstep needs the pymavlink link: MAVSDK stamps and "
+                "re-sends setpoints itself, so it cannot echo frame times"
+            )
+        options += ["--lockstep", "--lockstep-timeout", f"{SITL_LOCKSTEP_TIMEOUT_S:g}"]
+        # The Crazyflie's lockstep answers every frame (sitl.crazyflie, rule 3): the
+        # external poses sent between control frames must reach it on time.
+        sparse = not request.lockstep_every_frame and config.link.backend != "crazyflie"
+        if control_hz is not None and sparse:
+            options += ["--lockstep-control-hz", repr(control_hz)]
+    if config.link.backend == "mavsdk":
+        options += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
+    if config.link.backend == "crazyflie":  # the SITL as a Crazyflie, CRTP over UDP
+        options += ["--vehicle", "crazyflie", "--crtp-port", "0"]
+    if config.link.signing_key_file:  # the bundled vehicle shares the station's key
+        options += ["--signing-key-file", config.link.signing_key_file]
+    elif config.link.signing_passphrase:
+        options += ["--signing-passphrase", config.link.signing_passphrase]
+    return options + list(request.extra_options)
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def launch_sitl(request: SitlRequest, config: StationConfig, control_hz: float) -> SitlProcess:
+    """The SITL of ``request`` for a station of ``config`` ticking at ``control_hz``,
+    launched (:meth:`SitlProcess.launch`): its READY line is for :meth:`SitlProcess.start`
+    to read, and the caller must stop it."""
+    process = SitlProcess(sitl_options(request, config, control_hz))
+    process.launch()
+    return process

@@ -69,7 +69,7 @@ def test_gs_runs_flight_stack_and_the_papers_references_import_no_scipy():
     """A gs run child imports its handler and builds its reference (ref1's minimum-snap
     spline among them): none of it needs scipy, whose import is 0.4-0.7 s of CPU."""
     code = (
-        "import sys; import groundstation.cli.run_command; "
+        "import sys; import groundstation.cli.run_command, groundstation.cli.run_flight; "
         "from controllers.references import get_reference; "
         "[get_reference(f'ref{i}').sample([0.0, 1.0]) for i in range(1, 5)]; "
         "print(sorted(n for n in sys.modules if n.split('.')[0] in ('scipy', 'osqp')))"

@@ -5,7 +5,8 @@ import typing
 
 import pytest
 
-import groundstation.cli.run_command as run
+import groundstation.cli.run_command as run_command
+import groundstation.cli.run_flight as run
 from groundstation.cli.main import main
 from groundstation.config import (
     ConfigError,
@@ -128,7 +129,7 @@ def test_check_command_gives_one_line_and_exit_2(tmp_path, capsys):
 def test_gs_run_hands_the_estimator_section_to_its_estimator(tmp_path, monkeypatch, capsys):
     seen = []
 
-    def open_flight(config, factory, estimator, sitl=None, *, control_socket="off"):
+    def open_flight(config, factory, estimator, sitl=None, *, control_socket="off", launched=None):
         seen.append(estimator.config)
         raise FlightError("stopped by the test before any socket")
 
@@ -138,3 +139,30 @@ def test_gs_run_hands_the_estimator_section_to_its_estimator(tmp_path, monkeypat
     assert main(["run", "--config", str(path), "--quiet"]) == 1
     assert "stopped by the test" in capsys.readouterr().err
     assert seen == [EstimatorConfig(position_noise_m=0.001, max_jump_m=0.3)]
+
+
+def test_gs_run_stops_the_sitl_it_launched_when_the_flight_does_not_open(
+    tmp_path, monkeypatch, capsys
+):
+    """The SITL starts while gs run imports its flight: a flight that then fails to
+    open still leaves no SITL behind (and says why)."""
+    launched, launch_sitl = [], run_command.launch_sitl
+
+    def launch(*args):
+        launched.append(launch_sitl(*args))
+        return launched[-1]
+
+    def open_flight(*args, **kwargs):
+        raise FlightError("stopped by the test after the launch")
+
+    monkeypatch.setattr(run_command, "launch_sitl", launch)
+    monkeypatch.setattr(run, "open_flight", open_flight)
+    argv = ["run", "--sitl", "--lockstep", "--quiet", "--control-socket", "off"]
+    try:
+        assert main([*argv, "--log-dir", str(tmp_path)]) == 1
+        assert "gs run: error: stopped by the test after the launch" in capsys.readouterr().err
+        [sitl] = launched
+        assert not sitl.alive() and sitl.process.returncode is not None
+    finally:
+        for process in launched:
+            process.stop()
