@@ -257,6 +257,12 @@ class MavlinkLink:
         """The ``.tlog`` file, or None."""
         return self._tlog_path
 
+    @property
+    def tlog_queue_full(self) -> int:
+        """Frames that waited for room in the ``.tlog`` writer's queue (none is dropped)."""
+        tlog = self._tlog
+        return 0 if tlog is None else tlog.queue_full_waits
+
     # -- telemetry --------------------------------------------------------------------
 
     def wait_received(self, timeout_s: float) -> bool:

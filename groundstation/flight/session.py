@@ -62,8 +62,12 @@ class Flight:
     """The control socket's server (``control_socket``); feed it every tick."""
 
     def finish(self, outcome: Outcome) -> None:
-        """Record how the flight ended, the loop's timing and the estimator's pose
-        counters (accepted, rejected as non-finite or as a jump, ...)."""
+        """Record how the flight ended, the loop's timing, the estimator's pose counters
+        (accepted, rejected as non-finite or as a jump, ...) and the log writes that
+        waited for a full writer queue (the recorder's, the ``.tlog``'s)."""
+        queue_full = {"recorder": self.recorder.write_queue_full}
+        if hasattr(self.link, "tlog_queue_full"):  # the links that write a .tlog
+            queue_full["tlog"] = self.link.tlog_queue_full
         self.recorder.event(
             self.session.clock.now(),
             "outcome",
@@ -71,6 +75,7 @@ class Flight:
             reason=outcome.reason,
             timing=self.session.timing_summary(),
             poses=dataclasses.asdict(self.session.estimator.counters),
+            write_queue_full=queue_full,
         )
 
 

@@ -28,18 +28,29 @@ Parquet file is only readable once its footer is written at close, so a crash lo
 the whole flight unless it is split into many small files, and ``pyarrow`` would be
 a heavy dependency for ~45 numbers at 200 Hz (about 100 kB/s).
 
-Durability: rows go to a buffer that is written to the operating system whenever the
-last flush is :data:`FLUSH_INTERVAL_S` or more of wall time old, checked on every
+Durability: rows go to a buffer that is handed to the operating system whenever the
+last hand-over is :data:`FLUSH_INTERVAL_S` or more of wall time old, checked on every
 :meth:`FlightRecorder.record`; the loop records every tick, so a crash of the process
-loses at most the rows of the last 0.1 s (the kernel has everything written before).
-Events are written through at once: they are rare and the ones a post-mortem needs.
-No ``fsync``: it would cost milliseconds in the loop, and only a crash of the machine
-would need it.
+loses at most the rows of the last 0.1 s (and the writer thread's
+:data:`~links.background_writer.BATCH_PERIOD_S`). Events are handed over at once: they
+are rare and the ones a post-mortem needs. No ``fsync``: it would cost milliseconds,
+and only a crash of the machine would need it.
+
+Off the loop's thread: :meth:`FlightRecorder.record` formats the row on the caller's
+thread (a bad value is named there) into an in-memory buffer; the writes themselves,
+which were seen taking milliseconds on a loaded machine, run on a
+:class:`~links.background_writer.BackgroundWriter`'s thread, in order, so the files are
+byte for byte what writing them on the loop would give. Its queue is bounded; a full
+queue makes the loop wait (nothing is dropped) and is counted in ``meta.json``
+(``write_queue_full``). :meth:`FlightRecorder.close` writes everything out, also when
+the flight ended on an exception.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import math
 import os
@@ -55,11 +66,13 @@ from typing import IO, Any
 
 import numpy as np
 
+from links.background_writer import BackgroundWriteError, BackgroundWriter
+
 LOG_FORMAT = "fbmpc-flight-log/1"
 """The ``format`` written into ``meta.json``."""
 
 FLUSH_INTERVAL_S = 0.1
-"""Wall time after which buffered rows are written to the operating system (s)."""
+"""Wall time after which buffered rows are handed to the writer thread (s)."""
 
 TICKS_FILE, EVENTS_FILE, META_FILE, TLOG_FILE = (
     "ticks.csv",
@@ -289,16 +302,27 @@ class FlightRecorder:
     def __init__(self, directory: Path, meta: dict[str, Any]) -> None:
         self._directory = directory
         self._meta = meta
-        self._ticks: IO[str] = open(directory / TICKS_FILE, "w", newline="", buffering=1 << 20)
-        self._events: IO[str] = open(directory / EVENTS_FILE, "w")
-        self._rows = csv.writer(self._ticks, lineterminator="\n")
+        self._ticks: IO[str] = open(directory / TICKS_FILE, "w", newline="")
+        try:
+            self._events: IO[str] = open(directory / EVENTS_FILE, "w")
+        except OSError:
+            self._ticks.close()
+            raise
+        self._writer = BackgroundWriter(directory.name)
+        self._buffer = io.StringIO()
+        self._rows = csv.writer(self._buffer, lineterminator="\n")
         self._rows.writerow(TICK_COLUMNS)
-        self._ticks.flush()
         self._values = attrgetter(*TICK_COLUMNS)
-        self._last_flush = time.monotonic()
         self._n_ticks = 0
         self._n_events = 0
         self._closed = False
+        self._last_handover = time.monotonic()
+        try:
+            self.flush()  # the header is on disk from the start
+        except FlightLogError:
+            with contextlib.suppress(FlightLogError):
+                self.close()
+            raise
 
     @classmethod
     def open(
@@ -374,38 +398,79 @@ class FlightRecorder:
             ) from exc
         self._rows.writerow(row)
         self._n_ticks += 1
-        if time.monotonic() - self._last_flush >= FLUSH_INTERVAL_S:
-            self.flush()
+        if time.monotonic() - self._last_handover >= FLUSH_INTERVAL_S:
+            self._hand_over()
 
     def event(self, t: float, kind: str, **fields: Any) -> None:
-        """Append ``{"t": t, "kind": kind, **fields}`` to ``events.jsonl``, written at once.
+        """Append ``{"t": t, "kind": kind, **fields}`` to ``events.jsonl``, handed to the
+        writer at once.
 
         Values are made JSON-able: enums by value, numpy arrays as lists, non-finite
         floats as ``null``, anything else unknown as its ``str``.
         """
         self._check_open()
         line = json.dumps(jsonable({"t": float(t), "kind": str(kind), **fields}))
-        self._events.write(line + "\n")
-        self._events.flush()
+        self._submit(self._events, line + "\n")
         self._n_events += 1
 
+    @property
+    def write_queue_full(self) -> int:
+        """Hand-overs that found the writer's queue full and waited (none was dropped)."""
+        return self._writer.full_waits
+
     def flush(self) -> None:
-        """Write every buffered row to the operating system now."""
+        """Write every buffered row and event to the operating system now (waits)."""
         self._check_open()
-        self._ticks.flush()
-        self._last_flush = time.monotonic()
+        self._hand_over()
+        try:
+            self._writer.flush()
+        except BackgroundWriteError as exc:
+            raise FlightLogError(str(exc)) from exc
+
+    def _hand_over(self) -> None:
+        rows = self._buffer.getvalue()
+        self._buffer.seek(0)
+        self._buffer.truncate()
+        self._last_handover = time.monotonic()
+        if rows:
+            self._submit(self._ticks, rows)
+
+    def _submit(self, file: IO[str], text: str) -> None:
+        try:
+            self._writer.submit(file, text)
+        except BackgroundWriteError as exc:
+            raise FlightLogError(str(exc)) from exc
 
     def close(self) -> None:
-        """Flush, close the files and mark ``meta.json`` closed (idempotent)."""
+        """Write out every row and event, close the files and mark ``meta.json`` closed
+        (idempotent).
+
+        Raises
+        ------
+        FlightLogError
+            A write failed (it names the file); the files are closed and ``meta.json``
+            is left without ``closed``.
+        """
         if self._closed:
             return
         self._closed = True
+        try:
+            self._hand_over()
+            self._writer.close()
+        except (BackgroundWriteError, FlightLogError) as exc:
+            with contextlib.suppress(BackgroundWriteError):  # the thread ends all the same
+                self._writer.close()
+            for file in (self._ticks, self._events):
+                with contextlib.suppress(OSError):  # its buffer holds what failed: closed anyway
+                    file.close()
+            raise FlightLogError(str(exc)) from exc
         self._ticks.close()
         self._events.close()
         self._meta.update(
             closed=datetime.now().astimezone().isoformat(),
             ticks=self._n_ticks,
             events=self._n_events,
+            write_queue_full=self._writer.full_waits,
         )
         _write_json_atomically(self._directory / META_FILE, self._meta)
 

@@ -103,6 +103,11 @@ def test_lockstep_flight_completes_and_tracks_as_in_process(tmp_path, ref, contr
     assert phases[:5] == ["idle", "armed", "takeoff", "hover", "tracking"]
     assert phases[-1] == "landed"
     assert tlog_setpoints(log.tlog_path) > report.ticks
+    # log writes that waited for a full writer queue are reported (none is dropped)
+    waited = next(e for e in log.events if e["kind"] == "outcome")["write_queue_full"]
+    assert sorted(waited) == ["recorder", "tlog"]
+    assert all(isinstance(n, int) and n >= 0 for n in waited.values())
+    assert log.meta["write_queue_full"] >= waited["recorder"]
     assert_nothing_left(flight)
 
 
@@ -286,8 +291,9 @@ WALL_CLOCK_TIMING = ("solve_time_median_s", "solve_time_p99_s", "step_time_media
 ``step_time_p99_s``); its tick counts and lateness are simulation time."""
 
 
-WALL_CLOCK_META = ("created", "closed")
-"""meta.json's wall-clock timestamps of the log's opening and closing."""
+WALL_CLOCK_META = ("created", "closed", "write_queue_full")
+"""meta.json's wall-clock timestamps of the log's opening and closing, and the count of
+log writes that waited for the disk (also in the outcome event)."""
 
 
 def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tuple]]:
@@ -303,6 +309,7 @@ def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tupl
             for key in (*WALL_CLOCK_TIMING, "step_time_p99_s"):
                 assert key in timing, (key, timing)  # a rename must not empty the check
                 del timing[key]
+            del event["write_queue_full"]
         events.append(event)
     meta = {k: v for k, v in log.meta.items() if k not in WALL_CLOCK_META}
     meta.pop("sitl")  # the SITL child's pid and free ports

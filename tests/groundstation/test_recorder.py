@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import os
@@ -17,12 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from groundstation.logs import recorder as recorder_module
 from groundstation.logs.reader import read_flight_log
 from groundstation.logs.recorder import (
     TICK_COLUMNS,
     FlightLogError,
     FlightRecorder,
     TickRecord,
+    _cell,
 )
 
 EXPECTED_COLUMNS = (
@@ -191,3 +195,77 @@ def test_a_sigkill_loses_at_most_the_last_flush_interval(tmp_path: Path) -> None
     rows_per_s = (n - 1) / (log["pose_t"][-1] - log["pose_t"][0])
     assert n > 0 and last - (n - 1) <= rows_per_s * 0.1 + 5, (last, n, rows_per_s)
     assert json.loads((directory / "meta.json").read_text())["child"] is True
+
+
+def _expected_csv(ticks: list[TickRecord]) -> str:
+    """The file as ``csv.writer`` writes the header and each row's cells straight to it."""
+    out = io.StringIO()
+    rows = csv.writer(out, lineterminator="\n")
+    rows.writerow(TICK_COLUMNS)
+    for tick in ticks:
+        rows.writerow([_cell(name, getattr(tick, name)) for name in TICK_COLUMNS])
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("interval_s", [0.0, 1e9], ids=["every-row", "once-at-close"])
+def test_the_files_are_the_same_bytes_however_the_rows_are_handed_over(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, interval_s: float
+) -> None:
+    monkeypatch.setattr(recorder_module, "FLUSH_INTERVAL_S", interval_s)
+    ticks = [_tick(k) for k in range(300)]
+    with FlightRecorder.open(tmp_path, {}) as rec:
+        for k, tick in enumerate(ticks):
+            rec.record(tick)
+            if k % 50 == 0:
+                rec.event(tick.t, "mark", k=k, q=[1.0, math.nan])
+    assert (rec.directory / "ticks.csv").read_bytes() == _expected_csv(ticks).encode()
+    events = (rec.directory / "events.jsonl").read_text().splitlines()
+    assert events == [
+        json.dumps({"t": 0.01 * k, "kind": "mark", "k": k, "q": [1.0, None]})
+        for k in range(0, 300, 50)
+    ]
+    assert json.loads((rec.directory / "meta.json").read_text())["write_queue_full"] == 0
+
+
+def test_flush_puts_every_row_and_event_on_disk_while_open(tmp_path: Path) -> None:
+    ticks = [_tick(k) for k in range(7)]
+    with FlightRecorder.open(tmp_path, {}) as rec:
+        for tick in ticks:
+            rec.record(tick)
+        rec.event(1.0, "a")
+        rec.flush()
+        assert (rec.directory / "ticks.csv").read_text() == _expected_csv(ticks)
+        assert (rec.directory / "events.jsonl").read_text() == '{"t": 1.0, "kind": "a"}\n'
+
+
+def test_a_flight_ended_by_an_exception_still_has_every_row_and_event(tmp_path: Path) -> None:
+    ticks = [_tick(k) for k in range(123)]
+    with pytest.raises(RuntimeError, match="the loop failed"):
+        with FlightRecorder.open(tmp_path, {}) as rec:
+            for tick in ticks:
+                rec.record(tick)
+            rec.event(2.0, "last")
+            raise RuntimeError("the loop failed")
+    log = read_flight_log(rec.directory)
+    assert log.n_ticks == 123 and log.warnings == ()
+    np.testing.assert_array_equal(log["t"], [t.t for t in ticks])
+    assert list(log.events) == [{"t": 2.0, "kind": "last"}]
+    assert (rec.directory / "ticks.csv").read_text() == _expected_csv(ticks)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full to make a write fail")
+def test_a_failed_write_is_raised_naming_the_file(tmp_path: Path) -> None:
+    directory = tmp_path / "flight"
+    directory.mkdir()
+    (directory / "events.jsonl").symlink_to("/dev/full")  # a full disk for the events
+    rec = FlightRecorder(directory, {})
+    rec.record(_tick(0))
+    rec.event(0.0, "a")
+    with pytest.raises(FlightLogError, match="writing .*events.jsonl failed: .*No space left"):
+        rec.flush()
+    with pytest.raises(FlightLogError, match="events.jsonl"):
+        rec.event(0.1, "b")
+    with pytest.raises(FlightLogError, match="events.jsonl"):
+        rec.close()
+    assert not (directory / "meta.json").exists()  # never marked closed
+    assert (directory / "ticks.csv").read_text() == _expected_csv([_tick(0)])
