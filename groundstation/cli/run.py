@@ -15,6 +15,7 @@ from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
 from groundstation.errors import UsageError
 from groundstation.estimation.estimator import StateEstimator
+from groundstation.flight.realtime import RealtimePriorityError, set_realtime_priority
 from groundstation.flight.scripts import AutoFlight, ManualFlight
 from groundstation.flight.segments import SegmentError, SegmentFactory
 from groundstation.flight.session import FlightError, SitlRequest, open_flight
@@ -123,6 +124,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "a per-run path under $XDG_RUNTIME_DIR or /tmp, printed at start)",
     )
     parser.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="N",
+        help="run the station (its loop, receivers and log writers, and a --sitl child) "
+        "under the real-time policy SCHED_FIFO at priority N (1..99 on Linux), ahead of "
+        "every ordinary process; needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least N "
+        "(ulimit -r), and fails with the reason and the fix when the OS refuses "
+        "(default: the ordinary policy)",
+    )
+    parser.add_argument(
         "--manual",
         action="store_true",
         help="fly no script: wait for the operator's commands on the control socket "
@@ -187,7 +198,30 @@ def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
     )
 
 
+def take_rt_priority(args: argparse.Namespace) -> bool:
+    """``--rt-priority``: the real-time policy for this thread and those it starts; False
+    (the reason printed) when the operating system refuses it.
+
+    Raises
+    ------
+    UsageError
+        A priority outside the system's range.
+    """
+    if args.rt_priority is None:
+        return True
+    try:
+        set_realtime_priority(args.rt_priority)
+    except ValueError as exc:
+        raise UsageError(f"--rt-priority: {exc}") from exc
+    except RealtimePriorityError as exc:
+        print(f"gs run: error: --rt-priority: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
+    if not take_rt_priority(args):
+        return 1
     if args.fleet:
         from groundstation.cli.fleet_run import run_fleet
 
