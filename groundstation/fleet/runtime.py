@@ -36,6 +36,7 @@ from groundstation.fleet.log import FleetLog
 from groundstation.fleet.separation import planned_positions
 from groundstation.fleet.supervisor import FleetDecision, FleetSupervisor, VehicleView
 from groundstation.flight.pacing import LoopStalled
+from groundstation.flight.runtime import setup_frozen
 from groundstation.flight.scripts import ManualFlight
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Phase
@@ -111,7 +112,13 @@ class FleetRuntime:
 
     def run(self, observer: FleetObserver | None = None) -> Outcome:
         """Fly until every member has an outcome (or the loop stalls, or ``observer``
-        ends it); returns the fleet's outcome: completed when every vehicle's is."""
+        ends it); returns the fleet's outcome: completed when every vehicle's is. The
+        set-up's objects are frozen out of the garbage collector's walks meanwhile
+        (:func:`~groundstation.flight.runtime.setup_frozen`)."""
+        with setup_frozen():
+            return self._loop(observer)
+
+    def _loop(self, observer: FleetObserver | None) -> Outcome:
         while not all(m.outcome is not None for m in self.members):
             live = [m for m in self.members if m.live]
             idle = [self._idle_answer(m) for m in self.members if not m.live]

@@ -1,0 +1,97 @@
+"""The loop: it ticks on the pacer's ticks, hands the script's commands on, ends on an
+Outcome or a stop; the set-up's objects are frozen out of the collector while it runs."""
+
+from __future__ import annotations
+
+import gc
+import weakref
+from dataclasses import dataclass, field
+
+import pytest
+
+from groundstation.flight.pacing import LoopStalled, Tick
+from groundstation.flight.runtime import Runtime, setup_frozen
+from groundstation.flight.snapshot import Outcome
+from groundstation.flight.supervisor import Command
+
+
+@dataclass
+class FakePacer:
+    """A tick on every other call; raises LoopStalled after ``stall_after`` calls."""
+
+    stall_after: int = 1000
+    calls: int = 0
+
+    def next_tick(self, session: object) -> Tick | None:
+        self.calls += 1
+        if self.calls > self.stall_after:
+            raise LoopStalled("no frame")
+        return Tick(0.01 * self.calls, 0.0) if self.calls % 2 == 0 else None
+
+
+@dataclass
+class FakeSession:
+    pacer: FakePacer = field(default_factory=FakePacer)
+    stop_reason: str | None = None
+    ticks: list[float] = field(default_factory=list)
+    submitted: list[Command] = field(default_factory=list)
+
+    def tick(self, now: float, late: float) -> float:
+        self.ticks.append(now)
+        return now
+
+    def submit_script(self, command: Command) -> None:
+        self.submitted.append(command)
+
+
+@pytest.fixture(autouse=True)
+def _unfrozen() -> None:
+    gc.unfreeze()
+
+
+def test_the_loop_ticks_hands_on_commands_and_freezes_the_setup_meanwhile() -> None:
+    session = FakeSession()
+    frozen_during: list[int] = []
+
+    def script(now: float) -> Command | Outcome | None:
+        frozen_during.append(gc.get_freeze_count())
+        if len(session.ticks) == 2:
+            return Command.ARM
+        return Outcome(True, "done") if len(session.ticks) == 3 else None
+
+    assert Runtime(session).run(script) == Outcome(True, "done")  # type: ignore[arg-type]
+    assert session.ticks == [0.02, 0.04, 0.06] and session.submitted == [Command.ARM]
+    assert len(frozen_during) == 3 and min(frozen_during) > 0
+    assert gc.get_freeze_count() == 0  # given back to the collector
+
+
+def test_a_stall_or_a_stop_ends_the_run_and_unfreezes() -> None:
+    stalled = FakeSession(FakePacer(stall_after=3))
+    assert Runtime(stalled).run(lambda _: None) == Outcome(False, "no frame")  # type: ignore[arg-type]
+    assert gc.get_freeze_count() == 0
+    stopped = FakeSession()
+
+    def stop(_: float) -> None:
+        stopped.stop_reason = "fatal"
+
+    assert Runtime(stopped).run(stop) == Outcome(False, "fatal")  # type: ignore[arg-type]
+    assert gc.get_freeze_count() == 0
+
+
+def test_garbage_made_before_is_collected_not_frozen() -> None:
+    class Cycle:
+        pass
+
+    a = Cycle()
+    a.me = a  # type: ignore[attr-defined]
+    alive = weakref.ref(a)
+    del a
+    gc.disable()  # only setup_frozen may collect it
+    try:
+        assert alive() is not None
+        with setup_frozen():
+            assert alive() is None  # collected, not frozen
+            assert gc.get_freeze_count() > 0
+    finally:
+        gc.enable()
+    assert gc.get_freeze_count() == 0
