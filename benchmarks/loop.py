@@ -15,7 +15,14 @@ in turn again, so a load that comes and goes on the machine falls on all of them
   pose that completes the period, the deadline as a watchdog (the default);
 * ``pose-si``: the same with ``sys.setswitchinterval(--switch-interval)`` in this
   process (CPython's GIL hand-over bound, 5 ms by default), restored afterwards;
-* ``deadline-si``: the baseline with that switch interval.
+* ``deadline-si``: the baseline with that switch interval;
+* ``pose-sync``: ``pose`` with the flight log's and the ``.tlog``'s writes on the calling
+  thread (the loop's, for the rows and the setpoints), as before they moved to a writer
+  thread (:mod:`links.background_writer`): the same writes and flushes, inline;
+* ``pose-rt``, ``deadline-rt``: with ``gs run --rt-priority`` (``SCHED_FIFO`` at
+  ``--rt-priority``, default 10) for this process's threads started for the flight and
+  the SITL child, restored afterwards; where the OS refuses, the run stops with the
+  reason.
 
 ``--client`` adds a control-socket client to every flight: a separate process
 (``python -m groundstation.operator.client --quiet``) reading every snapshot, as the
@@ -36,16 +43,19 @@ from the flight log's ``ticks.csv``:
 
 Then the ratios of each variant's late p99 and latency p99 to the baseline's of the
 same round. Prints tables, writes ``benchmarks/results/loop.json``. Not part of the test
-suite; 60 s per flight by default (each flight takes about 20 s more), ``--duration 15``
-for a run under two minutes::
+suite; 60 s per flight by default (each flight takes about 20 s more), ``--quick``
+(15 s per flight) for a run of the default two variants under a minute and a half::
 
-    python benchmarks/loop.py [--duration 60] [--rates 200] [--variants deadline,pose]
+    python benchmarks/loop.py [--duration 60 | --quick] [--rates 200]
+        [--variants deadline,pose,pose-sync,pose-rt]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import gc
 import json
 import math
 import os
@@ -54,6 +64,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,17 +75,22 @@ from groundstation.config import load_config
 from groundstation.controller_factory import input_limits
 from groundstation.estimation.estimator import StateEstimator
 from groundstation.flight.pacing import PoseTriggeredPacer
+from groundstation.flight.realtime import set_realtime_priority
 from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.session import SitlRequest, open_flight
 from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import AIRBORNE, Command, Phase
+from groundstation.logs import recorder as recorder_module
 from groundstation.logs.reader import read_flight_log
 from groundstation.set_cache import cached_constraint_set
+from links import tlog as tlog_module
 
 OUT = Path(__file__).parent / "results" / "loop.json"
 RATES_HZ = (200,)
-VARIANTS = ("deadline", "pose", "pose-si", "deadline-si")
+VARIANTS = ("deadline", "pose", "pose-si", "deadline-si", "pose-sync", "pose-rt", "deadline-rt")
 SWITCH_INTERVAL_S = 0.0005
+RT_PRIORITY = 10
+QUICK_DURATION_S = 15.0
 MEASURED = ("takeoff", "hover", "tracking")
 PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse")
 """Vehicle-session methods timed per call (instance attributes wrap them)."""
@@ -105,6 +121,72 @@ def instrument(runtime: Any) -> dict[str, list[float]]:
 
     runtime.fuse = fuse_on_arrival
     return durations
+
+
+class InlineWriter:
+    """:class:`~links.background_writer.BackgroundWriter`'s face, writing on the caller's
+    thread: each submission written and flushed at once, as the recorder and the
+    ``.tlog`` wrote before the writer thread (the ``pose-sync`` variant)."""
+
+    def __init__(self, name: str, *_: Any, **__: Any) -> None:
+        self.name, self.full_waits, self.items_written = name, 0, 0
+
+    def submit(self, file: Any, data: Any) -> None:
+        file.write(data)
+        file.flush()
+        self.items_written += 1
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def log_writes_inline() -> Iterator[None]:
+    """The recorder's and the ``.tlog``'s writes on the calling thread, for a flight."""
+    patched = (recorder_module, tlog_module)
+    saved = [m.BackgroundWriter for m in patched]
+    for m in patched:
+        m.BackgroundWriter = InlineWriter  # type: ignore[misc, assignment]
+    try:
+        yield
+    finally:
+        for m, writer in zip(patched, saved, strict=True):
+            m.BackgroundWriter = writer  # type: ignore[misc]
+
+
+@contextlib.contextmanager
+def realtime_priority(priority: int) -> Iterator[None]:
+    """``SCHED_FIFO`` at ``priority`` for this thread and what it starts (``gs run
+    --rt-priority``), the ordinary policy again afterwards."""
+    set_realtime_priority(priority)
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+@contextlib.contextmanager
+def garbage_collections(durations: dict[str, list[float]]) -> Iterator[None]:
+    """Time CPython's cyclic garbage collections (any thread's, they stop them all) into
+    ``durations["gc0"]`` .. ``["gc2"]``, by generation."""
+    started: list[float] = []
+
+    def timed(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            started[:] = [time.perf_counter()]
+        elif started:
+            durations.setdefault(f"gc{info['generation']}", []).append(
+                time.perf_counter() - started[0]
+            )
+
+    gc.callbacks.append(timed)
+    try:
+        yield
+    finally:
+        gc.callbacks.remove(timed)
 
 
 def on_pose_ticks(pacer: Any) -> list[float]:
@@ -169,6 +251,7 @@ def fly(
     variant: str = "pose",
     switch_interval_s: float = SWITCH_INTERVAL_S,
     watchdog: float | None = None,
+    rt_priority: int = RT_PRIORITY,
 ) -> dict[str, Any]:
     """One real-time flight at ``rate_hz`` flown as ``variant``; its timing statistics."""
     if variant not in VARIANTS:
@@ -176,10 +259,17 @@ def fly(
     previous_interval = sys.getswitchinterval()
     if variant.endswith("-si"):
         sys.setswitchinterval(switch_interval_s)
-    try:
-        return _fly(rate_hz, duration_s, client, log_dir, variant, watchdog)
-    finally:
-        sys.setswitchinterval(previous_interval)
+    with contextlib.ExitStack() as stack:
+        if variant.endswith("-sync"):
+            stack.enter_context(log_writes_inline())
+        if variant.endswith("-rt"):
+            stack.enter_context(realtime_priority(rt_priority))
+        try:
+            row = _fly(rate_hz, duration_s, client, log_dir, variant, watchdog)
+        finally:
+            sys.setswitchinterval(previous_interval)
+    row["rt_priority"] = rt_priority if variant.endswith("-rt") else None
+    return row
 
 
 def _fly(
@@ -223,7 +313,8 @@ def _fly(
         step = script if flight.control is None else flight.control.wrap(script)
         durations = instrument(flight.session)
         pose_late = on_pose_ticks(flight.session.pacer)
-        outcome = flight.runtime.run(step)
+        with garbage_collections(durations):
+            outcome = flight.runtime.run(step)
         flight.finish(outcome)
         summary = flight.session.timing_summary()
         pacer = flight.session.pacer
@@ -266,6 +357,12 @@ def _fly(
         "deadline_misses": int(summary["deadline_misses"]),
         "watchdog_ticks": int(getattr(pacer, "watchdog_ticks", 0)),
         "window_misses": int(np.sum(late // ts)),
+        "misses_by_phase": {  # whole flight, from the log: where the late ticks were
+            str(phase): int(
+                np.nansum(np.maximum(ticks["tick_late_s"][ticks["phase"] == phase], 0.0) // ts)
+            )
+            for phase in np.unique(ticks["phase"])
+        },
         "latency_p50_ms": pct("latency_s", 50),
         "latency_p99_ms": pct("latency_s", 99),
         "pose_age_p50_ms": pct("pose_age", 50),
@@ -349,6 +446,17 @@ def main() -> int:
         "--duration", type=float, default=60.0, help="s measured per flight (default 60)"
     )
     parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_DURATION_S:g} s measured per flight (instead of --duration)",
+    )
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=RT_PRIORITY,
+        help=f"the -rt variants' SCHED_FIFO priority (default {RT_PRIORITY})",
+    )
+    parser.add_argument(
         "--rates", default=",".join(map(str, RATES_HZ)), help="Hz, comma list (default 200)"
     )
     parser.add_argument(
@@ -384,6 +492,8 @@ def main() -> int:
         parser.error(f"--switch-interval {args.switch_interval!r} s is not in (0, 1]")
     if args.repeat < 1:
         parser.error(f"--repeat {args.repeat!r} is below 1")
+    if args.quick:
+        args.duration = QUICK_DURATION_S
     rows = []
     with tempfile.TemporaryDirectory(prefix="gs-loop-", dir="/tmp") as tmp:
         for round_ in range(args.repeat):
@@ -399,6 +509,7 @@ def main() -> int:
                         variant,
                         args.switch_interval,
                         args.watchdog,
+                        args.rt_priority,
                     )
                     rows.append({"round": round_, **row})
                     print(
