@@ -23,10 +23,14 @@ Measured per configuration, over the whole run:
 Each configuration is flown twice side by side, ``seq`` (every session ticked in turn on
 the loop's thread, the station's way) and ``threads`` (the live sessions ticked by a
 thread pool, one worker per vehicle, the loop waiting for all), so the two are compared
-on the same machine at the same time. The machine is shared: numbers under load are
+on the same machine at the same time; ``seq-sync`` is ``seq`` with the flight logs' and
+``.tlog``'s writes on the calling thread, as before their writer threads, and ``seq-rt``
+is ``seq`` under ``SCHED_FIFO`` (``gs run --rt-priority``, ``--rt-priority``, default
+10; the SITL child inherits it). The machine is shared: numbers under load are
 upper bounds; re-run on a quiet one. Not part of the test suite::
 
-    python benchmarks/fleet.py [--duration 30] [--configs 8@50,16@10] [--modes seq,threads]
+    python benchmarks/fleet.py [--duration 30] [--configs 8@50,16@10]
+        [--modes seq,threads,seq-sync,seq-rt]
 
 ``--capacity 1,2,4,8`` measures instead what the loop costs, independent of deadlines:
 each fleet size flown in lockstep at each ``--configs`` rate, the process's CPU time
@@ -38,6 +42,7 @@ rest of the machine).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -49,6 +54,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+# the sibling script's variants (benchmarks/ is on the path of a script run from there)
+from loop import RT_PRIORITY, log_writes_inline, realtime_priority
 
 from groundstation.config.fleet_file import load_fleet
 from groundstation.fleet.runtime import FleetRuntime, Member
@@ -108,8 +116,21 @@ class Timed(FleetRuntime):
                 self.step_s.append(r.step_time_s)
 
 
-def fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
+MODES = ("seq", "threads", "seq-sync", "seq-rt")
+
+
+def fly(n: int, rate_hz: float, duration_s: float, mode: str, rt_priority: int) -> dict:
     """One configuration, one mode; its numbers (module docstring)."""
+    with contextlib.ExitStack() as stack:
+        if mode.endswith("-sync"):
+            stack.enter_context(log_writes_inline())
+        if mode.endswith("-rt"):
+            stack.enter_context(realtime_priority(rt_priority))
+        row = _fly(n, rate_hz, duration_s, mode == "threads")
+    return {**row, "mode": mode}
+
+
+def _fly(n: int, rate_hz: float, duration_s: float, threads: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "fleet.toml"
         path.write_text(fleet_text(n, rate_hz, Path(tmp) / "flights"))
@@ -222,7 +243,15 @@ def main() -> int:
     parser.add_argument(
         "--modes",
         default="seq,threads",
-        help="seq (one thread, the station's way), threads (a pool), or both",
+        help="comma list of seq (one thread, the station's way), threads (a pool), "
+        "seq-sync (seq with the log writes inline, as before), seq-rt (seq under "
+        "SCHED_FIFO) (default seq,threads)",
+    )
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=RT_PRIORITY,
+        help=f"seq-rt's SCHED_FIFO priority (default {RT_PRIORITY})",
     )
     parser.add_argument(
         "--capacity",
@@ -241,25 +270,25 @@ def main() -> int:
     if args.capacity:
         return capacity_table(args)
     modes = [m.strip() for m in args.modes.split(",")]
-    if not set(modes) <= {"seq", "threads"}:
-        raise SystemExit(f"--modes: {args.modes!r}: choose seq, threads or both")
+    if not set(modes) <= set(MODES):
+        raise SystemExit(f"--modes: {args.modes!r}: choose from {', '.join(MODES)}")
     rows = []
     header = (
-        f"{'N':>3} {'Hz':>4} {'mode':<7} {'ticks':>6} {'late p50':>9} {'p99':>7} {'max':>7} "
+        f"{'N':>3} {'Hz':>4} {'mode':<8} {'ticks':>6} {'late p50':>9} {'p99':>7} {'max':>7} "
         f"{'done p99':>9} {'max':>7} {'miss':>5} {'over':>5} {'step p50':>9} {'p99':>6}"
     )
     print(header)
     for n, rate in parse_configs(args.configs):
         for mode in modes:
             try:
-                r = fly(n, rate, args.duration, mode == "threads")
+                r = fly(n, rate, args.duration, mode, args.rt_priority)
             except (FlightError, SitlError) as exc:  # e.g. a pose source that never streamed
-                print(f"{n:>3} {rate:>4g} {mode:<7} could not start: {exc}", flush=True)
+                print(f"{n:>3} {rate:>4g} {mode:<8} could not start: {exc}", flush=True)
                 rows.append({"vehicles": n, "rate_hz": rate, "mode": mode, "error": str(exc)})
                 continue
             rows.append(r)
             print(
-                f"{n:>3} {rate:>4g} {r['mode']:<7} {r['ticks']:>6} {r['late_p50_ms']:>9.3f} "
+                f"{n:>3} {rate:>4g} {r['mode']:<8} {r['ticks']:>6} {r['late_p50_ms']:>9.3f} "
                 f"{r['late_p99_ms']:>7.3f} {r['late_max_ms']:>7.2f} {r['done_p99_ms']:>9.3f} "
                 f"{r['done_max_ms']:>7.2f} {r['misses']:>5} {r['over_period']:>5} "
                 f"{r['step_p50_ms']:>9.3f} {r['step_p99_ms']:>6.3f}  "
