@@ -92,7 +92,7 @@ SWITCH_INTERVAL_S = 0.0005
 RT_PRIORITY = 10
 QUICK_DURATION_S = 15.0
 MEASURED = ("takeoff", "hover", "tracking")
-PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse")
+PROFILED = ("tick", "_control", "_record", "_publish", "_send", "fuse", "_enter", "_take_actions")
 """Vehicle-session methods timed per call (instance attributes wrap them)."""
 
 
@@ -356,7 +356,7 @@ def _fly(
         ),
         "deadline_misses": int(summary["deadline_misses"]),
         "watchdog_ticks": int(getattr(pacer, "watchdog_ticks", 0)),
-        "window_misses": int(np.sum(late // ts)),
+        "window_misses": int(np.nansum(np.maximum(late, 0.0) // ts)),
         "misses_by_phase": {  # whole flight, from the log: where the late ticks were
             str(phase): int(
                 np.nansum(np.maximum(ticks["tick_late_s"][ticks["phase"] == phase], 0.0) // ts)

@@ -96,6 +96,10 @@ class VehicleSession:
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
         self._segment: Segment | None = None
+        # The tracking segment's controller, built here before the loop: its build (the
+        # reference's precomputed terms) takes tens of ms, periods at 200 Hz, and its
+        # reference is known from the start; the first entry to tracking takes it.
+        self._tracking_ahead: Segment | None = factory.tracking(0.0)
         self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) answering frames between ticks
         self._last_frame = -1
         self._last_pose: Pose | None = None
@@ -315,9 +319,18 @@ class VehicleSession:
             came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
             self._segment = f.hover(f.start_point() if came_from_takeoff else position, now)
         elif phase is Phase.TRACKING:
-            self._segment = f.tracking(now + f.tracking_lead_s)
+            self._segment = self._tracking_segment(now + f.tracking_lead_s)
         elif phase is Phase.LANDING:
             self._segment = f.landing(position, now)
+
+    def _tracking_segment(self, start_s: float) -> Segment:
+        """The tracking segment from ``start_s``: the one built ahead, the first time;
+        a fresh one after (a controller keeps its plan and warm start)."""
+        segment, self._tracking_ahead = self._tracking_ahead, None
+        if segment is None:
+            return self.factory.tracking(start_s)
+        segment.start_s = start_s
+        return segment
 
     def _act(self, decision: Decision) -> None:
         if decision.action is not Action.NONE:

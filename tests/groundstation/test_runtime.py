@@ -1,18 +1,24 @@
 """The loop: it ticks on the pacer's ticks, hands the script's commands on, ends on an
-Outcome or a stop; the set-up's objects are frozen out of the collector while it runs."""
+Outcome or a stop; the set-up's objects are frozen out of the collector while it runs;
+the tracking segment is built before it."""
 
 from __future__ import annotations
 
 import gc
 import weakref
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import pytest
 
-from groundstation.flight.pacing import LoopStalled, Tick
+from groundstation.config import StationConfig
+from groundstation.flight.pacing import LoopStalled, RealTimePacer, Tick
 from groundstation.flight.runtime import Runtime, setup_frozen
+from groundstation.flight.segments import Segment
 from groundstation.flight.snapshot import Outcome
 from groundstation.flight.supervisor import Command
+from groundstation.flight.vehicle_session import VehicleSession
+from links.clock import MonotonicClock
 
 
 @dataclass
@@ -95,3 +101,40 @@ def test_garbage_made_before_is_collected_not_frozen() -> None:
     finally:
         gc.enable()
     assert gc.get_freeze_count() == 0
+
+
+class CountingFactory:
+    """A segment factory that counts the tracking segments it builds."""
+
+    limits = object()
+    sample_time_s = 0.02
+    tracking_lead_s = 0.5
+
+    def __init__(self) -> None:
+        self.built: list[Segment] = []
+
+    def tracking(self, start_s: float) -> Segment:
+        segment = Segment("tracking", controller=object(), reference=object(), start_s=start_s)  # type: ignore[arg-type]
+        self.built.append(segment)
+        return segment
+
+
+def test_the_first_tracking_segment_is_built_before_the_loop_and_later_ones_fresh() -> None:
+    factory = CountingFactory()
+    link = SimpleNamespace(
+        arm=None, start_offboard=None, land=None, disarm=None, kill=None
+    )  # what the action runner binds
+    session = VehicleSession(
+        StationConfig(),
+        link,  # type: ignore[arg-type]
+        mocap=None,  # type: ignore[arg-type]
+        pacer=RealTimePacer(MonotonicClock(), 0.02),
+        factory=factory,  # type: ignore[arg-type]
+        estimator=None,  # type: ignore[arg-type]
+    )
+    assert len(factory.built) == 1  # at construction, before any tick
+    first = session._tracking_segment(10.0)
+    assert first is factory.built[0] and first.start_s == 10.0 and len(factory.built) == 1
+    second = session._tracking_segment(20.0)
+    assert second is factory.built[1] and second.start_s == 20.0  # a fresh controller
+    assert second.controller is not first.controller
