@@ -22,6 +22,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -96,10 +97,13 @@ class VehicleSession:
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
         self._segment: Segment | None = None
-        # The tracking segment's controller, built here before the loop: its build (the
-        # reference's precomputed terms) takes tens of ms, periods at 200 Hz, and its
-        # reference is known from the start; the first entry to tracking takes it.
-        self._tracking_ahead: Segment | None = factory.tracking(0.0)
+        # The segments whose references are known from the start, built here before the
+        # loop: a build takes milliseconds (tracking's, with the reference's precomputed
+        # terms, tens of ms: periods at 200 Hz). The first entry takes each.
+        self._ahead: dict[str, Segment] = {
+            "tracking": factory.tracking(0.0),
+            "hover": factory.hover(factory.start_point(), 0.0),  # after the take-off
+        }
         self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) answering frames between ticks
         self._last_frame = -1
         self._last_pose: Pose | None = None
@@ -308,7 +312,8 @@ class VehicleSession:
         return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
 
     def _enter(self, phase: Phase, now: float, est: Estimate | None) -> None:
-        """Build the segment of a new phase (a few ms: one tick may run late)."""
+        """Build the segment of a new phase (a few ms: one tick may run late), or take the
+        one built ahead (tracking, the hover after the take-off)."""
         position = est.position if est is not None else np.zeros(3)
         f = self.factory
         if self.supervisor.vehicle_in_control or phase not in AIRBORNE:
@@ -317,18 +322,23 @@ class VehicleSession:
             self._segment = None  # built when the vehicle accepts offboard (_take_actions)
         elif phase is Phase.HOVER:
             came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
-            self._segment = f.hover(f.start_point() if came_from_takeoff else position, now)
+            if came_from_takeoff:
+                self._segment = self._built_ahead(
+                    "hover", now, lambda t: f.hover(f.start_point(), t)
+                )
+            else:
+                self._segment = f.hover(position, now)
         elif phase is Phase.TRACKING:
-            self._segment = self._tracking_segment(now + f.tracking_lead_s)
+            self._segment = self._built_ahead("tracking", now + f.tracking_lead_s, f.tracking)
         elif phase is Phase.LANDING:
             self._segment = f.landing(position, now)
 
-    def _tracking_segment(self, start_s: float) -> Segment:
-        """The tracking segment from ``start_s``: the one built ahead, the first time;
-        a fresh one after (a controller keeps its plan and warm start)."""
-        segment, self._tracking_ahead = self._tracking_ahead, None
+    def _built_ahead(self, name: str, start_s: float, build: Callable[[float], Segment]) -> Segment:
+        """Segment ``name`` from ``start_s``: the one built ahead, the first time; a fresh
+        one (``build(start_s)``) after, as a controller keeps its plan and warm start."""
+        segment = self._ahead.pop(name, None)
         if segment is None:
-            return self.factory.tracking(start_s)
+            return build(start_s)
         segment.start_s = start_s
         return segment
 

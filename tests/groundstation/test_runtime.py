@@ -1,6 +1,6 @@
 """The loop: it ticks on the pacer's ticks, hands the script's commands on, ends on an
 Outcome or a stop; the set-up's objects are frozen out of the collector while it runs;
-the tracking segment is built before it."""
+the segments known from the start are built before it."""
 
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ def test_garbage_made_before_is_collected_not_frozen() -> None:
 
 
 class CountingFactory:
-    """A segment factory that counts the tracking segments it builds."""
+    """A segment factory that keeps the segments it builds."""
 
     limits = object()
     sample_time_s = 0.02
@@ -113,13 +113,22 @@ class CountingFactory:
     def __init__(self) -> None:
         self.built: list[Segment] = []
 
-    def tracking(self, start_s: float) -> Segment:
-        segment = Segment("tracking", controller=object(), reference=object(), start_s=start_s)  # type: ignore[arg-type]
+    def start_point(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, 1.0)
+
+    def _build(self, name: str, start_s: float) -> Segment:
+        segment = Segment(name, controller=object(), reference=object(), start_s=start_s)  # type: ignore[arg-type]
         self.built.append(segment)
         return segment
 
+    def tracking(self, start_s: float) -> Segment:
+        return self._build("tracking", start_s)
 
-def test_the_first_tracking_segment_is_built_before_the_loop_and_later_ones_fresh() -> None:
+    def hover(self, position: object, start_s: float) -> Segment:
+        return self._build("hover", start_s)
+
+
+def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_ones_fresh() -> None:
     factory = CountingFactory()
     link = SimpleNamespace(
         arm=None, start_offboard=None, land=None, disarm=None, kill=None
@@ -132,9 +141,12 @@ def test_the_first_tracking_segment_is_built_before_the_loop_and_later_ones_fres
         factory=factory,  # type: ignore[arg-type]
         estimator=None,  # type: ignore[arg-type]
     )
-    assert len(factory.built) == 1  # at construction, before any tick
-    first = session._tracking_segment(10.0)
-    assert first is factory.built[0] and first.start_s == 10.0 and len(factory.built) == 1
-    second = session._tracking_segment(20.0)
-    assert second is factory.built[1] and second.start_s == 20.0  # a fresh controller
+    ahead = list(factory.built)  # at construction, before any tick
+    assert [s.name for s in ahead] == ["tracking", "hover"]
+    first = session._built_ahead("tracking", 10.0, factory.tracking)
+    assert first is ahead[0] and first.start_s == 10.0 and len(factory.built) == 2
+    second = session._built_ahead("tracking", 20.0, factory.tracking)
+    assert second is factory.built[2] and second.start_s == 20.0  # a fresh controller
     assert second.controller is not first.controller
+    hover = session._built_ahead("hover", 5.0, lambda t: factory.hover(None, t))
+    assert hover is ahead[1] and hover.start_s == 5.0 and len(factory.built) == 3
