@@ -109,6 +109,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "a per-run path under $XDG_RUNTIME_DIR or /tmp, printed at start)",
     )
     parser.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="N",
+        help="run the station (its loop, receivers and log writers, and a --sitl child) "
+        "under the real-time policy SCHED_FIFO at priority N (1..99 on Linux), ahead of "
+        "every ordinary process; needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least N "
+        "(ulimit -r), and fails with the reason and the fix when the OS refuses "
+        "(default: the ordinary policy)",
+    )
+    parser.add_argument(
         "--manual",
         action="store_true",
         help="fly no script: wait for the operator's commands on the control socket "

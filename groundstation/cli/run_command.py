@@ -18,6 +18,7 @@ import tomllib
 from controllers.errors import ControllersError
 from groundstation.config import ConfigError, StationConfig, load_config
 from groundstation.errors import FlightError, UsageError
+from groundstation.flight.realtime import RealtimePriorityError, set_realtime_priority
 from groundstation.flight.segments import SegmentError, SegmentFactory
 from groundstation.flight.sitl_process import SitlError, SitlProcess, SitlRequest, launch_sitl
 from links.crazyflie.thrust import CRAZYFLIE_21
@@ -79,7 +80,30 @@ def _sitl_request(args: argparse.Namespace) -> SitlRequest | None:
     )
 
 
+def take_rt_priority(args: argparse.Namespace) -> bool:
+    """``--rt-priority``: the real-time policy for this thread and those it starts; False
+    (the reason printed) when the operating system refuses it.
+
+    Raises
+    ------
+    UsageError
+        A priority outside the system's range.
+    """
+    if args.rt_priority is None:
+        return True
+    try:
+        set_realtime_priority(args.rt_priority)
+    except ValueError as exc:
+        raise UsageError(f"--rt-priority: {exc}") from exc
+    except RealtimePriorityError as exc:
+        print(f"gs run: error: --rt-priority: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
+    if not take_rt_priority(args):
+        return 1
     if args.fleet:
         from groundstation.cli.fleet_run import run_fleet
 

@@ -1,0 +1,152 @@
+"""The loop: it ticks on the pacer's ticks, hands the script's commands on, ends on an
+Outcome or a stop; the set-up's objects are frozen out of the collector while it runs;
+the segments known from the start are built before it."""
+
+from __future__ import annotations
+
+import gc
+import weakref
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import pytest
+
+from groundstation.config import StationConfig
+from groundstation.flight.pacing import LoopStalled, RealTimePacer, Tick
+from groundstation.flight.runtime import Runtime, setup_frozen
+from groundstation.flight.segments import Segment
+from groundstation.flight.snapshot import Outcome
+from groundstation.flight.supervisor import Command
+from groundstation.flight.vehicle_session import VehicleSession
+from links.clock import MonotonicClock
+
+
+@dataclass
+class FakePacer:
+    """A tick on every other call; raises LoopStalled after ``stall_after`` calls."""
+
+    stall_after: int = 1000
+    calls: int = 0
+
+    def next_tick(self, session: object) -> Tick | None:
+        self.calls += 1
+        if self.calls > self.stall_after:
+            raise LoopStalled("no frame")
+        return Tick(0.01 * self.calls, 0.0) if self.calls % 2 == 0 else None
+
+
+@dataclass
+class FakeSession:
+    pacer: FakePacer = field(default_factory=FakePacer)
+    stop_reason: str | None = None
+    ticks: list[float] = field(default_factory=list)
+    submitted: list[Command] = field(default_factory=list)
+
+    def tick(self, now: float, late: float) -> float:
+        self.ticks.append(now)
+        return now
+
+    def submit_script(self, command: Command) -> None:
+        self.submitted.append(command)
+
+
+@pytest.fixture(autouse=True)
+def _unfrozen() -> None:
+    gc.unfreeze()
+
+
+def test_the_loop_ticks_hands_on_commands_and_freezes_the_setup_meanwhile() -> None:
+    session = FakeSession()
+    frozen_during: list[int] = []
+
+    def script(now: float) -> Command | Outcome | None:
+        frozen_during.append(gc.get_freeze_count())
+        if len(session.ticks) == 2:
+            return Command.ARM
+        return Outcome(True, "done") if len(session.ticks) == 3 else None
+
+    assert Runtime(session).run(script) == Outcome(True, "done")  # type: ignore[arg-type]
+    assert session.ticks == [0.02, 0.04, 0.06] and session.submitted == [Command.ARM]
+    assert len(frozen_during) == 3 and min(frozen_during) > 0
+    assert gc.get_freeze_count() == 0  # given back to the collector
+
+
+def test_a_stall_or_a_stop_ends_the_run_and_unfreezes() -> None:
+    stalled = FakeSession(FakePacer(stall_after=3))
+    assert Runtime(stalled).run(lambda _: None) == Outcome(False, "no frame")  # type: ignore[arg-type]
+    assert gc.get_freeze_count() == 0
+    stopped = FakeSession()
+
+    def stop(_: float) -> None:
+        stopped.stop_reason = "fatal"
+
+    assert Runtime(stopped).run(stop) == Outcome(False, "fatal")  # type: ignore[arg-type]
+    assert gc.get_freeze_count() == 0
+
+
+def test_garbage_made_before_is_collected_not_frozen() -> None:
+    class Cycle:
+        pass
+
+    a = Cycle()
+    a.me = a  # type: ignore[attr-defined]
+    alive = weakref.ref(a)
+    del a
+    gc.disable()  # only setup_frozen may collect it
+    try:
+        assert alive() is not None
+        with setup_frozen():
+            assert alive() is None  # collected, not frozen
+            assert gc.get_freeze_count() > 0
+    finally:
+        gc.enable()
+    assert gc.get_freeze_count() == 0
+
+
+class CountingFactory:
+    """A segment factory that keeps the segments it builds."""
+
+    limits = object()
+    sample_time_s = 0.02
+    tracking_lead_s = 0.5
+
+    def __init__(self) -> None:
+        self.built: list[Segment] = []
+
+    def start_point(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, 1.0)
+
+    def _build(self, name: str, start_s: float) -> Segment:
+        segment = Segment(name, controller=object(), reference=object(), start_s=start_s)  # type: ignore[arg-type]
+        self.built.append(segment)
+        return segment
+
+    def tracking(self, start_s: float) -> Segment:
+        return self._build("tracking", start_s)
+
+    def hover(self, position: object, start_s: float) -> Segment:
+        return self._build("hover", start_s)
+
+
+def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_ones_fresh() -> None:
+    factory = CountingFactory()
+    link = SimpleNamespace(
+        arm=None, start_offboard=None, land=None, disarm=None, kill=None
+    )  # what the action runner binds
+    session = VehicleSession(
+        StationConfig(),
+        link,  # type: ignore[arg-type]
+        mocap=None,  # type: ignore[arg-type]
+        pacer=RealTimePacer(MonotonicClock(), 0.02),
+        factory=factory,  # type: ignore[arg-type]
+        estimator=None,  # type: ignore[arg-type]
+    )
+    ahead = list(factory.built)  # at construction, before any tick
+    assert [s.name for s in ahead] == ["tracking", "hover"]
+    first = session._built_ahead("tracking", 10.0, factory.tracking)
+    assert first is ahead[0] and first.start_s == 10.0 and len(factory.built) == 2
+    second = session._built_ahead("tracking", 20.0, factory.tracking)
+    assert second is factory.built[2] and second.start_s == 20.0  # a fresh controller
+    assert second.controller is not first.controller
+    hover = session._built_ahead("hover", 5.0, lambda t: factory.hover(None, t))
+    assert hover is ahead[1] and hover.start_s == 5.0 and len(factory.built) == 3
