@@ -31,7 +31,7 @@ from groundstation.config import StationConfig
 from groundstation.estimation.estimator import Estimate, StateEstimator
 from groundstation.flight.actions import ActionRunner
 from groundstation.flight.pacing import Pacer, PoseTriggeredPacer
-from groundstation.flight.segments import Segment, SegmentFactory
+from groundstation.flight.segments import Segment, SegmentError, SegmentFactory
 from groundstation.flight.snapshot import CommandTicket, Snapshot
 from groundstation.flight.supervisor import (
     AIRBORNE,
@@ -100,10 +100,10 @@ class VehicleSession:
         # The segments whose references are known from the start, built here before the
         # loop: a build takes milliseconds (tracking's, with the reference's precomputed
         # terms, tens of ms: periods at 200 Hz). The first entry takes each.
-        self._ahead: dict[str, Segment] = {
-            "tracking": factory.tracking(0.0),
-            "hover": factory.hover(factory.start_point(), 0.0),  # after the take-off
-        }
+        self._ahead: dict[str, Segment] = _built_if_buildable(
+            tracking=lambda: factory.tracking(0.0),
+            hover=lambda: factory.hover(factory.start_point(), 0.0),  # after the take-off
+        )
         self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) answering frames between ticks
         self._last_frame = -1
         self._last_pose: Pose | None = None
@@ -530,3 +530,17 @@ class VehicleSession:
             "link_settle_timeouts": self._link_settle_timeouts,
             **self._timing.summary(),
         }
+
+
+def _built_if_buildable(**builds: Callable[[], Segment]) -> dict[str, Segment]:
+    """The segments of ``builds`` that build. One that cannot (a factory without the
+    constraint set FB-MPC's tracking needs, for a session that only lands a vehicle it
+    met) is left out: its phase builds it on entry and raises there, as it did before
+    segments were built ahead."""
+    built = {}
+    for name, build in builds.items():
+        try:
+            built[name] = build()
+        except SegmentError:
+            continue
+    return built

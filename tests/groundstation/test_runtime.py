@@ -14,7 +14,7 @@ import pytest
 from groundstation.config import StationConfig
 from groundstation.flight.pacing import LoopStalled, RealTimePacer, Tick
 from groundstation.flight.runtime import Runtime, setup_frozen
-from groundstation.flight.segments import Segment
+from groundstation.flight.segments import Segment, SegmentError
 from groundstation.flight.snapshot import Outcome
 from groundstation.flight.supervisor import Command
 from groundstation.flight.vehicle_session import VehicleSession
@@ -128,12 +128,12 @@ class CountingFactory:
         return self._build("hover", start_s)
 
 
-def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_ones_fresh() -> None:
-    factory = CountingFactory()
+def session_of(factory: CountingFactory) -> VehicleSession:
+    """A session on ``factory`` with nothing else it would use before a tick."""
     link = SimpleNamespace(
         arm=None, start_offboard=None, land=None, disarm=None, kill=None
     )  # what the action runner binds
-    session = VehicleSession(
+    return VehicleSession(
         StationConfig(),
         link,  # type: ignore[arg-type]
         mocap=None,  # type: ignore[arg-type]
@@ -141,6 +141,11 @@ def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_o
         factory=factory,  # type: ignore[arg-type]
         estimator=None,  # type: ignore[arg-type]
     )
+
+
+def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_ones_fresh() -> None:
+    factory = CountingFactory()
+    session = session_of(factory)
     ahead = list(factory.built)  # at construction, before any tick
     assert [s.name for s in ahead] == ["tracking", "hover"]
     first = session._built_ahead("tracking", 10.0, factory.tracking)
@@ -150,3 +155,19 @@ def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_o
     assert second.controller is not first.controller
     hover = session._built_ahead("hover", 5.0, lambda t: factory.hover(None, t))
     assert hover is ahead[1] and hover.start_s == 5.0 and len(factory.built) == 3
+
+
+class SetlessFactory(CountingFactory):
+    """A factory that cannot build tracking (FB-MPC without its constraint set), as a
+    station that only lands a vehicle it met is given."""
+
+    def tracking(self, start_s: float) -> Segment:
+        raise SegmentError("tracking segment: FB-MPC needs a constraint set (input_set is None)")
+
+
+def test_a_factory_that_cannot_build_tracking_fails_only_when_tracking_starts() -> None:
+    factory = SetlessFactory()
+    session = session_of(factory)
+    assert "tracking" not in session._ahead and "hover" in session._ahead
+    with pytest.raises(SegmentError, match="needs a constraint set"):
+        session._built_ahead("tracking", 1.0, factory.tracking)
