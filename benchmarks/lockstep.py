@@ -11,9 +11,18 @@ set, the log, the link's and the mocap's first contact), ``flight`` (the loop, t
 first mocap frame to the script's end) and ``after`` (landing's report, closing, the
 SITL's stop, the process's exit). The flight's simulated length is the log's last tick.
 The real-time factors are simulated seconds over the flight's wall time and over the
-whole command's. Prints a table and writes ``benchmarks/results/lockstep.json``::
+whole command's. The CPU columns are the flight phase's CPU seconds (user + system) of
+the station (every thread) and of its SITL child (``/proc/PID/stat``): under the test
+suite both cores are busy, so CPU per flight is what a flight costs there. Prints a
+table and writes ``benchmarks/results/lockstep.json``::
 
-    python benchmarks/lockstep.py [--rounds 2] [--ref ref1]
+    python benchmarks/lockstep.py [--rounds 2] [--ref ref1] [--modes control]
+    python benchmarks/lockstep.py --rounds 1 --modes control --profile DIR
+
+``--profile DIR`` runs every flight under cProfile: the SITL as a whole
+(``DIR/MODE-I-sitl.prof``), the station's main thread and each of its other threads
+(``DIR/MODE-I-station-THREAD.prof``), for ``python -m pstats``; the times then include
+the profiler's overhead.
 
 Under a minute on a loaded 2-core machine with the defaults.
 """
@@ -21,12 +30,16 @@ Under a minute on a loaded 2-core machine with the defaults.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
+import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -35,14 +48,49 @@ MODES = {"every-frame": ["--lockstep-every-frame"], "control": []}
 """The two contracts, by the ``gs run`` options that choose them."""
 
 
-def child(argv: list[str]) -> None:
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux ``/proc/PID/stat``)."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    fields = stat[stat.rindex(")") + 2 :].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def profile_threads(prefix: str) -> None:
+    """Run every thread started from now on under its own cProfile, dumped to
+    ``PREFIX-THREAD.prof`` when the thread ends."""
+    run = threading.Thread.run
+
+    def profiled_run(self):
+        profile = cProfile.Profile()
+        try:
+            profile.runcall(run, self)
+        finally:
+            name = re.sub(r"[^A-Za-z0-9_.-]", "_", self.name)
+            profile.dump_stats(f"{prefix}-{name}.prof")
+
+    threading.Thread.run = profiled_run
+
+
+def child(argv: list[str], profile_prefix: str | None) -> None:
     """Run ``gs`` with ``argv`` in this process, timing its phases; print them as JSON."""
     from groundstation.cli.main import main
     from groundstation.flight import runtime, sitl_process
 
     marks = {"main": time.time()}
+    sitl: list[int] = []
 
     start, run = sitl_process.SitlProcess.start, runtime.Runtime.run
+    if profile_prefix is not None:
+        command = sitl_process.sitl_command
+        sitl_process.sitl_command = lambda options: [
+            sys.executable,
+            "-m",
+            "cProfile",
+            "-o",
+            f"{profile_prefix}-sitl.prof",
+            *command(options)[1:],
+        ]
+        profile_threads(f"{profile_prefix}-station")
 
     def timed_start(self):
         marks["sitl_start"] = time.time()
@@ -50,13 +98,22 @@ def child(argv: list[str]) -> None:
             return start(self)
         finally:
             marks["sitl_ready"] = time.time()
+            sitl.append(self.process.pid)
 
     def timed_run(self, script):
         marks["flight_start"] = time.time()
+        cpu = time.process_time(), process_cpu_s(sitl[0])
+        profile = cProfile.Profile() if profile_prefix is not None else None
         try:
-            return run(self, script)
+            if profile is None:
+                return run(self, script)
+            return profile.runcall(run, self, script)
         finally:
             marks["flight_end"] = time.time()
+            marks["station_cpu"] = time.process_time() - cpu[0]
+            marks["sitl_cpu"] = process_cpu_s(sitl[0]) - cpu[1]
+            if profile is not None:
+                profile.dump_stats(f"{profile_prefix}-station-main.prof")
 
     sitl_process.SitlProcess.start = timed_start
     runtime.Runtime.run = timed_run
@@ -65,13 +122,16 @@ def child(argv: list[str]) -> None:
     sys.exit(code)
 
 
-def fly(mode: str, ref: str, log_dir: Path) -> dict[str, float]:
-    """One ``gs run`` of ``mode`` in a child; its phases (s) and the simulated length."""
+def fly(mode: str, ref: str, log_dir: Path, profile_prefix: str | None) -> dict[str, float]:
+    """One ``gs run`` of ``mode`` in a child; its phases (s), CPU and the simulated length."""
     argv = ["run", "--sitl", "--lockstep", "--quiet", "--ref", ref, "--control-socket", "off"]
     argv += ["--log-dir", str(log_dir), *MODES[mode]]
     t0 = time.time()
     proc = subprocess.run(
-        [sys.executable, __file__, "--child", *argv], capture_output=True, text=True, timeout=300
+        [sys.executable, __file__, "--child", profile_prefix or "-", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     t1 = time.time()
     if proc.returncode != 0:
@@ -88,32 +148,51 @@ def fly(mode: str, ref: str, log_dir: Path) -> dict[str, float]:
         "flight": m["flight_end"] - m["flight_start"],
         "after": t1 - m["flight_end"],
         "total": t1 - t0,
+        "station_cpu": m["station_cpu"],
+        "sitl_cpu": m["sitl_cpu"],
         "sim": sim_s,
     }
 
 
 def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        child(sys.argv[2:])
+    if len(sys.argv) > 2 and sys.argv[1] == "--child":
+        child(sys.argv[3:], None if sys.argv[2] == "-" else sys.argv[2])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=2, help="runs of each mode (default 2)")
     parser.add_argument("--ref", default="ref1", help="the reference flown (default ref1)")
     parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
+    parser.add_argument(
+        "--modes",
+        nargs="+",
+        choices=list(MODES),
+        default=list(MODES),
+        help="the contracts flown, in this order each round (default: both)",
+    )
+    parser.add_argument(
+        "--profile",
+        type=Path,
+        metavar="DIR",
+        help="profile every flight's SITL and station threads with cProfile into DIR",
+    )
     args = parser.parse_args()
-    runs: dict[str, list[dict[str, float]]] = {mode: [] for mode in MODES}
+    if args.profile is not None:
+        args.profile.mkdir(parents=True, exist_ok=True)
+    runs: dict[str, list[dict[str, float]]] = {mode: [] for mode in args.modes}
     with tempfile.TemporaryDirectory(prefix="lockstep-bench-") as tmp:
         for i in range(args.rounds):
-            for mode in MODES:
-                runs[mode].append(fly(mode, args.ref, Path(tmp) / f"{mode}-{i}"))
+            for mode in args.modes:
+                prefix = None if args.profile is None else str(args.profile / f"{mode}-{i}")
+                runs[mode].append(fly(mode, args.ref, Path(tmp) / f"{mode}-{i}", prefix))
     phases = ("import", "sitl", "connect", "flight", "after", "total")
+    cpus = ("station_cpu", "sitl_cpu")
     median = {
-        mode: {k: statistics.median(r[k] for r in rs) for k in (*phases, "sim")}
+        mode: {k: statistics.median(r[k] for r in rs) for k in (*phases, *cpus, "sim")}
         for mode, rs in runs.items()
     }
     print(f"gs run --sitl --lockstep --ref {args.ref}: median of {args.rounds} runs each, wall s")
     print(
         f"{'mode':<12}" + "".join(f"{p:>9}" for p in phases) + f"{'sim s':>8}{'RTF':>7}"
-        f"{'RTF tot':>9}"
+        f"{'RTF tot':>9}{'cpu gs':>8}{'cpu sitl':>9}"
     )
     for mode, m in median.items():
         rtf, rtf_total = m["sim"] / m["flight"], m["sim"] / m["total"]
@@ -121,12 +200,15 @@ def main() -> None:
             f"{mode:<12}"
             + "".join(f"{m[p]:>9.2f}" for p in phases)
             + f"{m['sim']:>8.1f}{rtf:>7.1f}{rtf_total:>9.1f}"
+            + f"{m['station_cpu']:>8.2f}{m['sitl_cpu']:>9.2f}"
         )
-    old, new = median["every-frame"], median["control"]
-    print(
-        f"control / every-frame: flight {new['flight'] / old['flight']:.3f}, "
-        f"total {new['total'] / old['total']:.3f}"
-    )
+    print("cpu gs, cpu sitl: CPU s of the flight phase (user + system)")
+    if len(median) == len(MODES):
+        old, new = median["every-frame"], median["control"]
+        print(
+            f"control / every-frame: flight {new['flight'] / old['flight']:.3f}, "
+            f"total {new['total'] / old['total']:.3f}"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps(
