@@ -319,7 +319,9 @@ class SimulationCore:
         if not self.mocap.wants(number):
             return
         sample = self._glitch(t_s, self.plant.measure_pose())
-        if self.mocap.publish(self._now_us, number, sample):
+        # lockstep: held until the loop next polls (at this frame's wait, if it waits), so
+        # the frames streamed between two waits go out in one write (rule 3)
+        if self.mocap.publish(self._now_us, number, sample, hold=self.config.lockstep):
             self.stats.frames_published += 1
             self._published_since_wait += 1
             if self.trajectory is not None:
@@ -372,6 +374,7 @@ class SimulationCore:
     # -- sockets -----------------------------------------------------------------------
 
     def _poll(self, timeout_s: float) -> None:
+        self.mocap.flush()  # the frames held since the last poll: out before any wait
         sel = self._selector
         wanted = {self._wake_r: selectors.EVENT_READ}
         link_sockets = self._link_sockets()

@@ -29,7 +29,11 @@ fleet (:mod:`sitl.fleet`) serves several bodies, every frame carrying all of the
 order of the parameters, an untracked one as NaN (as QTM sends a body it lost).
 
 The server owns no clock and no thread: the simulation calls :meth:`QtmServer.publish`
-at each frame time and feeds it socket events from its own ``select`` loop.
+at each frame time and feeds it socket events from its own ``select`` loop. A frame
+published with ``hold=True`` is queued but not sent: the next frame that is not held,
+or :meth:`QtmServer.flush`, sends everything queued in one write (a lockstep simulation
+holds the frames it streams between two waits, so a control period's frames cost one
+``send`` here and one ``recv`` at the client; the bytes on the stream are the same).
 """
 
 from __future__ import annotations
@@ -253,16 +257,23 @@ class QtmServer:
 
     # -- frames -----------------------------------------------------------------------
 
-    def publish(self, timestamp_us: int, frame_number: int, sample: PoseSample) -> int:
-        """Send frame ``frame_number`` of the one body to the clients that stream it; return
-        how many."""
-        return self.publish_bodies(timestamp_us, frame_number, [sample])
+    def publish(
+        self, timestamp_us: int, frame_number: int, sample: PoseSample, hold: bool = False
+    ) -> int:
+        """Send frame ``frame_number`` of the one body to the clients that stream it (with
+        ``hold``, queue it for the next write: module docstring); return how many."""
+        return self.publish_bodies(timestamp_us, frame_number, [sample], hold)
 
     def publish_bodies(
-        self, timestamp_us: int, frame_number: int, samples: Sequence[PoseSample | None]
+        self,
+        timestamp_us: int,
+        frame_number: int,
+        samples: Sequence[PoseSample | None],
+        hold: bool = False,
     ) -> int:
         """Send frame ``frame_number`` with every body (in :attr:`bodies` order; None:
-        untracked) to the clients that stream it; return how many."""
+        untracked) to the clients that stream it (with ``hold``, queue it for the next
+        write); return how many."""
         if len(samples) != len(self.bodies):
             raise ValueError(
                 f"frame {frame_number}: {len(samples)} poses for {len(self.bodies)} bodies"
@@ -278,9 +289,18 @@ class QtmServer:
                 self.frames_skipped_slow_client += 1
                 continue
             packet = packet or pack_6d_frame(timestamp_us, frame_number, samples)
-            self._queue(client, packet)
+            if hold:
+                client.outbuf += packet
+            else:
+                self._queue(client, packet)
             sent += 1
         return sent
+
+    def flush(self) -> None:
+        """Send what every client has queued (held frames, answers a full socket kept)."""
+        for client in list(self._clients.values()):
+            if client.outbuf:
+                self._flush(client)
 
     # -- internals --------------------------------------------------------------------
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import math
+import select
+import socket
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -11,7 +13,7 @@ import pytest
 
 from sitl.config import MocapConfig, VehicleConfig
 from sitl.dynamics import PoseSample
-from sitl.qtm_server import world_pose
+from sitl.qtm_server import PACKET_COMMAND, QtmServer, pack_6d_frame, pack_text, world_pose
 from tests.support.sim import free_config
 from tests.support.waits import WAIT_S
 
@@ -83,3 +85,36 @@ def test_world_pose_maps_a_roll_to_the_flu_world():
     R = np.array(rot).reshape(3, 3, order="F")
     # body y (left) in world: cos(0.3) y + sin(0.3) z
     np.testing.assert_allclose(R[:, 1], [0.0, math.cos(0.3), math.sin(0.3)], atol=1e-12)
+
+
+def test_held_frames_go_out_in_one_write_with_the_same_bytes():
+    """Frames published with ``hold`` are queued, not sent, until the next frame that is
+    not held (or ``flush``): then the client reads the same packets, in order, at once."""
+    server = QtmServer("127.0.0.1", 0)
+    client = socket.create_connection(server.address, timeout=WAIT_S)
+    try:
+        server.on_readable(server.read_sockets[0])  # accept: the welcome goes out at once
+        client.recv(4096)
+        client.sendall(pack_text(PACKET_COMMAND, "streamframes allframes 6d"))
+        [conn] = server.read_sockets[1:]
+        while not server.streaming:
+            assert select.select([conn], [], [], WAIT_S)[0], "the command never came"
+            server.on_readable(conn)
+        sample = PoseSample(0.0, np.array([0.1, -0.2, -1.0]), (1.0, 0.0, 0.0, 0.0))
+        expected = b""
+        for number in range(3):
+            assert server.publish(number * 10_000, number, sample, hold=True) == 1
+            expected += pack_6d_frame(number * 10_000, number, [sample])
+        assert not select.select([client], [], [], 0.05)[0], "a held frame was sent"
+        assert server.publish(30_000, 3, sample) == 1  # not held: sends the three before it
+        expected += pack_6d_frame(30_000, 3, [sample])
+        received = b""
+        while len(received) < len(expected):
+            received += client.recv(65536)
+        assert received == expected
+        server.publish(40_000, 4, sample, hold=True)
+        server.flush()
+        assert client.recv(65536) == pack_6d_frame(40_000, 4, [sample])
+    finally:
+        client.close()
+        server.close()
