@@ -3,9 +3,10 @@
 The body is chosen by name from ``get_parameters(["6d"])``; each 6D frame gives its
 position in mm (converted to m here) and its rotation as a column-major 3x3 matrix
 ``R_world_body`` (converted to a quaternion). QTM's world is z-up and is ours by
-definition (docs/architecture.md); :func:`links.frames.mocap_pose_to_world` checks it. A body
-QTM does not track comes as NaN: the pose is published with ``valid=False``; so is a
-matrix that is not a rotation.
+definition (docs/architecture.md; :func:`links.frames.mocap_pose_to_world` is the
+identity, whose checks :func:`pose_from_qtm` makes on floats). A body QTM does not track
+comes as NaN: the pose is published with ``valid=False``; so is a matrix that is not a
+rotation.
 
 Every inbound packet passes :mod:`links.mocap.qtm_guard` before qtm-rt parses it: a
 packet qtm-rt would raise or loop on (truncated, inconsistent component count or
@@ -25,17 +26,17 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import math
 import struct
 import threading
 import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from links import frames
 from links.clock import Clock, MonotonicClock
 from links.mocap.buffer import BufferedSource, PoseBuffer
 from links.mocap.pose import MocapBodyError, MocapError, Pose
-from links.mocap.rotation import quaternion_from_matrix
+from links.mocap.rotation import quaternion_from_columns, rotation_fault
 
 try:
     import qtm_rt
@@ -58,21 +59,21 @@ def body_names(parameters_xml: str | bytes) -> list[str]:
 
 
 def pose_from_qtm(t_s: float, frame: int, position_mm, matrix_col_major) -> Pose:
-    """A :class:`Pose` from QTM's 6D body: mm and a column-major matrix; NaN is invalid."""
-    try:
-        R = np.asarray(matrix_col_major, dtype=float).reshape(3, 3).T
-        if not (
-            np.all(np.isfinite(R))
-            and np.max(np.abs(R.T @ R - np.eye(3))) <= ROTATION_TOLERANCE
-            and abs(np.linalg.det(R) - 1.0) <= ROTATION_TOLERANCE
-        ):
-            raise ValueError(f"matrix {R.tolist()!r} is not a rotation")
-        position, q = frames.mocap_pose_to_world(
-            np.asarray(position_mm, dtype=float) * 1e-3, quaternion_from_matrix(R)
-        )
-    except (ValueError, frames.FrameError):
+    """A :class:`Pose` from QTM's 6D body: mm and a column-major matrix; NaN is invalid.
+
+    The mocap's world is ours (:func:`links.frames.mocap_pose_to_world`, the identity);
+    its checks (finite, a unit quaternion) are made here on plain floats, because this
+    runs for every frame and numpy's per-call overhead on a 3-vector is many times the
+    arithmetic."""
+    r = tuple(map(float, matrix_col_major))
+    position = tuple(float(x) * 1e-3 for x in position_mm)
+    if (
+        len(position) != 3
+        or not all(map(math.isfinite, position))
+        or rotation_fault(r, ROTATION_TOLERANCE) is not None
+    ):
         return Pose(t_s, frame, _NAN3, _NAN4, False)
-    return Pose(t_s, frame, position, q, True)
+    return Pose(t_s, frame, np.array(position), np.array(quaternion_from_columns(r)), True)
 
 
 class QualisysSource(BufferedSource):

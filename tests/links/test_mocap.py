@@ -92,6 +92,36 @@ def test_matrix_to_quaternion_inverts_rotation_matrix(seed):
         quaternion_from_matrix(np.full((3, 3), np.nan))
 
 
+@pytest.mark.parametrize("axis", range(4))
+def test_qtm_pose_inverts_each_pivot_of_the_matrix(axis):
+    """Each of Shepperd's four pivots (the largest of w, x, y, z) gives the quaternion
+    back from QTM's float32 column-major matrix, to float32's precision."""
+    q = np.full(4, 0.2)
+    q[axis] = 0.9
+    q /= np.linalg.norm(q)
+    column_major = frames.rotation_matrix(q).T.reshape(-1).astype(np.float32)
+    pose = pose_from_qtm(0.5, 1, (1.0, 2.0, 3.0), column_major)
+    assert pose.valid
+    np.testing.assert_allclose(pose.q_wxyz, q, atol=1e-6)
+    assert np.linalg.norm(pose.q_wxyz) == pytest.approx(1.0, abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    "spoil",
+    [
+        lambda R: -R,  # a reflection: det -1
+        lambda R: 1.01 * R,  # not orthonormal
+        lambda R: R + np.array([[0, 0.01, 0], [0, 0, 0], [0, 0, 0]]),  # sheared
+        lambda R: np.where(np.eye(3) > 0, np.inf, R),  # not finite
+    ],
+)
+def test_qtm_pose_of_a_matrix_that_is_no_rotation_is_invalid(spoil):
+    R = spoil(frames.rotation_matrix(frames.quaternion_from_euler(np.array([0.3, -0.2, 1.1]))))
+    pose = pose_from_qtm(0.5, 1, (1.0, 2.0, 3.0), R.T.reshape(-1))
+    assert not pose.valid and np.all(np.isnan(pose.position_m))
+    assert pose_from_qtm(0.5, 1, (1.0, math.inf, 3.0), np.eye(3).reshape(-1)).valid is False
+
+
 def test_buffer_counts_gaps_and_wakes_waiters():
     buffer = PoseBuffer(SettableClock())
     p = np.zeros(3)
