@@ -8,7 +8,9 @@ One thread, one ``select`` loop, simulation time in integer microseconds. Events
 happen at exact simulation times, in a fixed order at equal times: delayed incoming
 messages, the autopilot tick (100 Hz), telemetry, delayed outgoing datagrams, the mocap
 frame (so everything the vehicle sends up to a frame's time is on the wire before the
-frame: a lockstep station reads it before its tick). Between events the plant
+frame: a lockstep station reads it before its tick). What the link sends and the frames
+are held until the loop next polls, then written the link's first: one MAVLink datagram
+and one QTM write for the simulated time between two polls (in lockstep, two waits). Between events the plant
 integrates the motors' current target. A message is handled at the simulation time it
 is delivered, and the autopilot re-decides at once, so a setpoint takes effect from
 that instant.
@@ -189,6 +191,10 @@ class SimulationCore:
     def _telemetry_due(self, t_us: int) -> None:
         """Send the telemetry due at ``t_us``."""
 
+    def _flush_link(self) -> None:
+        """Transmit what the link batched (before each ``select``, ahead of the mocap's
+        held frames, so the vehicle's messages up to a frame's time precede the frame)."""
+
     def _flush_due(self, t_us: int) -> None:
         """Transmit the delayed outgoing datagrams due at ``t_us``."""
 
@@ -319,9 +325,10 @@ class SimulationCore:
         if not self.mocap.wants(number):
             return
         sample = self._glitch(t_s, self.plant.measure_pose())
-        # lockstep: held until the loop next polls (at this frame's wait, if it waits), so
-        # the frames streamed between two waits go out in one write (rule 3)
-        if self.mocap.publish(self._now_us, number, sample, hold=self.config.lockstep):
+        # held until the loop next polls (in lockstep at this frame's wait, if it waits), so
+        # the frames streamed between two waits go out in one write (rule 3), after the
+        # link's messages of the same simulated time (see _poll)
+        if self.mocap.publish(self._now_us, number, sample, hold=True):
             self.stats.frames_published += 1
             self._published_since_wait += 1
             if self.trajectory is not None:
@@ -374,7 +381,8 @@ class SimulationCore:
     # -- sockets -----------------------------------------------------------------------
 
     def _poll(self, timeout_s: float) -> None:
-        self.mocap.flush()  # the frames held since the last poll: out before any wait
+        self._flush_link()  # what was sent since the last poll goes out before any wait,
+        self.mocap.flush()  # the link's messages first, then the frames they precede
         sel = self._selector
         wanted = {self._wake_r: selectors.EVENT_READ}
         link_sockets = self._link_sockets()

@@ -46,6 +46,8 @@ class FleetVehicle(Simulation):
     the fleet's (:class:`FleetSimulation` calls its hooks; its own :meth:`run` is unused).
     """
 
+    batch_bytes = 0  # the fleet's frames are not held: each message goes out as it is sent
+
     def _open_mocap(self) -> None:
         """No server of its own: the fleet's one server carries every body."""
 

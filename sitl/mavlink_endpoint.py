@@ -16,6 +16,14 @@ Socket roles follow PX4 SITL:
 
 Several URIs may be given; everything the vehicle sends goes to every known peer.
 
+Batching (``batch_bytes``, which :class:`sitl.simulation.Simulation` sets): the messages
+sent between two :meth:`MavlinkEndpoint.flush` calls go out together, several frames to a
+datagram of at most ``batch_bytes``, as PX4's MAVLink module collects the messages of one
+of its loops into one UDP datagram. The simulation flushes before each ``select``, so a
+datagram holds the messages of the simulated time between two waits of its loop; the
+frames, their order and their bytes are the same, and a peer parses every frame of a
+datagram (as this endpoint does). Loss and latency still act per message.
+
 Parsing: each datagram is parsed by itself with the parser's buffer reset at the
 datagram boundary, so a truncated or garbage datagram (even one that starts with the
 v2 magic byte 0xFD) can never swallow the frames after it (a junk datagram that
@@ -58,6 +66,9 @@ from sitl.link_faults import LinkFaults
 from sitl.signing import SigningMAVLink
 
 MAX_DATAGRAM = 65535
+BATCH_BYTES = 1400
+"""The largest batched datagram (bytes): below a 1500-byte Ethernet MTU with the IP and UDP
+headers, so no batch is fragmented on a real network (one frame is at most 280)."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +161,9 @@ class MavlinkEndpoint:
         lost, both ways.
     signing_key : bytes or None
         The 32-byte MAVLink 2 signing key; None: no signing.
+    batch_bytes : int
+        Collect what is sent until :meth:`flush`, in datagrams of at most this many bytes
+        (module docstring); 0: one datagram per message, sent at once.
     """
 
     def __init__(
@@ -162,7 +176,12 @@ class MavlinkEndpoint:
         seed: int = 0,
         blackouts: Sequence[tuple[float, float]] = (),
         signing_key: bytes | None = None,
+        batch_bytes: int = 0,
     ) -> None:
+        if batch_bytes < 0:
+            raise ValueError(f"batch_bytes = {batch_bytes!r} must be >= 0")
+        self.batch_bytes = batch_bytes
+        self._batch = bytearray()
         self.stats = EndpointCounts()
         self.faults = LinkFaults("MAVLink", self.stats, loss, latency_s, seed, blackouts)
         if not uris:
@@ -311,7 +330,7 @@ class MavlinkEndpoint:
         self._encoder.seq = (self._encoder.seq + 1) % 256
         payload = self.faults.outbound(bytes(buf), now_s)
         if payload is not None:
-            self._transmit(payload)
+            self._out(payload)
 
     def next_due_s(self) -> float | None:
         """Simulation time of the next delayed datagram, or None."""
@@ -321,7 +340,22 @@ class MavlinkEndpoint:
         """Transmit the delayed datagrams due at ``now_s``
         (:data:`sitl.link_faults.DUE_SLACK_S`)."""
         for payload in self.faults.due(now_s):
+            self._out(payload)
+
+    def flush(self) -> None:
+        """Transmit the batched messages (nothing without ``batch_bytes``)."""
+        if self._batch:
+            payload = bytes(self._batch)
+            self._batch.clear()
             self._transmit(payload)
+
+    def _out(self, payload: bytes) -> None:
+        if not self.batch_bytes:
+            self._transmit(payload)
+            return
+        if self._batch and len(self._batch) + len(payload) > self.batch_bytes:
+            self.flush()
+        self._batch += payload
 
     def _transmit(self, payload: bytes) -> None:
         for s in self._sockets:

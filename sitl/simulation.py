@@ -17,7 +17,7 @@ from sitl import telemetry
 from sitl.config import SitlConfig
 from sitl.dynamics import PlantState
 from sitl.event_loop import TICK_US, FrameCounts, SimulationCore, lockstep_clock_field
-from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
+from sitl.mavlink_endpoint import BATCH_BYTES, MavlinkEndpoint, parse_uri
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
 
 CMD_SET_MESSAGE_INTERVAL = 511
@@ -54,6 +54,11 @@ class Simulation(SimulationCore):
         Keep a :class:`TrajectoryPoint` per published frame in :attr:`trajectory`.
     """
 
+    batch_bytes = BATCH_BYTES
+    """The endpoint's datagram batching (:mod:`sitl.mavlink_endpoint`), flushed before each
+    ``select`` of the loop; 0 (a fleet's vehicles, whose loop does not flush) sends each
+    message at once."""
+
     def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
         super().__init__(config, record_trajectory)
         v, f = config.vehicle, config.faults
@@ -85,6 +90,7 @@ class Simulation(SimulationCore):
                 seed=config.seed,
                 blackouts=f.mavlink_blackouts,
                 signing_key=config.signing_key(),
+                batch_bytes=self.batch_bytes,
             )
             self._open_mocap()
         except OSError:
@@ -123,6 +129,9 @@ class Simulation(SimulationCore):
 
     def _link_sockets(self) -> list[socket.socket]:
         return self.link.sockets
+
+    def _flush_link(self) -> None:
+        self.link.flush()
 
     def _on_link_readable(self, sock: socket.socket) -> None:
         for due_s, msg in self.link.read(sock, self._now_us * 1e-6):

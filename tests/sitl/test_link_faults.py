@@ -47,3 +47,44 @@ def test_bad_knobs_are_refused_naming_the_protocol(protocol: str) -> None:
         LinkFaults(protocol, EndpointCounts(), loss=1.0)
     with pytest.raises(ValueError, match=f"{protocol} latency_s"):
         LinkFaults(protocol, EndpointCounts(), latency_s=float("nan"))
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.3])
+def test_a_batching_endpoint_sends_the_same_frames_in_fewer_datagrams(loss) -> None:
+    """With ``batch_bytes`` what is sent until ``flush`` goes out in datagrams of at most
+    that size, the frames in order and byte for byte those of an endpoint that sends each
+    at once; loss still draws per message, so both lose the same ones."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    received = {}
+    for batch_bytes in (0, 300):
+        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        peer.bind(("127.0.0.1", 0))
+        link = MavlinkEndpoint(
+            [parse_uri(f"udpout:127.0.0.1:{peer.getsockname()[1]}")],
+            loss=loss,
+            seed=3,
+            batch_bytes=batch_bytes,
+        )
+        try:
+            for i in range(40):
+                link.send(link.encoder.attitude_encode(i, 0.1 * i, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)
+            before = link.stats.datagrams_out  # the full batches went out as they filled
+            link.flush()
+            assert link.stats.datagrams_out == before + (1 if batch_bytes else 0)
+            peer.settimeout(1.0)
+            datagrams = [peer.recv(65535) for _ in range(link.stats.datagrams_out)]
+        finally:
+            link.close()
+            peer.close()
+        assert all(len(d) <= (batch_bytes or 65535) for d in datagrams)
+        parser = mavlink.MAVLink(None)
+        frames = []
+        for d in datagrams:
+            frames += [m.time_boot_ms for m in parser.parse_buffer(d) or []]
+        received[batch_bytes] = (frames, b"".join(datagrams), len(datagrams))
+    (frames, data, count), (frames_b, data_b, count_b) = received[0], received[300]
+    assert frames == frames_b and data == data_b and 0 < count_b < count
+    assert (len(frames) < 40) == (loss > 0)

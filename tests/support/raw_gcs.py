@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import socket
 import time
+from collections import deque
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -28,6 +29,9 @@ class RawGcs:
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.received: list[mavlink.MAVLink_message] = []
+        self._unread: deque[mavlink.MAVLink_message] = deque()
+        """Messages :meth:`wait_for` parsed but has not looked at yet: a datagram may hold
+        several (the SITL batches what it sends between two polls)."""
 
     def close(self) -> None:
         self.sock.close()
@@ -45,6 +49,11 @@ class RawGcs:
         )
 
     def recv(self, timeout_s: float) -> list[mavlink.MAVLink_message]:
+        """The messages :meth:`wait_for` left unread, else those of the next datagram."""
+        if self._unread:
+            msgs = list(self._unread)
+            self._unread.clear()
+            return msgs
         self.sock.settimeout(timeout_s)
         try:
             data, _ = self.sock.recvfrom(65535)
@@ -67,7 +76,10 @@ class RawGcs:
         while time.monotonic() < deadline:
             if poke is not None:
                 poke()
-            for msg in self.recv(0.05):
+            if not self._unread:
+                self._unread.extend(self.recv(0.05))  # recv() takes the unread first
+            while self._unread:
+                msg = self._unread.popleft()
                 if msg.get_type() == kind and predicate(msg):
                     return msg
         raise AssertionError(f"no {kind} matching within {timeout_s} s")
