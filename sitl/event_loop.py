@@ -10,10 +10,10 @@ messages, the autopilot tick (100 Hz), telemetry, delayed outgoing datagrams, th
 frame (so everything the vehicle sends up to a frame's time is on the wire before the
 frame: a lockstep station reads it before its tick). What the link sends and the frames
 are held until the loop next polls, then written the link's first: one MAVLink datagram
-and one QTM write for the simulated time between two polls (in lockstep, two waits). Between events the plant
-integrates the motors' current target. A message is handled at the simulation time it
-is delivered, and the autopilot re-decides at once, so a setpoint takes effect from
-that instant.
+and one QTM write for the simulated time between two polls (in lockstep, two waits).
+Between events the plant integrates the motors' current target. A message is handled at
+the simulation time it is delivered, and the autopilot re-decides at once, so a setpoint
+takes effect from that instant.
 
 The two clocks (see the package docstring for the lockstep contract):
 

@@ -296,6 +296,7 @@ class LockstepPacer:
         self._next: int | None = None  # the index of the next control instant
         self._origin_us = 0  # the first frame's time, where the instants count from
         self._frame_wall_s: float | None = None  # the stall timer starts with the loop
+        self._period_starts = True  # the next frame is the first of a control period
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
         if self._frame_wall_s is None:
@@ -309,7 +310,12 @@ class LockstepPacer:
                 )
             return None
         self._frame_wall_s = time.monotonic()
-        session.settle_link()  # what came before the frame is stamped with the old time
+        if self._period_starts or self.every_frame:
+            # What came before the frame is stamped with the old time. The SITL sends a
+            # period's MAVLink before the period's frames (rule 3), so one settle at its
+            # first frame handles it all; when every frame waits, each frame is a period.
+            session.settle_link()
+            self._period_starts = False
         self.clock.set(max(pose.t_s, self.clock.now()))
         session.fuse(pose)
         now = self.clock.now()
@@ -329,4 +335,5 @@ class LockstepPacer:
             late = (t_us - due) * 1e-6
             self.deadline_misses += after - self._next - 1
         self._next = after
+        self._period_starts = True
         return Tick(now, late)

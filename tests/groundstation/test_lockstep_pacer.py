@@ -93,11 +93,18 @@ def test_the_control_instants_are_the_sitls(rate_hz):
         assert pacing.control_instant_us(n, rate_hz) > t_us
 
 
-def test_the_link_is_settled_before_the_clock_moves_to_a_frame():
+@pytest.mark.parametrize("every_frame", [True, False])
+def test_the_link_is_settled_before_the_clock_moves_to_a_period_s_first_frame(every_frame):
+    """Before the clock moves on, at the old time; at every frame when every frame waits,
+    else at the first frame of each control period (the SITL sends a period's MAVLink
+    before its frames): frames 0 (a tick), 1, 6 and 11 of ticks at 0, 5 and 10."""
     clock = SettableClock()
-    pacer = LockstepPacer(clock, 0.05, every_frame=False)
-    session = FakeSession([0, 1, 2, 3])
+    pacer = LockstepPacer(clock, 0.05, every_frame=every_frame)
+    session = FakeSession(list(range(13)))
     session.clock = clock
+    ticks = []
     while session.poses:
-        pacer.next_tick(session)
-    assert session.settled_at == [0, 0, 1, 2]
+        if pacer.next_tick(session) is not None:
+            ticks.append(round(clock.now() * 100))
+    assert ticks == [0, 5, 10]
+    assert session.settled_at == ([0, *range(12)] if every_frame else [0, 0, 5, 10])
