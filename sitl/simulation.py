@@ -152,8 +152,10 @@ class Simulation(SimulationCore):
         return candidates
 
     def _telemetry_due(self, t_us: int) -> None:
+        report = None  # one report for the streams due together (the plant's state once)
         for message_id in self._schedule.take_due(t_us):
-            self._send_message(message_id)
+            report = report or self._report()
+            self._send_message(message_id, report)
 
     def _flush_due(self, t_us: int) -> None:
         self.link.flush_due(t_us * 1e-6)
@@ -171,8 +173,8 @@ class Simulation(SimulationCore):
                 telemetry.statustext(self.link.encoder, severity, text), self._now_us * 1e-6
             )
 
-    def _send_message(self, message_id: int) -> None:
-        report = telemetry.VehicleReport(
+    def _report(self) -> telemetry.VehicleReport:
+        return telemetry.VehicleReport(
             self._now_us,
             self.plant.state,
             self.commander,
@@ -180,6 +182,9 @@ class Simulation(SimulationCore):
             self.link.stats.bad_frames,
             self.link.stats.frames_in,
         )
+
+    def _send_message(self, message_id: int, report: telemetry.VehicleReport | None = None) -> None:
+        report = report or self._report()
         self.link.send(telemetry.build(message_id, report, self.link.encoder), self._now_us * 1e-6)
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
