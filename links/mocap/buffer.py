@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 
 from links.clock import Clock
 from links.mocap.pose import MocapError, Pose, PoseSourceCounts, received
@@ -44,18 +45,28 @@ class PoseBuffer:
     def publish(self, pose: Pose) -> None:
         """Make ``pose`` the newest and count it; wakes every :meth:`wait_next`. The pose
         kept is stamped with the moment it was handed over (:attr:`Pose.received_s`)."""
-        pose = received(pose, time.perf_counter())
+        self.publish_many((pose,))
+
+    def publish_many(self, poses: Sequence[Pose]) -> None:
+        """:meth:`publish` each of ``poses`` in order, under one lock and with one wake-up
+        of the waiters: a receiver that read several frames at once (a lockstep SITL's
+        control period) hands them over together, so the reader wakes once, not per frame."""
+        if not poses:
+            return
+        now = time.perf_counter()
         with self._cond:
-            previous = self._latest
-            if previous is not None and pose.frame > previous.frame + 1:
-                self._dropped += pose.frame - previous.frame - 1
-            self._latest = pose
-            if len(self._recent) == RECENT_POSES:
-                self._evicted_frame = self._recent[0].frame
-            self._recent.append(pose)
-            self._frames += 1
-            if not pose.valid:
-                self._invalid += 1
+            for pose in poses:
+                pose = received(pose, now)
+                previous = self._latest
+                if previous is not None and pose.frame > previous.frame + 1:
+                    self._dropped += pose.frame - previous.frame - 1
+                self._latest = pose
+                if len(self._recent) == RECENT_POSES:
+                    self._evicted_frame = self._recent[0].frame
+                self._recent.append(pose)
+                self._frames += 1
+                if not pose.valid:
+                    self._invalid += 1
             self._last_receive_s = self._clock.now()
             self._cond.notify_all()
 

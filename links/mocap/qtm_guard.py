@@ -232,7 +232,9 @@ class GuardedProtocol(QTMProtocol):
     """qtm-rt's ``QTMProtocol`` reading through a :class:`GuardedReceiver` (:attr:`guard`).
 
     Parameters are ``QTMProtocol``'s (``loop``, ``on_disconnect``, ``on_event``) and
-    :class:`GuardedReceiver`'s (``on_reject``, ``max_packet_bytes``).
+    :class:`GuardedReceiver`'s (``on_reject``, ``max_packet_bytes``); ``on_data_end`` is
+    called after the packets of each read of the stream were dispatched (a receiver that
+    collects their frames hands them on together there).
     """
 
     def __init__(
@@ -243,13 +245,18 @@ class GuardedProtocol(QTMProtocol):
         loop: asyncio.AbstractEventLoop | None = None,
         on_disconnect: Callable | None = None,
         on_event: Callable | None = None,
+        on_data_end: Callable[[], None] | None = None,
     ) -> None:
         super().__init__(loop=loop, on_disconnect=on_disconnect, on_event=on_event)
         self.guard = GuardedReceiver(self._handlers, on_reject, max_packet_bytes)
+        self._on_data_end = on_data_end
 
     def data_received(self, data: bytes) -> None:
-        """Route the stream through :attr:`guard` (qtm-rt's own goes to its receiver)."""
+        """Route the stream through :attr:`guard` (qtm-rt's own goes to its receiver),
+        then call ``on_data_end``: the packets of one read are all dispatched by then."""
         self.guard.data_received(data)
+        if self._on_data_end is not None:
+            self._on_data_end()
 
 
 async def open_connection(

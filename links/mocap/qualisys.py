@@ -112,6 +112,7 @@ class QualisysSource(BufferedSource):
         self._thread: threading.Thread | None = None
         self._connection = None
         self._index: int | None = None
+        self._read: list[Pose] = []  # the poses of one read of the stream, on the loop thread
         self.last_error: str | None = None
         self.packets_rejected = 0
         """Packets dropped: refused by the guard, raised in qtm-rt or without a 6D component."""
@@ -171,7 +172,10 @@ class QualisysSource(BufferedSource):
         rejections count in :attr:`packets_rejected`; the packets it passes go to the
         SDK's parser, then (once streaming) to this source. One per connection."""
         return qtm_guard.GuardedProtocol(
-            loop=loop, on_disconnect=self._on_disconnect, on_reject=self._reject
+            loop=loop,
+            on_disconnect=self._on_disconnect,
+            on_reject=self._reject,
+            on_data_end=self._hand_over,
         )
 
     # -- on the loop thread ------------------------------------------------------------
@@ -223,7 +227,13 @@ class QualisysSource(BufferedSource):
         else:
             position, rotation = bodies[self._index]
             pose = pose_from_qtm(t_s, frame, tuple(position), tuple(rotation.matrix))
-        self._buffer.publish(pose)
+        self._read.append(pose)
+
+    def _hand_over(self) -> None:
+        """The poses of one read go to the buffer together: one wake-up of the control
+        loop per read (a lockstep SITL writes a control period's frames at once)."""
+        poses, self._read = self._read, []
+        self._buffer.publish_many(poses)
 
     def _on_disconnect(self, reason) -> None:
         if self._connection is not None:

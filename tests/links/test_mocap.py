@@ -122,6 +122,25 @@ def test_qtm_pose_of_a_matrix_that_is_no_rotation_is_invalid(spoil):
     assert pose_from_qtm(0.5, 1, (1.0, math.inf, 3.0), np.eye(3).reshape(-1)).valid is False
 
 
+def test_publishing_poses_together_is_publishing_them_in_turn():
+    """``publish_many`` keeps, counts and hands out the poses as one ``publish`` each."""
+    p, q = np.zeros(3), np.array([1.0, 0, 0, 0])
+    poses = [Pose(0.01 * n, n, p, q, n != 4) for n in (1, 2, 4, 5, 9)]
+    one, many = PoseBuffer(SettableClock()), PoseBuffer(SettableClock())
+    for pose in poses:
+        one.publish(pose)
+    many.publish_many(poses[:2])
+    many.publish_many([])
+    many.publish_many(poses[2:])
+    assert one.stats() == many.stats() and many.stats().dropped == 4
+    for buffer in (one, many):
+        read, frame = [], 0
+        while (pose := buffer.wait_first_after(frame, 0.0)) is not None:
+            read.append((pose.frame, pose.valid))
+            frame = pose.frame
+        assert read == [(n.frame, n.valid) for n in poses]
+
+
 def test_buffer_counts_gaps_and_wakes_waiters():
     buffer = PoseBuffer(SettableClock())
     p = np.zeros(3)
