@@ -36,12 +36,13 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
    ``t_i``. So a rate that does not divide the mocap rate waits at the frame that
    follows each instant (30 Hz at 100 Hz mocap from frame 0: frames 0, 4, 7, 10, ...),
    and several instants inside a gap in the frames get one wait, not a burst. A station
-   ticks on the same frames: its first frame and the instants counted from it. The frames between
-   waits go out in order on the same socket with their own timestamps, held and written
-   at once with the waiting frame that ends them (one TCP write per control period; the
-   MAVLink the vehicle sent up to that frame's time is on the wire before it); the link is not
-   read between waits, so what the station sends meanwhile is read, in order, at the
-   next wait. The READY line says ``clock=lockstep:HZ`` (``clock=lockstep`` without).
+   ticks on the same frames: its first frame and the instants counted from it. The
+   frames between waits go out in order on the same socket with their own timestamps,
+   held and written at once with the waiting frame that ends them (one TCP write per
+   control period; the MAVLink the vehicle sent up to that frame's time is on the wire
+   before it); the link is not read between waits, so what the station sends meanwhile
+   is read, in order, at the next wait. The READY line says ``clock=lockstep:HZ``
+   (``clock=lockstep`` without).
 4. A waiting frame moves on only after a ``SET_ATTITUDE_TARGET`` (for system 0 or ours,
    any mode) arrives with ``time_boot_ms >= t_i // 1000`` -- the station echoes the
    frame's time -- or after ``--lockstep-timeout`` seconds of wall clock (default 0.5)
