@@ -17,7 +17,7 @@ from sitl import telemetry
 from sitl.config import SitlConfig
 from sitl.dynamics import PlantState
 from sitl.event_loop import TICK_US, FrameCounts, SimulationCore, lockstep_clock_field
-from sitl.mavlink_endpoint import MavlinkEndpoint, parse_uri
+from sitl.mavlink_endpoint import BATCH_BYTES, MavlinkEndpoint, parse_uri
 from sitl.px4_modes import Commander, CommanderParams, MavResult, Setpoint, param_int
 
 CMD_SET_MESSAGE_INTERVAL = 511
@@ -54,6 +54,11 @@ class Simulation(SimulationCore):
         Keep a :class:`TrajectoryPoint` per published frame in :attr:`trajectory`.
     """
 
+    batch_bytes = BATCH_BYTES
+    """The endpoint's datagram batching (:mod:`sitl.mavlink_endpoint`), flushed before each
+    ``select`` of the loop; 0 (a fleet's vehicles, whose loop does not flush) sends each
+    message at once."""
+
     def __init__(self, config: SitlConfig, record_trajectory: bool = False) -> None:
         super().__init__(config, record_trajectory)
         v, f = config.vehicle, config.faults
@@ -85,6 +90,7 @@ class Simulation(SimulationCore):
                 seed=config.seed,
                 blackouts=f.mavlink_blackouts,
                 signing_key=config.signing_key(),
+                batch_bytes=self.batch_bytes,
             )
             self._open_mocap()
         except OSError:
@@ -124,6 +130,9 @@ class Simulation(SimulationCore):
     def _link_sockets(self) -> list[socket.socket]:
         return self.link.sockets
 
+    def _flush_link(self) -> None:
+        self.link.flush()
+
     def _on_link_readable(self, sock: socket.socket) -> None:
         for due_s, msg in self.link.read(sock, self._now_us * 1e-6):
             self._check_release(msg)
@@ -143,8 +152,10 @@ class Simulation(SimulationCore):
         return candidates
 
     def _telemetry_due(self, t_us: int) -> None:
+        report = None  # one report for the streams due together (the plant's state once)
         for message_id in self._schedule.take_due(t_us):
-            self._send_message(message_id)
+            report = report or self._report()
+            self._send_message(message_id, report)
 
     def _flush_due(self, t_us: int) -> None:
         self.link.flush_due(t_us * 1e-6)
@@ -162,8 +173,8 @@ class Simulation(SimulationCore):
                 telemetry.statustext(self.link.encoder, severity, text), self._now_us * 1e-6
             )
 
-    def _send_message(self, message_id: int) -> None:
-        report = telemetry.VehicleReport(
+    def _report(self) -> telemetry.VehicleReport:
+        return telemetry.VehicleReport(
             self._now_us,
             self.plant.state,
             self.commander,
@@ -171,6 +182,9 @@ class Simulation(SimulationCore):
             self.link.stats.bad_frames,
             self.link.stats.frames_in,
         )
+
+    def _send_message(self, message_id: int, report: telemetry.VehicleReport | None = None) -> None:
+        report = report or self._report()
         self.link.send(telemetry.build(message_id, report, self.link.encoder), self._now_us * 1e-6)
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:

@@ -301,6 +301,7 @@ class LockstepPacer:
         self._next: int | None = None  # the index of the next control instant
         self._origin_us = 0  # the first frame's time, where the instants count from
         self._frame_wall_s: float | None = None  # the stall timer starts with the loop
+        self._period_starts = True  # the next frame is the first of a control period
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
         if self._frame_wall_s is None:
@@ -314,7 +315,12 @@ class LockstepPacer:
                 )
             return None
         self._frame_wall_s = time.monotonic()
-        session.settle_link()  # what came before the frame is stamped with the old time
+        if self._period_starts or self.every_frame:
+            # What came before the frame is stamped with the old time. The SITL sends a
+            # period's MAVLink before the period's frames (rule 3), so one settle at its
+            # first frame handles it all; when every frame waits, each frame is a period.
+            session.settle_link()
+            self._period_starts = False
         self.clock.set(max(pose.t_s, self.clock.now()))
         session.fuse(pose)
         now = self.clock.now()
@@ -326,6 +332,7 @@ class LockstepPacer:
             due = self._origin_us + control_instant_us(self._next, self.rate_hz)
         if due is not None and due > t_us:
             if session.meets_vehicle:  # the last tick did not answer: this frame ticks
+                self._period_starts = True  # and the SITL waits at each frame: settle each
                 return Tick(now, 0.0)
             if self.every_frame:
                 session.answer_frame(now)
@@ -336,4 +343,5 @@ class LockstepPacer:
             late = (t_us - due) * 1e-6
             self.deadline_misses += after - self._next - 1
         self._next = after
+        self._period_starts = True
         return Tick(now, late)
