@@ -180,10 +180,8 @@ def test_a_control_rate_waits_only_at_the_control_frames_and_flies_the_same():
     assert s.lockstep_timeouts <= 1  # perhaps the last, when the client left
     assert s.lockstep_releases >= len(waited) - 1
     # every published frame waited and ended, or streamed (but perhaps the last, held
-    # when the SITL stopped)
-    ended = s.lockstep_releases + s.lockstep_timeouts + s.frames_streamed
-    assert s.frames_published - 1 <= ended <= s.frames_published
-    assert s.frames_streamed == s.frames_published - len(waited)
+    # when the SITL stopped, a control frame the peer never saw)
+    _assert_only_these_waited(s, len(waited))
     # only the control frames' answers were sent, and each released its frame
     # (and the one at t = 0; the last answer may come after the SITL stopped)
     assert len(waited) <= sparse.stats.setpoints <= len(waited) + 1
