@@ -34,8 +34,9 @@ from tests.reliability.flights import assert_setpoints_safe, waypoints_8s
 WALL_LIMIT_S = 60.0
 TRACKED_S = 2.0
 """Simulated seconds of tracking before the first station dies."""
-WATCHED_S = 1.0
-"""Simulated seconds of hover of the adopted vehicle before the headless script lands it."""
+WATCHED_S = 3.0
+"""Simulated seconds of hover of the adopted vehicle before the headless script lands it:
+long enough to see its swings about the held point die down."""
 HOLD_TOLERANCE_M = 0.1
 """How far the adopted vehicle may wander from where it was adopted while it hovers: it
 was tracking at about 0.2 m/s, the hover's reference is the point where it was met, and
@@ -122,14 +123,12 @@ def test_a_station_back_before_the_failsafe_hovers_the_vehicle_then_lands_it(
     off = np.linalg.norm(est[hover] - held, axis=1)
     wander = off.max()
     assert wander <= HOLD_TOLERANCE_M, wander
-    # swinging about the held point, not drifting away: after its first swing out it
-    # came at least a third of the way back. (How wide each later swing is depends on
-    # the instant the vehicle is met: the station ticks on every frame until it knows the
-    # vehicle, so it is met on the frame after its first; seen: out to 49 mm, back to
-    # 24, out to 50 within the watched second, inside HOLD_TOLERANCE_M.)
-    first_peak = next((i for i in range(len(off) - 1) if off[i] >= off[i + 1]), None)
-    assert first_peak is not None, f"moving away all through the hover: {off}"
-    assert off[first_peak:].min() <= 0.7 * off[first_peak], off
+    # swinging about the held point and settling, not drifting away: over the watch's
+    # last second the widest is at most half the widest of all (seen: out to 38 mm, 72,
+    # 34, 28, 13, back to 30, 8, 11, 5 between; how wide depends on the instant the
+    # vehicle is met, and the new estimator learns the disturbance from zero)
+    last_second = off[-int(round(1.0 / second_factory.sample_time_s)) :]
+    assert last_second.max() <= 0.5 * wander, off
     assert est[-1, 2] < 0.05 and assert_setpoints_safe(log)["ticks_sent"] > 0
     print(
         f"\nstation died {TRACKED_S} s into tracking at t = {died_at.t_s:.2f} s; the new "
