@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from trees import child_report, export_tree  # benchmarks/trees.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "eval.json"
@@ -62,28 +61,12 @@ print(json.dumps({
 
 def export_baseline(revision: str, into: Path) -> None:
     """The baseline's packages (``git archive`` of ``revision``) under ``into``."""
-    archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", "--format=tar", revision, *PACKAGES],
-        check=True,
-        capture_output=True,
-    ).stdout
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    export_tree(revision, into, PACKAGES)
 
 
 def run_child(tree: Path, ref: str, profile: str, repeats: int) -> dict:
     """One child process flying the run from the packages under ``tree``."""
-    out = subprocess.run(
-        [sys.executable, "-c", CHILD, ref, profile, str(repeats)],
-        cwd=tree,
-        env={**os.environ, "PYTHONPATH": str(tree)},
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    report = json.loads(out.stdout.strip().splitlines()[-1])
-    if not report["package"].startswith(str(tree)):
-        raise RuntimeError(f"the child imported {report['package']}, not the tree {tree}")
-    return report
+    return child_report(tree, CHILD, ref, profile, str(repeats))
 
 
 def main() -> int:

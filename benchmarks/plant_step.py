@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import platform
 import subprocess
 import sys
@@ -43,6 +42,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from trees import child_report, export_tree  # noqa: E402 -- benchmarks/trees.py, beside this script
 
 from sitl import quaternion as quat  # noqa: E402 -- after the sys.path set-up
 from sitl.dynamics import PROFILES, AttitudeTarget, Plant  # noqa: E402 -- after the sys.path set-up
@@ -127,30 +128,14 @@ def fly(make) -> tuple[float, list]:
 
 def cadence_child(tree: Path, repeats: int) -> dict:
     """One child process timing the two cadences with the ``sitl`` under ``tree``."""
-    out = subprocess.run(
-        [sys.executable, "-c", CADENCE_CHILD, str(repeats)],
-        cwd=tree,
-        env={**os.environ, "PYTHONPATH": str(tree)},
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    report = json.loads(out.stdout.strip().splitlines()[-1])
-    if not report["package"].startswith(str(tree)):
-        raise RuntimeError(f"the child imported {report['package']}, not the tree {tree}")
-    return report
+    return child_report(tree, CADENCE_CHILD, str(repeats))
 
 
 def compare_cadences(baseline_rev: str, rounds: int, repeats: int) -> int:
     """``--baseline``: the two cadences, this tree against ``baseline_rev`` (docstring)."""
     with tempfile.TemporaryDirectory(prefix="gs-plant-baseline-") as tmp:
         baseline = Path(tmp)
-        archive = subprocess.run(
-            ["git", "-C", str(ROOT), "archive", "--format=tar", baseline_rev, "sitl"],
-            check=True,
-            capture_output=True,
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", str(baseline)], input=archive, check=True)
+        export_tree(baseline_rev, baseline, ("sitl",))
         trees = {"baseline": baseline, "this tree": ROOT}
         reports: dict[str, list[dict]] = {name: [] for name in trees}
         for r in range(rounds):
