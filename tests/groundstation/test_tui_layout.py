@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import time
 
 import pytest
 
@@ -110,6 +111,22 @@ def test_required_panels_fit_the_screen(size) -> None:
     asyncio.run(required_panels_fit_the_screen(size))
 
 
+FOOTER_WAIT_S = 5.0
+"""Bound of the wait for the footer's first render."""
+
+
+async def footer_text(pilot, app: GroundStationApp) -> str:
+    """The screen's last line once the footer has drawn its keys: it renders after the
+    bindings are refreshed, a frame or more after the attach on a loaded machine (seen
+    blank after one pause under a three-worker suite)."""
+    deadline = time.monotonic() + FOOTER_WAIT_S
+    footer = screen_text(app).splitlines()[-1]
+    while not footer.strip() and time.monotonic() < deadline:
+        await pilot.pause(0.02)
+        footer = screen_text(app).splitlines()[-1]
+    return footer
+
+
 async def required_panels_fit_the_screen(size) -> None:
     width, height = size
     app = GroundStationApp()
@@ -130,7 +147,7 @@ async def required_panels_fit_the_screen(size) -> None:
         shown = screen_text(app)
         for title in ("Link", "Mocap", "Controller", "Flight", "Events"):
             assert f"─ {title}" in shown, title
-        footer = shown.splitlines()[-1]
+        footer = await footer_text(pilot, app)
         for label in ("Connect", "Arm", "Take off", "Track", "Stop", "Land", "KILL", "Quit"):
             assert label in footer, (label, footer)
         assert "mocap lost" in shown
@@ -236,7 +253,7 @@ async def fleet_table_shows_every_vehicle_and_a_click_selects_one(size) -> None:
         assert table.cell_text("v2", "phase") == "TRACKING"
         assert table.cell_text("v1", "fleet").startswith("held")
         assert app.selected == "v1" and "qualisys v1" in app.query_one("#mocap", Panel).text.plain
-        footer = shown.splitlines()[-1]
+        footer = await footer_text(pilot, app)
         assert "One/all" in footer and "KILL" in footer, footer
         # a click on v3's row (the third, under the border if any and the header)
         top = table.content_region.y - region.y
