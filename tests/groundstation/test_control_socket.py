@@ -55,9 +55,30 @@ def socket_dir() -> Iterator[Path]:
         yield Path(d)
 
 
-def start_flight(path: Path, log_dir: Path, ref: str = "ref3") -> ChildProcess:
+def start_flight(path: Path, log_dir: Path, ref: str = "ref3", *options: str) -> ChildProcess:
     args = ["run", "--sitl", "--lockstep", "--quiet", "--ref", ref, "--log-dir", log_dir]
-    return start_station([*args, "--control-socket", path])
+    return start_station([*args, "--control-socket", path, *options])
+
+
+NO_PREFLIGHT_DISARM = "[vehicle]\ndisarm_preflight_s = 0.0\n"
+"""A SITL configuration without PX4's pre-flight auto-disarm: between the commands of a
+``--manual`` lockstep flight the simulation runs many times faster than the wall clock."""
+
+
+def start_manual_flight(path: Path, log_dir: Path) -> ChildProcess:
+    """A ``--manual`` lockstep flight: it waits for the operator's commands, so a test can
+    take the wall time it needs in every phase (an automatic lockstep flight is over in
+    a few seconds of wall clock)."""
+    config = log_dir / "sitl.toml"
+    config.write_text(NO_PREFLIGHT_DISARM)
+    return start_flight(path, log_dir, "ref3", "--manual", f"--sitl-option=--config={config}")
+
+
+def command_until(client: ControlClient, command: Command, phase: Phase) -> None:
+    """Send ``command`` (it must be accepted) and wait for ``phase`` (bounded)."""
+    reply = client.command(command)
+    assert reply.accepted, (command, reply.reason)
+    assert client.wait_for(lambda s: s.phase is phase, FLIGHT_TIMEOUT_S) is not None, phase
 
 
 def connect_or_explain(client: ControlClient, proc: ChildProcess) -> Hello:
@@ -98,7 +119,7 @@ def phase_order(phases: list[Phase]) -> bool:
 
 def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path, flights):
     path = socket_dir / "c.sock"
-    flights.append(proc := start_flight(path, tmp_path))
+    flights.append(proc := start_manual_flight(path, tmp_path))
     client = ControlClient(path)
     hello = connect_or_explain(client, proc)
     assert hello.version == PROTOCOL_VERSION
@@ -124,6 +145,9 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
     # a client that never reads, and one that dies mid-flight
     silent = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     silent.connect(str(path))
+    command_until(client, Command.ARM, Phase.ARMED)
+    command_until(client, Command.TAKEOFF, Phase.HOVER)
+    client.command(Command.TRACK)
     tracking = client.wait_for(lambda s: s.phase is Phase.TRACKING, FLIGHT_TIMEOUT_S)
     assert tracking is not None, "no tracking snapshot"
     assert tracking.mocap.frames > 0 and tracking.mocap.dropped == 0
@@ -139,8 +163,16 @@ def test_clients_watch_and_command_a_flight_that_completes(socket_dir, tmp_path,
 
     refused = client.command(Command.DISARM)
     assert not refused.accepted and refused.reason == "airborne: land first, or kill"
-
-    snaps = [tracking, *client.snapshots(FLIGHT_TIMEOUT_S)]
+    stop = client.command(Command.STOP)
+    assert stop.accepted, stop.reason
+    snaps = [tracking]  # every snapshot from here on, to check them in sequence
+    for snap in client.snapshots(FLIGHT_TIMEOUT_S):
+        snaps.append(snap)
+        if snap.phase is Phase.HOVER:
+            break
+    landing = client.command(Command.LAND)
+    assert landing.accepted, landing.reason
+    snaps += client.snapshots(FLIGHT_TIMEOUT_S)
     code, output = finish(proc)
     silent.close()
     client.close()
