@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-TEST_WORKERS ?= auto
+TEST_WORKERS ?= $(shell echo $$(( 2 * $$(nproc 2>/dev/null || echo 1) )))
 
 .PHONY: run test lint bench clean
 
@@ -18,10 +18,12 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/gs run --sitl
 
-# The suite on TEST_WORKERS pytest-xdist workers (auto: one per core; more than the
-# cores slows it and starves its real-time flights); --dist loadgroup keeps each module
-# marked xdist_group (a shared module- or session-scoped flight) on one worker.
-# TEST_WORKERS=0 runs it serially in this process.
+# The suite on TEST_WORKERS pytest-xdist workers, two per core by default: about half of
+# a worker's time is waiting (a flight's two processes answering each other, real-time
+# flights, subprocess start-ups), and on 2 cores 4 workers took 4:02 against 5:25 for 2
+# (6 took 3:49 but starved the real-time flights' timing checks). --dist loadgroup
+# keeps each module marked xdist_group (a shared module- or session-scoped flight) on
+# one worker. TEST_WORKERS=auto is one per core; TEST_WORKERS=0 runs it serially.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
