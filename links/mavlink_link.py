@@ -30,6 +30,7 @@ other's private state. The telemetry it decodes already lives apart
 
 from __future__ import annotations
 
+import contextlib
 import math
 import select
 import selectors
@@ -40,6 +41,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import all as mavlink
 
 from links import frames
+from links.background_writer import BackgroundWriteError
 from links.clock import Clock, MonotonicClock
 from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
 from links.mocap.pose import Pose
@@ -174,6 +176,8 @@ class MavlinkLink:
         self._commands_sent = 0
         self._transport: Transport | None = None
         self._tlog: TlogWriter | None = None
+        self.tlog_failure: str | None = None
+        """Why the ``.tlog`` ended early (a failed write), or None (:meth:`_log_frame`)."""
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._armed = False
@@ -491,8 +495,25 @@ class MavlinkLink:
             self._encoder.seq = (self._encoder.seq + 1) % 256
             ok = self._transport.write(buf)
             if ok and self._tlog is not None:
-                self._tlog.write(buf)
+                self._log_frame(buf)
             return ok
+
+    def _log_frame(self, frame: bytes) -> None:
+        """Append ``frame`` to the ``.tlog``. A failed write (a full disk) ends the
+        ``.tlog``, never the link: a frame the vehicle must get, or the receive thread
+        that hears it, does not wait on the log. The failure is kept in
+        :attr:`tlog_failure` for the station to report; the frames after it are not
+        logged."""
+        tlog = self._tlog
+        if tlog is None:
+            return
+        try:
+            tlog.write(frame)
+        except BackgroundWriteError as exc:
+            self._tlog = None
+            self.tlog_failure = f"{exc}; the .tlog ends there"
+            with contextlib.suppress(BackgroundWriteError):
+                tlog.close()
 
     def _send_heartbeat(self) -> None:
         self._send(
@@ -552,7 +573,7 @@ class MavlinkLink:
 
     def _on_message(self, msg: mavlink.MAVLink_message) -> None:
         if self._tlog is not None:
-            self._tlog.write(msg.get_msgbuf())
+            self._log_frame(msg.get_msgbuf())
         if self._vehicle is None:
             if not is_vehicle_heartbeat(msg) or (
                 self.target_system is not None and msg.get_srcSystem() != self.target_system

@@ -120,6 +120,7 @@ class VehicleSession:
         self._link_settle_timeouts = 0
         self._poses_rejected = 0
         self._events: list[Event] = []
+        self._tlog_failure_noted = False
         self._vehicle_state: tuple[str, bool] | None = None
         self.stop_reason: str | None = None
         """Set by :meth:`stop`: the loop ends the flight with it."""
@@ -435,7 +436,15 @@ class VehicleSession:
             self.recorder.event(self.clock.now(), kind, **fields)
 
     def _log_events(self, decision: Decision) -> None:
-        for e in decision.events:
+        events = list(decision.events)
+        failure = getattr(self.link, "tlog_failure", None)  # the links that write a .tlog
+        if failure is not None and not self._tlog_failure_noted:
+            # a warning once, for the log and the operator; the flight goes on (the
+            # link keeps flying without its .tlog, links/mavlink_link.py _log_frame)
+            self._tlog_failure_noted = True
+            phase = self.supervisor.phase
+            events.append(Event(self.clock.now(), phase, phase, f"link log: {failure}", True))
+        for e in events:
             self._events.append(e)
             self._event(
                 "supervisor",

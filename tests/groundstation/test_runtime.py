@@ -171,3 +171,14 @@ def test_a_factory_that_cannot_build_tracking_fails_only_when_tracking_starts() 
     assert "tracking" not in session._ahead and "hover" in session._ahead
     with pytest.raises(SegmentError, match="needs a constraint set"):
         session._built_ahead("tracking", 1.0, factory.tracking)
+
+
+def test_a_link_log_that_ended_early_is_one_warning_for_the_operator() -> None:
+    session = session_of(CountingFactory())
+    session.link.tlog_failure = "writer f.tlog: No space left on device; the .tlog ends there"
+    no_events = SimpleNamespace(events=())
+    for _ in range(3):  # ticks after the failure: said once
+        session._log_events(no_events)  # type: ignore[arg-type]
+    [warning] = [e for e in session._events if e.reason.startswith("link log: ")]
+    assert warning.warning and warning.phase_from is warning.phase_to is session.supervisor.phase
+    assert "No space left on device" in warning.reason

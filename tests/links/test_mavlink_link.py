@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from controllers.flatness import GRAVITY
 from links import frames
+from links.background_writer import BackgroundWriteError
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
 from links.modes import FlightMode, LandedState, Px4Mode, decode_mode, px4_mode
@@ -285,6 +286,34 @@ def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     assert (255, "HEARTBEAT") in seen and (255, "COMMAND_LONG") in seen  # us -> vehicle
     assert (255, "SET_ATTITUDE_TARGET") in seen
     assert not any(kind == "BAD_DATA" for _, kind in seen)
+
+
+def test_a_failed_tlog_write_ends_the_tlog_not_the_link(sitl, closing, tmp_path, monkeypatch):
+    """A full disk under the ``.tlog``: the frame still goes out, the receive thread still
+    hears the vehicle, and the link says why its ``.tlog`` ended (the station reports it)."""
+    s = sitl(*SITL_ARGS)
+    link = MavlinkLink(s.endpoints.mavlink_url, limits=LIMITS, tlog_path=tmp_path / "f.tlog")
+    try:
+        assert link.connect(WAIT_S) and link.tlog_failure is None
+        tlog = link._tlog
+        assert tlog is not None
+
+        def disk_full(frame: bytes, time_s: float | None = None) -> None:
+            raise BackgroundWriteError("writer f.tlog: f.tlog: [Errno 28] No space left on device")
+
+        monkeypatch.setattr(tlog, "write", disk_full)
+        assert link.send_setpoint(GRAVITY, 0.0, 0.0, 0.0, 0)  # sent, though not logged
+        assert "No space left on device" in (link.tlog_failure or "")
+        assert link.tlog_failure.endswith("the .tlog ends there")
+        heard = link.telemetry().counters.messages_received
+        wait_until(
+            lambda: link.telemetry().counters.messages_received > heard + 5,
+            WAIT_S,
+            "the receive thread still hears the vehicle",
+        )
+        assert link._tlog is None and link.arm().accepted  # commands and their acks too
+    finally:
+        link.close()
 
 
 def test_connection_strings():
