@@ -24,9 +24,10 @@ from typing import TYPE_CHECKING
 
 from groundstation.flight.pacing import (
     LOCKSTEP_POSE_WAIT_S,
-    LOCKSTEP_STALL_S,
+    FrameStallWatch,
     LoopStalled,
     Tick,
+    deadline_tick,
 )
 from links.clock import Clock, SettableClock
 
@@ -52,7 +53,7 @@ class FleetLockstepPacer:
         self.clock, self.ts = clock, ts
         self.deadline_misses = 0
         self._next: float | None = None
-        self._frame_wall_s: float | None = None
+        self._stall = FrameStallWatch()
 
     def next_tick(
         self, sessions: Sequence[VehicleSession], idle: Sequence[Answer] = ()
@@ -60,8 +61,7 @@ class FleetLockstepPacer:
         """Wait for the next frame (every session's copy); the tick when one is due,
         else answer the frame (``idle`` answers the vehicles no session ticks) and
         return ``None``."""
-        if self._frame_wall_s is None:
-            self._frame_wall_s = time.monotonic()
+        self._stall.waiting()
         if not sessions:
             raise LoopStalled("no vehicle session is left to tick")
         poses = []
@@ -69,15 +69,11 @@ class FleetLockstepPacer:
             # The first waits for the frame; the others' copies are sent with it.
             pose = session.next_pose(LOCKSTEP_POSE_WAIT_S)
             if pose is None and k == 0 and not poses:
-                if time.monotonic() - self._frame_wall_s > LOCKSTEP_STALL_S:
-                    raise LoopStalled(
-                        f"no mocap frame for {LOCKSTEP_STALL_S} s of wall clock: "
-                        "the SITL stalled or died"
-                    )
+                self._stall.check()
                 return None
             if pose is not None:
                 poses.append((session, pose))
-        self._frame_wall_s = time.monotonic()
+        self._stall.frame()
         for session in sessions:  # what came before the frame is stamped with the old time
             session.settle_link()
         self.clock.set(max([self.clock.now()] + [p.t_s for _, p in poses]))
@@ -129,8 +125,6 @@ class FleetRealTimePacer:
             if wait > 0.0:
                 time.sleep(min(wait, REALTIME_SLICE_S))
             return None
-        late = -wait
-        missed = int(late // self.ts)
+        tick, self._next, missed = deadline_tick(self._next, now, self.ts)
         self.deadline_misses += missed
-        self._next += (missed + 1) * self.ts
-        return Tick(now, late)
+        return tick

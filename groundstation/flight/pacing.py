@@ -87,6 +87,40 @@ class Pacer(Protocol):
         ...
 
 
+def deadline_tick(next_s: float, now: float, ts: float) -> tuple[Tick, float, int]:
+    """The tick of a deadline ``next_s`` that has come (``now >= next_s``): the tick, the
+    next deadline and the deadlines missed. Missed deadlines are skipped (the next one
+    is the first in the future), never caught up in a burst."""
+    late = now - next_s
+    missed = int(late // ts)
+    return Tick(now, late), next_s + (missed + 1) * ts, missed
+
+
+class FrameStallWatch:
+    """A lockstep loop's stall bound: :data:`LOCKSTEP_STALL_S` of wall clock without a
+    mocap frame, counted from the loop's first wait."""
+
+    def __init__(self) -> None:
+        self._last_s: float | None = None
+
+    def waiting(self) -> None:
+        """Before a wait for a frame: starts the count at the first."""
+        if self._last_s is None:
+            self._last_s = time.monotonic()
+
+    def frame(self) -> None:
+        """A frame came."""
+        self._last_s = time.monotonic()
+
+    def check(self) -> None:
+        """No frame came in this wait: raises :class:`LoopStalled` past the bound."""
+        assert self._last_s is not None, "waiting() starts the count"
+        if time.monotonic() - self._last_s > LOCKSTEP_STALL_S:
+            raise LoopStalled(
+                f"no mocap frame for {LOCKSTEP_STALL_S} s of wall clock: the SITL stalled or died"
+            )
+
+
 class RealTimePacer:
     """Ticks at ``1 / ts`` from a deadline schedule on a monotonic clock."""
 
@@ -107,11 +141,9 @@ class RealTimePacer:
             if pose is not None:
                 session.fuse(pose)
             return None
-        late = -wait
-        missed = int(late // self.ts)
+        tick, self._next, missed = deadline_tick(self._next, now, self.ts)
         self.deadline_misses += missed
-        self._next += (missed + 1) * self.ts
-        return Tick(now, late)
+        return tick
 
 
 class PoseTriggeredPacer:
@@ -300,21 +332,16 @@ class LockstepPacer:
         self.deadline_misses = 0
         self._next: int | None = None  # the index of the next control instant
         self._origin_us = 0  # the first frame's time, where the instants count from
-        self._frame_wall_s: float | None = None  # the stall timer starts with the loop
+        self._stall = FrameStallWatch()
         self._period_starts = True  # the next frame is the first of a control period
 
     def next_tick(self, session: VehicleSession) -> Tick | None:
-        if self._frame_wall_s is None:
-            self._frame_wall_s = time.monotonic()
+        self._stall.waiting()
         pose = session.next_pose(LOCKSTEP_POSE_WAIT_S)
         if pose is None:
-            if time.monotonic() - self._frame_wall_s > LOCKSTEP_STALL_S:
-                raise LoopStalled(
-                    f"no mocap frame for {LOCKSTEP_STALL_S} s of wall clock: "
-                    "the SITL stalled or died"
-                )
+            self._stall.check()
             return None
-        self._frame_wall_s = time.monotonic()
+        self._stall.frame()
         if self._period_starts or self.every_frame:
             # What came before the frame is stamped with the old time. The SITL sends a
             # period's MAVLink before the period's frames (rule 3), so one settle at its

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import load_config
+from groundstation.flight import pacing
 from groundstation.flight.pacing import (
     LockstepPacer,
     PoseTriggeredPacer,
@@ -246,3 +247,26 @@ def test_the_buffer_stamps_each_pose_with_its_hand_over():
     got = buffer.wait_next(0, 0.0)
     assert got is not None and before <= got.received_s <= after
     assert math.isnan(pose(2, 0.0).received_s)  # a source that does not say
+
+
+def test_a_deadline_tick_skips_the_missed_deadlines_and_counts_them():
+    tick, next_s, missed = pacing.deadline_tick(1.0, 1.0, 0.1)  # on time
+    assert (tick.now_s, tick.late_s, missed) == (1.0, 0.0, 0) and next_s == pytest.approx(1.1)
+    tick, next_s, missed = pacing.deadline_tick(1.0, 1.25, 0.1)  # 1.1 and 1.2 missed
+    assert tick.late_s == pytest.approx(0.25) and missed == 2 and next_s == pytest.approx(1.3)
+
+
+def test_the_stall_watch_counts_wall_clock_from_the_first_wait_and_each_frame(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr(pacing.time, "monotonic", lambda: now[0])
+    watch = pacing.FrameStallWatch()
+    watch.waiting()
+    now[0] += pacing.LOCKSTEP_STALL_S
+    watch.check()  # at the bound: not yet
+    watch.frame()
+    now[0] += pacing.LOCKSTEP_STALL_S  # a frame reset the count
+    watch.waiting()  # later waits do not restart it
+    watch.check()
+    now[0] += 0.01
+    with pytest.raises(pacing.LoopStalled, match="the SITL stalled or died"):
+        watch.check()
