@@ -20,6 +20,7 @@ import signal
 import sys
 from pathlib import Path
 
+from groundstation.cli.run_flight import stop_signals, verdict
 from groundstation.config import ConfigError
 from groundstation.config.fleet_file import FleetFile, load_fleet
 from groundstation.errors import UsageError
@@ -86,9 +87,9 @@ def run_fleet(args: argparse.Namespace) -> int:
         for s in scripts.values():
             s.abort(f"{signal.Signals(signum).name} received")
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with (
+            stop_signals(on_signal),
             open_fleet(fleet, script, request) as flight,
             serve_fleet(flight.runtime, args.control_socket, flight.log.directory) as control,
         ):
@@ -111,13 +112,8 @@ def run_fleet(args: argparse.Namespace) -> int:
     except (FlightError, SitlError, FlightLogError) as exc:
         print(f"gs run: error: {exc}", file=sys.stderr)
         return 1
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     print_fleet_report(directory)
-    verdict = "completed" if outcome.completed else "NOT completed"
-    print(f"gs run: fleet flight {verdict}: {outcome.reason}", file=sys.stderr)
-    return 0 if outcome.completed else 1
+    return verdict("fleet flight", outcome)
 
 
 def print_fleet_report(directory: Path) -> None:

@@ -4,10 +4,12 @@ has the configuration, the segment factory and the launched SITL."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import signal
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from groundstation.config import StationConfig
@@ -20,6 +22,28 @@ from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.logs.recorder import FlightLogError
 
 STATUS_PERIOD_S = 0.25
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""What stops a ``gs run``: Ctrl-C and SIGTERM (the run's handler says what a first and
+a second one do)."""
+
+
+@contextlib.contextmanager
+def stop_signals(handler: Callable[[int, object], None]) -> Iterator[None]:
+    """``handler`` on :data:`STOP_SIGNALS` for the run, the previous handlers after it."""
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+def verdict(what: str, outcome: Outcome) -> int:
+    """Print whether ``what`` (a flight, a fleet flight) completed and why; the exit code."""
+    said = "completed" if outcome.completed else "NOT completed"
+    print(f"gs run: {what} {said}: {outcome.reason}", file=sys.stderr)
+    return 0 if outcome.completed else 1
 
 
 def fly(
@@ -40,17 +64,19 @@ def fly(
             raise KeyboardInterrupt
         script.abort(f"{signal.Signals(signum).name} received")
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
     try:
-        with open_flight(
-            config,
-            factory,
-            StateEstimator(config.estimator),
-            request,
-            control_socket=args.control_socket,
-            launched=launched,
-        ) as flight:
+        with (
+            stop_signals(on_signal),
+            open_flight(
+                config,
+                factory,
+                StateEstimator(config.estimator),
+                request,
+                control_socket=args.control_socket,
+                launched=launched,
+            ) as flight,
+        ):
             print(f"gs run: flight log {flight.recorder.directory}", file=sys.stderr)
             if flight.control is not None:
                 print(f"gs run: control socket {flight.control.path}", file=sys.stderr)
@@ -78,13 +104,8 @@ def fly(
         status.close()
         print(f"gs run: error: {exc}", file=sys.stderr)
         return 1
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     print_report(directory)
-    verdict = "completed" if outcome.completed else "NOT completed"
-    print(f"gs run: flight {verdict}: {outcome.reason}", file=sys.stderr)
-    return 0 if outcome.completed else 1
+    return verdict("flight", outcome)
 
 
 def print_report(directory: Path) -> None:
