@@ -30,26 +30,21 @@ from groundstation.fleet.log import FleetLog
 from groundstation.fleet.pacing import FleetLockstepPacer, FleetRealTimePacer
 from groundstation.fleet.runtime import FleetRuntime, Member, Script
 from groundstation.fleet.supervisor import FleetSupervisor
-from groundstation.flight.first_contact import (
-    link_open_failure,
-    link_silent,
-    mocap_open_failure,
-    mocap_silent,
-)
 from groundstation.flight.segments import SegmentError, SegmentFactory
 from groundstation.flight.session import (
     FlightError,
     SitlRequest,
     _make_link,
     _make_mocap,
+    connect_link,
+    connect_mocap,
     flight_meta,
 )
 from groundstation.flight.sitl_process import SITL_LOCKSTEP_TIMEOUT_S, SitlProcess
 from groundstation.flight.vehicle_session import VehicleSession
 from groundstation.logs.recorder import FlightRecorder
 from links.clock import Clock, MonotonicClock, SettableClock
-from links.mocap.pose import MocapError
-from links.vehicle import LinkError, VehicleLink
+from links.vehicle import VehicleLink
 from sitl.dynamics import PROFILES
 
 
@@ -219,17 +214,9 @@ def _open_link(
     """One vehicle's flight log and connected link; :class:`FlightError` names it."""
     meta = {"vehicle": name} | flight_meta(config, factory, lockstep)
     recorder = stack.enter_context(FlightRecorder.open(log.directory, meta, name=name))
-    who = f'vehicle "{name}"'
     link = _make_link(config, factory, clock, recorder, lockstep)
     stack.callback(link.close)
-    try:
-        heard = link.connect(config.link.connect_timeout_s)
-    except LinkError as exc:
-        raise FlightError(f"{who}: {link_open_failure(config.link, exc)}") from exc
-    if not heard:
-        raise FlightError(f"{who}: {link_silent(config.link)}")
-    if lockstep and not link.telemetry().armed:  # the SITL waits for its first answer
-        link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
+    connect_link(link, config, lockstep, who=f'vehicle "{name}": ')
     return recorder, link
 
 
@@ -245,17 +232,9 @@ def _open_session(
 ) -> VehicleSession:
     """One vehicle's pose source (its own QTM client, asking for its body) and session;
     :class:`FlightError` names the vehicle."""
-    who = f'vehicle "{name}"'
     mocap = _make_mocap(config, clock)
     stack.callback(mocap.close)
-    try:
-        streaming = mocap.connect(config.mocap.connect_timeout_s)
-    except MocapError as exc:
-        raise FlightError(f"{who}: {mocap_open_failure(config.mocap, exc)}") from exc
-    if not streaming:
-        raise FlightError(
-            f"{who}: {mocap_silent(config.mocap, getattr(mocap, 'last_error', None))}"
-        )
+    connect_mocap(mocap, config, who=f'vehicle "{name}": ')
     session = VehicleSession(
         config, link, mocap, pacer, factory, StateEstimator(config.estimator), recorder
     )

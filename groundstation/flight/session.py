@@ -164,22 +164,10 @@ def attach_flight(
         recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
         link = _make_link(config, factory, clock, recorder, lockstep)
         stack.callback(link.close)
-        try:
-            heard = link.connect(config.link.connect_timeout_s)
-        except LinkError as exc:  # the transport did not open: first contact failed
-            raise FlightError(link_open_failure(config.link, exc)) from exc
-        if not heard:
-            raise FlightError(link_silent(config.link))
-        if lockstep and not link.telemetry().armed:  # a fresh SITL waits at t = 0 for a
-            link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # setpoint once the mocap streams
+        connect_link(link, config, lockstep)
         mocap = _make_mocap(config, clock)
         stack.callback(mocap.close)
-        try:
-            streaming = mocap.connect(config.mocap.connect_timeout_s)
-        except MocapError as exc:  # e.g. no body of that name
-            raise FlightError(mocap_open_failure(config.mocap, exc)) from exc
-        if not streaming:
-            raise FlightError(mocap_silent(config.mocap, getattr(mocap, "last_error", None)))
+        connect_mocap(mocap, config)
         pacer = make_pacer(config, clock, factory.sample_time_s, lockstep, lockstep_every_frame)
         session = VehicleSession(config, link, mocap, pacer, factory, estimator, recorder)
         stack.callback(session.close)  # its actions still waiting, before the link closes
@@ -293,6 +281,31 @@ def _make_link(
         )
     except LinkError as exc:
         raise FlightError(link_open_failure(config.link, exc)) from exc
+
+
+def connect_link(link: VehicleLink, config: StationConfig, lockstep: bool, who: str = "") -> None:
+    """First contact over ``link``; :class:`FlightError` says what failed (after ``who``,
+    e.g. ``'vehicle "v2": '`` in a fleet). In lockstep a vehicle not yet armed gets one
+    idle setpoint: a fresh SITL waits at t = 0 for a setpoint once the mocap streams."""
+    try:
+        heard = link.connect(config.link.connect_timeout_s)
+    except LinkError as exc:  # the transport did not open: first contact failed
+        raise FlightError(f"{who}{link_open_failure(config.link, exc)}") from exc
+    if not heard:
+        raise FlightError(f"{who}{link_silent(config.link)}")
+    if lockstep and not link.telemetry().armed:
+        link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
+
+
+def connect_mocap(mocap: PoseSource, config: StationConfig, who: str = "") -> None:
+    """Connect the pose source; :class:`FlightError` says what failed (after ``who``)."""
+    try:
+        streaming = mocap.connect(config.mocap.connect_timeout_s)
+    except MocapError as exc:  # e.g. no body of that name
+        raise FlightError(f"{who}{mocap_open_failure(config.mocap, exc)}") from exc
+    if not streaming:
+        why = getattr(mocap, "last_error", None)
+        raise FlightError(f"{who}{mocap_silent(config.mocap, why)}")
 
 
 def _make_mocap(config: StationConfig, clock: Clock) -> PoseSource:
