@@ -62,11 +62,11 @@ def flight(tmp_path_factory):
         stats = mocap.stats()
         assert link.send_mocap(run.poses[-1])
         killed = link.kill()
-        yield run, telemetry, stats, killed, tlog
     finally:
         mocap.close()
-        link.close()
+        link.close()  # the .tlog complete on disk before any test reads it
         s.stop()
+    yield run, telemetry, stats, killed, tlog
 
 
 def _at(run, t_s: float) -> np.ndarray:
@@ -103,14 +103,20 @@ def test_positive_roll_moves_towards_minus_y_and_pitch_towards_plus_x(flight):
 
 
 def test_mocap_pose_matches_local_position_ned(flight):
-    run, *_ = flight
+    """Every LOCAL_POSITION_NED of the flight (the .tlog holds each one the link
+    received, whatever its receive thread was doing when a frame came) equals, in our
+    frame, the mocap pose of the same millisecond."""
+    run, _, _, _, tlog = flight
     by_ms = {round(p.t_s * 1000): p for p in run.poses}
+    log = mavutil.mavlink_connection(str(tlog))
     compared = 0
-    for ms, position in run.positions_by_ms.items():
-        if ms in by_ms:
-            np.testing.assert_allclose(by_ms[ms].position_m, position, atol=1e-4)
+    while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        if msg.time_boot_ms in by_ms:
+            pose = by_ms[msg.time_boot_ms]
+            np.testing.assert_allclose(pose.position_m, (msg.x, -msg.y, -msg.z), atol=1e-4)
             compared += 1
-    assert compared > 100
+    # 50 Hz over the 3 s the frames cover, on a 10 ms frame grid: about 150
+    assert compared >= 140, compared
 
 
 def test_attitude_telemetry_in_our_frame(flight):

@@ -29,10 +29,9 @@ Plan = Callable[[float], tuple[float, float, float, float]]
 
 @dataclass
 class LockstepRun:
-    """What a lockstep flight saw: every pose answered, telemetry after each."""
+    """What a lockstep flight saw: every pose it answered."""
 
     poses: list[Pose]
-    positions_by_ms: dict[int, tuple[float, float, float]]
 
 
 def fly_lockstep(
@@ -44,7 +43,6 @@ def fly_lockstep(
     from its timestamp, send the setpoint echoing the frame time.
     """
     poses: list[Pose] = []
-    positions: dict[int, tuple[float, float, float]] = {}
     frame = -1
     while True:
         pose = mocap.wait_next(frame, WAIT_S)
@@ -52,11 +50,8 @@ def fly_lockstep(
         frame = pose.frame
         clock.set(pose.t_s)
         poses.append(pose)
-        tel = link.telemetry()
-        if tel.position_m is not None:
-            positions[tel.position_time_ms] = tel.position_m
         assert link.send_setpoint(*plan(pose.t_s), echo_time_boot_ms(pose.t_s)), (
             link.telemetry().last_refusal
         )
         if pose.t_s >= duration_s:
-            return LockstepRun(poses, positions)
+            return LockstepRun(poses)
