@@ -274,11 +274,19 @@ def _run_batches(
         outcome.batches += 1
         return future
 
-    futures = as_completed([submit(b) for b in batches], with_results=True, raise_errors=False)
+    # Not ``with_results=True``: its tracking coroutine lets an error of the gather
+    # escape (a KilledWorker for a result lost with its worker and recomputed), and the
+    # future never comes out: the sweep hangs (dask/distributed#7331, seen here in the
+    # poison-run test). The result is fetched here, its error caught.
+    futures = as_completed([submit(b) for b in batches])
     try:
-        for future, result in futures:
+        for future in futures:
             batch = owner.pop(future.key)
-            if future.status != "error":
+            try:
+                result, failed = future.result(), None
+            except Exception as exc:  # the batch's own error, or its workers' deaths
+                result, failed = None, exc
+            if failed is None:
                 write(result)
             elif len(batch) > 1:
                 outcome.split += 1
@@ -289,7 +297,7 @@ def _run_batches(
                 attempts[batch[0][0]] += 1
                 futures.add(submit(batch))
             else:
-                write([_error_row(batch[0], result, version)])
+                write([_error_row(batch[0], failed, version)])
             future.release()
     except BaseException:
         futures.clear()

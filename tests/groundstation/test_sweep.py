@@ -5,10 +5,13 @@ Every cluster is started and closed here (a ``LocalCluster`` of 2 worker process
 here. Runs are 1 s of Ref. 1 (``duration_s = 1``), so a run costs about a third of a
 second plus the constraint set (built once per batch).
 
-The poison-run test once hung in a fresh-clone run: its workers idle, the client's
-``as_completed`` waiting for a future that never came back after the scheduler gave up
-on the task (``allowed-failures = 1``). Not reproduced since; it carries a 180 s
-timeout so that a recurrence fails with every thread's stack instead of stalling CI.
+The poison-run test hung twice in fresh-clone runs under load: its workers idle, the
+client's ``as_completed`` waiting for a future that never came back. The cause, found in
+the second one's log: a finished run's result was lost with the worker the poison run
+killed, recomputed, and its gather raised ``KilledWorker`` inside ``as_completed``'s own
+tracking coroutine (``with_results=True``), which let the error escape and dropped the
+future (dask/distributed#7331). The engine now takes results itself. The test keeps a
+180 s timeout so that a recurrence fails with every thread's stack instead of stalling CI.
 """
 
 from __future__ import annotations
