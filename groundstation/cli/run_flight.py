@@ -65,6 +65,7 @@ def fly(
         script.abort(f"{signal.Signals(signum).name} received")
 
     status = StatusLine(enabled=not args.quiet and sys.stderr.isatty())
+    outcome: Outcome | None = None
     try:
         with (
             stop_signals(on_signal),
@@ -103,6 +104,8 @@ def fly(
     except (FlightError, SitlError, FlightLogError) as exc:
         status.close()
         print(f"gs run: error: {exc}", file=sys.stderr)
+        if outcome is not None:  # the flight ended; its log (a failed write) is not whole
+            verdict("flight", outcome)
         return 1
     print_report(directory)
     return verdict("flight", outcome)

@@ -16,12 +16,12 @@ completed (with the reason) on a kill, a failsafe landing, a refused command or 
 that does not progress within its time limit. :meth:`AutoFlight.abort` (Ctrl-C) lands
 first and then ends the run.
 
-A failsafe that stopped the tracking (the link lost) leaves the vehicle hovering under
-the station, and the supervisor resumes only when told. A headless run does not tell
-it: once the link is back with the vehicle still flown by the station (a heartbeat
-newer than the loss, mode ``OFFBOARD``) it lands it with its own landing and ends, not
-completed, with the reason. A vehicle that took over itself meanwhile is left to its
-own failsafe.
+A failsafe that stopped the tracking (the link lost, the flight log failed) leaves the
+vehicle hovering under the station, and the supervisor resumes only when told. A
+headless run does not tell it: once the vehicle is known to be still flown by the
+station (a heartbeat newer than the stop, mode ``OFFBOARD``: after a link loss, once
+the link is back) it lands it with its own landing and ends, not completed, with the
+reason. A vehicle that took over itself meanwhile is left to its own failsafe.
 """
 
 from __future__ import annotations
@@ -76,8 +76,8 @@ class AutoFlight:
         return previous
 
     def _station_flies_again(self, snap: Snapshot) -> bool:
-        """After a failsafe stopped the tracking: the link is back and the vehicle is
-        still flown by the station (a heartbeat newer than the stop says ``OFFBOARD``)."""
+        """After a failsafe stopped the tracking: the vehicle is still flown by the
+        station (a heartbeat newer than the stop says ``OFFBOARD``)."""
         tel = snap.telemetry
         if self._stopped is None or snap.vehicle_in_control or not tel.connected:
             return False
@@ -124,7 +124,7 @@ class AutoFlight:
             and phase is Phase.HOVER
             and self._station_flies_again(snap)
         ):
-            self.abort(f"{stopped[1]}; the link is back: landing")
+            self.abort(f"{stopped[1]}; still flown by the station: landing")
         command: Command | None = None  # the next command of the sequence, if any
         if self.aborted:
             step = self._wind_down(phase, "aborted")

@@ -46,6 +46,9 @@ solver fallback streak  airborne, flown by ``fallback_streak`` ticks  ``LAND_VEH
 setpoint refused streak airborne, flown by ``refused_streak`` ticks   ``LAND_VEHICLE`` (the
                         the station                                   autopilot lands itself);
                                                                       commands refused this tick
+flight log failed       airborne, flown by a write of the flight log  phase hover, keep
+                        the station        failed (a full disk),      streaming; resume only
+                                           while tracking             when told
 ======================= ================== ========================== ==========================
 
 Operator commands: the first row whose command, phase and flying party match
@@ -62,9 +65,11 @@ command          in phases      flown by needs          leads to  action        
                                                                                  itself
 ``arm``          idle, landed   station  link up, fresh armed     arm            arming
                                          pose, vehicle
-                                         armable
+                                         armable,
+                                         flight log
 ``takeoff``      armed          station  -              takeoff   start_offboard taking off
-``track``        hover          station  link up        tracking  none           tracking
+``track``        hover          station  link up,       tracking  none           tracking
+                                         flight log
 ``stop``         tracking       station  -              hover     none           hovering
 ``land``         takeoff,       station  -              landing   none           landing
                  hover,
@@ -150,6 +155,7 @@ class Observations:
     did not accept, with its answer (``(Action.ARM, "arm: DENIED")``); actions run off the
     control thread, so the answer comes some ticks after the decision. ``landed`` and
     ``in_air`` are the vehicle's land detector (both false when it reports none).
+    ``log_failure`` says why the flight log ended early (a failed write), or None.
     """
 
     link_age_s: float | None
@@ -166,6 +172,7 @@ class Observations:
     takeoff_done: bool = False
     landing_done: bool = False
     failed_action: tuple[Action, str] | None = None
+    log_failure: str | None = None
 
     def __post_init__(self) -> None:
         # The rules compare members (``mode is FlightMode.OFFBOARD``): a mode given by its

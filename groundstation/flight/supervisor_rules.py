@@ -73,6 +73,11 @@ FRESH_POSE = Need(
     lambda s, obs: obs.pose_age_s is not None and obs.pose_age_s <= s.limits.pose_timeout_s,
     "no fresh mocap pose",
 )
+FLIGHT_LOG = Need(
+    "flight log",
+    lambda s, obs: obs.log_failure is None,
+    "flight log failed: no flight or tracking without it",
+)
 ON_GROUND = Need("on ground", lambda s, obs: obs.landed, "airborne: land first, or kill")
 UNARMABLE_MODES = frozenset({FlightMode.CF_LOCKED, FlightMode.CF_CRASHED, FlightMode.CF_TUMBLED})
 """Modes in which a vehicle cannot be armed until something outside the station is done:
@@ -144,6 +149,12 @@ def _refusals(s: Supervisor, obs: Observations) -> str | None:
     return f"{n} setpoints refused at the link in a row" if n >= s.limits.refused_streak else None
 
 
+def _log_failed(s: Supervisor, obs: Observations) -> str | None:
+    if obs.log_failure is None or s.phase is not Phase.TRACKING:
+        return None
+    return "flight log failed: tracking stopped"
+
+
 def _inside(p: Sequence[float], lo: Sequence[float], hi: Sequence[float]) -> bool:
     return all(math.isfinite(x) and a <= x <= b for x, a, b in zip(p, lo, hi, strict=True))
 
@@ -194,6 +205,13 @@ FAILSAFES: tuple[Failsafe, ...] = (
         Scope.FLOWN,
         Response.LAND_VEHICLE,
         _refusals,
+    ),
+    Failsafe(
+        "flight log failed",
+        "a write of the flight log failed (a full disk), while tracking",
+        Scope.FLOWN,
+        Response.STOP_TRACKING,
+        _log_failed,
     ),
 )
 """The failsafe triggers, by precedence: the first whose response ends the tick wins."""
@@ -271,7 +289,7 @@ COMMANDS: tuple[CommandRule, ...] = (
         Action.ARM,
         "arming",
         "operator arm",
-        needs=(LINK_UP, FRESH_POSE, ARMABLE),
+        needs=(LINK_UP, FRESH_POSE, ARMABLE, FLIGHT_LOG),
     ),
     CommandRule(
         Command.TAKEOFF,
@@ -288,7 +306,7 @@ COMMANDS: tuple[CommandRule, ...] = (
         Action.NONE,
         "tracking",
         "operator track",
-        needs=(LINK_UP,),
+        needs=(LINK_UP, FLIGHT_LOG),
     ),
     CommandRule(
         Command.STOP, _phases(Phase.TRACKING), Phase.HOVER, Action.NONE, "hovering", "operator stop"

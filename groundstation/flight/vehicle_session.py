@@ -120,7 +120,7 @@ class VehicleSession:
         self._link_settle_timeouts = 0
         self._poses_rejected = 0
         self._events: list[Event] = []
-        self._tlog_failure_noted = False
+        self._log_failures_noted: set[str] = set()
         self._vehicle_state: tuple[str, bool] | None = None
         self.stop_reason: str | None = None
         """Set by :meth:`stop`: the loop ends the flight with it."""
@@ -248,6 +248,7 @@ class VehicleSession:
             takeoff_done=self._takeoff_done(now, estimate),
             landing_done=self._landing_done(now, estimate, tel),
             failed_action=self._failed_action,
+            log_failure=None if self.recorder is None else self.recorder.failure,
         )
         self._failed_action = None
         previous = self.supervisor.phase
@@ -437,13 +438,19 @@ class VehicleSession:
 
     def _log_events(self, decision: Decision) -> None:
         events = list(decision.events)
-        failure = getattr(self.link, "tlog_failure", None)  # the links that write a .tlog
-        if failure is not None and not self._tlog_failure_noted:
-            # a warning once, for the log and the operator; the flight goes on (the
-            # link keeps flying without its .tlog, links/mavlink_link.py _log_frame)
-            self._tlog_failure_noted = True
-            phase = self.supervisor.phase
-            events.append(Event(self.clock.now(), phase, phase, f"link log: {failure}", True))
+        # A log that ended on a failed write is a warning once, for the operator (and
+        # the other log); the flight goes on: the link keeps flying without its .tlog
+        # (links/mavlink_link.py _log_frame), the station without its flight log, which
+        # stops the tracking (the supervisor's "flight log failed").
+        failures = {
+            "link log": getattr(self.link, "tlog_failure", None),  # the links with a .tlog
+            "flight log": None if self.recorder is None else self.recorder.failure,
+        }
+        for log, failure in failures.items():
+            if failure is not None and log not in self._log_failures_noted:
+                self._log_failures_noted.add(log)
+                phase = self.supervisor.phase
+                events.append(Event(self.clock.now(), phase, phase, f"{log}: {failure}", True))
         for e in events:
             self._events.append(e)
             self._event(

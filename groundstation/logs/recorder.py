@@ -44,6 +44,14 @@ byte for byte what writing them on the loop would give. Its queue is bounded; a 
 queue makes the loop wait (nothing is dropped) and is counted in ``meta.json``
 (``write_queue_full``). :meth:`FlightRecorder.close` writes everything out, also when
 the flight ended on an exception.
+
+A failed write (a full disk) ends ``ticks.csv`` and ``events.jsonl`` there, never the
+flight: the loop that records must keep the vehicle under control. From the failure on,
+:attr:`FlightRecorder.failure` says why, the rows and events after it are counted
+(:attr:`FlightRecorder.lost`) and dropped, and :meth:`FlightRecorder.close` raises, so
+the caller reports a log that is not whole. What the station does about it (stop
+tracking: an experiment without its log is no evidence) is the supervisor's
+"flight log failed" rule.
 """
 
 from __future__ import annotations
@@ -316,6 +324,10 @@ class FlightRecorder:
         self._n_ticks = 0
         self._n_events = 0
         self._closed = False
+        self.failure: str | None = None
+        """Why the log ended early (the failed write, naming the file), or None."""
+        self.lost = 0
+        """Rows and events not written because the log had ended (after :attr:`failure`)."""
         self._last_handover = time.monotonic()
         try:
             self.flush()  # the header is on disk from the start
@@ -389,6 +401,9 @@ class FlightRecorder:
             After :meth:`close`, or a field that is not of its type (it is named).
         """
         self._check_open()
+        if self.failure is not None:
+            self.lost += 1
+            return
         try:
             row = [f(v) for f, v in zip(_CONVERTERS, self._values(tick), strict=True)]
         except (TypeError, ValueError) as exc:
@@ -409,6 +424,9 @@ class FlightRecorder:
         floats as ``null``, anything else unknown as its ``str``.
         """
         self._check_open()
+        if self.failure is not None:
+            self.lost += 1
+            return
         line = json.dumps(jsonable({"t": float(t), "kind": str(kind), **fields}))
         self._submit(self._events, line + "\n")
         self._n_events += 1
@@ -419,13 +437,22 @@ class FlightRecorder:
         return self._writer.full_waits
 
     def flush(self) -> None:
-        """Write every buffered row and event to the operating system now (waits)."""
+        """Write every buffered row and event to the operating system now (waits).
+
+        Raises
+        ------
+        FlightLogError
+            The log has ended on a failed write (:attr:`failure`), now or before.
+        """
         self._check_open()
         self._hand_over()
-        try:
-            self._writer.flush()
-        except BackgroundWriteError as exc:
-            raise FlightLogError(str(exc)) from exc
+        if self.failure is None:
+            try:
+                self._writer.flush()
+            except BackgroundWriteError as exc:
+                self._fail(exc)
+        if self.failure is not None:
+            raise FlightLogError(self.failure)
 
     def _hand_over(self) -> None:
         rows = self._buffer.getvalue()
@@ -436,10 +463,18 @@ class FlightRecorder:
             self._submit(self._ticks, rows)
 
     def _submit(self, file: IO[str], text: str) -> None:
+        if self.failure is not None:
+            return
         try:
             self._writer.submit(file, text)
         except BackgroundWriteError as exc:
-            raise FlightLogError(str(exc)) from exc
+            self._fail(exc)
+
+    def _fail(self, exc: BackgroundWriteError) -> None:
+        """End the log at a failed write: what was handed over since is lost with it."""
+        self.failure = f"{exc}; ticks.csv and events.jsonl end there"
+        self._buffer.seek(0)
+        self._buffer.truncate()
 
     def close(self) -> None:
         """Write out every row and event, close the files and mark ``meta.json`` closed
@@ -457,13 +492,17 @@ class FlightRecorder:
         try:
             self._hand_over()
             self._writer.close()
-        except (BackgroundWriteError, FlightLogError) as exc:
+        except BackgroundWriteError as exc:
+            if self.failure is None:
+                self._fail(exc)
+        if self.failure is not None:
             with contextlib.suppress(BackgroundWriteError):  # the thread ends all the same
                 self._writer.close()
             for file in (self._ticks, self._events):
                 with contextlib.suppress(OSError):  # its buffer holds what failed: closed anyway
                     file.close()
-            raise FlightLogError(str(exc)) from exc
+            lost = f" ({self.lost} rows and events after it dropped)" if self.lost else ""
+            raise FlightLogError(self.failure + lost)
         self._ticks.close()
         self._events.close()
         self._meta.update(

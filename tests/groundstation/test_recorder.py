@@ -254,18 +254,34 @@ def test_a_flight_ended_by_an_exception_still_has_every_row_and_event(tmp_path: 
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full to make a write fail")
-def test_a_failed_write_is_raised_naming_the_file(tmp_path: Path) -> None:
+def test_a_failed_write_ends_the_log_there_and_close_says_so(tmp_path: Path) -> None:
+    """A full disk ends the log, not the loop that records: the writes after it are
+    counted and dropped (the loop must keep the vehicle under control), ``failure``
+    names the file, and ``flush`` and ``close`` raise so no caller takes it as whole."""
     directory = tmp_path / "flight"
     directory.mkdir()
     (directory / "events.jsonl").symlink_to("/dev/full")  # a full disk for the events
     rec = FlightRecorder(directory, {})
     rec.record(_tick(0))
     rec.event(0.0, "a")
+    assert rec.failure is None
     with pytest.raises(FlightLogError, match="writing .*events.jsonl failed: .*No space left"):
         rec.flush()
-    with pytest.raises(FlightLogError, match="events.jsonl"):
-        rec.event(0.1, "b")
-    with pytest.raises(FlightLogError, match="events.jsonl"):
+    assert "events.jsonl" in (rec.failure or "") and rec.failure.endswith("end there")
+    rec.event(0.1, "b")  # dropped, and counted
+    rec.record(_tick(1))
+    assert rec.lost == 2
+    with pytest.raises(FlightLogError, match=r"events.jsonl.*\(2 rows and events after it"):
         rec.close()
     assert not (directory / "meta.json").exists()  # never marked closed
     assert (directory / "ticks.csv").read_text() == _expected_csv([_tick(0)])
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full to make a write fail")
+def test_a_log_that_cannot_write_its_header_is_refused_at_open(tmp_path: Path) -> None:
+    """Before any flight: the failure is raised at once, not left for the loop."""
+    directory = tmp_path / "flight"
+    directory.mkdir()
+    (directory / "ticks.csv").symlink_to("/dev/full")
+    with pytest.raises(FlightLogError, match="ticks.csv"):
+        FlightRecorder(directory, {})  # the header is flushed at the start: said at once

@@ -173,6 +173,19 @@ def test_a_factory_that_cannot_build_tracking_fails_only_when_tracking_starts() 
         session._built_ahead("tracking", 1.0, factory.tracking)
 
 
+def test_a_flight_log_that_ended_early_is_one_warning_and_the_supervisor_sees_it() -> None:
+    session = session_of(CountingFactory())
+    session.recorder = SimpleNamespace(failure=None, event=lambda *a, **k: None)
+    no_events = SimpleNamespace(events=())
+    session._log_events(no_events)  # type: ignore[arg-type]
+    assert session._events == []
+    session.recorder.failure = "writing ticks.csv failed: No space left on device"
+    for _ in range(3):
+        session._log_events(no_events)  # type: ignore[arg-type]
+    [warning] = session._events
+    assert warning.warning and warning.reason == f"flight log: {session.recorder.failure}"
+
+
 def test_a_link_log_that_ended_early_is_one_warning_for_the_operator() -> None:
     session = session_of(CountingFactory())
     session.link.tlog_failure = "writer f.tlog: No space left on device; the .tlog ends there"

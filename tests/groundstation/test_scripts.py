@@ -78,8 +78,11 @@ def test_a_tracking_the_supervisor_stopped_ends_in_a_landing_once_the_link_is_ba
     assert script(dataclasses.replace(snapshot(2.5, Phase.HOVER, lost), telemetry=back)) is (
         Command.LAND
     )
-    assert script.aborted == "vehicle link lost; the link is back: landing"
+    assert script.aborted == "vehicle link lost; still flown by the station: landing"
     landed = dataclasses.replace(snapshot(4.0, Phase.LANDED), telemetry=Telemetry(armed=False))
     outcome = script(landed)
     assert outcome is not None and not outcome.completed
-    assert outcome.reason == "landed after abort: vehicle link lost; the link is back: landing"
+    assert (
+        outcome.reason
+        == "landed after abort: vehicle link lost; still flown by the station: landing"
+    )

@@ -14,7 +14,7 @@ from groundstation.flight.supervisor import (
     Supervisor,
 )
 from groundstation.flight.supervisor_doc import render_tables
-from groundstation.flight.supervisor_rules import COMMANDS, REFUSALS
+from groundstation.flight.supervisor_rules import COMMANDS, FLIGHT_LOG, REFUSALS
 from links.modes import FlightMode
 
 DT = 0.01
@@ -228,6 +228,34 @@ def test_link_loss_stops_tracking_keeps_streaming_and_waits_for_the_operator():
     assert d.phase is Phase.HOVER and not f.sup.link_lost
     assert f.run(1.0).phase is Phase.HOVER  # no resume without the operator
     assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
+
+
+def test_a_failed_flight_log_stops_tracking_once_and_leaves_hover_and_landing_to_the_operator():
+    """No experiment without its evidence: tracking stops, the vehicle stays flown (it
+    hovers, streaming), and the operator's land lands it; tracking is not taken up
+    again while the log is broken."""
+    f = Flight()
+    f.to_hover()
+    assert f.tick(command=Command.TRACK).phase is Phase.TRACKING
+    broken = "writing ticks.csv failed: [Errno 28] No space left on device"
+    f.set(log_failure=broken)
+    d = f.tick()
+    assert d.phase is Phase.HOVER and d.stream and d.action is Action.NONE
+    [stop] = [e for e in f.events if "flight log failed" in e.reason]
+    assert stop.warning and stop.phase_from is Phase.TRACKING
+    assert f.run(1.0).phase is Phase.HOVER  # one stop: hovering is not a failsafe
+    assert len([e for e in f.events if "flight log failed" in e.reason]) == 1
+    d = f.tick(command=Command.TRACK)  # not again while the log is broken
+    assert d.phase is Phase.HOVER and d.reply == (False, FLIGHT_LOG.refusal)
+    d = f.tick(command=Command.LAND)  # the station's own landing
+    assert d.phase is Phase.LANDING and d.reply == (True, "landing")
+
+
+def test_no_flight_is_armed_without_its_log():
+    f = Flight()
+    f.tick()
+    d = f.tick(command=Command.ARM, log_failure="writing events.jsonl failed: EFBIG")
+    assert d.action is Action.NONE and d.reply == (False, FLIGHT_LOG.refusal)
 
 
 def test_vehicle_failsafe_after_link_loss_is_not_fought_and_ends_landed():

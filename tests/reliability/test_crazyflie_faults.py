@@ -148,7 +148,7 @@ def test_a_blackout_past_the_link_timeout_lands_a_vehicle_the_station_still_flie
     assert T0 + LINK_TIMEOUT_S - 0.05 <= lost[0] <= T0 + LINK_TIMEOUT_S + 0.15
     assert T0 + 1.7 <= back[0] <= T0 + 1.9 and landing[0] >= back[0]
     assert events[-1][2:] == ("landed", "touched down")
-    assert "the link is back: landing" in run.outcome["reason"]
+    assert "still flown by the station: landing" in run.outcome["reason"]
     assert not [m for _, m, _ in vehicle_modes(run) if m.startswith("CF_LOCKED")], (
         vehicle_modes(run),
         events,
