@@ -27,11 +27,21 @@ EVENTS_FILE = "events.jsonl"
 
 
 class FleetLog:
-    """The fleet's directory and its events file; use as a context manager."""
+    """The fleet's directory and its events file; use as a context manager.
+
+    A failed write (a full disk) ends ``events.jsonl`` there, never the fleet's loop (the
+    vehicles must stay under control; each one's own flight log has the same rule and
+    its supervisor the failsafe): :attr:`failure` says why, the events after it are
+    counted in :attr:`lost`, and :meth:`close` raises so the caller reports it.
+    """
 
     def __init__(self, directory: Path, events: IO[str]) -> None:
         self.directory = directory
         self._events = events
+        self.failure: str | None = None
+        """Why ``events.jsonl`` ended early (the failed write), or None."""
+        self.lost = 0
+        """Events not written because the file had ended."""
 
     @classmethod
     def open(
@@ -58,12 +68,33 @@ class FleetLog:
         """Append ``{"t": t, "kind": kind, **fields}`` to ``events.jsonl``, written at once."""
         if self._events.closed:
             raise FlightLogError(f"{self.directory}: the fleet log is closed")
-        self._events.write(json.dumps(jsonable({"t": float(t), "kind": kind, **fields})) + "\n")
-        self._events.flush()
+        if self.failure is not None:
+            self.lost += 1
+            return
+        line = json.dumps(jsonable({"t": float(t), "kind": kind, **fields})) + "\n"
+        try:
+            self._events.write(line)
+            self._events.flush()
+        except OSError as exc:
+            self.failure = f"writing {self.directory / EVENTS_FILE} failed: {exc}"
 
     def close(self) -> None:
-        """Close the events file (idempotent)."""
-        self._events.close()
+        """Close the events file (idempotent).
+
+        Raises
+        ------
+        FlightLogError
+            A write failed (:attr:`failure`): the file ends there.
+        """
+        if self._events.closed:
+            return
+        try:
+            self._events.close()
+        except OSError as exc:  # what its buffer still held
+            self.failure = self.failure or f"writing {self.directory / EVENTS_FILE} failed: {exc}"
+        if self.failure is not None:
+            lost = f" ({self.lost} events after it dropped)" if self.lost else ""
+            raise FlightLogError(f"{self.failure}; the fleet's events end there{lost}")
 
 
 def is_fleet_directory(path: str | Path) -> bool:

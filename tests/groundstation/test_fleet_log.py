@@ -29,3 +29,21 @@ def test_a_vehicle_directory_named_twice_is_refused_naming_it(tmp_path: Path) ->
             assert rec.directory == log.directory / "v1"
         with pytest.raises(FlightLogError, match=r"v1: exists already"):
             FlightRecorder.open(log.directory, {}, name="v1")
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full to make a write fail")
+def test_a_failed_write_ends_the_fleet_events_not_the_caller_and_close_says_so(
+    tmp_path: Path,
+) -> None:
+    directory = tmp_path / "fleet"
+    directory.mkdir()
+    (directory / "events.jsonl").symlink_to("/dev/full")  # a full disk for the events
+    log = FleetLog(directory, open(directory / "events.jsonl", "w"))
+    log.event(0.0, "separation", vehicles=["v1", "v2"])  # the fleet's loop goes on
+    assert "events.jsonl failed" in (log.failure or "") and "No space left" in log.failure
+    log.event(0.1, "pause")
+    log.event(0.2, "resume")
+    assert log.lost == 2
+    with pytest.raises(FlightLogError, match=r"No space left.*end there \(2 events after it"):
+        log.close()
+    log.close()  # idempotent
