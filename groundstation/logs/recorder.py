@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import io
 import json
 import math
@@ -251,7 +252,10 @@ def jsonable(value: Any) -> Any:
     return str(value)
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
+    """The versions ``meta.json`` records, looked up once per process: the package
+    metadata lookups take 20 to 45 ms, which a fleet paid for every vehicle."""
     from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version(), "numpy": np.__version__}
@@ -373,7 +377,7 @@ class FlightRecorder:
             full = {
                 "format": LOG_FORMAT,
                 "created": now.isoformat(),
-                "versions": _versions(),
+                "versions": dict(_versions()),  # a copy: the lookup is cached
                 "columns": list(TICK_COLUMNS),
                 **dict(meta),
             }
