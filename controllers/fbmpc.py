@@ -53,100 +53,61 @@ absorbs. The first step after a reset assumes a steady hover (``a = -d``). Each
 result's :attr:`~controllers.interface.ControlResult.predicted_acceleration` is the
 filter's mean over the next sample, the known input an estimator should use. With
 ``lag_s = 0`` the model, the QP and every input are the paper's.
+
+Where the parts are. This module is the controller's step: the QP's data at ``t`` (from
+the precomputed parts on the grid, else from the references), the solve, ``phi_psi``
+and the result, with a fast path for the grid's steps that returns the same results
+bit for bit (``tests/controllers/test_fbmpc.py``). What it is set up with is apart:
+the horizon QP, its weights and the yaw frame's check (:mod:`controllers.fbmpc_qp`),
+the linear term precomputed on the grid (:mod:`controllers.fbmpc_linear`), the
+lag-aware references and the lag filter (:mod:`controllers.fbmpc_lag`), the reference
+on the grid (:mod:`controllers.reference_window`) and the check of ``u`` with its
+fallbacks (:mod:`controllers.input_guard`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.discrete import DiscreteModel, disturbance_response, shift_for_disturbance
 from controllers.errors import ParameterError
+from controllers.fbmpc_lag import LEAD_MAX_M_S2, LagFilter, LagReference
+from controllers.fbmpc_linear import LinearTerm, precompute_linear_term
+from controllers.fbmpc_qp import (
+    FRAMES,
+    BackendFactory,
+    check_yaw_invariant,
+    fbmpc_horizon_qp,
+    rotation_z,
+    weight_matrix,
+)
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
 from controllers.interface import ControllerCounts, ControlResult, VehicleState
-from controllers.lag import (
-    drag_disturbance_response,
-    lag_drag_model,
-    mean_lagged,
-    propagate_lag,
-    validate_lag,
-)
+from controllers.lag import drag_disturbance_response, validate_lag
 from controllers.limits import InputLimits
 from controllers.polytope import Polytope
 from controllers.presets import MPCPreset
-from controllers.qp import (
-    DEFAULT_BACKEND,
-    HorizonQP,
-    QPBackend,
-    QPResult,
-    SolveStatus,
-    condense,
-    make_backend,
-)
+from controllers.qp import DEFAULT_BACKEND, QPResult, SolveStatus, make_backend
 from controllers.reference_window import ReferenceWindow
 from controllers.references.base import Reference
 
-LEAD_MAX_M_S2 = 1.5
-"""Cap (m/s^2, per axis) of the lag-aware input reference's lead ``tau * jerk``. On a
-smooth reference the lead is what the lag needs (of the aggressive suite, the fastest
-figure-eight asks for 0.57 m/s^2 at 0.177 s, the bounce for 1.27 m/s^2 at 0.073 s in
-z); where the reference's velocity jumps (Ref. 3 and 4 start moving at ``t = 0``) the
-central difference spikes and an uncapped lead kicks the vehicle. On ``crazyflie`` at
-25 Hz: Ref. 4 5.4 mm RMS uncapped, 3.6 mm capped at 0.75 or 1.5; the bounce 18.9 mm
-capped at 0.75, 13.0 mm at 1.5; the figure-eight 20.2 mm without any lead, 3.7 mm
-with it."""
-
-_BLAS_SINGLE_THREAD = 200_000
-"""Multiply-adds below which OpenBLAS runs a matrix product on the calling thread (its
-threshold is 4 x 65536): the block size of :meth:`FBMPC._precompute_linear_term`."""
-
-FRAMES = ("world", "yaw")
-"""Coordinates the input set is given in."""
-
-BackendFactory = Callable[[HorizonQP], QPBackend]
-"""Builds a backend for a problem (to inject a backend of one's own, e.g. in tests)."""
-
-
-def weight_matrix(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
-    """``value`` as an ``(n, n)`` weight: a matrix, or its diagonal ``(n,)``."""
-    array = np.asarray(value, dtype=float)
-    if array.shape == (n,):
-        return np.diag(array)
-    if array.shape == (n, n):
-        return array.copy()
-    raise ParameterError(f"{name} has shape {array.shape}, expected ({n},) or ({n}, {n})")
-
-
-def rotation_z(yaw_rad: float) -> NDArray[np.float64]:
-    r""":math:`R_z(\psi)`, ``(3, 3)``."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def check_yaw_invariant(Q: NDArray[np.float64], R: NDArray[np.float64]) -> None:
-    """Raise unless ``Q`` (6x6) and ``R`` (3x3) are invariant under rotations about z.
-
-    Invariance under one rotation by an irrational multiple of pi implies it for
-    every angle (the powers are dense in SO(2)); two such angles are checked.
-    """
-    for angle in (1.0, 2.5):
-        Rz = rotation_z(angle)
-        T = np.kron(np.eye(2), Rz)
-        for name, W, rot in (("Q", Q, T), ("R", R, Rz)):
-            scale = max(1.0, float(np.max(np.abs(W))))
-            if not np.allclose(rot.T @ W @ rot, W, atol=1e-12 * scale, rtol=0.0):
-                raise ParameterError(
-                    f"the yaw frame needs {name} invariant under rotations about z "
-                    f"(equal x and y weights, no x-y coupling); got {name} = {W.tolist()}"
-                )
+__all__ = [
+    "FBMPC",
+    "FRAMES",
+    "LEAD_MAX_M_S2",
+    "BackendFactory",
+    "check_yaw_invariant",
+    "rotation_z",
+    "weight_matrix",
+]
+"""The controller, and the names it has always offered from here (their homes are
+:mod:`controllers.fbmpc_qp` and :mod:`controllers.fbmpc_lag`)."""
 
 
 class FBMPC:
@@ -228,7 +189,17 @@ class FBMPC:
         self.lagged = bool(np.any(self.lag_s > 0.0))
         self.drag_per_s = float(drag_per_s) if self.lagged else 0.0
         self.lead_max_m_s2 = float(lead_max_m_s2)
-        self.problem = self._horizon_qp(Q, R, horizon, lag_weight)
+        self.problem = fbmpc_horizon_qp(
+            self.model,
+            input_set,
+            Q,
+            R,
+            horizon,
+            frame=frame,
+            lag_s=self.lag_s,
+            lag_weight=lag_weight,
+            drag_per_s=self.drag_per_s,
+        )
         self.horizon = self.problem.horizon
         if isinstance(backend, str):
             self.backend = make_backend(backend, self.problem, backend_settings)
@@ -236,18 +207,15 @@ class FBMPC:
             self.backend = backend(self.problem)
         self.window = ReferenceWindow(reference, self.sample_time_s, self.horizon)
         self._disturbance_response = disturbance_response(self.sample_time_s, self.horizon)
+        self._lag_reference: LagReference | None = None
         if self.lagged:  # input reference led by the lag; achieved-acceleration reference
             self._disturbance_response = drag_disturbance_response(
                 self.sample_time_s, self.horizon, self.drag_per_s
             )
-            acc = self.window.acceleration  # interval means; + k * the interval's mean speed
-            mean_v = np.diff(self.window.xi[:, :3], axis=0, append=self.window.xi[-1:, :3])
-            acc = acc + self.drag_per_s * mean_v / self.sample_time_s
-            self._lead = acc + self._lead_term(acc)
-            self._a_point = np.vstack([acc[:1], 0.5 * (acc[1:] + acc[:-1])])
-        self._lag_t: float | None = None
-        self._lag_a = np.zeros(3)
-        self._lag_v = np.zeros(3)
+            self._lag_reference = LagReference(
+                self.window, self.lag_s, self.drag_per_s, self.lead_max_m_s2
+            )
+        self._lag_filter = LagFilter(self.sample_time_s, self.lag_s, self.drag_per_s)
         g = self.limits.g
         self._guard = InputGuard(
             self.limits,
@@ -257,9 +225,14 @@ class FBMPC:
             np.zeros(3),
         )
         self._ones = np.ones(self.problem.n_variables)  # the plan's finiteness check
-        self._linear: _LinearTerm | None = None
+        self._linear: LinearTerm | None = None
         if precompute and callable(getattr(self.backend, "solve_linear", None)):
-            self._linear = self._precompute_linear_term()
+            lag_references = None
+            if self._lag_reference is not None:
+                lag_references = (self._lag_reference.lead, self._lag_reference.a_point)
+            self._linear = precompute_linear_term(
+                self.problem, self.window, self._disturbance_response, lag_references
+            )
         # the grid step's fast path (_step_on_grid): the paper's model (either frame), a
         # backend that hands the plan back without a result object
         self._fast = (
@@ -269,80 +242,6 @@ class FBMPC:
         )
         self._yaw_frame = frame == "yaw"
         self._Rz = np.eye(3)  # the fast path's R_z(psi), rewritten each step (rotation_z)
-
-    def _horizon_qp(self, Q: ArrayLike, R: ArrayLike, horizon: int, lag_weight: float) -> HorizonQP:
-        """The horizon QP of the prediction model (the paper's, or the lag-aware one)."""
-        Qm, Rm = weight_matrix("Q", Q, 6), weight_matrix("R", R, 3)
-        if self.frame == "yaw":
-            check_yaw_invariant(Qm, Rm)
-        A, B = self.model.A, self.model.B
-        if self.lagged:
-            if self.frame == "yaw" and self.lag_s[0] != self.lag_s[1]:
-                raise ParameterError(
-                    f"the yaw frame needs equal x and y lags; got lag_s = {self.lag_s.tolist()}"
-                )
-            if not (math.isfinite(lag_weight) and lag_weight >= 0.0):
-                raise ParameterError(f"lag_weight = {lag_weight!r} must be >= 0")
-            A, B = lag_drag_model(self.model.ts, self.lag_s, self.drag_per_s)
-            Qm = np.block([[Qm, np.zeros((6, 3))], [np.zeros((3, 6)), lag_weight * np.eye(3)]])
-        return HorizonQP(
-            A=A,
-            B=B,
-            r=np.zeros(A.shape[0]),
-            Q=Qm,
-            R=Rm,
-            horizon=horizon,
-            G=self.input_set.A,
-            h=self.input_set.b,
-        )
-
-    def _precompute_linear_term(self) -> _LinearTerm:
-        r"""The QP's linear term :math:`f = M p + f_c` (:mod:`controllers.qp.problem`) in
-        the parts it is made of: :math:`M_{\xi_0}` on the measured state, the part of the
-        references at each grid sample (the state-independent bulk of ``M p``, computed
-        here once for the whole reference) and the response to the disturbance ``d``
-        (``f`` is linear in it); per step ``f = M_xi0 xi_0 + f_ref[k] + M_d d``. The
-        same step inputs as from the references, to round-off (``tests/controllers``)."""
-        condensed = condense(self.problem)
-        M, Np = condensed.M, self.horizon
-        nx = self.problem.nx
-        M_x0, M_xref, M_wref = M[:, :nx], M[:, nx : nx + Np * nx], M[:, nx + Np * nx :]
-        n_grid = self.window.times.size - Np
-
-        def windows(rows: NDArray[np.float64], first: int) -> NDArray[np.float64]:
-            """``(n_grid, Np, :)``: ``rows[first + k : first + k + Np]`` for every grid
-            sample ``k``: the state references from ``first = 1`` (``t + ts`` on), the
-            input references from ``first = 0``, as :meth:`ReferenceWindow.window` and
-            :meth:`_lag_window` slice them, for ``d = 0``."""
-            view = sliding_window_view(rows[first : first + n_grid + Np - 1], Np, axis=0)
-            return view.transpose(0, 2, 1)
-
-        xi_refs = windows(self.window.xi, 1)
-        if self.lagged:
-            xi_refs = np.concatenate([xi_refs, windows(self._a_point, 1)], axis=2)
-            w_refs = windows(self._lead, 0)
-        else:
-            w_refs = windows(self.window.acceleration, 0)
-        refs = np.concatenate([xi_refs.reshape(n_grid, -1), w_refs.reshape(n_grid, -1)], axis=1)
-        M_refs = np.ascontiguousarray(M[:, nx:].T)
-        # in blocks small enough for OpenBLAS to stay on this thread: one product of this
-        # size is threaded, and on a loaded machine waiting for the threads took 20 to
-        # 30 ms (a whole gs eval run is 200 ms) instead of 0.1
-        f_ref = np.empty((n_grid, M.shape[0]))
-        rows = max(1, _BLAS_SINGLE_THREAD // M_refs.size)
-        for k in range(0, n_grid, rows):
-            np.matmul(refs[k : k + rows], M_refs, out=f_ref[k : k + rows])
-        f_ref += condensed.f_const
-        M_d = np.empty((M.shape[0], 3))
-        zeros = (np.zeros((Np, 6)), np.zeros((Np, 3)), np.zeros((Np, 3)))
-        for j in range(3):
-            xi_ref, v_ref, a_ref = self._shifted(*zeros, np.eye(3)[j])
-            if self.lagged:
-                xi_ref = np.hstack([xi_ref, a_ref])
-            M_d[:, j] = M_xref @ xi_ref.reshape(-1) + M_wref @ v_ref.reshape(-1)
-        return _LinearTerm(
-            M_x0=np.ascontiguousarray(M_x0), f_ref=f_ref, M_d=M_d, f=np.empty(M.shape[0])
-        )
 
     @classmethod
     def from_preset(
@@ -362,34 +261,7 @@ class FBMPC:
         """Forget the plan, the solver's hot start, the lag filter and the counters."""
         self._guard.reset()
         self.backend.reset()
-        self._lag_t = None
-
-    def _achieved_acceleration(self, t: float, d: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The lag filter's achieved acceleration at ``t`` (module docstring)."""
-        if self._lag_t is None or t < self._lag_t or t - self._lag_t > 1.0:
-            return -d  # first step (or a clock that jumped): assume a steady hover
-        return propagate_lag(self._lag_a, self._lag_v, t - self._lag_t, self.lag_s)
-
-    def _lag_window(
-        self, t: float, v_ref: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(input reference led by the lag, achieved-acceleration reference)``."""
-        k = self.window.index(t)
-        Np = self.horizon
-        if k is not None:
-            return self._lead[k : k + Np], self._a_point[k + 1 : k + 1 + Np]
-        if self.drag_per_s:
-            sample = self.window.reference.sample(t + self.sample_time_s * np.arange(Np))
-            v_ref = v_ref + self.drag_per_s * np.asarray(sample.velocity)
-        return v_ref + (self._lead_term(v_ref) if Np > 1 else 0.0), v_ref
-
-    def _lead_term(self, acc: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``tau * d/dt acc`` from central differences, capped at ``lead_max_m_s2``."""
-        lead = self.lag_s * np.gradient(acc, self.sample_time_s, axis=0)
-        return np.clip(lead, -self.lead_max_m_s2, self.lead_max_m_s2)
-
-    def _remember_command(self, t: float, a: NDArray[np.float64], v: NDArray[np.float64]) -> None:
-        self._lag_t, self._lag_a, self._lag_v = float(t), a, np.array(v, dtype=float)
+        self._lag_filter.reset()
 
     def step(self, state: VehicleState, t: float) -> ControlResult:
         """One MPC step at time ``t`` (s) from the measured ``state``."""
@@ -399,7 +271,7 @@ class FBMPC:
             k = self.window.index(t)
             if k is not None:
                 return self._step_on_grid(state, t, k, start)
-        a_now = self._achieved_acceleration(t, state.disturbance) if self.lagged else None
+        a_now = self._lag_filter.achieved(t, state.disturbance) if self.lagged else None
         Rz = rotation_z(state.yaw_rad) if self.frame == "yaw" else None
         k = None if self._linear is None else self.window.index(t)
         if k is not None:
@@ -416,7 +288,7 @@ class FBMPC:
         solve, ``benchmarks/mpc_step.py``). Any other outcome (a failed or non-finite
         solve, ``u`` outside ``U``) goes to :meth:`_result` with the :class:`QPResult`,
         which decides and counts it as for every other step."""
-        linear: _LinearTerm = self._linear  # type: ignore[assignment]  # set when _fast
+        linear: LinearTerm = self._linear  # type: ignore[assignment]  # set when _fast
         f = linear.f
         linear.M_x0.dot(state.xi, out=f)  # the method: no __array_function__ dispatch
         f += linear.f_ref[k]
@@ -492,7 +364,7 @@ class FBMPC:
         xi_ref, v_ref = self.window.window(t)
         a_ref = None
         if a_now is not None:
-            v_ref, a_ref = self._lag_window(t, v_ref)
+            v_ref, a_ref = self._lag_reference.window_at(t, v_ref)  # type: ignore[union-attr]
         d = state.disturbance
         if d.any():
             xi_ref, v_ref, a_ref = self._shifted(xi_ref, v_ref, a_ref, d)
@@ -509,14 +381,14 @@ class FBMPC:
 
     def _solve_precomputed(
         self,
-        linear: _LinearTerm,
+        linear: LinearTerm,
         k: int,
         state: VehicleState,
         a_now: NDArray[np.float64] | None,
         Rz: NDArray[np.float64] | None,
     ) -> QPResult:
         """The QP of the grid sample ``k`` from the precomputed parts of its linear term
-        (:meth:`_precompute_linear_term`). The yaw frame rotates ``f`` itself: ``A``,
+        (:mod:`controllers.fbmpc_linear`). The yaw frame rotates ``f`` itself: ``A``,
         ``B``, ``Q``, ``R`` commute with the rotation of every 3-block (the constructor's
         check), so rotating the state and the references rotates ``f`` alike."""
         xi0 = state.xi if a_now is None else np.concatenate([state.xi, a_now])
@@ -605,16 +477,4 @@ class FBMPC:
         acceleration over the next sample (module docstring); else ``None``."""
         if a_now is None:
             return None
-        self._remember_command(t, a_now, v)
-        predicted = mean_lagged(a_now, v, self.sample_time_s, self.lag_s)
-        return predicted - self.drag_per_s * state.velocity
-
-
-@dataclass(frozen=True, eq=False)
-class _LinearTerm:
-    """The parts of the QP's linear term (:meth:`FBMPC._precompute_linear_term`)."""
-
-    M_x0: NDArray[np.float64]  # (n, nx) on the measured state
-    f_ref: NDArray[np.float64]  # (K, n) of the references at each grid sample, d = 0
-    M_d: NDArray[np.float64]  # (n, 3) on the disturbance
-    f: NDArray[np.float64]  # (n,) the step's buffer
+        return self._lag_filter.predicted(t, a_now, v, state.velocity)

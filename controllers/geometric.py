@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.errors import ParameterError, SolverError
-from controllers.fbmpc import FRAMES, rotation_z
+from controllers.fbmpc_qp import FRAMES, rotation_z
 from controllers.flatness import phi_psi_scalar
 from controllers.input_guard import InputGuard
 from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from controllers.discrete import DiscreteModel, disturbance_response, shift_for_disturbance
 from controllers.errors import ParameterError
-from controllers.fbmpc import BackendFactory, weight_matrix
+from controllers.fbmpc_qp import BackendFactory, weight_matrix
 from controllers.flatness import h_psi, phi_psi
 from controllers.input_guard import InputGuard
 from controllers.interface import ControllerCounts, ControlResult, FallbackKind, VehicleState
