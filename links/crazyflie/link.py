@@ -9,13 +9,10 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     ``Crazyflie.open_link(uri)``; waits for ``fully_connected`` (TOCs and every parameter
     value read: ``param.set_value`` needs it) at most ``timeout_s`` of wall clock, else
     closes and returns False (cflib never retries a lost reply, so a half-open link is
-    not kept). Then writes, each confirmed by the vehicle's echo: ``stabilizer.estimator
-    = 2`` (Kalman: it fuses the external poses and gives the high-level commander a
-    position), ``stabilizer.controller = 1`` (PID, whose attitude path takes the legacy
-    setpoint), ``flightmode.stabModeRoll = stabModePitch = stabModeYaw = 1`` (angles and
-    an absolute yaw: :mod:`links.crazyflie.setpoint`), ``locSrv.extPosStdDev``,
-    ``locSrv.extQuatStdDev`` (Bitcraze's mocap example: 8e-3 for the quaternion). Then
-    starts two log blocks at 20 Hz (:mod:`links.crazyflie.telemetry`).
+    not kept). Then writes the estimator, the controller, the attitude modes and the
+    external pose's deviations, each confirmed by the vehicle's echo, and starts two log
+    blocks at 20 Hz (which and why: :mod:`links.crazyflie.vehicle_setup`; what they say:
+    :mod:`links.crazyflie.telemetry`).
 ``send_setpoint``
     :func:`links.vehicle.check_setpoint` first, through the link's
     :class:`links.vehicle.SetpointBook` as in both MAVLink links (counted process-wide;
@@ -34,7 +31,8 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
     Kalman estimator shares the station's frame.
 ``arm``
     ``kalman.resetEstimation`` 1 then 0, waits until the on-board estimate is within
-    ``estimate_tolerance_m`` of the last pose sent (if any was), then
+    ``estimate_tolerance_m`` of the last pose sent (if any was;
+    :func:`links.crazyflie.vehicle_setup.reset_estimator`), then
     ``Supervisor.send_arming_request(True)`` and waits for the vehicle's answer (9:1
     ``81 success armed``): ACCEPTED or DENIED, TIMEOUT after every attempt. A brushed
     Crazyflie arms itself (auto-arming); the request is then a no-op that says yes.
@@ -80,7 +78,8 @@ What each protocol method does on a Crazyflie (firmware 2026.08, CRTP protocol 1
 Commands confirm what they can: the supervisor's bitfield (9:0 ``0C`` -> ``8C u16``) is
 asked for before start_offboard and after land, hold and kill. High-level commands
 carry no acknowledgement in CRTP: land and hold are ACCEPTED when the bitfield shows the
-high-level commander active (b8), "UNCONFIRMED" otherwise.
+high-level commander active (b8), "UNCONFIRMED" otherwise. The requests and their
+answers meet in :mod:`links.crazyflie.supervisor_port`.
 
 Lockstep (the SITL's contract, ``sitl/crazyflie/__init__.py``): CRTP has no timestamps;
 a frame is released by the first *setpoint packet* (ports 3, 7, 8) after it. The
@@ -95,25 +94,33 @@ too), ``bad_frames`` is None (cflib parses), ``commands_sent`` counts command an
 parameter packets. :attr:`CrazyflieLink.latency_ms` is cflib's link-statistics latency
 (95th percentile of the 15:0 echo round trip, ms).
 
-Why one module of about 800 lines: it is one class, and its commands, its setpoint
-stream and cflib's callbacks share one ``Crazyflie`` object, its locks and its control
-state (who flies the vehicle now); the parts that stand alone are apart: the sign chain
-(:mod:`links.crazyflie.setpoint`), the thrust model (:mod:`links.crazyflie.thrust`) and
-the telemetry from log blocks (:mod:`links.crazyflie.telemetry`).
+What is here and what is apart: this module is the link's state and its protocol
+methods, one class, because its commands, its setpoint stream and its teardown share
+one ``Crazyflie`` object, its locks and its control state (who flies the vehicle now),
+and each method's decisions are read best beside the others'. The parts that stand
+alone are apart: the sign chain (:mod:`links.crazyflie.setpoint`), the thrust model
+(:mod:`links.crazyflie.thrust`), the telemetry from log blocks
+(:mod:`links.crazyflie.telemetry`), the supervisor port's requests and answers
+(:mod:`links.crazyflie.supervisor_port`), the parameters and log blocks the link sets
+up (:mod:`links.crazyflie.vehicle_setup`), cflib's import and URIs
+(:mod:`links.crazyflie.cflib_driver`) and the waits on two clocks
+(:mod:`links.crazyflie.deadline`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
 from links.clock import Clock, MonotonicClock
+from links.crazyflie.cflib_driver import URI_SCHEMES, default_toc_cache, load_cflib
+from links.crazyflie.deadline import POLL_S, Deadline
 from links.crazyflie.setpoint import ZERO_THRUST, RpytSetpoint, rpyt_from_flu
+from links.crazyflie.supervisor_port import PORT_SUPERVISOR, SupervisorPort
 from links.crazyflie.telemetry import (
     ARMED,
     CAN_FLY,
@@ -126,6 +133,12 @@ from links.crazyflie.telemetry import (
     armed_from,
 )
 from links.crazyflie.thrust import CRAZYFLIE_21, ThrustError, ThrustModel
+from links.crazyflie.vehicle_setup import (
+    configure_vehicle,
+    connect_parameters,
+    reset_estimator,
+    set_param,
+)
 from links.mocap.pose import Pose
 from links.vehicle import (
     UINT32_MAX,
@@ -137,59 +150,6 @@ from links.vehicle import (
     Telemetry,
     check_command_policy,
 )
-
-URI_SCHEMES = ("radio://", "udp://", "usb://", "tcp://")
-"""The cflib link drivers a URI may name."""
-
-PORT_SUPERVISOR = 9
-"""CRTP port of the supervisor (arming, bitfield, emergency stop)."""
-
-STATE_BLOCK = (
-    "stateEstimate.x",
-    "stateEstimate.y",
-    "stateEstimate.z",
-    "stateEstimate.vx",
-    "stateEstimate.vy",
-    "stateEstimate.vz",
-)
-STATUS_BLOCK = (
-    "stateEstimate.qw",
-    "stateEstimate.qx",
-    "stateEstimate.qy",
-    "stateEstimate.qz",
-    "supervisor.info",
-    "pm.vbat",
-    "pm.state",
-    "pm.batteryLevel",
-)
-LOG_PERIOD_MS = 50
-"""Both log blocks' period, ms (20 Hz)."""
-
-POLL_S = 0.005
-
-
-def default_toc_cache() -> str | None:
-    """``$XDG_CACHE_HOME/gs/cflib-toc`` (``~/.cache/...``), made if missing; None when it
-    cannot be made."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    path = os.path.join(base, "gs", "cflib-toc")
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError:
-        return None
-    return path
-
-
-def _load_cflib() -> tuple[Any, Any, Any]:
-    try:
-        import cflib.crtp
-        from cflib.crazyflie import Crazyflie
-        from cflib.crazyflie.log import LogConfig
-    except ImportError as exc:  # the optional dependency
-        raise LinkError(
-            f"the crazyflie backend needs cflib>=0.1.32 (pip install 'gs[crazyflie]'): {exc}"
-        ) from exc
-    return cflib.crtp, Crazyflie, LogConfig
 
 
 class CrazyflieLink:
@@ -228,7 +188,8 @@ class CrazyflieLink:
     rw_cache
         cflib's TOC cache directory: a vehicle whose TOC checksum is known connects
         without downloading its TOCs (seconds over the radio). Default
-        :func:`default_toc_cache` (``$XDG_CACHE_HOME/gs/cflib-toc``); ``""``: none.
+        :func:`links.crazyflie.cflib_driver.default_toc_cache`
+        (``$XDG_CACHE_HOME/gs/cflib-toc``); ``""``: none.
     """
 
     wants_mocap = True
@@ -287,9 +248,7 @@ class CrazyflieLink:
         self._lock = threading.Lock()  # counters, control state
         self._tx = threading.Lock()  # control decision + its packet, atomically
         self._command_lock = threading.Lock()
-        self._answer = threading.Condition()
-        self._arm_answers: list[tuple[bool, bool]] = []
-        self._info_answers = 0
+        self._supervisor = SupervisorPort(self._tracker, self.clock, self._count_commands)
         self._control = Control.IDLE
         self._unlock_pending = False
         self._armed_intent = False
@@ -316,7 +275,7 @@ class CrazyflieLink:
         if self._cf is not None and self._fully_connected.is_set() and self._lost is None:
             return True
         self._teardown()
-        crtp, crazyflie_cls, _ = _load_cflib()
+        crtp, crazyflie_cls, _ = load_cflib()
         crtp.init_drivers()
         factory = self._factory or crazyflie_cls
         cf = factory(rw_cache=self._rw_cache)
@@ -326,7 +285,7 @@ class CrazyflieLink:
         cf.connection_failed.add_callback(self._on_failed)
         cf.connection_lost.add_callback(self._on_lost)
         cf.packet_received.add_callback(self._on_packet)
-        cf.add_port_callback(PORT_SUPERVISOR, self._on_supervisor)
+        cf.add_port_callback(PORT_SUPERVISOR, self._supervisor.on_packet)
         cf.link_statistics.latency_updated.add_callback(self._on_latency)
         console = getattr(cf, "console", None)
         if console is not None:
@@ -612,153 +571,63 @@ class CrazyflieLink:
         """Wait until the firmware's "flying" bit (b4) is clear (module docstring,
         ``disarm``); False when it is still set after ``motors_idle_timeout_s``."""
         timeout = self.motors_idle_timeout_s
-        wall, station = time.monotonic() + 5.0 * timeout, self.clock.now() + timeout
+        deadline = Deadline(self.clock, timeout, wall_timeout_s=5.0 * timeout)
         while (self._tracker.info or 0) & FLYING:
-            if time.monotonic() >= wall or self.clock.now() >= station:
+            if deadline.expired():
                 return False
             time.sleep(POLL_S)
         return True
 
-    def _deadline(self, timeout_s: float) -> tuple[float, float]:
-        return time.monotonic() + timeout_s, self.clock.now() + timeout_s
-
-    def _expired(self, deadline: tuple[float, float]) -> bool:
-        return time.monotonic() >= deadline[0] or self.clock.now() >= deadline[1]
+    def _count_commands(self, n: int) -> None:
+        with self._lock:
+            self._commands += n
 
     def _confirm(self, test: Callable[[int], bool]) -> int | None:
-        """Ask for the supervisor's bitfield until ``test`` holds (the bitfield) or the
-        attempts run out (None)."""
-        cf = self._cf
-        for _ in range(self.command_attempts):
-            if cf is None:
-                return None
-            with self._answer:
-                seen = self._info_answers
-            try:
-                cf.supervisor.read_bitfield()  # sends 9:0 0C; our callback takes the answer
-            except Exception:
-                return None
-            with self._lock:
-                self._commands += 1
-            deadline = self._deadline(self.command_timeout_s)
-            with self._answer:
-                while self._info_answers == seen and not self._expired(deadline):
-                    self._answer.wait(POLL_S)
-            bits = self._tracker.info
-            if bits is not None and test(bits):
-                return bits
-            while not self._expired(deadline):  # the state may need a moment to change
-                time.sleep(POLL_S)
-                bits = self._tracker.info
-                if bits is not None and test(bits):
-                    return bits
-        return None
+        """The supervisor's bitfield once ``test`` holds, None when the attempts ran out
+        (:meth:`links.crazyflie.supervisor_port.SupervisorPort.confirm`)."""
+        return self._supervisor.confirm(
+            self._cf, test, attempts=self.command_attempts, timeout_s=self.command_timeout_s
+        )
 
     def _arming_request(self, arm: bool, name: str) -> CommandResult:
-        cf = self._cf
-        for attempt in range(1, self.command_attempts + 1):
-            if cf is None:
-                return CommandResult(False, "NOT_CONNECTED", attempt - 1, name)
-            with self._answer:
-                self._arm_answers.clear()
-            cf.supervisor.send_arming_request(arm)
-            with self._lock:
-                self._commands += 1
-            deadline = self._deadline(self.command_timeout_s)
-            with self._answer:
-                while not self._arm_answers and not self._expired(deadline):
-                    self._answer.wait(POLL_S)
-                answers = list(self._arm_answers)
-            if answers:
-                success, _ = answers[0]
-                return CommandResult(success, "ACCEPTED" if success else "DENIED", attempt, name)
-        return CommandResult(False, "TIMEOUT", self.command_attempts, name)
+        return self._supervisor.arming_request(
+            self._cf, arm, name, attempts=self.command_attempts, timeout_s=self.command_timeout_s
+        )
 
     def _reset_estimator(self) -> bool:
         """``kalman.resetEstimation`` 1, 0; then wait until the estimate meets the pose."""
-        cf = self._cf
-        if (
-            cf is None
-            or cf.param.toc.get_element_by_complete_name("kalman.resetEstimation") is None
-        ):
-            return True
-        self._set_param("kalman.resetEstimation", 1)
-        self._set_param("kalman.resetEstimation", 0)
-        pose = self._last_pose
-        if pose is None:
-            return True
-        deadline = self._deadline(self.estimate_timeout_s)
-        before = self._tracker.position_samples
-        while not self._expired(deadline):
-            pose = self._last_pose or pose
-            p = [self._tracker.value(f"stateEstimate.{a}") for a in "xyz"]
-            fresh = self._tracker.position_samples > before  # logged after the reset
-            if fresh and all(c is not None for c in p):
-                error = math.dist(p, [float(c) for c in pose.position_m])
-                if error <= self.estimate_tolerance_m:
-                    return True
-            time.sleep(POLL_S)
-        return False
+        return reset_estimator(
+            self._cf,
+            self._set_param,
+            self._tracker,
+            lambda: self._last_pose,
+            self.clock,
+            tolerance_m=self.estimate_tolerance_m,
+            timeout_s=self.estimate_timeout_s,
+        )
 
     def _configure(self) -> None:
-        cf = self._cf
-        toc = cf.param.toc
-        wanted = {
-            "stabilizer.estimator": 2,
-            "stabilizer.controller": 1,
-            "flightmode.stabModeRoll": 1,
-            "flightmode.stabModePitch": 1,
-            "flightmode.stabModeYaw": 1,
-            "locSrv.extPosStdDev": self.ext_pos_std_m,
-            "locSrv.extQuatStdDev": self.ext_quat_std,
-        }
-        required = ("stabilizer.estimator", "flightmode.stabModeYaw")
-        for name, value in wanted.items():
-            if toc.get_element_by_complete_name(name) is None:
-                if name in required:
-                    raise LinkError(f"{self.url}: the vehicle has no parameter {name}")
-                continue
-            self.params_set[name] = self._set_param(name, value)
-        _, _, log_config_cls = _load_cflib()
-        for block, names in (("gs_state", STATE_BLOCK), ("gs_status", STATUS_BLOCK)):
-            present = [n for n in names if cf.log.toc.get_element_by_complete_name(n)]
-            if not present:
-                continue
-            conf = log_config_cls(name=block, period_in_ms=LOG_PERIOD_MS)
-            for n in present:
-                conf.add_variable(n)
-            cf.log.add_config(conf)
-            conf.data_received_cb.add_callback(self._on_log)
-            conf.start()
-            self._log_configs.append(conf)
+        configure_vehicle(
+            self._cf,
+            self.url,
+            connect_parameters(self.ext_pos_std_m, self.ext_quat_std),
+            self._set_param,
+            self._on_log,
+            self.params_set,
+            self._log_configs,
+        )
 
     def _set_param(self, name: str, value: float) -> float:
         """Write ``name`` and wait for the vehicle's echo; raises LinkError without one."""
-        cf = self._cf
-        group, _, short = name.partition(".")
-        echoed = threading.Event()
-        got: list[float] = []
-
-        def on_update(complete_name: str, text: str) -> None:
-            got.append(float(text))
-            echoed.set()
-
-        cf.param.add_update_callback(group=group, name=short, cb=on_update)
-        try:
-            for _ in range(self.command_attempts):
-                echoed.clear()
-                cf.param.set_value(name, value)
-                with self._lock:
-                    self._commands += 1
-                if echoed.wait(self.command_timeout_s * 4):
-                    break
-            else:
-                raise LinkError(f"{self.url}: no echo of the parameter write {name} = {value}")
-        finally:
-            cf.param.remove_update_callback(group=group, name=short, cb=on_update)
-        if not math.isclose(got[-1], float(value), rel_tol=1e-6, abs_tol=1e-9):
-            raise LinkError(f"{self.url}: {name} = {value} written, vehicle says {got[-1]}")
-        return got[-1]
+        return set_param(
+            self._cf,
+            self.url,
+            name,
+            value,
+            attempts=self.command_attempts,
+            command_timeout_s=self.command_timeout_s,
+            count_commands=self._count_commands,
+        )
 
     # -- cflib callbacks (its receive thread) -----------------------------------------
 
@@ -776,18 +645,3 @@ class CrazyflieLink:
 
     def _on_log(self, timestamp: int, data: dict[str, float], conf: Any) -> None:
         self._tracker.on_sample(Sample(int(timestamp), dict(data)))
-
-    def _on_supervisor(self, packet: Any) -> None:
-        data = bytes(packet.data)
-        if not data:
-            return
-        if packet.channel == 0 and data[0] == 0x8C and len(data) >= 3:
-            info = int.from_bytes(data[1:3], "little")
-            self._tracker.on_info(info)
-            with self._answer:
-                self._info_answers += 1
-                self._answer.notify_all()
-        elif packet.channel == 1 and data[0] == 0x81 and len(data) >= 3:
-            with self._answer:
-                self._arm_answers.append((bool(data[1]), bool(data[2])))
-                self._answer.notify_all()
