@@ -147,7 +147,9 @@ def _read_meta(directory: Path, warnings: list[str]) -> dict[str, Any]:
         raise FlightLogError(f"{path}: not JSON: {exc}") from exc
     if not isinstance(meta, dict):
         raise FlightLogError(f"{path}: not a JSON object")
-    if "closed" not in meta:
+    if "log_failure" in meta:  # the recorder ended on a failed write
+        warnings.append(f"{directory}: the log ends early: {meta['log_failure']}")
+    elif "closed" not in meta:
         warnings.append(f"{directory}: the log was not closed (the station stopped early)")
     return meta
 

@@ -18,7 +18,8 @@ A flight's directory ``flight-YYYYmmdd-HHMMSS[-N]/`` (local time of the start; `
     :class:`controllers.limits.InputLimits` fields, which ``gs report`` reads, and
     ``rate_hz`` the control rate), plus ``format``, ``created`` (ISO 8601), the
     versions of Python, numpy and this package, and, once closed, ``closed`` and the
-    counts. A log without ``closed`` did not end cleanly.
+    counts. A log without ``closed`` did not end cleanly; one that ended on a failed
+    write says so in ``log_failure`` (where ``meta.json`` can still be written).
 ``flight.tlog``
     The vehicle link's MAVLink log (the link writes it, at :attr:`FlightRecorder.tlog_path`).
 
@@ -506,6 +507,9 @@ class FlightRecorder:
                 with contextlib.suppress(OSError):  # its buffer holds what failed: closed anyway
                     file.close()
             lost = f" ({self.lost} rows and events after it dropped)" if self.lost else ""
+            with contextlib.suppress(OSError):  # said in meta.json too, where it still fits
+                self._meta.update(log_failure=self.failure + lost)
+                _write_json_atomically(self._directory / META_FILE, self._meta)
             raise FlightLogError(self.failure + lost)
         self._ticks.close()
         self._events.close()

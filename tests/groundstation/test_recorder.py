@@ -273,7 +273,8 @@ def test_a_failed_write_ends_the_log_there_and_close_says_so(tmp_path: Path) -> 
     assert rec.lost == 2
     with pytest.raises(FlightLogError, match=r"events.jsonl.*\(2 rows and events after it"):
         rec.close()
-    assert not (directory / "meta.json").exists()  # never marked closed
+    meta = json.loads((directory / "meta.json").read_text())
+    assert "closed" not in meta and meta["log_failure"].startswith(rec.failure)
     assert (directory / "ticks.csv").read_text() == _expected_csv([_tick(0)])
 
 

@@ -55,6 +55,7 @@ def test_a_full_disk_while_tracking_stops_the_experiment_and_lands_the_vehicle(t
 
     # the log holds the flight up to the failure, inside tracking, every setpoint safe
     log = read_flight_log(flight)
+    assert any("the log ends early: " in w and "ticks.csv failed" in w for w in log.warnings)
     assert log["t"][-1] > 4.4 + 5.0 and set(log["phase"][-20:]) == {"tracking"}
     reasons = [e["reason"] for e in log.events if e["kind"] == "supervisor"]
     after = reasons[reasons.index("operator track") + 1 :]
