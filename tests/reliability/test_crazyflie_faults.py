@@ -23,10 +23,16 @@ What we promise, by blackout length (every CRTP datagram lost both ways):
   to do better). When the link is back the station finds it disarmed and locked
   (``CF_LOCKED``), ends the flight (exit 1) and does not arm it again.
 
-The lockstep flights use ``--lockstep-timeout=0.05``: during a blackout no setpoint
-releases a mocap frame, so each frame waits this much wall clock (and the vehicle keeps
-its last setpoint, as a real one does). The mocap dropout is flown in real time (a
-lockstep station does not tick without frames). The SIGKILLed station is real time too,
+The lockstep flights use ``--lockstep-timeout`` of :data:`LOCKSTEP_TIMEOUT_S`: during a
+blackout no setpoint releases a mocap frame, so each frame waits this much wall clock
+(and the vehicle keeps its last setpoint, as a real one does): the 6 s of blackout
+flown here are 600 frames at 100 Hz, 30 s of waiting at 50 ms. The MAVLink faults wait
+10 ms (``tests/reliability/conftest.py``), but there only the control frames wait; here
+every frame does, so a station answering a frame on a loaded machine is given twice as
+long. A frame that did time out outside a blackout costs what it costs a real vehicle
+(its last setpoint held a frame longer), far inside the bounds asserted below (the
+timing windows are 50 to 150 ms, five frames or more). The mocap dropout is flown in
+real time (a lockstep station does not tick without frames). The SIGKILLed station is real time too,
 its SITL started by the test as an independent vehicle.
 """
 
@@ -71,6 +77,8 @@ LINK_TIMEOUT_S = 1.5
 FLOOR_M = 0.05
 LEVEL_RAD = np.radians(1.0)
 """Tilt below which the vehicle counts as levelled out (it tracks at 1 to 7 degrees)."""
+LOCKSTEP_TIMEOUT_S = 0.02
+"""The SITL's wall-clock wait for a frame's setpoint (module docstring)."""
 
 
 def cf_run(tmp_path: Path, name: str, *options: str, lockstep: bool = True) -> FlightRun:
@@ -79,7 +87,7 @@ def cf_run(tmp_path: Path, name: str, *options: str, lockstep: bool = True) -> F
     short = write(tmp_path / "short.toml", "[flight]\nhover_s = 0.5\n")
     args = ["--vehicle", "crazyflie", "--ref", str(ref), "--config", str(short)]
     if lockstep:
-        args.append("--sitl-option=--lockstep-timeout=0.05")
+        args.append(f"--sitl-option=--lockstep-timeout={LOCKSTEP_TIMEOUT_S}")
     env = {"XDG_CACHE_HOME": str(tmp_path / "cache")}  # cflib's TOC cache
     run = FlightRun(name, [*args, *(f"--sitl-option={o}" for o in options)], tmp_path, lockstep)
     run.env = env
