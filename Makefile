@@ -24,8 +24,13 @@ run: $(STAMP)
 # (6 took 3:49 but starved the real-time flights' timing checks). --dist loadgroup
 # keeps each module marked xdist_group (a shared module- or session-scoped flight) on
 # one worker. TEST_WORKERS=auto is one per core; TEST_WORKERS=0 runs it serially.
+# The suite starts hundreds of Python processes (workers, gs run, SITLs, inner pytest
+# sessions): with PYTHONDONTWRITEBYTECODE set in the environment none of them writes
+# its bytecode, so every one compiles the project's modules (and pytest rewrites every
+# test module's asserts) again; a worker's collection alone took 4.9 s of CPU instead
+# of 2.4. The test target writes the bytecode (into the tree's __pycache__, ignored by git).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
