@@ -126,16 +126,22 @@ def attitude_frequency_response(
     frequencies_hz: tuple[float, ...],
     axis: str = "roll",
     amplitude_rad: float = math.radians(3.0),
+    *,
+    settle_periods: int = SINE_SETTLE_PERIODS,
+    periods: int = SINE_PERIODS,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gain (1) and phase (rad) of ``axis`` at each frequency (module docstring)."""
+    """Gain (1) and phase (rad) of ``axis`` at each frequency (module docstring), fitted
+    over ``periods`` periods after ``settle_periods``."""
     assert axis in AXES, f"axis = {axis!r}: use one of {', '.join(AXES)}"
+    assert settle_periods >= 0, f"settle_periods = {settle_periods}: none or more"
+    assert periods >= 1, f"periods = {periods}: one or more to fit"
     gains, phases = [], []
     for f in frequencies_hz:
         plant, hover = _hovering(profile)
         t0, h = plant.time_s, profile.internal_step_s
         w = 2.0 * math.pi * f
-        n_settle = int(round(SINE_SETTLE_PERIODS / f / h))
-        n = n_settle + int(round(SINE_PERIODS / f / h))
+        n_settle = int(round(settle_periods / f / h))
+        n = n_settle + int(round(periods / f / h))
         t, y = np.empty(n), np.empty(n)
         for i in range(n):
             # the command held over the step from i h to (i + 1) h, sampled at its middle

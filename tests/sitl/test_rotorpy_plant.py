@@ -178,9 +178,13 @@ def test_identified_thrust_step_matches_rotorpy():
 
 
 def test_identified_frequency_response_matches_rotorpy_below_1_hz():
-    frequencies = (0.25, 0.5, 1.0)
-    g_ours, p_ours = attitude_frequency_response(CRAZYFLIE, frequencies)
-    g_rp, p_rp = attitude_frequency_response(ROTORPY, frequencies)
+    # One period to settle and two to fit, not the default 2 and 4: the attitude's
+    # transient (0.145 s lag, 0.032 s dead time) is gone well inside the slowest period
+    # (4 s), and both plants are noise-free, so the fit is the same to 1e-4 in gain and
+    # 0.01 degrees in phase at half rotorpy's 13 s of CPU.
+    frequencies, fit = (0.25, 0.5, 1.0), {"settle_periods": 1, "periods": 2}
+    g_ours, p_ours = attitude_frequency_response(CRAZYFLIE, frequencies, **fit)
+    g_rp, p_rp = attitude_frequency_response(ROTORPY, frequencies, **fit)
     np.testing.assert_allclose(g_ours, g_rp, atol=0.04)
     np.testing.assert_allclose(np.degrees(p_ours), np.degrees(p_rp), atol=4.0)
 
