@@ -141,6 +141,12 @@ class SitlTarget:
         self.sim.close()
 
 
+PROBE_ANSWER_S = 0.1
+"""How long the QTM target waits for the answer to a version command after junk (s)."""
+ANSWER_S = 1.0
+"""How long it waits on a new connection, where the server must answer (s)."""
+
+
 class QtmTarget:
     """The SITL's QTM RT server over a real loopback TCP socket, fed in-process."""
 
@@ -165,10 +171,13 @@ class QtmTarget:
             for s in ready:
                 self.server.on_readable(s)
 
-    def _ask_version(self) -> bool:
+    def _ask_version(self, timeout_s: float) -> bool:
+        """Whether the server answers a version command within ``timeout_s``. It runs in
+        this thread and has answered (or not) by the end of :meth:`_pump`, so the wait
+        only covers the answer's way over loopback."""
         self.client.sendall(struct.pack("<II", 8 + 13, 1) + b"Version 1.25\0")
         self._pump()
-        self.client.settimeout(1.0)
+        self.client.settimeout(timeout_s)
         try:
             answer = self.client.recv(4096)
         except (TimeoutError, ConnectionError):
@@ -186,10 +195,15 @@ class QtmTarget:
             assert len(c.outbuf) <= MAX_ANSWER_BACKLOG + MAX_COMMAND_BYTES
         if self.client.fileno() >= 0 and self.server._clients:
             drain(self.client)
-        if not self._ask_version():  # the server cut us off (or our junk ate it): again
+        # The server cut us off, or our junk ate the question (a packet it announced
+        # longer than what came): ask again on a new connection. The first ask is short:
+        # a wrong "no" only costs that reconnect, and the second, which the test holds
+        # the server to, has the full second. Waiting the full second for the junk that
+        # ate the question was 15 of the test's 19 s.
+        if not self._ask_version(PROBE_ANSWER_S):
             self.client.close()
             self.client = self._connect()
-            assert self._ask_version(), f"the server no longer answers after {data!r}"
+            assert self._ask_version(ANSWER_S), f"the server no longer answers after {data!r}"
         drain(self.client)
 
     def close(self) -> None:
