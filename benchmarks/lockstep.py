@@ -21,8 +21,17 @@ table and writes ``benchmarks/results/lockstep.json``::
 
 ``--profile DIR`` runs every flight under cProfile: the SITL as a whole
 (``DIR/MODE-I-sitl.prof``), the station's main thread and each of its other threads
-(``DIR/MODE-I-station-THREAD.prof``), for ``python -m pstats``; the times then include
-the profiler's overhead.
+(``DIR/MODE-I-station-THREAD.prof``), for ``python -m pstats``. The profiles count CPU
+time (each thread's own, the SITL's process time), not wall time: in lockstep each side
+mostly waits for the other, and a wall-clock profile shows the other process's work as
+time spent in ``sendto`` and ``acquire``. The times include the profiler's overhead.
+
+``--baseline DIR`` flies a checkout of another revision too, in alternation with this
+tree (baseline, this, baseline, ...; each child imports its tree's packages through
+``PYTHONPATH``, which its SITL child inherits), and prints this / baseline for each mode::
+
+    git archive main | tar -x -C /tmp/base
+    python benchmarks/lockstep.py --baseline /tmp/base --rounds 3 --modes control
 
 Under a minute on a loaded 2-core machine with the defaults.
 """
@@ -61,7 +70,7 @@ def profile_threads(prefix: str) -> None:
     run = threading.Thread.run
 
     def profiled_run(self):
-        profile = cProfile.Profile()
+        profile = cProfile.Profile(time.thread_time)
         try:
             profile.runcall(run, self)
         finally:
@@ -84,11 +93,10 @@ def child(argv: list[str], profile_prefix: str | None) -> None:
         command = sitl_process.sitl_command
         sitl_process.sitl_command = lambda options: [
             sys.executable,
-            "-m",
-            "cProfile",
-            "-o",
+            __file__,
+            "--sitl-profile",
             f"{profile_prefix}-sitl.prof",
-            *command(options)[1:],
+            *command(options)[3:],
         ]
         profile_threads(f"{profile_prefix}-station")
 
@@ -103,7 +111,7 @@ def child(argv: list[str], profile_prefix: str | None) -> None:
     def timed_run(self, script):
         marks["flight_start"] = time.time()
         cpu = time.process_time(), process_cpu_s(sitl[0])
-        profile = cProfile.Profile() if profile_prefix is not None else None
+        profile = None if profile_prefix is None else cProfile.Profile(time.thread_time)
         try:
             if profile is None:
                 return run(self, script)
@@ -122,8 +130,25 @@ def child(argv: list[str], profile_prefix: str | None) -> None:
     sys.exit(code)
 
 
-def fly(mode: str, ref: str, log_dir: Path, profile_prefix: str | None) -> dict[str, float]:
-    """One ``gs run`` of ``mode`` in a child; its phases (s), CPU and the simulated length."""
+def profiled_sitl(path: str, argv: list[str]) -> None:
+    """Run ``python -m sitl`` with ``argv`` in this process under a CPU-time cProfile,
+    dumped to ``path`` when it returns."""
+    from sitl.cli import main
+
+    sys.argv = ["sitl", *argv]
+    profile = cProfile.Profile(time.process_time)
+    try:
+        code = profile.runcall(main)
+    finally:
+        profile.dump_stats(path)
+    sys.exit(code)
+
+
+def fly(
+    mode: str, ref: str, log_dir: Path, profile_prefix: str | None, tree: Path | None = None
+) -> dict[str, float]:
+    """One ``gs run`` of ``mode`` in a child (importing from ``tree``, None: this one's
+    installed packages); its phases (s), CPU and the simulated length."""
     argv = ["run", "--sitl", "--lockstep", "--quiet", "--ref", ref, "--control-socket", "off"]
     argv += ["--log-dir", str(log_dir), *MODES[mode]]
     t0 = time.time()
@@ -132,6 +157,8 @@ def fly(mode: str, ref: str, log_dir: Path, profile_prefix: str | None) -> dict[
         capture_output=True,
         text=True,
         timeout=300,
+        env=os.environ if tree is None else {**os.environ, "PYTHONPATH": str(tree)},
+        cwd=tree,
     )
     t1 = time.time()
     if proc.returncode != 0:
@@ -155,6 +182,8 @@ def fly(mode: str, ref: str, log_dir: Path, profile_prefix: str | None) -> dict[
 
 
 def main() -> None:
+    if len(sys.argv) > 2 and sys.argv[1] == "--sitl-profile":
+        profiled_sitl(sys.argv[2], sys.argv[3:])
     if len(sys.argv) > 2 and sys.argv[1] == "--child":
         child(sys.argv[3:], None if sys.argv[2] == "-" else sys.argv[2])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -174,15 +203,33 @@ def main() -> None:
         metavar="DIR",
         help="profile every flight's SITL and station threads with cProfile into DIR",
     )
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="DIR",
+        help="a checkout of the revision to compare with (its root), flown in alternation",
+    )
     args = parser.parse_args()
     if args.profile is not None:
         args.profile.mkdir(parents=True, exist_ok=True)
-    runs: dict[str, list[dict[str, float]]] = {mode: [] for mode in args.modes}
+    trees: dict[str, Path | None] = {"": None}
+    if args.baseline is not None:
+        if not (args.baseline / "groundstation" / "cli" / "main.py").is_file():
+            raise SystemExit(f"--baseline {args.baseline}: not a checkout of this project")
+        trees = {"baseline ": args.baseline.resolve(), "this ": None}
+    runs: dict[str, list[dict[str, float]]] = {
+        f"{name}{mode}": [] for mode in args.modes for name in trees
+    }
     with tempfile.TemporaryDirectory(prefix="lockstep-bench-") as tmp:
         for i in range(args.rounds):
             for mode in args.modes:
-                prefix = None if args.profile is None else str(args.profile / f"{mode}-{i}")
-                runs[mode].append(fly(mode, args.ref, Path(tmp) / f"{mode}-{i}", prefix))
+                for name, tree in trees.items():
+                    label = f"{name}{mode}"
+                    prefix = None
+                    if args.profile is not None:
+                        prefix = str(args.profile / f"{label.replace(' ', '-')}-{i}")
+                    log_dir = Path(tmp) / f"{label.replace(' ', '-')}-{i}"
+                    runs[label].append(fly(mode, args.ref, log_dir, prefix, tree))
     phases = ("import", "sitl", "connect", "flight", "after", "total")
     cpus = ("station_cpu", "sitl_cpu")
     median = {
@@ -191,19 +238,28 @@ def main() -> None:
     }
     print(f"gs run --sitl --lockstep --ref {args.ref}: median of {args.rounds} runs each, wall s")
     print(
-        f"{'mode':<12}" + "".join(f"{p:>9}" for p in phases) + f"{'sim s':>8}{'RTF':>7}"
+        f"{'mode':<21}" + "".join(f"{p:>9}" for p in phases) + f"{'sim s':>8}{'RTF':>7}"
         f"{'RTF tot':>9}{'cpu gs':>8}{'cpu sitl':>9}"
     )
     for mode, m in median.items():
         rtf, rtf_total = m["sim"] / m["flight"], m["sim"] / m["total"]
         print(
-            f"{mode:<12}"
+            f"{mode:<21}"
             + "".join(f"{m[p]:>9.2f}" for p in phases)
             + f"{m['sim']:>8.1f}{rtf:>7.1f}{rtf_total:>9.1f}"
             + f"{m['station_cpu']:>8.2f}{m['sitl_cpu']:>9.2f}"
         )
     print("cpu gs, cpu sitl: CPU s of the flight phase (user + system)")
-    if len(median) == len(MODES):
+    if args.baseline is not None:
+        for mode in args.modes:
+            old, new = median[f"baseline {mode}"], median[f"this {mode}"]
+            print(
+                f"this / baseline, {mode}: flight {new['flight'] / old['flight']:.3f}, "
+                f"cpu gs {new['station_cpu'] / old['station_cpu']:.3f}, "
+                f"cpu sitl {new['sitl_cpu'] / old['sitl_cpu']:.3f}, "
+                f"total {new['total'] / old['total']:.3f}"
+            )
+    elif len(median) == len(MODES):
         old, new = median["every-frame"], median["control"]
         print(
             f"control / every-frame: flight {new['flight'] / old['flight']:.3f}, "
@@ -215,6 +271,7 @@ def main() -> None:
             {
                 "ref": args.ref,
                 "rounds": args.rounds,
+                "baseline": None if args.baseline is None else str(args.baseline),
                 "machine": platform.platform(),
                 "runs": runs,
                 "median": median,

@@ -18,6 +18,15 @@ second has passed on either clock.
 Lockstep: pass the mocap frame's ``time_boot_ms`` (:func:`links.vehicle.echo_time_boot_ms`)
 to :meth:`MavlinkLink.send_setpoint`; it is sent unchanged in SET_ATTITUDE_TARGET.
 
+Streams: ``stream_intervals_us`` asks the vehicle at first contact, with
+MAV_CMD_SET_MESSAGE_INTERVAL, to change how often it sends a message (-1: not at all),
+as MAVSDK and QGroundControl ask for the streams they want; the station turns off the
+ones PX4 sends by default that it never reads (:data:`links.mavlink_telemetry.UNREAD_STREAMS`),
+which the vehicle would otherwise encode, and the station parse and log, for nothing.
+Each request waits for its COMMAND_ACK before :meth:`MavlinkLink.connect` returns, so a
+lockstep vehicle, frozen at t = 0 until the mocap streams, applies it before its first
+message of simulation time; the results are kept in :attr:`MavlinkLink.stream_requests`.
+
 Signing: with ``signing_key`` everything sent is signed and only signed frames are
 accepted (:mod:`links.signing`); :meth:`MavlinkLink.rejected` counts what was refused.
 
@@ -36,6 +45,7 @@ import select
 import selectors
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from pymavlink.dialects.v20 import all as mavlink
@@ -120,6 +130,9 @@ class MavlinkLink:
         machine would otherwise retry at a different simulation time in every run).
     signing_key
         The 32-byte MAVLink 2 signing key (:mod:`links.signing`); None: no signing.
+    stream_intervals_us
+        Message id -> interval (µs; -1 off, 0 the vehicle's default) requested once, at
+        first contact (module docstring); empty: the vehicle's streams are left alone.
     """
 
     wants_mocap = False
@@ -141,8 +154,21 @@ class MavlinkLink:
         command_attempts: int = 3,
         command_wall_timeout_s: float | None = None,
         signing_key: bytes | None = None,
+        stream_intervals_us: Mapping[int, float] | None = None,
     ) -> None:
         self.address = parse_address(address)
+        self.stream_intervals_us = dict(stream_intervals_us or {})
+        for message_id, interval_us in self.stream_intervals_us.items():
+            if message_id not in mavlink.mavlink_map or not (
+                math.isfinite(interval_us) and (interval_us >= 0 or interval_us == -1)
+            ):
+                raise ValueError(
+                    f"stream_intervals_us[{message_id!r}] = {interval_us!r}: expected a "
+                    "MAVLink message id and an interval in µs (>= 0, or -1 for off)"
+                )
+        self.stream_requests: tuple[CommandResult, ...] = ()
+        """The answers to the ``stream_intervals_us`` requests, once connected."""
+        self._streams_requested = False
         if not (math.isfinite(vehicle_thrust_max) and vehicle_thrust_max >= limits.thrust_max):
             raise ValueError(
                 f"vehicle_thrust_max = {vehicle_thrust_max!r} m/s^2 must be finite "
@@ -193,7 +219,10 @@ class MavlinkLink:
 
         Returns False when none arrives within ``timeout_s`` (the link stays open and
         keeps listening). Raises :class:`links.vehicle.LinkError` when the transport
-        cannot be opened (it names the address).
+        cannot be opened (it names the address). The first time a vehicle is heard, the
+        ``stream_intervals_us`` requests go out and are answered (or time out) before
+        this returns True; a refused one leaves that stream as the vehicle had it
+        (:attr:`stream_requests` says which).
         """
         deadline = time.monotonic() + max(0.0, timeout_s)
         if self._transport is None:
@@ -229,6 +258,17 @@ class MavlinkLink:
             if remaining <= 0.0:
                 return False
             self._vehicle_seen.wait(min(0.2, remaining))
+        if not self._streams_requested:
+            self._streams_requested = True
+            self.stream_requests = tuple(
+                self.command_long(
+                    f"set_message_interval {mavlink.mavlink_map[message_id].msgname}",
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    float(message_id),
+                    float(interval_us),
+                )
+                for message_id, interval_us in self.stream_intervals_us.items()
+            )
         return True
 
     def close(self) -> None:

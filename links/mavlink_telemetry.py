@@ -23,6 +23,13 @@ from links.modes import (
 )
 from links.vehicle import Battery, LinkCounts, Telemetry
 
+UNREAD_STREAMS = (
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+)
+"""Streams PX4 sends by default that :class:`TelemetryTracker` does not read (it takes the
+attitude from ATTITUDE and the battery from SYS_STATUS): the station turns them off."""
+
 
 def is_vehicle_heartbeat(msg: mavlink.MAVLink_message) -> bool:
     """A HEARTBEAT from an autopilot (not a GCS, not a companion without autopilot)."""

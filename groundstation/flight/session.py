@@ -269,6 +269,7 @@ def _make_link(
 
             return MavsdkLink(config.link.url, **common)
         from links.mavlink_link import MavlinkLink
+        from links.mavlink_telemetry import UNREAD_STREAMS
 
         tlog = recorder.tlog_path if config.link.tlog else None
         return MavlinkLink(
@@ -277,6 +278,7 @@ def _make_link(
             target_system=config.vehicle.system_id,
             signing_key=config.link.signing_key(),
             command_wall_timeout_s=LOCKSTEP_STALL_S if lockstep else None,
+            stream_intervals_us=dict.fromkeys(UNREAD_STREAMS, -1),
             **common,
         )
     except LinkError as exc:

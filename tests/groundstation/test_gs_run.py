@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import socket
@@ -296,8 +297,11 @@ WALL_CLOCK_META = ("created", "closed", "write_queue_full")
 log writes that waited for the disk (also in the outcome event)."""
 
 
-def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tuple]]:
-    """A flight's log without its wall-clock fields: ticks, events, meta, setpoints sent."""
+def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tuple], list[dict]]:
+    """A flight's log without its wall-clock fields: ticks, events, meta, setpoints sent,
+    and the vehicle's messages stamped with simulation time (``time_boot_ms``; its
+    HEARTBEATs before the clock runs go once a wall-clock second) up to the last tick
+    (after it the mocap stops and the SITL runs on in real time until the link closes)."""
     log = read_flight_log(flight)
     with (flight / "ticks.csv").open(newline="") as file:  # as written: exact floats
         rows = list(csv.DictReader(file))
@@ -316,10 +320,14 @@ def _same_flight_fields(flight: Path) -> tuple[dict, list[dict], dict, list[tupl
     for section, key in (("log", "dir"), ("link", "url"), ("mocap", "port")):
         meta["config"][section].pop(key)  # the test's directory, the free ports
     tlog = mavutil.mavlink_connection(str(log.tlog_path))
-    sent = []
-    while (msg := tlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
-        sent.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
-    return ticks, events, meta, sent
+    sent, stamped = [], []
+    last_tick_ms = float(ticks["t"][-1]) * 1e3
+    while (msg := tlog.recv_match()) is not None:
+        if msg.get_type() == "SET_ATTITUDE_TARGET":
+            sent.append((msg.time_boot_ms, tuple(msg.q), msg.thrust, msg.type_mask))
+        elif msg.get_srcSystem() == 1 and getattr(msg, "time_boot_ms", math.inf) <= last_tick_ms:
+            stamped.append(msg.to_dict())
+    return ticks, events, meta, sent, stamped
 
 
 def test_a_lockstep_flight_is_the_same_for_the_same_seed(tmp_path):
@@ -335,12 +343,18 @@ def test_a_lockstep_flight_is_the_same_for_the_same_seed(tmp_path):
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs.append(_same_flight_fields(flight))
         assert_nothing_left(flight)
-    (ticks_a, events_a, meta_a, sent_a), (ticks_b, events_b, meta_b, sent_b) = runs
+    (ticks_a, events_a, meta_a, sent_a, stamped_a) = runs[0]
+    (ticks_b, events_b, meta_b, sent_b, stamped_b) = runs[1]
     assert ticks_a.keys() == ticks_b.keys() and len(ticks_a["t"]) > 100
     for column in ticks_a:
         assert ticks_a[column] == ticks_b[column], column
     assert events_a == events_b
     assert meta_a == meta_b and meta_a["lockstep"] and not meta_a["lockstep_every_frame"]
     assert sent_a == sent_b
+    assert stamped_a == stamped_b
+    kinds = {m["mavpackettype"] for m in stamped_a}
+    # the streams the station turned off at first contact never came (the SITL, frozen
+    # at t = 0 until the mocap streams, had applied the requests before its first one)
+    assert {"ATTITUDE", "LOCAL_POSITION_NED"} <= kinds and "ATTITUDE_QUATERNION" not in kinds
     # only the ticks answered: one setpoint per tick sent, and the one at t = 0
     assert len(sent_a) == ticks_a["sent"].count("1") + 1, set(ticks_a["sent"])

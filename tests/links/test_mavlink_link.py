@@ -288,6 +288,68 @@ def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     assert not any(kind == "BAD_DATA" for _, kind in seen)
 
 
+def test_a_stream_asked_off_at_first_contact_stops_coming(sitl, closing, tmp_path):
+    """The SITL in real time (its streams running): after the ACK of the request no
+    ATTITUDE_QUATERNION comes, while ATTITUDE still does."""
+    s = sitl("--profile", "ideal", "--mavlink", "udp:127.0.0.1:0", "--mocap-port", "0")
+    path = tmp_path / "flight.tlog"
+    off = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1}
+    link = MavlinkLink(
+        s.endpoints.mavlink_url, limits=LIMITS, tlog_path=path, stream_intervals_us=off
+    )
+    try:
+        assert link.connect(WAIT_S)
+        [request] = link.stream_requests
+        assert (request.accepted, request.result, request.command) == (
+            True,
+            "ACCEPTED",
+            "set_message_interval ATTITUDE_QUATERNION",
+        )
+        first_ms = wait_until(lambda: link.telemetry().attitude_time_ms, WAIT_S, "an ATTITUDE")
+        wait_until(
+            lambda: link.telemetry().attitude_time_ms >= first_ms + 200, WAIT_S, "0.2 s more"
+        )
+    finally:
+        link.close()
+    log = mavutil.mavlink_connection(str(path))
+    kinds = []
+    while (msg := log.recv_match()) is not None:
+        kinds.append((msg.get_srcSystem(), msg.get_type(), getattr(msg, "command", None)))
+    ack = kinds.index((1, "COMMAND_ACK", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL))
+    after = [kind for _, kind, _ in kinds[ack:]]
+    assert "ATTITUDE_QUATERNION" not in after
+    assert after.count("ATTITUDE") >= 10  # 50 Hz for 0.2 s
+
+
+def test_a_stream_request_nobody_answers_times_out_and_the_link_stays_up(fake, closing):
+    off = {mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: -1}
+    link = closing(
+        MavlinkLink(
+            f"udpout:127.0.0.1:{fake.port}",
+            limits=LIMITS,
+            command_timeout_s=0.05,
+            command_attempts=1,
+            stream_intervals_us=off,
+        )
+    )
+    fake.answer_heartbeat(link)
+    [request] = link.stream_requests
+    assert (request.accepted, request.result) == (False, "TIMEOUT")
+    [sent] = [
+        m
+        for m in fake.receive()
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    ]
+    assert (sent.param1, sent.param2) == (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, -1.0)
+    assert link.telemetry().connected
+
+
+@pytest.mark.parametrize("intervals", [{31: -2}, {31: math.nan}, {99999: -1}])
+def test_a_stream_interval_that_is_no_interval_is_refused(intervals):
+    with pytest.raises(ValueError, match="stream_intervals_us"):
+        MavlinkLink("udpout:127.0.0.1:9", limits=LIMITS, stream_intervals_us=intervals)
+
+
 def test_a_failed_tlog_write_ends_the_tlog_not_the_link(sitl, closing, tmp_path, monkeypatch):
     """A full disk under the ``.tlog``: the frame still goes out, the receive thread still
     hears the vehicle, and the link says why its ``.tlog`` ended (the station reports it)."""
