@@ -45,8 +45,9 @@ import select
 import selectors
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -539,16 +540,25 @@ class MavlinkLink:
             return ok
 
     def _log_frame(self, frame: bytes) -> None:
-        """Append ``frame`` to the ``.tlog``. A failed write (a full disk) ends the
-        ``.tlog``, never the link: a frame the vehicle must get, or the receive thread
-        that hears it, does not wait on the log. The failure is kept in
+        """Append ``frame`` (one sent) to the ``.tlog``. A failed write (a full disk)
+        ends the ``.tlog``, never the link: a frame the vehicle must get, or the receive
+        thread that hears it, does not wait on the log. The failure is kept in
         :attr:`tlog_failure` for the station to report; the frames after it are not
         logged."""
         tlog = self._tlog
-        if tlog is None:
-            return
+        if tlog is not None:
+            self._logged(tlog, tlog.write, frame)
+
+    def _log_frames(self, frames: list[bytes]) -> None:
+        """Append ``frames`` (one datagram's, received) to the ``.tlog`` in one hand-over,
+        as :meth:`_log_frame` each."""
+        tlog = self._tlog
+        if tlog is not None and frames:
+            self._logged(tlog, tlog.write_many, frames)
+
+    def _logged(self, tlog: TlogWriter, write: Callable[[Any], None], data: Any) -> None:
         try:
-            tlog.write(frame)
+            write(data)
         except BackgroundWriteError as exc:
             self._tlog = None
             self.tlog_failure = f"{exc}; the .tlog ends there"
@@ -607,13 +617,13 @@ class MavlinkLink:
             bad += 1
         if bad:
             self._tracker.count_bad(bad)
-        for msg in msgs:
-            if msg.get_type() != "BAD_DATA":
-                self._on_message(msg)
+        good = [msg for msg in msgs if msg.get_type() != "BAD_DATA"]
+        if self._tlog is not None:  # each logged before any is handled, as they came
+            self._log_frames([msg.get_msgbuf() for msg in good])
+        for msg in good:
+            self._on_message(msg)
 
     def _on_message(self, msg: mavlink.MAVLink_message) -> None:
-        if self._tlog is not None:
-            self._log_frame(msg.get_msgbuf())
         if self._vehicle is None:
             if not is_vehicle_heartbeat(msg) or (
                 self.target_system is not None and msg.get_srcSystem() != self.target_system

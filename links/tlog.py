@@ -64,6 +64,26 @@ class TlogWriter:
             self._writer.submit(self._file, record)
             self.records += 1
 
+    def write_many(self, frames: list[bytes], time_s: float | None = None) -> None:
+        """Append ``frames`` in order, each stamped ``time_s`` (now when None), handed to
+        the writer at once: the frames of one datagram, which arrived together. The
+        file is what :meth:`write` of each would give (but for the stamps' microseconds).
+
+        Raises
+        ------
+        links.background_writer.BackgroundWriteError
+            An earlier write of the file failed (it names the file).
+        """
+        if not frames:
+            return
+        stamp = _STAMP.pack(int((time.time() if time_s is None else time_s) * 1e6))
+        records = b"".join(stamp + bytes(frame) for frame in frames)
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.submit(self._file, records)
+            self.records += len(frames)
+
     def flush(self) -> None:
         """Wait until every frame written so far is with the operating system."""
         with self._lock:

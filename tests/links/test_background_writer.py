@@ -156,6 +156,21 @@ def test_tlog_is_the_stamped_frames_in_order_and_reads_back(tmp_path: Path) -> N
     assert seen == list(range(300))
 
 
+def test_tlog_frames_written_at_once_are_the_same_file_as_written_each(tmp_path: Path) -> None:
+    frames = _frames(30, system=3)
+    each, together = TlogWriter(tmp_path / "each.tlog"), TlogWriter(tmp_path / "together.tlog")
+    for frame in frames:
+        each.write(frame, 1.7e9)
+    together.write_many(frames[:10], 1.7e9)
+    together.write_many([], 1.7e9)  # an empty datagram's: nothing
+    together.write_many(frames[10:], 1.7e9)
+    each.close()
+    together.close()
+    together.write_many(frames, 1.7e9)  # after close: not written
+    assert (tmp_path / "together.tlog").read_bytes() == (tmp_path / "each.tlog").read_bytes()
+    assert together.records == each.records == 30
+
+
 def test_tlog_from_two_threads_keeps_each_threads_order(tmp_path: Path) -> None:
     path = tmp_path / "flight.tlog"
     tlog = TlogWriter(path)
