@@ -87,6 +87,17 @@ def world_ned_to_flu(vector: ArrayLike) -> NDArray[np.float64]:
     return _flip(vector)
 
 
+def flip_floats(x: float, y: float, z: float, what: str) -> tuple[float, float, float]:
+    """The flip every conversion here between NED/FRD and FLU is (:func:`world_ned_to_flu`,
+    :func:`euler_ned_to_flu`, ...) on one vector given as three floats, as floats: bit
+    for bit the array's result, without numpy's cost per call (the MAVLink receive
+    thread converts two vectors per message at 50 Hz each). ``what`` names the vector
+    in the :class:`FrameError` a value that is not finite raises."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise FrameError(f"{what} {[x, y, z]!r} is not finite")
+    return (float(x), -float(y), -float(z))
+
+
 def body_flu_to_frd(vector: ArrayLike) -> NDArray[np.float64]:
     """``(..., 3)`` body vector from FLU to FRD."""
     return _flip(vector)

@@ -116,18 +116,12 @@ class TelemetryTracker:
                 else FlightMode.UNKNOWN
             )
             update["system_id"] = msg.get_srcSystem()
-        elif kind == "ATTITUDE":
-            update["attitude_rad"] = tuple(
-                float(a) for a in frames.euler_ned_to_flu([msg.roll, msg.pitch, msg.yaw])
-            )
+        elif kind == "ATTITUDE":  # Euler angles NED/FRD -> FLU, vectors NED -> FLU: a flip
+            update["attitude_rad"] = frames.flip_floats(msg.roll, msg.pitch, msg.yaw, "attitude")
             update["attitude_time_ms"] = msg.time_boot_ms
         elif kind == "LOCAL_POSITION_NED":
-            update["position_m"] = tuple(
-                float(a) for a in frames.world_ned_to_flu([msg.x, msg.y, msg.z])
-            )
-            update["velocity_m_s"] = tuple(
-                float(a) for a in frames.world_ned_to_flu([msg.vx, msg.vy, msg.vz])
-            )
+            update["position_m"] = frames.flip_floats(msg.x, msg.y, msg.z, "position")
+            update["velocity_m_s"] = frames.flip_floats(msg.vx, msg.vy, msg.vz, "velocity")
             update["position_time_ms"] = msg.time_boot_ms
         elif kind == "SYS_STATUS":
             if msg.voltage_battery != 65535:

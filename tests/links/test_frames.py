@@ -22,6 +22,7 @@ from links.frames import (
     euler_flu_to_ned,
     euler_from_quaternion,
     euler_ned_to_flu,
+    flip_floats,
     mocap_pose_to_world,
     pose_ned_frd_to_flu,
     quaternion_from_euler,
@@ -72,6 +73,21 @@ def test_vector_conversions_are_involutions_and_flip_y_and_z(v: np.ndarray) -> N
     np.testing.assert_array_equal(ned, [v[0], -v[1], -v[2]])
     np.testing.assert_array_equal(world_ned_to_flu(ned), v)
     np.testing.assert_array_equal(body_frd_to_flu(body_flu_to_frd(v)), v)
+
+
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=3, max_size=3))
+def test_the_float_flip_is_the_array_flip_bit_for_bit(v: list[float]) -> None:
+    flipped = flip_floats(*v, "v")
+    array = world_ned_to_flu(v)
+    assert all(type(c) is float for c in flipped)
+    assert [c.hex() for c in flipped] == [float(c).hex() for c in array]  # -0.0 too
+    assert flip_floats(*flipped, "v") == tuple(v)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_the_float_flip_refuses_what_is_not_finite_and_names_it(bad: float) -> None:
+    with pytest.raises(FrameError, match=r"velocity \[1.0, .*\] is not finite"):
+        flip_floats(1.0, bad, 2.0, "velocity")
 
 
 def test_known_directions() -> None:
