@@ -13,7 +13,8 @@ SITL's stop, the process's exit). The flight's simulated length is the log's las
 The real-time factors are simulated seconds over the flight's wall time and over the
 whole command's. The CPU columns are the flight phase's CPU seconds (user + system) of
 the station (every thread) and of its SITL child (``/proc/PID/stat``): under the test
-suite both cores are busy, so CPU per flight is what a flight costs there. Prints a
+suite both cores are busy, so CPU per flight is what a flight costs there; the station's
+is also given by thread (``/proc/self/task/TID/stat``, 10 ms ticks). Prints a
 table and writes ``benchmarks/results/lockstep.json``::
 
     python benchmarks/lockstep.py [--rounds 2] [--ref ref1] [--modes control]
@@ -57,11 +58,25 @@ MODES = {"every-frame": ["--lockstep-every-frame"], "control": []}
 """The two contracts, by the ``gs run`` options that choose them."""
 
 
-def process_cpu_s(pid: int) -> float:
+def process_cpu_s(pid: int | str) -> float:
     """User + system CPU seconds of process ``pid`` so far (Linux ``/proc/PID/stat``)."""
     stat = Path(f"/proc/{pid}/stat").read_text()
     fields = stat[stat.rindex(")") + 2 :].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu_s() -> dict[str, float]:
+    """User + system CPU seconds of each live thread of this process so far, by its name
+    without the ports and timestamps in it (``/proc/self/task/TID/stat``)."""
+    out: dict[str, float] = {}
+    for thread in threading.enumerate():
+        try:
+            cpu = process_cpu_s(f"self/task/{thread.native_id}")
+        except OSError:  # it ended meanwhile
+            continue
+        name = re.sub(r"[-:]?[0-9][0-9.:_-]*", "", thread.name)
+        out[name] = out.get(name, 0.0) + cpu
+    return out
 
 
 def profile_threads(prefix: str) -> None:
@@ -111,6 +126,7 @@ def child(argv: list[str], profile_prefix: str | None) -> None:
     def timed_run(self, script):
         marks["flight_start"] = time.time()
         cpu = time.process_time(), process_cpu_s(sitl[0])
+        threads = thread_cpu_s()
         profile = None if profile_prefix is None else cProfile.Profile(time.thread_time)
         try:
             if profile is None:
@@ -120,6 +136,9 @@ def child(argv: list[str], profile_prefix: str | None) -> None:
             marks["flight_end"] = time.time()
             marks["station_cpu"] = time.process_time() - cpu[0]
             marks["sitl_cpu"] = process_cpu_s(sitl[0]) - cpu[1]
+            marks["thread_cpu"] = {
+                name: cpu_s - threads.get(name, 0.0) for name, cpu_s in thread_cpu_s().items()
+            }
             if profile is not None:
                 profile.dump_stats(f"{profile_prefix}-station-main.prof")
 
@@ -178,6 +197,7 @@ def fly(
         "station_cpu": m["station_cpu"],
         "sitl_cpu": m["sitl_cpu"],
         "sim": sim_s,
+        "thread_cpu": m["thread_cpu"],
     }
 
 
@@ -249,7 +269,11 @@ def main() -> None:
             + f"{m['sim']:>8.1f}{rtf:>7.1f}{rtf_total:>9.1f}"
             + f"{m['station_cpu']:>8.2f}{m['sitl_cpu']:>9.2f}"
         )
-    print("cpu gs, cpu sitl: CPU s of the flight phase (user + system)")
+    print("cpu gs, cpu sitl: CPU s of the flight phase (user + system); the station's by thread:")
+    for mode, rs in runs.items():
+        names = sorted({name for r in rs for name in r["thread_cpu"]})
+        by_thread = {n: statistics.median(r["thread_cpu"].get(n, 0.0) for r in rs) for n in names}
+        print(f"  {mode:<19}" + ", ".join(f"{n} {c:.2f}" for n, c in by_thread.items()))
     if args.baseline is not None:
         for mode in args.modes:
             old, new = median[f"baseline {mode}"], median[f"this {mode}"]
