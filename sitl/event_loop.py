@@ -288,9 +288,11 @@ class SimulationCore:
         return round(frame_number * 1e6 / self.config.mocap.rate_hz)
 
     def _next_event_us(self) -> int:
-        return min(
-            [self._next_tick_us, self._frame_time_us(self._frame_number), *self._link_next_due_us()]
-        )
+        nxt = min(self._next_tick_us, self._frame_time_us(self._frame_number))
+        for t_us in self._link_next_due_us():
+            if t_us < nxt:
+                nxt = t_us
+        return nxt
 
     def _advance_to(self, t_us: int) -> None:
         """Process every event up to ``t_us``; stop early after a lockstep frame."""

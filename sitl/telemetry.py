@@ -62,6 +62,7 @@ class TelemetrySchedule:
     def __init__(self) -> None:
         self._interval_us = dict(DEFAULT_INTERVALS_US)
         self._next_us = dict.fromkeys(DEFAULT_INTERVALS_US, 0)
+        self._due_us = self._earliest()  # asked twice a frame: kept, not recomputed
 
     def set_interval(self, message_id: int, interval_us: float, now_us: int) -> MavResult:
         """Apply MAV_CMD_SET_MESSAGE_INTERVAL; UNSUPPORTED for a message we do not stream."""
@@ -76,6 +77,7 @@ class TelemetrySchedule:
         else:
             self._interval_us[message_id] = max(1000, int(interval_us))  # at most 1 kHz
         self._next_us[message_id] = now_us
+        self._due_us = self._earliest()
         return MavResult.ACCEPTED
 
     def interval_us(self, message_id: int) -> int:
@@ -84,6 +86,9 @@ class TelemetrySchedule:
 
     def next_due_us(self) -> int | None:
         """The earliest due time of any enabled stream."""
+        return self._due_us
+
+    def _earliest(self) -> int | None:
         due = [t for m, t in self._next_us.items() if self._interval_us[m] > 0]
         return min(due) if due else None
 
@@ -96,6 +101,8 @@ class TelemetrySchedule:
                 out.append(message_id)
                 nxt = self._next_us[message_id] + interval
                 self._next_us[message_id] = nxt if nxt > now_us else now_us + interval
+        if out:
+            self._due_us = self._earliest()
         return out
 
 
