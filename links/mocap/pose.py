@@ -9,7 +9,7 @@ own time. Every adapter (:mod:`links.mocap.qualisys`, :mod:`links.mocap.libmotio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -68,8 +68,9 @@ class Pose:
 
 
 def received(pose: Pose, received_s: float) -> Pose:
-    """``pose`` stamped with its receive time (:attr:`Pose.received_s`)."""
-    return replace(pose, received_s=received_s)
+    """``pose`` stamped with its receive time (:attr:`Pose.received_s`); built directly,
+    not by ``dataclasses.replace`` (twice its cost, on every frame's receive path)."""
+    return Pose(pose.t_s, pose.frame, pose.position_m, pose.q_wxyz, pose.valid, received_s)
 
 
 @dataclass(frozen=True)

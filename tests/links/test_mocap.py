@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from links import frames
 from links.clock import SettableClock
 from links.mocap.buffer import RECENT_POSES, PoseBuffer
-from links.mocap.pose import MocapError, Pose, PoseSource
+from links.mocap.pose import MocapError, Pose, PoseSource, received
 from links.mocap.qualisys import QualisysSource, body_names, pose_from_qtm
 from links.mocap.replay import COLUMNS, ReplaySource
 from links.mocap.rotation import quaternion_from_matrix
@@ -248,3 +249,12 @@ def test_libmotioncapture_mock_backend():
     finally:
         source.close()
         other.close()
+
+
+def test_a_received_pose_is_the_pose_with_only_its_receive_time_set():
+    pose = Pose(1.5, 7, np.array([1.0, 2.0, 3.0]), np.array([1.0, 0.0, 0.0, 0.0]), False)
+    stamped = received(pose, 42.0)
+    expected = dataclasses.replace(pose, received_s=42.0)
+    for field in dataclasses.fields(Pose):  # a field added to Pose must be carried over
+        assert getattr(stamped, field.name) is getattr(expected, field.name), field.name
+    assert math.isnan(pose.received_s)
