@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controllers.interface import ControlResult, VehicleState
 from groundstation.config import StationConfig
@@ -271,10 +272,13 @@ class VehicleSession:
         self._held = thrust_roll_pitch
         self.estimator.note_input(src_now, v_applied)
         latency = time.perf_counter() - self._pose_wall_s if sent else math.nan
+        # sampled once for the log and the snapshot (three splines' worth each time)
+        reference = self._segment.reference_at(now) if self._segment is not None else None
         self._record(
-            now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age
-        )
-        return self._publish(now, decision, tel, estimate, pose_age)
+            now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age,
+            reference,
+        )  # fmt: skip
+        return self._publish(now, decision, tel, estimate, pose_age, reference)
 
     def settle_link(self) -> None:
         """Lockstep: have the link handle what the vehicle sent before this frame, so
@@ -466,6 +470,7 @@ class VehicleSession:
         sent: bool,
         latency: float,
         pose_age: float | None,
+        reference: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
     ) -> None:
         if self.recorder is None:
             return
@@ -482,14 +487,13 @@ class VehicleSession:
             "tick_late_s": late,
             "latency_s": latency,
         }
-        reference = self._segment.reference_at(now) if self._segment is not None else None
         fields |= measured_columns(reference, est, self._last_pose, pose_age, result)
         self.recorder.record(TickRecord(**fields))  # type: ignore[arg-type]
 
-    def _publish(self, now, decision, tel, est, pose_age) -> Snapshot:
+    def _publish(self, now, decision, tel, est, pose_age, reference) -> Snapshot:
         seg = self._segment
         solve_median, solve_p99, step_p99, late_p99 = self._timing.shown(time.monotonic())
-        ref = tuple(seg.reference_at(now)[0]) if seg is not None else None
+        ref = tuple(reference[0]) if reference is not None else None
         snap = Snapshot(
             t_s=now,
             phase=decision.phase,
