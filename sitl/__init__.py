@@ -22,7 +22,9 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
 1. Simulation time starts at 0 and stays there until the first QTM client sends
    ``streamframes``. Meanwhile the vehicle answers MAVLink (at t = 0) and sends a
    HEARTBEAT once a wall-clock second so it can be discovered; ``--mavlink-latency``
-   applies only once the clock runs (frozen time delays nothing).
+   applies only once the clock runs (frozen time delays nothing). A
+   ``MAV_CMD_SET_MESSAGE_INTERVAL`` answered then (the station turns off the streams
+   it does not read) holds from the first message of simulation time on.
 2. Mocap frame ``i`` is due at simulation time ``t_i = round(i * 1e6 / rate_hz)`` µs.
    When a streaming client takes it, it is published with QTM timestamp ``t_i`` (µs)
    and frame number ``i``. A frame that *waits* (rule 3) stops the simulation at
