@@ -79,10 +79,10 @@ def world_pose(sample: PoseSample) -> tuple[tuple[float, float, float], tuple[fl
     """Position (mm, z-up world) and column-major ``R_world_flu`` of a NED/FRD pose."""
     p = sample.position_ned
     position_mm = (float(p[0]) * 1000.0, -float(p[1]) * 1000.0, -float(p[2]) * 1000.0)
-    r = quat.to_matrix(sample.q_ned_frd)
-    sign = (1.0, -1.0, -1.0)
-    # (C R C)[i][j] = sign_i sign_j R[i][j]; column-major: index 3 j + i.
-    rotation = tuple(sign[i] * sign[j] * r[i][j] for j in range(3) for i in range(3))
+    r0, r1, r2 = quat.to_matrix(sample.q_ned_frd)
+    # (C R C)[i][j] = sign_i sign_j R[i][j] with signs (1, -1, -1); column-major: index
+    # 3 j + i. A sign flip is exact: the bits of the product by +-1.0, written out.
+    rotation = (r0[0], -r1[0], -r2[0], -r0[1], r1[1], r2[1], -r0[2], r1[2], r2[2])
     return position_mm, rotation
 
 

@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from sitl import quaternion
 from sitl.config import MocapConfig, VehicleConfig
 from sitl.dynamics import PoseSample
 from sitl.qtm_server import PACKET_COMMAND, QtmServer, pack_6d_frame, pack_text, world_pose
@@ -85,6 +86,20 @@ def test_world_pose_maps_a_roll_to_the_flu_world():
     R = np.array(rot).reshape(3, 3, order="F")
     # body y (left) in world: cos(0.3) y + sin(0.3) z
     np.testing.assert_allclose(R[:, 1], [0.0, math.cos(0.3), math.sin(0.3)], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "q",
+    [(1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0), (0.5, -0.5, 0.5, -0.5), (0.9, 0.1, -0.3, 0.3)],
+)
+def test_world_pose_rotation_is_c_r_c_bit_for_bit(q):
+    """The written-out signs are the products sign_i sign_j R_ij, to the bit (-0.0 too)."""
+    norm = math.sqrt(sum(c * c for c in q))
+    q = tuple(c / norm for c in q)
+    _, rot = world_pose(PoseSample(0.0, np.zeros(3), q))
+    r, sign = quaternion.to_matrix(q), (1.0, -1.0, -1.0)
+    expected = [sign[i] * sign[j] * r[i][j] for j in range(3) for i in range(3)]
+    assert [x.hex() for x in rot] == [x.hex() for x in expected]
 
 
 def test_held_frames_go_out_in_one_write_with_the_same_bytes():
