@@ -216,7 +216,7 @@ def _open_link(
     recorder = stack.enter_context(FlightRecorder.open(log.directory, meta, name=name))
     link = _make_link(config, factory, clock, recorder, lockstep)
     stack.callback(link.close)
-    connect_link(link, config, lockstep, who=f'vehicle "{name}": ')
+    connect_link(link, config, lockstep, who=f'vehicle "{name}": ', recorder=recorder, clock=clock)
     return recorder, link
 
 

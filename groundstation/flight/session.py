@@ -164,7 +164,7 @@ def attach_flight(
         recorder = stack.enter_context(FlightRecorder.open(config.log.dir, meta))
         link = _make_link(config, factory, clock, recorder, lockstep)
         stack.callback(link.close)
-        connect_link(link, config, lockstep)
+        connect_link(link, config, lockstep, recorder=recorder, clock=clock)
         mocap = _make_mocap(config, clock)
         stack.callback(mocap.close)
         connect_mocap(mocap, config)
@@ -285,16 +285,38 @@ def _make_link(
         raise FlightError(link_open_failure(config.link, exc)) from exc
 
 
-def connect_link(link: VehicleLink, config: StationConfig, lockstep: bool, who: str = "") -> None:
+def connect_link(
+    link: VehicleLink,
+    config: StationConfig,
+    lockstep: bool,
+    who: str = "",
+    recorder: FlightRecorder | None = None,
+    clock: Clock | None = None,
+) -> None:
     """First contact over ``link``; :class:`FlightError` says what failed (after ``who``,
-    e.g. ``'vehicle "v2": '`` in a fleet). In lockstep a vehicle not yet armed gets one
-    idle setpoint: a fresh SITL waits at t = 0 for a setpoint once the mocap streams."""
+    e.g. ``'vehicle "v2": '`` in a fleet). The streams the link asked the vehicle to
+    change (:attr:`links.mavlink_link.MavlinkLink.stream_requests`) go to ``recorder``'s
+    events, one ``stream_request`` each with its answer at ``clock``'s time: a refusal
+    only costs traffic, but the log says so. In lockstep a vehicle not yet armed gets
+    one idle setpoint: a fresh SITL waits at t = 0 for a setpoint once the mocap streams."""
     try:
         heard = link.connect(config.link.connect_timeout_s)
     except LinkError as exc:  # the transport did not open: first contact failed
         raise FlightError(f"{who}{link_open_failure(config.link, exc)}") from exc
     if not heard:
         raise FlightError(f"{who}{link_silent(config.link)}")
+    if (recorder is None) != (clock is None):
+        raise ValueError("connect_link: a recorder needs the clock its events are stamped on")
+    if recorder is not None and clock is not None:
+        now = clock.now()
+        for request in getattr(link, "stream_requests", ()):  # the pymavlink link's
+            recorder.event(
+                now,
+                "stream_request",
+                request=request.command,
+                accepted=request.accepted,
+                result=request.result,
+            )
     if lockstep and not link.telemetry().armed:
         link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)
 

@@ -11,6 +11,7 @@ not resolve) are table-tested on :func:`~groundstation.flight.first_contact.link
 from __future__ import annotations
 
 import errno
+import json
 import socket
 import subprocess
 from pathlib import Path
@@ -57,9 +58,11 @@ def gs_run_fails(tmp_path: Path, config: str, *options: str) -> tuple[str, Path]
 
 
 def assert_nothing_armed(flight: Path, link_opened: bool) -> None:
-    """No control tick recorded, no event, and (once the link opened) no arm command on
-    the wire, from the flight's ``.tlog``."""
-    assert (flight / EVENTS_FILE).read_text() == ""
+    """No control tick recorded, no event but the link's stream requests to a vehicle
+    that answered (connect_link logs them), and (once the link opened) no arm command
+    on the wire, from the flight's ``.tlog``."""
+    events = [json.loads(line) for line in (flight / EVENTS_FILE).read_text().splitlines()]
+    assert [e for e in events if e["kind"] != "stream_request"] == [], events
     assert len((flight / TICKS_FILE).read_text().splitlines()) <= 1  # the header
     tlog = flight / TLOG_FILE
     assert tlog.exists() == link_opened

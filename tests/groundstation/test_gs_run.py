@@ -356,5 +356,10 @@ def test_a_lockstep_flight_is_the_same_for_the_same_seed(tmp_path):
     # the streams the station turned off at first contact never came (the SITL, frozen
     # at t = 0 until the mocap streams, had applied the requests before its first one)
     assert {"ATTITUDE", "LOCAL_POSITION_NED"} <= kinds and "ATTITUDE_QUATERNION" not in kinds
+    asked = [(e["t"], e["request"], e["result"]) for e in events_a if e["kind"] == "stream_request"]
+    assert asked == [
+        (0.0, "set_message_interval ATTITUDE_QUATERNION", "ACCEPTED"),
+        (0.0, "set_message_interval BATTERY_STATUS", "ACCEPTED"),
+    ]
     # only the ticks answered: one setpoint per tick sent, and the one at t = 0
     assert len(sent_a) == ticks_a["sent"].count("1") + 1, set(ticks_a["sent"])
