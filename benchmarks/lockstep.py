@@ -221,7 +221,7 @@ def main() -> None:
         "--profile",
         type=Path,
         metavar="DIR",
-        help="profile every flight's SITL and station threads with cProfile into DIR",
+        help="profile every flight's SITL and station threads (CPU time) with cProfile into DIR",
     )
     parser.add_argument(
         "--baseline",
