@@ -18,10 +18,11 @@ from links import frames
 from links.background_writer import BackgroundWriteError
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
+from links.mocap.qualisys import QualisysSource
 from links.modes import FlightMode, LandedState, Px4Mode, decode_mode, px4_mode
 from links.transport import LinkAddress, parse_address
 from links.vehicle import LinkError, VehicleLink
-from tests.support.lockstep import LIMITS
+from tests.support.lockstep import LIMITS, fly_lockstep
 from tests.support.waits import WAIT_S, wait_until
 
 SITL_ARGS = (
@@ -288,15 +289,17 @@ def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     assert not any(kind == "BAD_DATA" for _, kind in seen)
 
 
-def test_a_stream_asked_off_at_first_contact_stops_coming(sitl, closing, tmp_path):
-    """The SITL in real time (its streams running): after the ACK of the request no
-    ATTITUDE_QUATERNION comes, while ATTITUDE still does."""
-    s = sitl("--profile", "ideal", "--mavlink", "udp:127.0.0.1:0", "--mocap-port", "0")
+def test_a_stream_asked_off_at_first_contact_never_comes(sitl, closing, tmp_path):
+    """A lockstep SITL answers the request at t = 0, frozen: in 0.3 s of flight after it
+    not one ATTITUDE_QUATERNION, while ATTITUDE comes at its 50 Hz."""
+    s = sitl(*SITL_ARGS)
     path = tmp_path / "flight.tlog"
+    clock = SettableClock()
     off = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1}
     link = MavlinkLink(
-        s.endpoints.mavlink_url, limits=LIMITS, tlog_path=path, stream_intervals_us=off
+        s.endpoints.mavlink_url, limits=LIMITS, clock=clock, tlog_path=path, stream_intervals_us=off
     )
+    mocap = QualisysSource("127.0.0.1", s.endpoints.mocap_port, "cf1", clock=clock)
     try:
         assert link.connect(WAIT_S)
         [request] = link.stream_requests
@@ -305,20 +308,18 @@ def test_a_stream_asked_off_at_first_contact_stops_coming(sitl, closing, tmp_pat
             "ACCEPTED",
             "set_message_interval ATTITUDE_QUATERNION",
         )
-        first_ms = wait_until(lambda: link.telemetry().attitude_time_ms, WAIT_S, "an ATTITUDE")
-        wait_until(
-            lambda: link.telemetry().attitude_time_ms >= first_ms + 200, WAIT_S, "0.2 s more"
-        )
+        assert link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # the answer frame 0 waits for
+        assert mocap.connect(WAIT_S), mocap.last_error
+        fly_lockstep(link, mocap, clock, lambda t_s: (0.0, 0.0, 0.0, 0.0), 0.3)
     finally:
-        link.close()
+        mocap.close()
+        link.close()  # the .tlog complete on disk
     log = mavutil.mavlink_connection(str(path))
     kinds = []
     while (msg := log.recv_match()) is not None:
-        kinds.append((msg.get_srcSystem(), msg.get_type(), getattr(msg, "command", None)))
-    ack = kinds.index((1, "COMMAND_ACK", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL))
-    after = [kind for _, kind, _ in kinds[ack:]]
-    assert "ATTITUDE_QUATERNION" not in after
-    assert after.count("ATTITUDE") >= 10  # 50 Hz for 0.2 s
+        kinds.append(msg.get_type())
+    assert "ATTITUDE_QUATERNION" not in kinds
+    assert kinds.count("ATTITUDE") >= 15  # 50 Hz from t = 0 to 0.3 s
 
 
 def test_a_stream_request_nobody_answers_times_out_and_the_link_stays_up(fake, closing):
