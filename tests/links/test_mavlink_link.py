@@ -18,10 +18,11 @@ from links import frames
 from links.background_writer import BackgroundWriteError
 from links.clock import SettableClock
 from links.mavlink_link import MavlinkLink
+from links.mocap.qualisys import QualisysSource
 from links.modes import FlightMode, LandedState, Px4Mode, decode_mode, px4_mode
 from links.transport import LinkAddress, parse_address
 from links.vehicle import LinkError, VehicleLink
-from tests.support.lockstep import LIMITS
+from tests.support.lockstep import LIMITS, fly_lockstep
 from tests.support.waits import WAIT_S, wait_until
 
 SITL_ARGS = (
@@ -286,6 +287,68 @@ def test_tlog_records_both_directions_and_parses_back(sitl, closing, tmp_path):
     assert (255, "HEARTBEAT") in seen and (255, "COMMAND_LONG") in seen  # us -> vehicle
     assert (255, "SET_ATTITUDE_TARGET") in seen
     assert not any(kind == "BAD_DATA" for _, kind in seen)
+
+
+def test_a_stream_asked_off_at_first_contact_never_comes(sitl, closing, tmp_path):
+    """A lockstep SITL answers the request at t = 0, frozen: in 0.3 s of flight after it
+    not one ATTITUDE_QUATERNION, while ATTITUDE comes at its 50 Hz."""
+    s = sitl(*SITL_ARGS)
+    path = tmp_path / "flight.tlog"
+    clock = SettableClock()
+    off = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1}
+    link = MavlinkLink(
+        s.endpoints.mavlink_url, limits=LIMITS, clock=clock, tlog_path=path, stream_intervals_us=off
+    )
+    mocap = QualisysSource("127.0.0.1", s.endpoints.mocap_port, "cf1", clock=clock)
+    try:
+        assert link.connect(WAIT_S)
+        [request] = link.stream_requests
+        assert (request.accepted, request.result, request.command) == (
+            True,
+            "ACCEPTED",
+            "set_message_interval ATTITUDE_QUATERNION",
+        )
+        assert link.send_setpoint(0.0, 0.0, 0.0, 0.0, 0)  # the answer frame 0 waits for
+        assert mocap.connect(WAIT_S), mocap.last_error
+        fly_lockstep(link, mocap, clock, lambda t_s: (0.0, 0.0, 0.0, 0.0), 0.3)
+    finally:
+        mocap.close()
+        link.close()  # the .tlog complete on disk
+    log = mavutil.mavlink_connection(str(path))
+    kinds = []
+    while (msg := log.recv_match()) is not None:
+        kinds.append(msg.get_type())
+    assert "ATTITUDE_QUATERNION" not in kinds
+    assert kinds.count("ATTITUDE") >= 15  # 50 Hz from t = 0 to 0.3 s
+
+
+def test_a_stream_request_nobody_answers_times_out_and_the_link_stays_up(fake, closing):
+    off = {mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: -1}
+    link = closing(
+        MavlinkLink(
+            f"udpout:127.0.0.1:{fake.port}",
+            limits=LIMITS,
+            command_timeout_s=0.05,
+            command_attempts=1,
+            stream_intervals_us=off,
+        )
+    )
+    fake.answer_heartbeat(link)
+    [request] = link.stream_requests
+    assert (request.accepted, request.result) == (False, "TIMEOUT")
+    [sent] = [
+        m
+        for m in fake.receive()
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    ]
+    assert (sent.param1, sent.param2) == (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, -1.0)
+    assert link.telemetry().connected
+
+
+@pytest.mark.parametrize("intervals", [{31: -2}, {31: math.nan}, {99999: -1}])
+def test_a_stream_interval_that_is_no_interval_is_refused(intervals):
+    with pytest.raises(ValueError, match="stream_intervals_us"):
+        MavlinkLink("udpout:127.0.0.1:9", limits=LIMITS, stream_intervals_us=intervals)
 
 
 def test_a_failed_tlog_write_ends_the_tlog_not_the_link(sitl, closing, tmp_path, monkeypatch):
