@@ -21,7 +21,8 @@ Lockstep contract (``--lockstep``; the ground station is written against this)
 -------------------------------------------------------------------------------
 1. Simulation time starts at 0 and stays there until the first QTM client sends
    ``streamframes``. Meanwhile the vehicle answers MAVLink (at t = 0) and sends a
-   HEARTBEAT once a wall-clock second so it can be discovered; ``--mavlink-latency``
+   HEARTBEAT once a wall-clock second so it can be discovered, and one at once when
+   its arming or mode changes (nothing else tells it while frozen); ``--mavlink-latency``
    applies only once the clock runs (frozen time delays nothing). A
    ``MAV_CMD_SET_MESSAGE_INTERVAL`` answered then (the station turns off the streams
    it does not read) holds from the first message of simulation time on.

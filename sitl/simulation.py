@@ -79,6 +79,7 @@ class Simulation(SimulationCore):
         self._incoming: list[tuple[float, int, mavlink.MAVLink_message]] = []
         self._order = 0
         self._next_beat: float | None = None
+        self._beat_said: tuple[bool, object] | None = None  # (armed, mode) of the last one
         self.link: MavlinkEndpoint | None = None
         try:
             self.link = MavlinkEndpoint(
@@ -115,12 +116,18 @@ class Simulation(SimulationCore):
     # -- the loop's hooks ----------------------------------------------------------------
 
     def _while_frozen(self) -> None:
-        # Heartbeats go out once a wall-clock second so links can discover us.
+        # Heartbeats go out once a wall-clock second so links can discover us, and at
+        # once when what they say changes (an arm, a mode): frozen time sends nothing
+        # else, and a link would otherwise learn an accepted arm up to 1 s of wall later.
+        now = time.monotonic()
         if self._next_beat is None:
-            self._next_beat = time.monotonic()
-        if time.monotonic() >= self._next_beat:
+            self._next_beat = now
+        said, due = (self.commander.armed, self.commander.mode), now >= self._next_beat
+        if due or said != self._beat_said:
             self._send_message(telemetry.HEARTBEAT)
-            self._next_beat += 1.0
+            self._beat_said = said
+            if due:
+                self._next_beat += 1.0
         self._poll(max(0.0, min(0.05, self._next_beat - time.monotonic())))
         # Frozen time cannot delay: --mavlink-latency starts with the clock (else
         # no heartbeat would ever reach a station that waits for one to stream).

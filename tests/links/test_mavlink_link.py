@@ -369,12 +369,10 @@ def test_a_failed_tlog_write_ends_the_tlog_not_the_link(sitl, closing, tmp_path,
         assert "No space left on device" in (link.tlog_failure or "")
         assert link.tlog_failure.endswith("the .tlog ends there")
         heard = link.telemetry().counters.messages_received
-        wait_until(
-            lambda: link.telemetry().counters.messages_received > heard + 5,
-            WAIT_S,
-            "the receive thread still hears the vehicle",
-        )
-        assert link._tlog is None and link.arm().accepted  # commands and their acks too
+        # a command and its ack (the frozen vehicle's only other messages are its 1 Hz
+        # heartbeats): the receive thread still hears the vehicle, without its .tlog
+        assert link.arm().accepted
+        assert link.telemetry().counters.messages_received > heard and link._tlog is None
     finally:
         link.close()
 

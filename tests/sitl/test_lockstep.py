@@ -249,3 +249,38 @@ def test_after_an_unanswered_control_frame_every_frame_waits_until_one_is_answer
     s = sim.stats
     assert 10 <= s.lockstep_timeouts <= 11  # 300 to 309, perhaps the last
     _assert_only_these_waited(s, waited)
+
+
+def test_a_frozen_vehicle_tells_each_change_of_arming_or_mode_in_a_heartbeat_at_once():
+    """Frozen at t = 0 (no mocap client yet) the vehicle sends only heartbeats: a change
+    of arming or mode goes out in one before the answer to the next command, not at the
+    next wall-clock second (a link learns its arm from the heartbeat)."""
+    sim = RunningSim(free_config(lockstep=True))
+    gcs = RawGcs(sim.mavlink_port)
+    try:
+        gcs.wait_for("HEARTBEAT", poke=gcs.heartbeat)
+        gcs.attitude(quat.IDENTITY, 0.0, time_boot_ms=0)
+
+        def heartbeats_until_the_next_answer() -> list:
+            """The heartbeats after the last answer, up to the answer of a command that
+            changes nothing (a datagram may hold an answer and what follows it)."""
+            kinds = [m.get_type() for m in gcs.received]
+            after = len(kinds) - kinds[::-1].index("COMMAND_ACK")
+            assert gcs.command(511, 31, 1e6) == 0  # SET_MESSAGE_INTERVAL of ATTITUDE
+            upto = next(
+                k
+                for k in range(after, len(gcs.received))
+                if gcs.received[k].get_type() == "COMMAND_ACK"
+            )
+            return [m for m in gcs.received[after:upto] if m.get_type() == "HEARTBEAT"]
+
+        assert gcs.command(400, 1) == 0  # arm
+        beats = heartbeats_until_the_next_answer()
+        assert beats and beats[0].base_mode & 128  # MAV_MODE_FLAG_SAFETY_ARMED
+        assert gcs.command(176, 129, 6) == 0  # offboard (PX4 main mode 6)
+        beats = heartbeats_until_the_next_answer()
+        assert beats and (beats[0].custom_mode >> 16) & 0xFF == 6
+        assert sim.sim.now_us == 0  # all of it frozen
+    finally:
+        sim.close()
+        gcs.close()
