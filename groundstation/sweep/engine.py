@@ -277,15 +277,28 @@ def _run_batches(
     # Not ``with_results=True``: its tracking coroutine lets an error of the gather
     # escape (a KilledWorker for a result lost with its worker and recomputed), and the
     # future never comes out: the sweep hangs (dask/distributed#7331, seen here in the
-    # poison-run test). The result is fetched here, its error caught.
+    # poison-run test). The result is fetched here. A batch that finished but whose
+    # result cannot be fetched (lost with its worker; distributed's rescheduled fetch
+    # has failed with a RuntimeError of its own event loops) is flown again, as often
+    # as a failed run; a batch's own error goes to the splitting below.
     futures = as_completed([submit(b) for b in batches])
+    lost: dict[str, int] = {}
     try:
         for future in futures:
             batch = owner.pop(future.key)
-            try:
-                result, failed = future.result(), None
-            except Exception as exc:  # the batch's own error, or its workers' deaths
-                result, failed = None, exc
+            result, failed = None, None
+            if future.status == "error":
+                failed = future.exception()
+            else:
+                try:
+                    result = future.result()
+                except Exception as exc:  # the result, not the run, failed
+                    lost[batch[0][0]] = lost.get(batch[0][0], 0) + 1
+                    if lost[batch[0][0]] < SINGLE_RUN_ATTEMPTS:
+                        futures.add(submit(batch))
+                        future.release()
+                        continue
+                    failed = exc
             if failed is None:
                 write(result)
             elif len(batch) > 1:
