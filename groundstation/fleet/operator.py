@@ -184,7 +184,8 @@ class FleetControlServer(OperatorServer):
             )
             for v in base.vehicles
         )
-        return dataclasses.replace(base, vehicles=vehicles, snapshots_dropped=client.dropped)
+        lost = sum(feed.overflowed for feed in self.feeds.values())  # every client's
+        return dataclasses.replace(base, vehicles=vehicles, snapshots_dropped=client.dropped + lost)
 
     def _command(self, client: _Client, request: Message) -> None:
         names = tuple(self.feeds)

@@ -254,7 +254,9 @@ class StateSnapshot(Message):
     ``events`` are the supervisor's events since this client's last snapshot (the first
     snapshot carries the history), the first numbered ``event_seq``; ``samples`` the
     plot samples since then (the first carries the last ``sample_window_s``);
-    ``snapshots_dropped`` the snapshots this client missed because it did not read.
+    ``snapshots_dropped`` the snapshots this client missed: because it did not read, or
+    (for every client) because the server's thread fell behind the loop by more than
+    ``groundstation.operator.server.FEED_WINDOW_S`` of flight.
     """
 
     TYPE = "snapshot"

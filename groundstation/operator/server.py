@@ -69,6 +69,10 @@ DEFAULT_RATE_HZ = 5.0
 """Snapshots per second to each client."""
 SAMPLE_WINDOW_S = 10.0
 """Plot samples kept (and sent to a new client) in seconds of flight time."""
+FEED_WINDOW_S = 60.0
+"""Flight time of snapshots the loop may hand over between two drains by the server's
+thread (5 a second) before the oldest are lost (counted): in lockstep a flight runs
+tens of times faster than the wall clock, so a stalled drain falls far behind."""
 EVENT_HISTORY = 200
 """Supervisor events kept (and sent to a new client)."""
 COMMAND_TIMEOUT_S = 5.0
@@ -138,9 +142,15 @@ class VehicleFeed:
 
     def __init__(self, runtime: VehicleSession) -> None:
         self.runtime = runtime
-        window = max(1, int(math.ceil(SAMPLE_WINDOW_S / runtime.ts)) + 1)
-        self._feed: collections.deque[Snapshot] = collections.deque(maxlen=window)
-        self._samples: collections.deque[Sample] = collections.deque(maxlen=window)
+        self._window = max(1, int(math.ceil(SAMPLE_WINDOW_S / runtime.ts)) + 1)
+        feed = max(self._window, int(math.ceil(FEED_WINDOW_S / runtime.ts)) + 1)
+        self._feed: collections.deque[Snapshot] = collections.deque(maxlen=feed)
+        self.overflowed = 0
+        """Snapshots the loop handed over that fell out of the feed before a drain: every
+        client misses their samples (added to each client's ``snapshots_dropped``)."""
+        # as long as the feed: one drain may bring more than a new client's window, and a
+        # connected client must still get each of them
+        self._samples: collections.deque[Sample] = collections.deque(maxlen=feed)
         self._sample_seq = 0  # sequence number of the next sample
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=EVENT_HISTORY)
         self._event_seq = 0
@@ -153,11 +163,15 @@ class VehicleFeed:
 
     def observe(self, snap: Snapshot) -> None:
         """Hand one tick's snapshot over (called by the loop; never blocks)."""
+        if len(self._feed) == self._feed.maxlen:  # the oldest goes: counted, not silent
+            self.overflowed += 1
         self._feed.append(snap)
 
     def cursor(self) -> Cursor:
-        """A new client's place: it is sent the samples and events still kept."""
-        return Cursor(self._sample_seq - len(self._samples), self._event_seq - len(self._events))
+        """A new client's place: it is sent the last :data:`SAMPLE_WINDOW_S` of samples
+        and the events still kept."""
+        first = self._sample_seq - min(len(self._samples), self._window)
+        return Cursor(first, self._event_seq - len(self._events))
 
     def drain(self) -> None:
         """Move the loop's snapshots into the samples ring and the event history."""
@@ -527,7 +541,7 @@ class ControlServer(OperatorServer):
     def _state_for(self, client: _Client, base: Message) -> StateSnapshot:
         assert isinstance(base, StateSnapshot)
         state = self.feed.for_client(client.cursors, base)
-        return dataclasses.replace(state, snapshots_dropped=client.dropped)
+        return dataclasses.replace(state, snapshots_dropped=client.dropped + self.feed.overflowed)
 
     def _command(self, client: _Client, request: Message) -> None:
         if not isinstance(request, CommandRequest):

@@ -522,3 +522,28 @@ def test_the_client_module_sends_one_command(served) -> None:
     done = subprocess.run([*run, "--command", "loop"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "unknown command 'loop'" in done.stderr
     assert runtime.submitted == [Command.LAND]
+
+
+def test_a_feed_the_server_did_not_drain_in_time_counts_what_it_lost_and_keeps_the_rest() -> None:
+    """The loop never waits on the server: past ``FEED_WINDOW_S`` of flight undrained the
+    oldest snapshots go, counted (every client's ``snapshots_dropped``), and the drain
+    still ends on the newest."""
+    from groundstation.operator.server import FEED_WINDOW_S, SAMPLE_WINDOW_S, VehicleFeed
+
+    controller = SimpleNamespace(name="fbmpc", set="sv")
+    feed = VehicleFeed(SimpleNamespace(ts=0.2, config=SimpleNamespace(controller=controller)))
+    kept = round(FEED_WINDOW_S / 0.2) + 1
+    for k in range(kept):  # a whole feed: nothing lost yet
+        feed.observe(snapshot(0.2 * k))
+    assert feed.overflowed == 0
+    for k in range(kept, kept + 7):
+        feed.observe(snapshot(0.2 * k))
+    assert feed.overflowed == 7
+    feed.drain()
+    assert feed.latest is not None and feed.latest.t_s == pytest.approx(0.2 * (kept + 6))
+    # every snapshot the feed kept is a sample a connected client is still to be sent
+    # (one drain brought more than a new client's window); a new client starts
+    # SAMPLE_WINDOW_S back
+    window = round(SAMPLE_WINDOW_S / 0.2) + 1
+    assert feed._sample_seq == len(feed._samples) == kept
+    assert feed.cursor().next_sample == kept - window
