@@ -22,7 +22,6 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +31,8 @@ from groundstation.config import StationConfig
 from groundstation.estimation.estimator import Estimate, StateEstimator
 from groundstation.flight.actions import ActionRunner
 from groundstation.flight.pacing import Pacer, PoseTriggeredPacer
-from groundstation.flight.segments import Segment, SegmentError, SegmentFactory
+from groundstation.flight.segment_plan import SegmentPlan
+from groundstation.flight.segments import SegmentFactory
 from groundstation.flight.snapshot import CommandTicket, Snapshot
 from groundstation.flight.supervisor import (
     AIRBORNE,
@@ -97,14 +97,7 @@ class VehicleSession:
         self.supervisor = Supervisor(config.safety)  # [safety] is the supervisor's limits
         self.yaw_cmd_rad = math.radians(config.reference.yaw_deg)
         self._commands: queue.SimpleQueue[CommandTicket] = queue.SimpleQueue()
-        self._segment: Segment | None = None
-        # The segments whose references are known from the start, built here before the
-        # loop: a build takes milliseconds (tracking's, with the reference's precomputed
-        # terms, tens of ms: periods at 200 Hz). The first entry takes each.
-        self._ahead: dict[str, Segment] = _built_if_buildable(
-            tracking=lambda: factory.tracking(0.0),
-            hover=lambda: factory.hover(factory.start_point(), 0.0),  # after the take-off
-        )
+        self.plan = SegmentPlan(factory)  # builds tracking and hover before the loop
         self._held = (0.0, 0.0, 0.0)  # (T, roll, pitch) answering frames between ticks
         self._last_frame = -1
         self._last_pose: Pose | None = None
@@ -157,7 +150,7 @@ class VehicleSession:
         time-shifting: the reference stands at its point while the delays go on); True
         when tracking. Call it between ticks, from the loop's thread. A whole number of
         samples keeps the MPC on its precomputed grid."""
-        seg = self._segment
+        seg = self.plan.segment
         if seg is None or seg.name != "tracking":
             return False
         seg.start_s += delay_s
@@ -246,8 +239,12 @@ class VehicleSession:
             landed=tel.landed_state is LandedState.ON_GROUND,
             in_air=tel.landed_state.flying,
             command=ticket.command if ticket else None,
-            takeoff_done=self._takeoff_done(now, estimate),
-            landing_done=self._landing_done(now, estimate, tel),
+            takeoff_done=self.plan.takeoff_done(
+                now, estimate, self.config.flight.settle_tolerance_m
+            ),
+            landing_done=self.plan.landing_done(
+                now, estimate, tel.landed_state, self.config.flight.touchdown_height_m
+            ),
             failed_action=self._failed_action,
             log_failure=None if self.recorder is None else self.recorder.failure,
         )
@@ -261,7 +258,8 @@ class VehicleSession:
             self._event("command", command=ticket.command.value, accepted=reply[0], reason=reply[1])
         self._log_events(decision)
         if decision.phase is not previous:
-            self._enter(decision.phase, now, estimate)
+            position = estimate.position if estimate is not None else np.zeros(3)
+            self.plan.enter(decision.phase, now, position, self.supervisor.vehicle_in_control)
         self._act(decision)
 
         result, thrust_roll_pitch, v_applied = self._control(decision, now, estimate)
@@ -274,7 +272,8 @@ class VehicleSession:
         self.estimator.note_input(src_now, v_applied)
         latency = time.perf_counter() - self._pose_wall_s if sent else math.nan
         # sampled once for the log and the snapshot (three splines' worth each time)
-        reference = self._segment.reference_at(now) if self._segment is not None else None
+        seg = self.plan.segment
+        reference = seg.reference_at(now) if seg is not None else None
         self._record(
             now, late, decision, estimate, result, thrust_roll_pitch, sent, latency, pose_age,
             reference,
@@ -305,54 +304,6 @@ class VehicleSession:
             return self._commands.get_nowait()
         except queue.Empty:
             return None
-
-    def _takeoff_done(self, now: float, est: Estimate | None) -> bool:
-        seg = self._segment
-        if seg is None or seg.name != "takeoff" or est is None or not seg.finished(now):
-            return False
-        target = self.factory.start_point()
-        return bool(np.linalg.norm(est.position - target) <= self.config.flight.settle_tolerance_m)
-
-    def _landing_done(self, now: float, est: Estimate | None, tel: Telemetry) -> bool:
-        seg = self._segment
-        if seg is None or seg.name != "landing" or est is None:
-            return False
-        # The vehicle's land detector decides: it refuses a disarm before it agrees.
-        if tel.landed_state is not LandedState.UNDEFINED:
-            return tel.landed_state is LandedState.ON_GROUND
-        low = est.position[2] <= self.config.flight.touchdown_height_m
-        return bool(seg.finished(now) and low and abs(est.velocity[2]) < 0.1)
-
-    def _enter(self, phase: Phase, now: float, est: Estimate | None) -> None:
-        """Build the segment of a new phase (a few ms: one tick may run late), or take the
-        one built ahead (tracking, the hover after the take-off)."""
-        position = est.position if est is not None else np.zeros(3)
-        f = self.factory
-        if self.supervisor.vehicle_in_control or phase not in AIRBORNE:
-            self._segment = None
-        elif phase is Phase.TAKEOFF:
-            self._segment = None  # built when the vehicle accepts offboard (_take_actions)
-        elif phase is Phase.HOVER:
-            came_from_takeoff = self._segment is not None and self._segment.name == "takeoff"
-            if came_from_takeoff:
-                self._segment = self._built_ahead(
-                    "hover", now, lambda t: f.hover(f.start_point(), t)
-                )
-            else:
-                self._segment = f.hover(position, now)
-        elif phase is Phase.TRACKING:
-            self._segment = self._built_ahead("tracking", now + f.tracking_lead_s, f.tracking)
-        elif phase is Phase.LANDING:
-            self._segment = f.landing(position, now)
-
-    def _built_ahead(self, name: str, start_s: float, build: Callable[[float], Segment]) -> Segment:
-        """Segment ``name`` from ``start_s``: the one built ahead, the first time; a fresh
-        one (``build(start_s)``) after, as a controller keeps its plan and warm start."""
-        segment = self._ahead.pop(name, None)
-        if segment is None:
-            return build(start_s)
-        segment.start_s = start_s
-        return segment
 
     def _act(self, decision: Decision) -> None:
         if decision.action is not Action.NONE:
@@ -396,14 +347,14 @@ class VehicleSession:
             if self.supervisor.phase is Phase.TAKEOFF:
                 est = self.estimator.estimate(self._source_now(self.clock.now()))
                 start = est.position if est.initialised else np.zeros(3)
-                self._segment = self.factory.takeoff(start, self.clock.now())
+                self.plan.take_off(start, self.clock.now())
 
     def _control(
         self, decision: Decision, now: float, est: Estimate | None
     ) -> tuple[ControlResult | None, tuple[float, float, float], np.ndarray]:
         """The controller's step in a flown phase; idle thrust on the ground; level hover
         thrust while the vehicle flies itself (it ignores offboard setpoints then)."""
-        seg = self._segment
+        seg = self.plan.segment
         if seg is None or est is None or decision.phase not in AIRBORNE:
             self._last_result = None
             return None, (0.0, 0.0, 0.0), np.zeros(3)
@@ -498,7 +449,7 @@ class VehicleSession:
         self.recorder.record(TickRecord(**fields))  # type: ignore[arg-type]
 
     def _publish(self, now, decision, tel, est, pose_age, reference) -> Snapshot:
-        seg = self._segment
+        seg = self.plan.segment
         solve_median, solve_p99, step_p99, late_p99 = self._timing.shown(time.monotonic())
         ref = tuple(reference[0]) if reference is not None else None
         snap = Snapshot(
@@ -550,17 +501,3 @@ class VehicleSession:
             "link_settle_timeouts": self._link_settle_timeouts,
             **self._timing.summary(),
         }
-
-
-def _built_if_buildable(**builds: Callable[[], Segment]) -> dict[str, Segment]:
-    """The segments of ``builds`` that build. One that cannot (a factory without the
-    constraint set FB-MPC's tracking needs, for a session that only lands a vehicle it
-    met) is left out: its phase builds it on entry and raises there, as it did before
-    segments were built ahead."""
-    built = {}
-    for name, build in builds.items():
-        try:
-            built[name] = build()
-        except SegmentError:
-            continue
-    return built

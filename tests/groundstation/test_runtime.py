@@ -9,14 +9,16 @@ import weakref
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from groundstation.config import StationConfig
 from groundstation.flight.pacing import LoopStalled, RealTimePacer, Tick
 from groundstation.flight.runtime import Runtime, setup_frozen
+from groundstation.flight.segment_plan import SegmentPlan
 from groundstation.flight.segments import Segment, SegmentError
 from groundstation.flight.snapshot import Outcome
-from groundstation.flight.supervisor import Command
+from groundstation.flight.supervisor import Command, Phase
 from groundstation.flight.vehicle_session import VehicleSession
 from links.clock import MonotonicClock
 
@@ -127,6 +129,12 @@ class CountingFactory:
     def hover(self, position: object, start_s: float) -> Segment:
         return self._build("hover", start_s)
 
+    def takeoff(self, start: object, start_s: float) -> Segment:
+        return self._build("takeoff", start_s)
+
+    def landing(self, position: object, start_s: float) -> Segment:
+        return self._build("landing", start_s)
+
 
 def session_of(factory: CountingFactory) -> VehicleSession:
     """A session on ``factory`` with nothing else it would use before a tick."""
@@ -148,13 +156,40 @@ def test_the_segments_known_from_the_start_are_built_before_the_loop_and_later_o
     session = session_of(factory)
     ahead = list(factory.built)  # at construction, before any tick
     assert [s.name for s in ahead] == ["tracking", "hover"]
-    first = session._built_ahead("tracking", 10.0, factory.tracking)
+    first = session.plan.take("tracking", 10.0, factory.tracking)
     assert first is ahead[0] and first.start_s == 10.0 and len(factory.built) == 2
-    second = session._built_ahead("tracking", 20.0, factory.tracking)
+    second = session.plan.take("tracking", 20.0, factory.tracking)
     assert second is factory.built[2] and second.start_s == 20.0  # a fresh controller
     assert second.controller is not first.controller
-    hover = session._built_ahead("hover", 5.0, lambda t: factory.hover(None, t))
+    hover = session.plan.take("hover", 5.0, lambda t: factory.hover(None, t))
     assert hover is ahead[1] and hover.start_s == 5.0 and len(factory.built) == 3
+
+
+def test_each_phase_flies_its_segment_the_ones_built_ahead_first() -> None:
+    """Take-off (once the vehicle accepts offboard), the hover after it and the first
+    tracking are the segments of a flight; a later hover is built where the vehicle is;
+    nothing flies on the ground or while the vehicle flies itself."""
+    factory = CountingFactory()
+    plan = SegmentPlan(factory)  # type: ignore[arg-type]
+    tracking, hover = factory.built
+    here = np.array([0.1, 0.2, 0.9])
+    plan.enter(Phase.TAKEOFF, 1.0, here, vehicle_in_control=False)
+    assert plan.segment is None  # until the vehicle accepts offboard
+    plan.take_off(here, 1.2)
+    assert plan.segment is factory.built[2] and plan.segment.name == "takeoff"
+    plan.enter(Phase.HOVER, 3.0, here, vehicle_in_control=False)
+    assert plan.segment is hover and hover.start_s == 3.0
+    plan.enter(Phase.TRACKING, 5.0, here, vehicle_in_control=False)
+    assert plan.segment is tracking and tracking.start_s == 5.0 + factory.tracking_lead_s
+    assert plan.built_ahead == frozenset()
+    plan.enter(Phase.HOVER, 9.0, here, vehicle_in_control=False)  # after tracking: fresh
+    assert plan.segment is factory.built[3] and plan.segment.start_s == 9.0
+    plan.enter(Phase.LANDING, 11.0, here, vehicle_in_control=False)
+    assert plan.segment.name == "landing"
+    plan.enter(Phase.LANDED, 13.0, here, vehicle_in_control=False)
+    assert plan.segment is None
+    plan.enter(Phase.HOVER, 14.0, here, vehicle_in_control=True)
+    assert plan.segment is None and len(factory.built) == 5
 
 
 class SetlessFactory(CountingFactory):
@@ -168,9 +203,9 @@ class SetlessFactory(CountingFactory):
 def test_a_factory_that_cannot_build_tracking_fails_only_when_tracking_starts() -> None:
     factory = SetlessFactory()
     session = session_of(factory)
-    assert "tracking" not in session._ahead and "hover" in session._ahead
+    assert session.plan.built_ahead == {"hover"}
     with pytest.raises(SegmentError, match="needs a constraint set"):
-        session._built_ahead("tracking", 1.0, factory.tracking)
+        session.plan.take("tracking", 1.0, factory.tracking)
 
 
 def test_a_flight_log_that_ended_early_is_one_warning_and_the_supervisor_sees_it() -> None:
