@@ -45,9 +45,14 @@ Profiles whose ``plant`` is ``"rotorpy"`` are simulated by :mod:`sitl.rotorpy_pl
 
 This module imports nothing from ``controllers``, ``links`` or ``groundstation``: it is
 the independent check of the controller's model (``docs/architecture.md``).
-Why one module of about 650 lines: the plant's state, its model and its integrator are
-read together; the profiles are in :mod:`sitl.profiles`, rotorpy's plant in
-:mod:`sitl.rotorpy_plant`.
+What lives here: :class:`Plant` (its state, the dead time's queue, the step to a grid
+point, the RK4 step of the whole state) and :func:`make_plant`. Read with it, each with
+one job: the values and the protocol a plant shares with its callers
+(:mod:`sitl.plant_interface`, re-exported here), the mocap's latency and noise
+(:mod:`sitl.mocap_sensor`), the held-command runs in closed form with their array and
+float paths (:mod:`sitl.lag_runs`); the profiles are in :mod:`sitl.profiles`, rotorpy's
+plant in :mod:`sitl.rotorpy_plant`. Every name this module exported before that split
+is still importable from it.
 """
 
 from __future__ import annotations
@@ -56,16 +61,36 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from sitl import quaternion as quat
+from sitl.lag_runs import (
+    FLOAT_RUN_STEPS,
+    MAX_RUN_STEPS,
+    LagRun,
+    Rows,
+    RunTables,
+    max_run_steps,
+    rk4_linear_coefficients,
+)
+from sitl.mocap_sensor import MocapSensor
+from sitl.plant_interface import (
+    AttitudeTarget,
+    PlantModel,
+    PlantState,
+    PlantUnavailableError,
+    PoseSample,
+    check_start,
+    frozen_array,
+    grid_steps,
+)
 from sitl.profiles import PROFILES, VehicleProfile
-from sitl.quaternion import Vector3
 
 __all__ = [
+    "FLOAT_RUN_STEPS",
+    "INTEGRATORS",
+    "MAX_RUN_STEPS",
     "PROFILES",
     "AttitudeTarget",
     "MocapSensor",
@@ -75,145 +100,14 @@ __all__ = [
     "PoseSample",
     "VehicleProfile",
     "PlantState",
+    "check_start",
+    "grid_steps",
     "make_plant",
+    "rk4_linear_coefficients",
 ]
 
 INTEGRATORS = ("runs", "rk4")
 """How a :class:`Plant` integrates (its ``integrator``; module docstring)."""
-
-MAX_RUN_STEPS = 4096
-"""Most internal steps integrated at once (bounds a run's arrays)."""
-
-FLOAT_RUN_STEPS = 12
-"""Most steps of a call that a run computes on floats rather than arrays (below about
-this many, numpy's cost per call outweighs the arithmetic; ``benchmarks/plant_step.py``).
-The SITL advances a frame (5 steps) at a time, ``gs eval`` a control period."""
-
-_Rows = list[Sequence[float]]
-"""Positions or attitudes along a run, one row (tuple or list) of floats per step."""
-
-_GRID_TOLERANCE = 1e-9
-"""Fraction of a step by which a requested time may fall short of a grid point."""
-
-
-@dataclass(frozen=True)
-class AttitudeTarget:
-    """An attitude + collective thrust command, as in MAVLink ``SET_ATTITUDE_TARGET``.
-
-    Attributes
-    ----------
-    q_ned_frd : tuple of 4 float
-        ``(w, x, y, z)``, rotation from LOCAL_NED to BODY_FRD (need not be normalised).
-    thrust : float
-        Normalised collective thrust in ``[0, 1]`` (1.0 = ``thrust_max``).
-    """
-
-    q_ned_frd: tuple[float, float, float, float] = quat.IDENTITY
-    thrust: float = 0.0
-
-    def __post_init__(self) -> None:
-        q = self.q_ned_frd
-        if len(q) != 4 or not (
-            math.isfinite(q[0])
-            and math.isfinite(q[1])
-            and math.isfinite(q[2])
-            and math.isfinite(q[3])
-        ):
-            raise ValueError(
-                f"AttitudeTarget.q_ned_frd = {self.q_ned_frd!r} is not a finite "
-                "(w, x, y, z) quaternion"
-            )
-        quat.normalize(self.q_ned_frd)  # raises on a zero quaternion
-        if not (math.isfinite(self.thrust) and 0.0 <= self.thrust <= 1.0):
-            raise ValueError(f"AttitudeTarget.thrust = {self.thrust!r} is outside [0, 1]")
-
-    @classmethod
-    def from_euler(
-        cls, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float
-    ) -> AttitudeTarget:
-        """A target from ZYX Euler angles in NED/FRD (roll right-wing-down, pitch nose-up)."""
-        return cls(quat.from_euler(roll_rad, pitch_rad, yaw_rad), thrust)
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """The true state of the plant at one instant.
-
-    Attributes
-    ----------
-    time_s : float
-        Simulation time, s.
-    position_ned : numpy.ndarray
-        Shape (3,), m, read-only.
-    velocity_ned : numpy.ndarray
-        Shape (3,), m/s, read-only.
-    q_ned_frd : tuple of 4 float
-        ``(w, x, y, z)``, unit quaternion, rotation from LOCAL_NED to BODY_FRD.
-    on_ground : bool
-        True while the vehicle rests on the floor ``z_ned = 0``.
-    thrust_norm : float
-        The normalised thrust actually produced now (after the motor lag), 0..1.
-    """
-
-    time_s: float
-    position_ned: np.ndarray
-    velocity_ned: np.ndarray
-    q_ned_frd: tuple[float, float, float, float]
-    on_ground: bool
-    thrust_norm: float = 0.0
-
-
-@dataclass(frozen=True)
-class PoseSample:
-    """A mocap measurement: the pose at ``time_s`` (``latency`` before it was taken), noisy.
-
-    Attributes
-    ----------
-    time_s : float
-        Simulation time the pose describes, s.
-    position_ned : numpy.ndarray
-        Shape (3,), m, read-only.
-    q_ned_frd : tuple of 4 float
-        ``(w, x, y, z)`` unit quaternion, rotation from LOCAL_NED to BODY_FRD.
-    """
-
-    time_s: float
-    position_ned: np.ndarray
-    q_ned_frd: tuple[float, float, float, float]
-
-
-def _frozen(values: Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
-
-
-class PlantUnavailableError(ValueError):
-    """A profile whose plant cannot be built here (an optional package is missing)."""
-
-
-class PlantModel(Protocol):
-    """What the SITL and the in-process evaluation need of a plant (:class:`Plant`,
-    :class:`sitl.rotorpy_plant.RotorpyPlant`)."""
-
-    @property
-    def profile(self) -> VehicleProfile: ...
-
-    @property
-    def time_s(self) -> float: ...
-
-    @property
-    def state(self) -> PlantState: ...
-
-    def step(self, target: AttitudeTarget, duration_s: float) -> PlantState: ...
-
-    def step_to(self, target: AttitudeTarget, time_s: float) -> PlantState: ...
-
-    def step_to_measuring(
-        self, target: AttitudeTarget, time_s: float, pose_times_s: Sequence[float]
-    ) -> list[PoseSample]: ...
-
-    def measure_pose(self) -> PoseSample: ...
 
 
 def make_plant(
@@ -240,171 +134,6 @@ def make_plant(
             ) from None
         return RotorpyPlant(profile, seed=seed, position_ned=position_ned, yaw_rad=yaw_rad)
     return Plant(profile, seed=seed, position_ned=position_ned, yaw_rad=yaw_rad)
-
-
-class MocapSensor:
-    """The mocap's view of a plant: each pose ``pose_latency_s`` old, with the profile's
-    noise. The plant records its pose after every internal step.
-
-    Parameters
-    ----------
-    profile : VehicleProfile
-        Noise, latency and the internal step.
-    rng : numpy.random.Generator
-        The noise stream (the plant's second seeded stream).
-    time_s, position_ned, q_ned_frd
-        The first pose.
-    """
-
-    def __init__(
-        self,
-        profile: VehicleProfile,
-        rng: np.random.Generator,
-        time_s: float,
-        position_ned: tuple[float, float, float],
-        q_ned_frd: quat.Quaternion,
-    ) -> None:
-        self._profile = profile
-        self._rng = rng
-        # the normal draws per pose: 3 for the position, 3 for the attitude, if noisy
-        self._noise_draws = (
-            3 if profile.pose_noise_pos_m > 0.0 else 0,
-            3 if profile.pose_noise_rot_rad > 0.0 else 0,
-        )
-        self._latency_steps = round(profile.pose_latency_s / profile.internal_step_s)
-        self._history: deque[tuple[float, tuple[float, float, float], quat.Quaternion]] = deque(
-            maxlen=self._latency_steps + 1
-        )
-        self.record(time_s, position_ned, q_ned_frd)
-
-    def record(
-        self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
-    ) -> None:
-        """Remember the true pose at ``time_s`` (after each internal step)."""
-        self._history.append((time_s, position_ned, q_ned_frd))
-
-    @property
-    def latency_steps(self) -> int:
-        """The latency in internal steps."""
-        return self._latency_steps
-
-    def history(self) -> list[tuple[float, tuple[float, float, float], quat.Quaternion]]:
-        """The true poses kept, oldest first: ``(time_s, position_ned, q_ned_frd)``."""
-        return list(self._history)
-
-    def measure(self) -> PoseSample:
-        """The pose ``pose_latency_s`` ago (the oldest kept, early on), noisy."""
-        t, p, q = (
-            self._history[0]
-            if len(self._history) <= self._latency_steps
-            else (self._history[-1 - self._latency_steps])
-        )
-        return self.noisy(t, p, q)
-
-    def noisy(
-        self, time_s: float, position_ned: tuple[float, float, float], q_ned_frd: quat.Quaternion
-    ) -> PoseSample:
-        """The true pose ``(time_s, position_ned, q_ned_frd)`` with the profile's noise: the
-        position's 3 normal draws, then the attitude's 3 (the SITL's one pose a frame)."""
-        n_pos, n_rot = self._noise_draws
-        z = self._rng.standard_normal(n_pos + n_rot).tolist()
-        p, q = self._with_noise(position_ned, q_ned_frd, z)
-        return PoseSample(time_s=time_s, position_ned=_frozen(p), q_ned_frd=q)
-
-    def noisy_many(
-        self,
-        times_s: list[float],
-        positions_ned: list[tuple[float, float, float]],
-        qs_ned_frd: list[quat.Quaternion],
-    ) -> list[PoseSample]:
-        """:meth:`noisy` of each true pose in turn, the noise drawn in one call (the same
-        stream as pose by pose; ``gs eval``'s ten poses a control period)."""
-        n_pos, n_rot = self._noise_draws
-        draws = self._rng.standard_normal((len(times_s), n_pos + n_rot)).tolist()
-        noisy_positions, noisy_qs = [], []
-        for p, q, z in zip(positions_ned, qs_ned_frd, draws, strict=True):
-            p, q = self._with_noise(p, q, z)
-            noisy_positions.append(p)
-            noisy_qs.append(q)
-        rows = _frozen(noisy_positions)  # one read-only array; each pose holds a row of it
-        return [
-            PoseSample(time_s=t, position_ned=row, q_ned_frd=q)
-            for t, row, q in zip(times_s, rows, noisy_qs, strict=True)
-        ]
-
-    def _with_noise(
-        self, p: Sequence[float], q: quat.Quaternion, z: list[float]
-    ) -> tuple[Sequence[float], quat.Quaternion]:
-        """``(p, q)`` with the noise of the standard normal draws ``z`` (the position's,
-        then the attitude's, those the profile has)."""
-        prof = self._profile
-        n_pos, n_rot = self._noise_draws
-        if n_pos:
-            sigma = prof.pose_noise_pos_m
-            p = (p[0] + sigma * z[0], p[1] + sigma * z[1], p[2] + sigma * z[2])
-        if n_rot:
-            sigma = prof.pose_noise_rot_rad
-            kx, ky, kz = sigma * z[n_pos], sigma * z[n_pos + 1], sigma * z[n_pos + 2]
-            # quat.normalize(quat.multiply(q, quat.from_rotation_vector(kick))) written out,
-            # operation for operation
-            angle = math.sqrt(kx * kx + ky * ky + kz * kz)
-            if angle < 1e-12:
-                bw, bx, by, bz = 1.0, 0.5 * kx, 0.5 * ky, 0.5 * kz
-            else:
-                sin_c = math.sin(angle / 2) / angle
-                bw, bx, by, bz = math.cos(angle / 2), kx * sin_c, ky * sin_c, kz * sin_c
-            aw, ax, ay, az = q
-            q = quat.normalize(
-                (
-                    aw * bw - ax * bx - ay * by - az * bz,
-                    aw * bx + ax * bw + ay * bz - az * by,
-                    aw * by - ax * bz + ay * bw + az * bx,
-                    aw * bz + ax * by - ay * bx + az * bw,
-                )
-            )
-        return p, q
-
-
-def check_start(
-    position_ned: tuple[float, float, float] | np.ndarray,
-) -> tuple[float, float, float]:
-    """``position_ned`` as 3 floats; raises ``ValueError`` naming it when it is not finite
-    or below the ground."""
-    p = tuple(float(c) for c in position_ned)
-    if len(p) != 3 or not all(math.isfinite(c) for c in p):
-        raise ValueError(f"position_ned = {position_ned!r} is not 3 finite numbers")
-    if p[2] > 0.0:
-        raise ValueError(f"position_ned z = {p[2]!r} is below the ground (z_ned > 0)")
-    return p  # type: ignore[return-value]
-
-
-def rk4_linear_coefficients(
-    h: float, drag_per_s: float
-) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
-    """One classical RK4 step of ``p' = v, v' = F(t) - drag v`` as the linear map it is:
-    ``v1 = a v + b0 F(0) + bm F(h/2) + b1 F(h)`` and
-    ``p1 - p = c v + e0 F(0) + em F(h/2) + e1 F(h)``; returns ``(a, b0, bm, b1), (c, e0, em, e1)``.
-    """
-
-    def step(v: float, f0: float, fm: float, f1: float) -> tuple[float, float]:
-        k1 = f0 - drag_per_s * v
-        k2 = fm - drag_per_s * (v + 0.5 * h * k1)
-        k3 = fm - drag_per_s * (v + 0.5 * h * k2)
-        k4 = f1 - drag_per_s * (v + h * k3)
-        dv = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        dp = h / 6.0 * (v + 2.0 * (v + 0.5 * h * k1) + 2.0 * (v + 0.5 * h * k2) + (v + h * k3))
-        return v + dv, dp
-
-    basis = [step(*unit) for unit in ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))]
-    return (
-        (basis[0][0], basis[1][0], basis[2][0], basis[3][0]),
-        (basis[0][1], basis[1][1], basis[2][1], basis[3][1]),
-    )
-
-
-def grid_steps(time_s: float, step_s: float) -> int:
-    """The last point ``n`` of the grid ``n * step_s`` at or before ``time_s``."""
-    return math.floor(time_s / step_s + _GRID_TOLERANCE)
 
 
 class Plant:
@@ -455,31 +184,13 @@ class Plant:
         # the attitude commands of the last ``delay_steps`` steps, oldest first
         self._q_pending: deque[quat.Quaternion] = deque([self._q] * delay_steps)
         self._sensor = MocapSensor(profile, np.random.default_rng(pose_seed), 0.0, self._p, self._q)
-        self._run: _LagRun | None = None
+        self._run: LagRun | None = None
         self._state: PlantState | None = None  # the state's object, until the plant moves
         self._rk4_linear = rk4_linear_coefficients(self._h, profile.drag_per_s)
-        # a run's a^-m (a ~ exp(-drag h)) at most e: the recurrence keeps its precision
-        drag_h = profile.drag_per_s * self._h
-        self._max_run = (
-            MAX_RUN_STEPS if drag_h == 0.0 else max(1, min(MAX_RUN_STEPS, int(1.0 / drag_h)))
-        )
-        # what a run needs at its stage times (multiples of h / 2 from its start), once
-        stage_s = np.arange(2 * self._max_run + 1) * (0.5 * self._h)
-        thrust_decay = (
-            np.exp(stage_s * (-1.0 / profile.thrust_time_constant_s))
-            if profile.thrust_time_constant_s > 0.0
-            else None
-        )
-        powers = self._rk4_linear[0][0] ** np.arange(self._max_run + 1, dtype=float)
-        self._tables = _RunTables(
-            attitude=-np.expm1(stage_s * (-1.0 / profile.attitude_time_constant_s))
-            if profile.attitude_time_constant_s > 0.0
-            else None,
-            thrust_decay=thrust_decay,
-            powers=powers,
-            powers_column=powers[:, None],
-            thrust_decay_list=None if thrust_decay is None else thrust_decay.tolist(),
-            powers_list=powers.tolist(),
+        self._max_run = max_run_steps(profile.drag_per_s, self._h)
+        # what a run needs at its stage times, once
+        self._tables = RunTables.for_profile(
+            profile, self._h, self._max_run, self._rk4_linear[0][0]
         )
 
     @property
@@ -499,8 +210,8 @@ class Plant:
         if self._state is None:
             self._state = PlantState(
                 time_s=self.time_s,
-                position_ned=_frozen(self._p),
-                velocity_ned=_frozen(self._v),
+                position_ned=frozen_array(self._p),
+                velocity_ned=frozen_array(self._v),
                 q_ned_frd=self._q,
                 on_ground=self._on_ground,
                 thrust_norm=self._thrust,
@@ -582,7 +293,7 @@ class Plant:
 
     def _advance(
         self, q_cmd: quat.Quaternion, thrust_cmd: float, n_target: int
-    ) -> tuple[_Rows, _Rows]:
+    ) -> tuple[Rows, Rows]:
         """Integrate to the grid point ``n_target``; the positions and attitudes reached at
         the ``m`` grid points after the current one, a row of floats each."""
         m = n_target - self._n
@@ -590,14 +301,14 @@ class Plant:
             return [], []
         self._state = None
         vectorised = self._vectorised
-        positions: _Rows = []
-        attitudes: _Rows = []
+        positions: Rows = []
+        attitudes: Rows = []
         for q_run, steps in self._command_runs(q_cmd, m):
             while steps > 0:
                 if vectorised and not self._on_ground:
                     run = self._run
                     if run is None or run.command != (q_run, thrust_cmd) or run.full:
-                        run = self._run = _LagRun(self, q_run, thrust_cmd)
+                        run = self._run = LagRun(self, q_run, thrust_cmd)
                     p_rows, q_rows = run.advance(self, min(steps, run.room))
                     if p_rows:
                         positions += p_rows
@@ -716,252 +427,3 @@ class Plant:
             dq = (0.0, 0.0, 0.0, 0.0)
         dthrust = (thrust_cmd - thrust_norm) / prof.thrust_time_constant_s if lag_thr else 0.0
         return (x[3], x[4], x[5], ax, ay, az, *dq, dthrust)
-
-
-@dataclass(frozen=True, eq=False)
-class _RunTables:
-    """A plant's runs' values at the stage times ``k h / 2`` of a run (its index ``k``)
-    and at its steps ``j`` (``powers``): computed once, sliced by every run. The lists
-    are the same values as floats, for the short runs (:data:`FLOAT_RUN_STEPS`)."""
-
-    attitude: np.ndarray | None  # s = 1 - exp(-t / tau_att), the share of the way
-    thrust_decay: np.ndarray | None  # exp(-t / tau_thrust)
-    powers: np.ndarray  # a^j, a the RK4 step's velocity factor (rk4_linear_coefficients)
-    powers_column: np.ndarray  # the same, shape (n, 1)
-    thrust_decay_list: list[float] | None
-    powers_list: list[float]
-
-
-class _LagRun:
-    """Steps of a :class:`Plant` under one held command, airborne and without gusts,
-    computed in closed form from the run's first state (module docstring: the attitude
-    and thrust lags exactly, translation by RK4 on them).
-
-    Every value of step ``j`` is a function of the first state and ``j`` alone, and the
-    running sums are accumulated in the same order however the run is cut into calls:
-    one long call and many short ones reach the same states, bit for bit. A call of at
-    most :data:`FLOAT_RUN_STEPS` steps computes on floats (:meth:`_advance_floats`), a
-    longer one on arrays (:meth:`_advance_arrays`): the same operations in the same
-    order on IEEE doubles, so the same bits (``tests/sitl/test_dynamics.py``); the cosines
-    and sines are numpy's in both.
-    """
-
-    def __init__(self, plant: Plant, q_cmd: quat.Quaternion, thrust_cmd: float) -> None:
-        prof = plant.profile
-        self.command = (q_cmd, thrust_cmd)
-        self.room = plant._max_run  # steps left in this run
-        self.full = False
-        self._j = 0
-        self._thrust0 = plant._thrust
-        self._p0 = plant._p
-        self._v0 = plant._v
-        self._sum_v = (0.0, 0.0, 0.0)  # sum_{i<j} a^-(i+1) u_i
-        self._sum_p = (0.0, 0.0, 0.0)  # sum_{i<j} (c v_i + y_i)
-        # attitude along the run: q(t) = q0 (x) (cos(phi/2), n sin(phi/2)), the geodesic to
-        # q_cmd = q0 (x) exp(theta n / 2), phi = theta s(t), s = 1 - exp(-t / tau_att)
-        q0 = plant._q if prof.attitude_time_constant_s > 0.0 else q_cmd  # else at once
-        self._q0 = q0
-        self._theta = 0.0
-        R = quat.to_matrix(q0)
-        bz = (R[0][2], R[1][2], R[2][2])  # body z (FRD, down) in NED
-        self._bz = (bz, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self._qn = (0.0, 0.0, 0.0, 0.0)
-        if prof.attitude_time_constant_s > 0.0:
-            e = quat.to_rotation_vector(quat.multiply(quat.conjugate(q0), q_cmd))
-            theta = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-            if theta > 0.0:
-                nx, ny, nz = e[0] / theta, e[1] / theta, e[2] / theta
-                # Rodrigues: R(phi) e3 = nz n + cos(phi) (e3 - nz n) + sin(phi) (n x e3),
-                # in the world through R(q0)
-                k0 = (nz * nx, nz * ny, nz * nz)
-                kc = (-nz * nx, -nz * ny, 1.0 - nz * nz)
-                ks = (ny, -nx, 0.0)
-                r0, r1, r2 = R
-
-                def world(k: Vector3) -> Vector3:
-                    return (
-                        r0[0] * k[0] + r0[1] * k[1] + r0[2] * k[2],
-                        r1[0] * k[0] + r1[1] * k[1] + r1[2] * k[2],
-                        r2[0] * k[0] + r2[1] * k[1] + r2[2] * k[2],
-                    )
-
-                self._bz = (world(k0), world(kc), world(ks))
-                self._theta = theta
-                self._qn = quat.multiply(q0, (0.0, nx, ny, nz))
-        self._tables = plant._tables
-        self._prof = prof
-        self._coefficients = plant._rk4_linear
-        # v' = F - drag v, F = -T bz + g e3 + drag wind: the thrust's factor and the rest
-        self._thrust_factor = -prof.thrust_max * prof.thrust_gain
-        drag, wind = prof.drag_per_s, prof.wind_ned
-        self._force_const = (drag * wind[0], drag * wind[1], prof.g + drag * wind[2])
-
-    def advance(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
-        """Up to ``m`` more steps: the positions and attitudes reached (fewer if the floor
-        would be reached: the plant stops before it); the plant's state follows."""
-        if m <= FLOAT_RUN_STEPS:
-            return self._advance_floats(plant, m)
-        return self._advance_arrays(plant, m)
-
-    def _advance_arrays(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
-        tables, j0 = self._tables, self._j
-        stages = slice(2 * j0, 2 * (j0 + m) + 1)  # RK4's stage times from the run's start
-        b0_, bc_, bs_ = self._bz
-        if self._theta > 0.0:
-            phi = self._theta * tables.attitude[stages]  # type: ignore[index]
-            bz = np.multiply.outer(np.cos(phi), bc_)
-            bz += np.multiply.outer(np.sin(phi), bs_)
-            bz += b0_
-            half = 0.5 * phi[2::2]
-            Q = np.multiply.outer(np.cos(half), self._q0)
-            Q += np.multiply.outer(np.sin(half), self._qn)
-        else:
-            bz = np.broadcast_to(b0_, (2 * m + 1, 3))
-            Q = np.broadcast_to(self._q0, (m, 4))
-        thrust_cmd = self.command[1]
-        if tables.thrust_decay is not None:
-            thrust = thrust_cmd + (self._thrust0 - thrust_cmd) * tables.thrust_decay[stages]
-        else:
-            thrust = np.full(2 * m + 1, thrust_cmd)
-        F = bz * (thrust * self._thrust_factor)[:, None]
-        F += self._force_const
-        (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
-        F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
-        powers = tables.powers_column[j0 : j0 + m + 1]
-        # v_j = a^j (v_0 + sum_{i<j} a^-(i+1) u_i) with v_{j+1} = a v_j + u_j; in place,
-        # in the order of ((b0 F0 + bm Fm) + b1 F1) / a^(j+1)
-        sum_v = np.empty((m + 1, 3))
-        sum_v[0] = self._sum_v
-        u = sum_v[1:]
-        np.multiply(F0, b0, out=u)
-        u += bm * Fm
-        u += b1 * F1
-        u /= powers[1:]
-        sum_v.cumsum(axis=0, out=sum_v)
-        V = sum_v + self._v0
-        V *= powers
-        sum_p = np.empty((m + 1, 3))
-        sum_p[0] = self._sum_p
-        y = sum_p[1:]  # ((c v + e0 F0) + em Fm) + e1 F1
-        np.multiply(V[:-1], cv, out=y)
-        y += e0 * F0
-        y += em * Fm
-        y += e1 * F1
-        sum_p.cumsum(axis=0, out=sum_p)
-        P = sum_p[1:] + self._p0
-        z = P[:, 2]
-        n = m  # steps kept: those before the first on or under the floor (not NaN)
-        if z.max() >= 0.0:
-            n = int((z >= 0.0).argmax())
-            if n == 0:
-                return [], []
-        positions = P[:n].tolist()
-        attitudes = Q[:n].tolist()
-        self._finish(
-            plant,
-            n,
-            m,
-            tuple(sum_v[n].tolist()),
-            tuple(sum_p[n].tolist()),
-            tuple(positions[-1]),
-            tuple(V[n].tolist()),
-            tuple(attitudes[-1]),
-            float(thrust[2 * n]),
-        )
-        return positions, attitudes  # rows as lists: the caller takes the rows it needs
-
-    def _advance_floats(self, plant: Plant, m: int) -> tuple[_Rows, _Rows]:
-        """:meth:`_advance_arrays` on floats, operation for operation (a short call's
-        arrays cost more than their arithmetic)."""
-        tables, j0 = self._tables, self._j
-        lo, hi = 2 * j0, 2 * (j0 + m) + 1
-        thrust_cmd = self.command[1]
-        if tables.thrust_decay_list is not None:
-            gap = self._thrust0 - thrust_cmd
-            thrust = [thrust_cmd + gap * decay for decay in tables.thrust_decay_list[lo:hi]]
-        else:
-            thrust = [thrust_cmd] * (hi - lo)
-        k = self._thrust_factor
-        thrust_force = [t * k for t in thrust]
-        cx, cy, cz = self._force_const
-        # F = bz * (T k) + const with bz = cos(phi) bc + sin(phi) bs + b0 (the arrays' order)
-        (b0x, b0y, b0z), (bcx, bcy, bcz), (bsx, bsy, bsz) = self._bz
-        if self._theta > 0.0:
-            phi = self._theta * tables.attitude[lo:hi]  # type: ignore[index]
-            half = 0.5 * phi[2::2]
-            F = [
-                (
-                    (c * bcx + s * bsx + b0x) * tk + cx,
-                    (c * bcy + s * bsy + b0y) * tk + cy,
-                    (c * bcz + s * bsz + b0z) * tk + cz,
-                )
-                for c, s, tk in zip(
-                    np.cos(phi).tolist(), np.sin(phi).tolist(), thrust_force, strict=True
-                )
-            ]
-            (q0w, q0x, q0y, q0z), (qnw, qnx, qny, qnz) = self._q0, self._qn
-            Q = [
-                (c * q0w + s * qnw, c * q0x + s * qnx, c * q0y + s * qny, c * q0z + s * qnz)
-                for c, s in zip(np.cos(half).tolist(), np.sin(half).tolist(), strict=True)
-            ]
-        else:
-            F = [(b0x * tk + cx, b0y * tk + cy, b0z * tk + cz) for tk in thrust_force]
-            Q = [self._q0] * m
-        (_, b0, bm, b1), (cv, e0, em, e1) = self._coefficients
-        powers = tables.powers_list
-        svx, svy, svz = self._sum_v
-        spx, spy, spz = self._sum_p
-        vx0, vy0, vz0 = self._v0
-        px0, py0, pz0 = self._p0
-        a = powers[j0]
-        vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a  # V_j0
-        positions: _Rows = []
-        sv_before, sp_before = self._sum_v, self._sum_p  # the sums at the last step kept
-        n = m
-        for i in range(m):
-            (f0x, f0y, f0z), (fmx, fmy, fmz), (f1x, f1y, f1z) = F[2 * i : 2 * i + 3]
-            a = powers[j0 + i + 1]
-            svx += (b0 * f0x + bm * fmx + b1 * f1x) / a
-            svy += (b0 * f0y + bm * fmy + b1 * f1y) / a
-            svz += (b0 * f0z + bm * fmz + b1 * f1z) / a
-            spx += cv * vx + e0 * f0x + em * fmx + e1 * f1x
-            spy += cv * vy + e0 * f0y + em * fmy + e1 * f1y
-            spz += cv * vz + e0 * f0z + em * fmz + e1 * f1z
-            p = (spx + px0, spy + py0, spz + pz0)
-            if p[2] >= 0.0:  # on or under the floor: stop before it
-                n = i
-                break
-            sv_before, sp_before = (svx, svy, svz), (spx, spy, spz)
-            vx, vy, vz = (svx + vx0) * a, (svy + vy0) * a, (svz + vz0) * a
-            positions.append(p)
-        if n == 0:
-            return [], []
-        attitudes = Q[:n]
-        self._finish(
-            plant, n, m, sv_before, sp_before, positions[-1], (vx, vy, vz), attitudes[-1],
-            thrust[2 * n],
-        )  # fmt: skip
-        return positions, attitudes
-
-    def _finish(
-        self,
-        plant: Plant,
-        n: int,
-        m: int,
-        sum_v: Vector3,
-        sum_p: Vector3,
-        p: Vector3,
-        v: Vector3,
-        q: quat.Quaternion,
-        thrust: float,
-    ) -> None:
-        """Move the run and the plant on by the ``n`` steps kept of the ``m`` asked for."""
-        self._j += n
-        self._sum_v, self._sum_p = sum_v, sum_p
-        self.room -= n
-        self.full = self.room == 0 or n < m
-        plant._p = p
-        plant._v = v
-        plant._q = quat.normalize(q)
-        plant._thrust = min(1.0, max(0.0, thrust))
-        plant._n += n

@@ -50,9 +50,9 @@ from typing import Any
 import numpy as np
 
 from sitl import quaternion as quat
-from sitl.dynamics import (
+from sitl.mocap_sensor import MocapSensor
+from sitl.plant_interface import (
     AttitudeTarget,
-    MocapSensor,
     PlantState,
     PlantUnavailableError,
     PoseSample,

@@ -252,10 +252,10 @@ def test_runs_on_floats_are_the_runs_on_arrays_bit_for_bit(profile, monkeypatch)
     """A run's short calls compute on floats, its long ones on arrays
     (``FLOAT_RUN_STEPS``): forced to one or the other, the same flight from the floor,
     through 10 s of steps and back down, gives the same states and poses, bit for bit."""
-    import sitl.dynamics
+    import sitl.lag_runs  # where the runs read it (sitl.dynamics only re-exports it)
 
     def fly(float_run_steps: int, every_s: float):
-        monkeypatch.setattr(sitl.dynamics, "FLOAT_RUN_STEPS", float_run_steps)
+        monkeypatch.setattr(sitl.lag_runs, "FLOAT_RUN_STEPS", float_run_steps)
         prof = PROFILES[profile]
         plant = Plant(prof, seed=4, position_ned=(0.0, 0.0, 0.0))
         poses, states = _fly(plant, _script(3, hover=0.5 / prof.thrust_gain), every_s)
