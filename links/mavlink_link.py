@@ -30,18 +30,23 @@ message of simulation time; the results are kept in :attr:`MavlinkLink.stream_re
 Signing: with ``signing_key`` everything sent is signed and only signed frames are
 accepted (:mod:`links.signing`); :meth:`MavlinkLink.rejected` counts what was refused.
 
-Why one module of about 500 lines: it is one class, and its parts (lifecycle, commands
-with their ack matching and retries, setpoints, the receive loop) share one set of locks,
-one parser and one pending command; split across modules they would reach into each
-other's private state. The telemetry it decodes already lives apart
-(:mod:`links.mavlink_telemetry`), as do the transports and the frames.
+Why :class:`MavlinkLink` stays one class: its parts (lifecycle, commands with their ack
+matching and retries, setpoints, the receive loop, the ``.tlog``) share one set of locks,
+one encoder with its sequence number, one parser and one pending command; as mixins in
+other modules they would each reach into the others' private state. What needs none of
+that lives apart: the COMMAND_LONG vocabulary and the pending command
+(:mod:`links.mavlink_commands`), cutting received bytes into messages
+(:mod:`links.mavlink_framing`), the telemetry it decodes
+(:mod:`links.mavlink_telemetry`), the transports (:mod:`links.transport`), the signing
+(:mod:`links.signing`), the ``.tlog`` writer (:mod:`links.tlog`) and the frames
+(:mod:`links.frames`). The names this module had before that split (``FORCE_MAGIC``,
+``RESULT_NAMES``, ``parse_address`` ...) are still importable from it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import select
 import selectors
 import threading
 import time
@@ -54,12 +59,22 @@ from pymavlink.dialects.v20 import all as mavlink
 from links import frames
 from links.background_writer import BackgroundWriteError
 from links.clock import Clock, MonotonicClock
+from links.mavlink_commands import (
+    ACK_POLL_S,
+    FORCE_MAGIC,
+    RESULT_NAMES,
+    PendingCommand,
+    check_stream_intervals,
+    command_long_params,
+    result_name,
+)
+from links.mavlink_framing import parse_frames, readable
 from links.mavlink_telemetry import TelemetryTracker, is_vehicle_heartbeat
 from links.mocap.pose import Pose
 from links.modes import FlightMode, px4_mode, set_mode_params
 from links.signing import SigningMAVLink
 from links.tlog import TlogWriter
-from links.transport import Transport, open_transport, parse_address
+from links.transport import LinkAddress, Transport, open_transport, parse_address
 from links.vehicle import (
     CommandResult,
     LinkCounts,
@@ -69,32 +84,22 @@ from links.vehicle import (
     check_command_policy,
 )
 
-FORCE_MAGIC = 21196
-"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces it (PX4's kill)."""
+__all__ = [
+    "ACK_POLL_S",
+    "FORCE_MAGIC",
+    "IGNORE_BODY_RATES",
+    "POLL_S",
+    "RESULT_NAMES",
+    "LinkAddress",
+    "MavlinkLink",
+    "parse_address",
+]
 
 IGNORE_BODY_RATES = 0b0000_0111
 """SET_ATTITUDE_TARGET type_mask: ignore roll, pitch and yaw body rates."""
 
 POLL_S = 0.05
-ACK_POLL_S = 0.005
-"""How often a command waiting for its ack looks at the station's clock (s)."""
-RESULT_NAMES = {
-    r: mavlink.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_")
-    for r in mavlink.enums["MAV_RESULT"]
-    if r < mavlink.MAV_RESULT_ENUM_END
-}
-
-
-def _readable(transport: Transport) -> bool:
-    """Whether ``transport`` has bytes waiting (a poll that does not block)."""
-    return bool(select.select([transport.fileno()], [], [], 0.0)[0])
-
-
-class _PendingCommand:
-    def __init__(self, command: int) -> None:
-        self.command = command
-        self.result: int | None = None
-        self.station_deadline = math.inf  # the current attempt's end on the station clock
+"""The receive thread's bound on one wait for bytes (s)."""
 
 
 class MavlinkLink:
@@ -158,15 +163,7 @@ class MavlinkLink:
         stream_intervals_us: Mapping[int, float] | None = None,
     ) -> None:
         self.address = parse_address(address)
-        self.stream_intervals_us = dict(stream_intervals_us or {})
-        for message_id, interval_us in self.stream_intervals_us.items():
-            if message_id not in mavlink.mavlink_map or not (
-                math.isfinite(interval_us) and (interval_us >= 0 or interval_us == -1)
-            ):
-                raise ValueError(
-                    f"stream_intervals_us[{message_id!r}] = {interval_us!r}: expected a "
-                    "MAVLink message id and an interval in µs (>= 0, or -1 for off)"
-                )
+        self.stream_intervals_us = check_stream_intervals(stream_intervals_us)
         self.stream_requests: tuple[CommandResult, ...] = ()
         """The answers to the ``stream_intervals_us`` requests, once connected."""
         self._streams_requested = False
@@ -196,7 +193,7 @@ class MavlinkLink:
         self._state_lock = threading.Lock()
         self._command_lock = threading.Lock()
         self._ack = threading.Condition()
-        self._pending: _PendingCommand | None = None
+        self._pending: PendingCommand | None = None
         self._vehicle: tuple[int, int] | None = None
         self._vehicle_seen = threading.Event()
         self._setpoints = SetpointBook(limits)
@@ -324,7 +321,7 @@ class MavlinkLink:
             return False
         deadline = time.monotonic() + max(0.0, timeout_s)
         with self._reading:
-            while self._read_busy or _readable(transport):
+            while self._read_busy or readable(transport):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0 or not thread.is_alive():
                     return False
@@ -395,13 +392,13 @@ class MavlinkLink:
         """
         if self._vehicle is None:
             return CommandResult(False, "NOT_CONNECTED", 0, name)
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        p = command_long_params(params)
         if urgent:
             self._send(self._encoder.command_long_encode(*self._vehicle, command, 0, *p))
             with self._state_lock:
                 self._commands_sent += 1
         with self._command_lock:
-            pending = _PendingCommand(command)
+            pending = PendingCommand(command)
             with self._ack:
                 self._pending = pending
             try:
@@ -423,9 +420,7 @@ class MavlinkLink:
                                 deadline = self._ack_deadline()
                                 pending.station_deadline = deadline[1]
                             if pending.result is not None:
-                                result = RESULT_NAMES.get(
-                                    pending.result, f"RESULT_{pending.result}"
-                                )
+                                result = result_name(pending.result)
                                 return CommandResult(result == "ACCEPTED", result, attempt, name)
                             remaining = deadline[0] - time.monotonic()
                             if remaining <= 0.0 or self.clock.now() >= deadline[1]:
@@ -602,22 +597,9 @@ class MavlinkLink:
             selector.close()
 
     def _on_bytes(self, data: bytes, datagram: bool) -> None:
-        p = self._parser
-        if datagram:  # a datagram is whole frames: never carry a partial one over
-            p.buf, p.buf_index = bytearray(), 0
-            p.expected_length = mavlink.HEADER_LEN_V1 + 2
-            p.have_prefix_error = False
-        try:
-            msgs = p.parse_buffer(data) or []
-        except mavlink.MAVError:
-            msgs = []
-            self._tracker.count_bad()
-        bad = sum(1 for m in msgs if m.get_type() == "BAD_DATA")
-        if datagram and p.buf_len() > 0:  # a frame cut short by the datagram's end
-            bad += 1
+        good, bad = parse_frames(self._parser, data, datagram)
         if bad:
             self._tracker.count_bad(bad)
-        good = [msg for msg in msgs if msg.get_type() != "BAD_DATA"]
         if self._tlog is not None:  # each logged before any is handled, as they came
             self._log_frames([msg.get_msgbuf() for msg in good])
         for msg in good:

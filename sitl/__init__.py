@@ -6,10 +6,12 @@ conventions. With ``--vehicle crazyflie`` the same plant is a Crazyflie over CRT
 instead of MAVLink: :mod:`sitl.crazyflie`, which has its own lockstep contract (CRTP
 carries no timestamps); the one below is the MAVLink vehicle's.
 
-Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process),
-:mod:`sitl.profiles`, :mod:`sitl.rotorpy_plant` (rotorpy's Crazyflie as the plant, with the
-optional extra), :mod:`sitl.plant_response` (step and frequency responses of a plant),
-:mod:`sitl.px4_modes` (arming, modes, failsafes),
+Modules: :mod:`sitl.dynamics` (the plant; the ground station uses it in-process), with
+:mod:`sitl.plant_interface` (the values and the protocol a plant shares with its callers),
+:mod:`sitl.mocap_sensor` (the mocap's latency and noise) and :mod:`sitl.lag_runs` (held
+commands integrated in closed form), :mod:`sitl.profiles`, :mod:`sitl.rotorpy_plant`
+(rotorpy's Crazyflie as the plant, with the optional extra), :mod:`sitl.plant_response`
+(step and frequency responses of a plant), :mod:`sitl.px4_modes` (arming, modes, failsafes),
 :mod:`sitl.onboard_control`, :mod:`sitl.battery`, :mod:`sitl.telemetry`,
 :mod:`sitl.mavlink_endpoint`, :mod:`sitl.qtm_server`, :mod:`sitl.clock`, :mod:`sitl.event_loop`,
 :mod:`sitl.simulation` (the event loop, its vehicle-neutral core and the MAVLink
