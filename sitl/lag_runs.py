@@ -15,7 +15,7 @@ same order on IEEE doubles and give the same bits (``tests/sitl/test_dynamics.py
 Patch :data:`FLOAT_RUN_STEPS` here, not its re-export in :mod:`sitl.dynamics`, to force
 one path.
 
-Why apart from the plant: the runs are 300 lines of their own mathematics, and a reader
+Why apart from the plant: the runs are about 300 lines of their own mathematics, and a reader
 of the plant's step needs only what a run promises (the states of its steps, stopped
 before the floor). A run is still the plant's integrator: it reads the plant's state
 and writes the state reached straight into the plant's fields (``plant._p`` ...), as it
@@ -132,8 +132,8 @@ class RunTables:
 
 
 class LagRun:
-    """Steps of a :class:`Plant` under one held command, airborne and without gusts,
-    computed in closed form from the run's first state (module docstring: the attitude
+    """Steps of a :class:`sitl.dynamics.Plant` under one held command, airborne and without
+    gusts, computed in closed form from the run's first state (:mod:`sitl.dynamics`: the attitude
     and thrust lags exactly, translation by RK4 on them).
 
     Every value of step ``j`` is a function of the first state and ``j`` alone, and the

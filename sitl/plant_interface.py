@@ -138,7 +138,7 @@ class PlantUnavailableError(ValueError):
 
 
 class PlantModel(Protocol):
-    """What the SITL and the in-process evaluation need of a plant (:class:`Plant`,
+    """What the SITL and the in-process evaluation need of a plant (:class:`sitl.dynamics.Plant`,
     :class:`sitl.rotorpy_plant.RotorpyPlant`)."""
 
     @property
