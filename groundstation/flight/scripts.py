@@ -13,8 +13,9 @@ operator's flight is over.
 It ends the run with an :class:`~groundstation.flight.runtime.Outcome`: completed when the
 vehicle is down and disarmed after tracking the whole reference with no failsafe; not
 completed (with the reason) on a kill, a failsafe landing, a refused command or a phase
-that does not progress within its time limit. :meth:`AutoFlight.abort` (Ctrl-C) lands
-first and then ends the run.
+that does not progress within its time limit. A command refused in the air (tracking
+refused while the flight log is broken) lands the vehicle first.
+:meth:`AutoFlight.abort` (Ctrl-C) lands first and then ends the run.
 
 A failsafe that stopped the tracking (the link lost, the flight log failed) leaves the
 vehicle hovering under the station, and the supervisor resumes only when told. A
@@ -149,7 +150,14 @@ class AutoFlight:
         # ends with the reason instead of waiting for ever.
         if snap.script_reply is not None and not snap.script_reply[1]:
             command, _, reason = snap.script_reply  # only our own commands' answers
-            return Outcome(False, f"{command.value} refused: {reason}")
+            refused = f"{command.value} refused: {reason}"
+            if phase in AIRBORNE and phase is not Phase.LANDING and not self.aborted:
+                # a run never ends with the vehicle in the air (a Crazyflie's watchdog
+                # would stop its motors): land it, then end with the reason
+                self.abort(refused)
+                return self._once(phase, Command.LAND)
+            if not (self.aborted and phase in AIRBORNE):
+                return Outcome(False, refused)
         limit = math.inf if phase is Phase.TRACKING else self.phase_timeout_s
         if phase is not Phase.DISCONNECTED and in_phase > limit:
             if phase in AIRBORNE and phase is not Phase.LANDING:

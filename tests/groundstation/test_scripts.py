@@ -10,7 +10,7 @@ import numpy as np
 
 from groundstation.estimation.estimator import Estimate
 from groundstation.flight.scripts import AutoFlight
-from groundstation.flight.snapshot import Snapshot
+from groundstation.flight.snapshot import Outcome, Snapshot
 from groundstation.flight.supervisor import Command, Event, Phase
 from links.modes import FlightMode
 from links.vehicle import Telemetry
@@ -86,3 +86,30 @@ def test_a_tracking_the_supervisor_stopped_ends_in_a_landing_once_the_link_is_ba
         outcome.reason
         == "landed after abort: vehicle link lost; still flown by the station: landing"
     )
+
+
+def test_a_command_refused_in_the_air_lands_first_then_ends_with_the_reason():
+    """Tracking refused in the hover (the flight log broken): the run does not end with
+    the vehicle in the air; it lands it and ends, not completed, with the refusal."""
+    script = AutoFlight(hover_s=1.0)
+    flown_to_hover(script)
+    assert script(snapshot(1.0, Phase.HOVER)) is Command.TRACK
+    refusal = (Command.TRACK, False, "flight log failed: no flight or tracking without it")
+    refused = dataclasses.replace(snapshot(1.1, Phase.HOVER), script_reply=refusal)
+    assert script(refused) is Command.LAND
+    assert script(dataclasses.replace(snapshot(1.2, Phase.HOVER), script_reply=refusal)) is None
+    landing = (Command.LAND, True, "landing")
+    assert script(dataclasses.replace(snapshot(1.3, Phase.LANDING), script_reply=landing)) is None
+    down = dataclasses.replace(snapshot(5.0, Phase.LANDED), script_reply=landing)
+    down = dataclasses.replace(down, telemetry=Telemetry(connected=True, armed=False))
+    outcome = script(down)
+    assert isinstance(outcome, Outcome) and not outcome.completed
+    assert outcome.reason == "landed after abort: track refused: " + refusal[2]
+
+
+def test_a_command_refused_on_the_ground_ends_the_run_at_once():
+    script = AutoFlight()
+    assert script(snapshot(0.0, Phase.IDLE)) is Command.ARM
+    refusal = (Command.ARM, False, "flight log failed: no flight or tracking without it")
+    outcome = script(dataclasses.replace(snapshot(0.1, Phase.IDLE), script_reply=refusal))
+    assert outcome == Outcome(False, "arm refused: " + refusal[2])
