@@ -231,6 +231,15 @@ def summary(times: np.ndarray) -> dict[str, float]:
     }
 
 
+def controller_row(times: np.ndarray, results: list, controller) -> dict:
+    """A controller's row: its step times, mean solver iterations and fallbacks."""
+    return {
+        **summary(times),
+        "iterations_mean": float(np.mean([r.iterations for r in results])),
+        "fallbacks": controller.stats.fallbacks,
+    }
+
+
 def run_horizon(Np: int, limits: InputLimits, S: Polytope, daqp_only: bool = False) -> dict:
     ref = Sinusoid()
     rng = np.random.default_rng(Np)
@@ -266,45 +275,33 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope, daqp_only: bool = Fal
         "fbmpc-daqp-refs": refs_ctrl,
     }
     for name, side_ctrl in side_ctrls.items():
-        results = side[name][1]
-        rows[name] = {
-            **summary(side[name][0]),
-            "iterations_mean": float(np.mean([r.iterations for r in results])),
-            "fallbacks": side_ctrl.stats.fallbacks,
-        }
+        rows[name] = controller_row(*side[name], side_ctrl)
     rows["bare-daqp"] = {
         **summary(side["bare-daqp"][0]),
         "iterations_mean": float(
             np.mean([info["iterations"] for *_, info in side["bare-daqp"][1]])
         ),
     }
+    out = {
+        "Np": Np,
+        "steps": STEPS,
+        "share_constraint_active_in_plan": float(np.mean(active)),
+        "share_v0_on_boundary": float(np.mean(v0_on_boundary)),
+        "methods": rows,
+    }
     if daqp_only:
-        return {
-            "Np": Np,
-            "steps": STEPS,
-            "share_constraint_active_in_plan": float(np.mean(active)),
-            "share_v0_on_boundary": float(np.mean(v0_on_boundary)),
-            "methods": rows,
-        }
+        return out
     for name in ("osqp",):
         ctrl = FBMPC(ref, S, Q, R_V, TS, Np, backend=name)
         t, results = timed(lambda it, c=ctrl: c.step(*it), items)
-        rows[f"fbmpc-{name}"] = {
-            **summary(t),
-            "iterations_mean": float(np.mean([r.iterations for r in results])),
-            "fallbacks": ctrl.stats.fallbacks,
-        }
+        rows[f"fbmpc-{name}"] = controller_row(t, results, ctrl)
         v0_gap = max(
             float(np.max(np.abs(a.v - b.v))) for a, b in zip(daqp_results, results, strict=True)
         )
     for name in ("daqp", "osqp"):  # the lag-aware step: 9 states, the same Np inputs
         lagged = FBMPC(ref, S, Q, R_V, TS, Np, backend=name, lag_s=LAG_S, drag_per_s=DRAG)
         t, results = timed(lambda it, c=lagged: c.step(*it), items)
-        rows[f"fbmpc-lag-{name}"] = {
-            **summary(t),
-            "iterations_mean": float(np.mean([r.iterations for r in results])),
-            "fallbacks": lagged.stats.fallbacks,
-        }
+        rows[f"fbmpc-lag-{name}"] = controller_row(t, results, lagged)
     fb_params = params
     t, _ = bare_osqp(FBMPC(ref, S, Q, R_V, TS, Np, backend="osqp").backend, fb_params)
     rows["bare-osqp"] = summary(t)
@@ -314,11 +311,7 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope, daqp_only: bool = Fal
     for name in ("daqp", "osqp"):
         pwa = PWAMPC(ref, Q, R_U, TS, Np, backend=name)
         t, results = timed(lambda it, c=pwa: c.step(*it), items)
-        rows[f"pwampc-{name}"] = {
-            **summary(t),
-            "iterations_mean": float(np.mean([r.iterations for r in results])),
-            "fallbacks": pwa.stats.fallbacks,
-        }
+        rows[f"pwampc-{name}"] = controller_row(t, results, pwa)
         if name == "daqp":
             pwa_daqp = pwa
     # the PWA QPs of the replay, each solved bare by the hot-started model of its point
@@ -347,14 +340,7 @@ def run_horizon(Np: int, limits: InputLimits, S: Polytope, daqp_only: bool = Fal
 
     t, _ = timed(solve, fs)
     rows["pwa-bare-daqp"] = summary(t)
-    return {
-        "Np": Np,
-        "steps": STEPS,
-        "share_constraint_active_in_plan": float(np.mean(active)),
-        "share_v0_on_boundary": float(np.mean(v0_on_boundary)),
-        "max_v0_gap_daqp_osqp": v0_gap,
-        "methods": rows,
-    }
+    return {**out, "max_v0_gap_daqp_osqp": v0_gap}
 
 
 def main() -> int:
