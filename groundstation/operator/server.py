@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import itertools
 import math
 import os
 import selectors
@@ -211,7 +212,9 @@ class VehicleFeed:
         """``base`` with the samples and events ``cursor`` has not had; moves it on."""
         first_kept = self._sample_seq - len(self._samples)
         first = max(cursor.next_sample, first_kept)
-        samples = list(self._samples)[first - first_kept :]
+        # the new ones are at the end of a ring of up to FEED_WINDOW_S: take only those
+        samples = list(itertools.islice(reversed(self._samples), self._sample_seq - first))
+        samples.reverse()
         cursor.next_sample = self._sample_seq
         first_event = self._event_seq - len(self._events)
         start = max(cursor.next_event, first_event)
